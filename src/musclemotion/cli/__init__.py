@@ -1,0 +1,1 @@
+"""The ``musclemotion`` command line (top layer: it may import everything below)."""

@@ -1,0 +1,61 @@
+"""Entry point of the ``musclemotion`` command.
+
+Each sub-command lives in its own module ``musclemotion.cli.<name>`` with two functions:
+``register(subparsers)`` adds its parser (and sets ``func`` to its runner via
+``set_defaults``), and the runner takes the parsed ``argparse.Namespace`` and returns an
+exit status.  Bad input surfaces as :class:`~musclemotion.errors.MusclemotionError` and is
+printed here as one line, ``FILE:LINE: message``, with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from ..errors import MusclemotionError
+
+#: sub-command modules, in the order ``--help`` lists them
+COMMAND_MODULES = ("info", "convert", "demo")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every sub-command registered."""
+    parser = argparse.ArgumentParser(
+        prog="musclemotion",
+        description="Layered anatomical animation (skeleton, bones, muscles) from ASF/AMC.")
+    from .. import __version__
+    parser.add_argument("--version", action="version", version=f"musclemotion {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"{__package__}.{name}").register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0 ok, 2 bad input)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MusclemotionError as exc:
+        print(exc.one_line(), file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"{exc.filename}: no such file", file=sys.stderr)
+        return 2
+    except IsADirectoryError as exc:
+        print(f"{exc.filename}: is a folder, not a file", file=sys.stderr)
+        return 2
+    except PermissionError as exc:
+        print(f"{exc.filename}: permission denied", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

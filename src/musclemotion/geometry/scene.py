@@ -1,0 +1,98 @@
+"""The layered body as renderable, exportable parts: the contract between the model
+layers (kinematics, anatomy, muscles) and every output (render, export, view).
+
+Every part is a fixed local triangle mesh moved per frame by translation, rotation and
+per-axis scale only (world vertex = R @ (s * v) + t), so glTF node TRS tracks reproduce it
+exactly and a renderer can draw it with one model matrix per part per frame.
+World frame: metres, Y up (as CMU ASF data), right-handed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: layer names, as ``--layers`` takes them
+LAYERS = ("skeleton", "bones", "muscles", "tendons")
+#: tissue names, which choose a material/colour
+TISSUES = ("stick", "bone", "muscle", "tendon")
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """A triangle mesh in its local frame.
+
+    ``vertices`` ``[V, 3]`` float (metres, or unit size for primitives scaled per frame),
+    ``faces`` ``[T, 3]`` int32 (counter-clockwise seen from outside),
+    ``normals`` ``[V, 3]`` unit vertex normals (smooth).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+
+
+@dataclass(frozen=True)
+class Part:
+    """One mesh of the layered body and its motion over all F frames.
+
+    Attributes:
+        name: unique, path-like: ``"bone/rhumerus"``, ``"muscle/right/biceps_long/0"``,
+            ``"tendon/right/triceps_long/distal/2"``, ``"stick/lfemur"``.
+        layer: one of :data:`LAYERS`.
+        tissue: one of :data:`TISSUES`.
+        mesh: the local mesh.
+        translation: ``[F, 3]`` metres.
+        rotation: ``[F, 3, 3]`` rotation matrices (local -> world).
+        scale: ``[F, 3]`` per-axis scale of the local mesh (1 for rigid bones).
+        side: ``"left"``, ``"right"`` or ``""``.
+        muscle: muscle name for muscle and tendon parts (``""`` otherwise).
+        segment: segment number within the muscle (0 for fusiform muscles).
+        values: optional per-frame scalars for colouring, e.g. ``{"activation": [F],
+            "strain": [F]}``.
+    """
+
+    name: str
+    layer: str
+    tissue: str
+    mesh: Mesh
+    translation: np.ndarray
+    rotation: np.ndarray
+    scale: np.ndarray
+    side: str = ""
+    muscle: str = ""
+    segment: int = 0
+    values: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def world_vertices(self, frame: int) -> np.ndarray:
+        """``[V, 3]`` world positions of the mesh vertices at frame index ``frame``."""
+        v = self.mesh.vertices * self.scale[frame]
+        return v @ self.rotation[frame].T + self.translation[frame]
+
+
+@dataclass(frozen=True)
+class Scene:
+    """All parts over all frames, plus the stick skeleton and timing.
+
+    ``times_s`` ``[F]`` seconds; ``fps`` frames per second of the source motion;
+    ``joint_positions`` ``[F, J, 3]`` metres and ``joint_parents`` ``[J]`` for a stick
+    figure; ``title`` names the take (for overlays).
+    """
+
+    parts: tuple[Part, ...]
+    times_s: np.ndarray
+    fps: float
+    joint_names: tuple[str, ...]
+    joint_parents: np.ndarray
+    joint_positions: np.ndarray
+    title: str = ""
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames F."""
+        return int(self.times_s.shape[0])
+
+    def layer(self, *layers: str) -> tuple[Part, ...]:
+        """The parts on any of ``layers``."""
+        return tuple(p for p in self.parts if p.layer in layers)
