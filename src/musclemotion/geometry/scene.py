@@ -47,6 +47,8 @@ class Part:
         rotation: ``[F, 3, 3]`` rotation matrices (local -> world).
         scale: ``[F, 3]`` per-axis scale of the local mesh (1 for rigid bones).
         side: ``"left"``, ``"right"`` or ``""``.
+        joint: for rigid parts (bones, sticks), the mocap joint (``Scene.joint_names``)
+            whose global transform the part follows rigidly; ``""`` for deforming parts.
         muscle: muscle name for muscle and tendon parts (``""`` otherwise).
         segment: segment number within the muscle (0 for fusiform muscles).
         values: optional per-frame scalars for colouring, e.g. ``{"activation": [F],
@@ -61,6 +63,7 @@ class Part:
     rotation: np.ndarray
     scale: np.ndarray
     side: str = ""
+    joint: str = ""
     muscle: str = ""
     segment: int = 0
     values: dict[str, np.ndarray] = field(default_factory=dict)
@@ -76,8 +79,12 @@ class Scene:
     """All parts over all frames, plus the stick skeleton and timing.
 
     ``times_s`` ``[F]`` seconds; ``fps`` frames per second of the source motion;
-    ``joint_positions`` ``[F, J, 3]`` metres and ``joint_parents`` ``[J]`` for a stick
-    figure; ``title`` names the take (for overlays).
+    ``joint_positions`` ``[F, J, 3]`` metres (each bone's end, the root's position),
+    ``joint_starts`` ``[F, J, 3]`` metres (each bone's start), ``joint_rotations``
+    ``[F, J, 3, 3]`` global rotations (as :class:`~musclemotion.kinematics.poses.Poses`)
+    and ``joint_parents`` ``[J]`` for a stick figure or a glTF skin;
+    ``frame_numbers`` ``[F]`` mocap frame numbers (float when resampled);
+    ``title`` names the take (for overlays).
     """
 
     parts: tuple[Part, ...]
@@ -86,6 +93,9 @@ class Scene:
     joint_names: tuple[str, ...]
     joint_parents: np.ndarray
     joint_positions: np.ndarray
+    joint_starts: np.ndarray
+    joint_rotations: np.ndarray
+    frame_numbers: np.ndarray
     title: str = ""
 
     @property
