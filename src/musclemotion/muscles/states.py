@@ -1,0 +1,147 @@
+"""Muscle states for all frames at once: the contract between the muscle model and every
+output (geometry, tables, plots).
+
+Rows: one per (side, muscle, segment) in a fixed order (:attr:`MuscleStates.keys`).
+Fusiform muscles have segment 0; the deltoid and the pectoralis major number their parts
+0, 1, ...  Every array is frame-major: ``[F, K]`` scalars, ``[F, K, 3]`` points,
+``[F, K, 3, 3]`` frames.  Lengths in metres, volumes in cubic metres, time in seconds.
+
+Shapes per ``kinds[k]``:
+
+* ``"fusiform"`` and ``"multi_belly"`` (deltoid segments): an ellipsoid belly centred at
+  ``centre[:, k]`` with semi-axes ``radius_b_m`` (width, along the frame's x column),
+  ``radius_a_m`` (height, along y, pointing anatomically outward from the bone) and
+  ``half_length_m`` (along z, from the belly's first to its second end).
+  ``volume_m3 = 4/3 pi a b c`` exactly.
+* ``"multi_attachment"`` (pectoralis major segments): a cone whose base (radius
+  ``radius_a_m == radius_b_m``) is centred at ``centre[:, k]`` (the origin on the thorax) and
+  which narrows along z towards the humerus; its length is ``l = 2 * half_length_m`` (the
+  polyline length through the control points), ``volume_m3 = pi r^2 l / 3`` exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: muscle names as the tables and the command line spell them
+MUSCLE_NAMES = ("brachialis", "biceps_long", "biceps_short", "triceps_long",
+                "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major")
+#: the row kinds
+KINDS = ("fusiform", "multi_belly", "multi_attachment")
+#: the columns of the muscle table (CSV/Parquet), in order
+TABLE_COLUMNS = ("frame", "time_s", "side", "muscle", "segment", "length_m",
+                 "belly_length_m", "tendon_length_m", "strain", "radius_a_m", "radius_b_m",
+                 "half_length_m", "volume_m3", "activation")
+
+Key = tuple[str, str, int]
+
+
+@dataclass(frozen=True)
+class MuscleStates:
+    """Every muscle row in every frame.
+
+    Attributes:
+        keys: ``K`` rows ``(side, muscle, segment)``; side ``"left"``/``"right"``.
+        kinds: ``K`` kinds, one of :data:`KINDS`.
+        times_s: ``[F]`` seconds from the first frame.
+        frame_numbers: ``[F]`` mocap frame numbers.
+        length_m: ``[F, K]`` whole musculotendon path length (tendons + belly), metres.
+        belly_length_m: ``[F, K]`` belly length = length - tendon length (cones: l).
+        tendon_length_m: ``[F, K]`` total tendon length (constant over frames; 0 for cones).
+        strain: ``[F, K]`` ``length / rest_length - 1`` (rest = anatomical rest pose).
+        radius_a_m: ``[F, K]`` height semi-axis a (cones: base radius).
+        radius_b_m: ``[F, K]`` width semi-axis b (cones: base radius).
+        half_length_m: ``[F, K]`` c = belly length / 2 (cones: l / 2).
+        volume_m3: ``[F, K]`` volume (constant over frames by construction).
+        activation: ``[F, K]`` in [0, 1].
+        centre: ``[F, K, 3]`` world metres: belly centre (cones: base centre).
+        rotation: ``[F, K, 3, 3]`` columns x (width), y (height, outward), z (along the
+            belly, first end to second end), local -> world.
+        rest_length_m: ``[K]`` musculotendon length in the anatomical rest pose.
+        tendons: per key, the tendon polylines ``[F, n, 3]`` world metres (proximal first,
+            then distal; each includes its wrap/via points); empty tuple for none.
+        paths: per key, the full musculotendon path ``[F, P, 3]`` world metres, from the
+            origin through via/wrap points to the insertion.
+    """
+
+    keys: tuple[Key, ...]
+    kinds: tuple[str, ...]
+    times_s: np.ndarray
+    frame_numbers: np.ndarray
+    length_m: np.ndarray
+    belly_length_m: np.ndarray
+    tendon_length_m: np.ndarray
+    strain: np.ndarray
+    radius_a_m: np.ndarray
+    radius_b_m: np.ndarray
+    half_length_m: np.ndarray
+    volume_m3: np.ndarray
+    activation: np.ndarray
+    centre: np.ndarray
+    rotation: np.ndarray
+    rest_length_m: np.ndarray
+    tendons: dict[Key, tuple[np.ndarray, ...]] = field(default_factory=dict)
+    paths: dict[Key, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames F."""
+        return int(self.times_s.shape[0])
+
+    @property
+    def n_rows(self) -> int:
+        """Number of rows K."""
+        return len(self.keys)
+
+    def row(self, side: str, muscle: str, segment: int = 0) -> int:
+        """Row index of ``(side, muscle, segment)``; ``KeyError`` if there is none."""
+        try:
+            return self.keys.index((side, muscle, int(segment)))
+        except ValueError:
+            raise KeyError((side, muscle, segment)) from None
+
+    def rows(self, side: str | None = None, muscle: str | None = None) -> list[int]:
+        """Row indices matching ``side`` and/or ``muscle`` (None = any), in row order."""
+        return [k for k, (s, m, _) in enumerate(self.keys)
+                if (side is None or s == side) and (muscle is None or m == muscle)]
+
+    @property
+    def muscles(self) -> tuple[str, ...]:
+        """Muscle names present, in row order, each once."""
+        return tuple(dict.fromkeys(m for _, m, _ in self.keys))
+
+    def to_columns(self) -> dict[str, np.ndarray]:
+        """The muscle table as columns (:data:`TABLE_COLUMNS`), one row per frame x key,
+        frame-major (all keys of frame 0, then frame 1, ...)."""
+        f, k = self.length_m.shape
+        side = np.array([s for s, _, _ in self.keys], dtype=object)
+        muscle = np.array([m for _, m, _ in self.keys], dtype=object)
+        segment = np.array([g for _, _, g in self.keys], dtype=np.int64)
+        cols: dict[str, np.ndarray] = {
+            "frame": np.repeat(np.asarray(self.frame_numbers, dtype=np.int64), k),
+            "time_s": np.repeat(np.asarray(self.times_s, dtype=float), k),
+            "side": np.tile(side, f),
+            "muscle": np.tile(muscle, f),
+            "segment": np.tile(segment, f),
+        }
+        for name in TABLE_COLUMNS[5:]:
+            cols[name] = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+        return cols
+
+    def select(self, frames: slice | np.ndarray) -> MuscleStates:
+        """The states of a subset of frames (slice or index array)."""
+        def sub(a: np.ndarray) -> np.ndarray:
+            return a[frames]
+        return MuscleStates(
+            keys=self.keys, kinds=self.kinds, times_s=sub(self.times_s),
+            frame_numbers=sub(self.frame_numbers), length_m=sub(self.length_m),
+            belly_length_m=sub(self.belly_length_m),
+            tendon_length_m=sub(self.tendon_length_m), strain=sub(self.strain),
+            radius_a_m=sub(self.radius_a_m), radius_b_m=sub(self.radius_b_m),
+            half_length_m=sub(self.half_length_m), volume_m3=sub(self.volume_m3),
+            activation=sub(self.activation), centre=sub(self.centre),
+            rotation=sub(self.rotation), rest_length_m=self.rest_length_m,
+            tendons={key: tuple(sub(t) for t in ts) for key, ts in self.tendons.items()},
+            paths={key: sub(p) for key, p in self.paths.items()})
