@@ -1,0 +1,227 @@
+"""Forward kinematics: an ASF skeleton posed by an AMC motion, every frame at once.
+
+Order of operations (Acclaim ASF/AMC v1.10, as the CMU/USC ``mocapPlayer`` does it):
+
+* **Root** (joint 0): position ``p = root.position + (tx, ty, tz)`` (its translation
+  channels; missing ones are 0); rotation ``R_root = E(orientation) @ E(rx, ry, rz)``
+  where both are composed in ``root.axis`` order (``"XYZ"``: about X first, i.e.
+  ``Rz @ Ry @ Rx``), whatever order the ``order`` line lists the channels in.  The
+  root's start and end are both ``p``.
+* **Bone** i with parent P (the root or a bone), breadth-first from the root:
+  ``C`` = rotation of its ``axis`` angles composed in its axis order;
+  ``M`` = rotation of the frame's rotation channels composed in the order the motion
+  lists them (the ``dof`` line's order; first listed applied first);
+  global rotation ``R = R_P @ C @ M @ C^-1``;
+  start = P's end; end = start + ``R @ (direction * (length + l))`` + ``R_P @ C @ t``,
+  where ``l`` is the bone's ``l`` channel (movement along the bone, ASF length units,
+  0 if absent) and ``t = (tx, ty, tz)`` its translation channels (0 if absent),
+  expressed in the bone's axis frame at the parent's pose.  Translations move the end
+  point (and so every descendant); the start stays at the parent's end.
+* ``axes = R @ C``: the bone's local axis frame in world coordinates (root: ``R``).
+
+Angles are converted from :attr:`Motion.angle_unit` (channels) and
+:attr:`Units.angle` (``axis``, root ``orientation``).  Lengths come out in ASF units
+(``units="asf"``) or metres (``units="m"``, times :func:`scale_to_metres`).
+Vectorised over frames: the only Python loops run over bones and hierarchy levels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import MusclemotionError
+from ..motion import Motion
+from ..skeleton import Skeleton, scale_to_metres
+from .poses import Poses
+from .rotations import euler_matrices
+
+_ROT = ("rx", "ry", "rz")
+_TRANS = ("tx", "ty", "tz")
+
+
+def _to_rad(values: np.ndarray, unit: str) -> np.ndarray:
+    unit = unit.lower()
+    if unit.startswith("deg"):
+        return np.deg2rad(values)
+    if unit.startswith("rad"):
+        return np.asarray(values, dtype=float)
+    raise MusclemotionError(f"unknown angle unit {unit!r} (expected deg or rad)")
+
+
+def joint_parents(skeleton: Skeleton) -> np.ndarray:
+    """``[J]`` parent joint index of every joint (root -1; bone i is joint i + 1)."""
+    par = np.asarray(skeleton.parents, dtype=np.int64)
+    return np.concatenate([[-1], par + 1]).astype(np.int64)
+
+
+def bone_depths(skeleton: Skeleton) -> np.ndarray:
+    """``[B]`` depth of each bone below the root (children of the root: 1)."""
+    par = np.asarray(skeleton.parents, dtype=np.int64)
+    depth = np.zeros(len(par), dtype=np.int64)
+    for i, p in enumerate(par):  # breadth-first: parents come first
+        if p >= i:
+            raise MusclemotionError(
+                f"skeleton bones are not in breadth-first order (bone {i} has parent {p})",
+                file=skeleton.source)
+        depth[i] = 1 if p < 0 else depth[p] + 1
+    return depth
+
+
+def _xyz_matrix(xyz: np.ndarray, order: str, unit: str) -> np.ndarray:
+    """Rotation of angles given as (x, y, z) values, composed in ``order`` (e.g. "ZYX")."""
+    order = order.lower()
+    ang = _to_rad(np.array([xyz["xyz".index(a)] for a in order]), unit)
+    return euler_matrices(ang, order)
+
+
+def axis_matrices(skeleton: Skeleton) -> np.ndarray:
+    """``[B, 3, 3]`` the ``C`` matrix of every bone (its ``axis`` in its axis order)."""
+    if not skeleton.bones:
+        return np.zeros((0, 3, 3))
+    out = np.empty((len(skeleton.bones), 3, 3))
+    for i, b in enumerate(skeleton.bones):
+        out[i] = _xyz_matrix(np.asarray(b.axis, dtype=float), b.axis_order,
+                             skeleton.units.angle)
+    return out
+
+
+def _split_channels(skeleton: Skeleton, motion: Motion) -> dict[str, list[tuple[int, str]]]:
+    """Columns of each bone (and ``"root"``), validated against the skeleton."""
+    names = set(skeleton.bone_names)
+    per: dict[str, list[tuple[int, str]]] = {}
+    for c, (bone, dof) in enumerate(motion.channels):
+        dof = dof.lower()
+        if bone != "root" and bone not in names:
+            raise MusclemotionError(f"motion has channels for bone {bone!r}, which the "
+                                    f"skeleton does not have", file=motion.source)
+        if dof not in _ROT + _TRANS + ("l",):
+            raise MusclemotionError(f"motion channel {bone} {dof!r} is not a dof "
+                                    f"(rx ry rz tx ty tz l)", file=motion.source)
+        per.setdefault(bone, []).append((c, dof))
+    return per
+
+
+def forward_kinematics(skeleton: Skeleton, motion: Motion, *, units: str = "asf") -> Poses:
+    """Pose ``skeleton`` in every frame of ``motion`` (see the module docstring).
+
+    Returns :class:`Poses` with global ``rotations``/``axes`` ``[F, J, 3, 3]`` and
+    ``starts``/``ends`` ``[F, J, 3]``, in ASF length units (``units="asf"``) or metres
+    (``units="m"``); joint 0 is the root, joint i + 1 is ``skeleton.bones[i]``.
+    Raises :class:`MusclemotionError` for a motion channel naming an unknown bone or dof,
+    or an unknown ``units``.
+    """
+    if units not in ("asf", "m"):
+        raise MusclemotionError(f"units must be 'asf' or 'm', got {units!r}")
+    vals = np.asarray(motion.values, dtype=float)
+    n_frames = vals.shape[0]
+    n_bones = len(skeleton.bones)
+    n_joints = n_bones + 1
+    per = _split_channels(skeleton, motion)
+
+    # --- root ---
+    root_ch = {d: c for c, d in per.get("root", [])}
+    root = skeleton.root
+    pos = np.broadcast_to(np.asarray(root.position, dtype=float), (n_frames, 3)).copy()
+    for k, d in enumerate(_TRANS):
+        if d in root_ch:
+            pos[:, k] += vals[:, root_ch[d]]
+    raxis = root.axis.lower()
+    rang = np.zeros((n_frames, 3))
+    for k, ax in enumerate(raxis):
+        d = "r" + ax
+        if d in root_ch:
+            rang[:, k] = _to_rad(vals[:, root_ch[d]], motion.angle_unit)
+    orient = _xyz_matrix(np.asarray(root.orientation, dtype=float), raxis,
+                         skeleton.units.angle)
+    r_root = orient @ euler_matrices(rang, raxis)
+
+    rotations = np.empty((n_frames, n_joints, 3, 3))
+    axes_out = np.empty((n_frames, n_joints, 3, 3))
+    starts = np.empty((n_frames, n_joints, 3))
+    ends = np.empty((n_frames, n_joints, 3))
+    rotations[:, 0] = r_root
+    axes_out[:, 0] = r_root
+    starts[:, 0] = pos
+    ends[:, 0] = pos
+
+    if n_bones:
+        cmat = axis_matrices(skeleton)                      # [B, 3, 3]
+        dirs = np.stack([np.asarray(b.direction, dtype=float) for b in skeleton.bones])
+        lengths = np.array([float(b.length) for b in skeleton.bones])
+
+        # --- local motion M of every bone, grouped by rotation-channel order ---
+        m_all = np.broadcast_to(np.eye(3), (n_frames, n_bones, 3, 3)).copy()
+        groups: dict[str, tuple[list[int], list[list[int]]]] = {}
+        trans: dict[int, list[tuple[int, int]]] = {}
+        stretch: dict[int, list[int]] = {}
+        for i, b in enumerate(skeleton.bones):
+            rot_cols = []
+            order = ""
+            for c, d in per.get(b.name, []):
+                if d in _ROT:
+                    rot_cols.append(c)
+                    order += d[1]
+                elif d in _TRANS:
+                    trans.setdefault(i, []).append((c, _TRANS.index(d)))
+                else:
+                    stretch.setdefault(i, []).append(c)
+            if order:
+                g = groups.setdefault(order, ([], []))
+                g[0].append(i)
+                g[1].append(rot_cols)
+        for order, (idx, cols) in groups.items():
+            ang = _to_rad(vals[:, np.asarray(cols)], motion.angle_unit)   # [F, Bg, n]
+            m_all[:, idx] = euler_matrices(ang, order)
+        local = cmat[None] @ m_all @ np.swapaxes(cmat, -1, -2)[None]     # C M C^-1
+
+        offsets = np.broadcast_to(dirs * lengths[:, None], (n_frames, n_bones, 3)).copy()
+        for i, cols in stretch.items():
+            offsets[:, i] += dirs[i] * vals[:, cols].sum(axis=1)[:, None]
+        tvec = np.zeros((n_frames, n_bones, 3)) if trans else None
+        for i, cols in trans.items():
+            for c, k in cols:
+                tvec[:, i, k] += vals[:, c]
+
+        # --- chain, one hierarchy level at a time ---
+        par_j = joint_parents(skeleton)[1:]                 # parent joint of each bone
+        depth = bone_depths(skeleton)
+        for lev in range(1, int(depth.max()) + 1):
+            idx = np.flatnonzero(depth == lev)
+            jdx = idx + 1
+            pj = par_j[idx]
+            r_par = rotations[:, pj]
+            r = r_par @ local[:, idx]
+            rotations[:, jdx] = r
+            axes_out[:, jdx] = r @ cmat[idx][None]
+            start = ends[:, pj]
+            starts[:, jdx] = start
+            end = start + (r @ offsets[:, idx, :, None])[..., 0]
+            if tvec is not None:
+                end += ((r_par @ cmat[idx][None]) @ tvec[:, idx, :, None])[..., 0]
+            ends[:, jdx] = end
+
+    scale, rule = scale_to_metres(skeleton)
+    if units == "m":
+        starts *= scale
+        ends *= scale
+    return Poses(
+        joint_names=skeleton.joint_names, parents=joint_parents(skeleton),
+        rotations=rotations, axes=axes_out, starts=starts, ends=ends,
+        frame_numbers=np.asarray(motion.frame_numbers, dtype=np.int64),
+        fps=float(motion.fps), units=units, scale_used=float(scale), scale_rule=rule)
+
+
+def zero_motion(skeleton: Skeleton, n_frames: int = 1, *, fps: float = 120.0) -> Motion:
+    """A motion of ``n_frames`` frames with no channels (every dof at 0)."""
+    return Motion(values=np.zeros((n_frames, 0)), channels=(),
+                  frame_numbers=np.arange(1, n_frames + 1, dtype=np.int64),
+                  angle_unit=skeleton.units.angle, fps=fps)
+
+
+def rest_pose(skeleton: Skeleton, *, units: str = "asf") -> Poses:
+    """The skeleton with every channel at zero: one frame (frame number 1).
+
+    Each bone's end is its start plus ``direction * length`` (rotated by the root
+    ``orientation`` if that is not zero); lengths in ASF units or metres (``units="m"``).
+    """
+    return forward_kinematics(skeleton, zero_motion(skeleton), units=units)

@@ -1,0 +1,88 @@
+"""A slow, independent forward-kinematics reference written from the Acclaim spec.
+
+Plain Python loops over frames and bones, its own elementary rotation matrices, and a
+breadth-first traversal of the hierarchy built from ``skeleton.parents``.  It shares no
+code with :mod:`musclemotion.kinematics`; tests compare the fast code against it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+
+def rot(axis: str, angle_rad: float) -> np.ndarray:
+    """Right-handed rotation about a coordinate axis, for column vectors."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    if axis == "x":
+        return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == "y":
+        return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+    if axis == "z":
+        return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    raise ValueError(axis)
+
+
+def compose(pairs: list[tuple[str, float]]) -> np.ndarray:
+    """First pair applied first: ``R = R_last ... R_first``."""
+    m = np.eye(3)
+    for axis, ang in pairs:
+        m = rot(axis, ang) @ m
+    return m
+
+
+def reference_fk(skeleton, motion, frames=None):
+    """Per-frame FK; returns (rotations, starts, ends) lists indexed [frame][joint]."""
+    k_sk = math.pi / 180 if skeleton.units.angle.lower().startswith("deg") else 1.0
+    k_mo = math.pi / 180 if motion.angle_unit.lower().startswith("deg") else 1.0
+    names = [b.name for b in skeleton.bones]
+    children: dict[int, list[int]] = {-1: []}
+    for i, p in enumerate(skeleton.parents):
+        children.setdefault(int(p), []).append(i)
+    frames = range(motion.values.shape[0]) if frames is None else frames
+    out_r, out_s, out_e = [], [], []
+    for f in frames:
+        row = motion.values[f]
+        ch: dict[str, list[tuple[str, float]]] = {}
+        for c, (bone, dof) in enumerate(motion.channels):
+            ch.setdefault(bone, []).append((dof.lower(), float(row[c])))
+        root = skeleton.root
+        rvals = dict(ch.get("root", []))
+        pos = np.array([float(root.position[k]) + rvals.get(t, 0.0)
+                        for k, t in enumerate(("tx", "ty", "tz"))])
+        order = root.axis.lower()
+        orient = compose([(a, float(root.orientation["xyz".index(a)]) * k_sk) for a in order])
+        rr = orient @ compose([(a, rvals.get("r" + a, 0.0) * k_mo) for a in order])
+        n = len(skeleton.bones) + 1
+        R = [None] * n
+        S = [None] * n
+        E = [None] * n
+        R[0], S[0], E[0] = rr, pos, pos
+        queue = deque(children.get(-1, []))
+        while queue:
+            i = queue.popleft()
+            b = skeleton.bones[i]
+            p = int(skeleton.parents[i]) + 1
+            cm = compose([(a.lower(), float(b.axis["xyz".index(a.lower())]) * k_sk)
+                          for a in b.axis_order])
+            rot_pairs, t, stretch = [], np.zeros(3), 0.0
+            for dof, v in ch.get(names[i], []):
+                if dof in ("rx", "ry", "rz"):
+                    rot_pairs.append((dof[1], v * k_mo))
+                elif dof == "l":
+                    stretch += v
+                else:
+                    t["xyz".index(dof[1])] += v
+            m = compose(rot_pairs)
+            r = R[p] @ cm @ m @ cm.T
+            d = np.asarray(b.direction, dtype=float)
+            S[i + 1] = E[p]
+            E[i + 1] = E[p] + r @ (d * (b.length + stretch)) + R[p] @ cm @ t
+            R[i + 1] = r
+            queue.extend(children.get(i, []))
+        out_r.append(R)
+        out_s.append(S)
+        out_e.append(E)
+    return np.array(out_r), np.array(out_s), np.array(out_e)

@@ -1,0 +1,247 @@
+"""Forward kinematics and Euler helpers against an independent per-frame reference."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from kin_reference import compose, reference_fk
+from musclemotion.errors import MusclemotionError
+from musclemotion.kinematics import euler_matrices, forward_kinematics, rest_pose
+from musclemotion.motion import Motion
+from musclemotion.skeleton import AXIS_ORDERS, Bone, Root, Skeleton, Units, rest_end_points
+
+ROOT_DOFS = ("tx", "ty", "tz", "rx", "ry", "rz")
+
+
+# ---------------------------------------------------------------- euler_matrices
+def test_euler_matches_scipy_extrinsic_for_all_orders():
+    rng = np.random.default_rng(1)
+    ang = rng.uniform(-4, 4, size=(7, 5, 3))
+    for order in AXIS_ORDERS:
+        ax = order.lower()
+        got = euler_matrices(ang, ax)
+        want = Rotation.from_euler(ax, ang.reshape(-1, 3)).as_matrix().reshape(7, 5, 3, 3)
+        np.testing.assert_allclose(got, want, atol=1e-14)
+
+
+def test_euler_repeats_and_lengths_match_explicit_product():
+    rng = np.random.default_rng(2)
+    for axes in ("", "x", "zy", "xx", "xyx", "zzyxz", "yxzyy"):
+        ang = rng.uniform(-3, 3, size=(4, len(axes)))
+        got = euler_matrices(ang, axes)
+        assert got.shape == (4, 3, 3)
+        for f in range(4):
+            want = compose(list(zip(axes, ang[f], strict=True)))
+            np.testing.assert_allclose(got[f], want, atol=1e-14)
+
+
+def test_euler_first_listed_applied_first():
+    # rotate x by +90 about z, then by +90 about x: x -> y -> z
+    r = euler_matrices(np.deg2rad([90.0, 90.0]), "zx")
+    np.testing.assert_allclose(r @ [1.0, 0, 0], [0, 0, 1.0], atol=1e-15)
+
+
+def test_euler_rejects_bad_shapes():
+    with pytest.raises(ValueError):
+        euler_matrices(np.zeros((3, 2)), "xyz")
+    with pytest.raises(ValueError):
+        euler_matrices(np.zeros(1), "w")
+
+
+# ---------------------------------------------------------------- hand-made skeletons
+def _unit(v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def random_skeleton(rng, n_bones=9, *, angle="deg", translations=False, zero_len=True,
+                    root_order=ROOT_DOFS, root_axis="XYZ", orientation=(0, 0, 0)):
+    """A random tree with every axis order, random dof subsets and orders."""
+    bones, parents = [], []
+    dof_choices = [(), ("rx",), ("rz", "rx"), ("ry", "rz"), ("rx", "ry", "rz"),
+                   ("rz", "ry", "rx"), ("ry", "rx", "rz")]
+    if translations:
+        dof_choices += [("tx", "rx", "ty", "rz", "tz"), ("l", "ry"), ("rx", "ry", "rz", "l")]
+    k = 1.0 if angle == "deg" else np.pi / 180
+    for i in range(n_bones):
+        length = 0.0 if (zero_len and i == 3) else float(rng.uniform(0.5, 3))
+        bones.append(Bone(
+            name=f"b{i}", direction=_unit(rng.normal(size=3)), length=length,
+            axis=rng.uniform(-180, 180, 3) * k, axis_order=AXIS_ORDERS[i % 6],
+            dof=dof_choices[int(rng.integers(len(dof_choices)))]))
+        parents.append(-1 if i < 2 else int(rng.integers(0, i)))
+    root = Root(order=tuple(d.upper() for d in root_order), axis=root_axis,
+                position=rng.normal(size=3), orientation=np.asarray(orientation) * k)
+    return Skeleton("rand", tuple(bones), np.array(parents), root=root,
+                    units=Units(angle=angle))
+
+
+def random_motion(rng, sk, n_frames=17, *, angle="deg", scale=200.0):
+    channels = [("root", d.lower()) for d in sk.root.order]
+    for b in sk.bones:
+        channels += [(b.name, d) for d in b.dof]
+    vals = rng.uniform(-scale, scale, size=(n_frames, len(channels)))
+    if angle == "rad":
+        vals = np.deg2rad(vals)
+    for c, (_, d) in enumerate(channels):
+        if d[0] in "tl":
+            vals[:, c] = rng.normal(size=n_frames)
+    return Motion(vals, tuple(channels), np.arange(1, n_frames + 1), angle_unit=angle)
+
+
+def assert_matches_reference(sk, mo, frames=None, atol=1e-9):
+    p = forward_kinematics(sk, mo)
+    rr, rs, re = reference_fk(sk, mo, frames)
+    sel = slice(None) if frames is None else np.asarray(list(frames))
+    np.testing.assert_allclose(p.rotations[sel], rr, atol=1e-12)
+    np.testing.assert_allclose(p.starts[sel], rs, atol=atol, rtol=0)
+    np.testing.assert_allclose(p.ends[sel], re, atol=atol, rtol=0)
+    np.testing.assert_allclose(p.axes, p.rotations @ _axis_c(sk)[None], atol=1e-12)
+    return p
+
+
+def _axis_c(sk):
+    k = np.pi / 180 if sk.units.angle == "deg" else 1.0
+    cs = [np.eye(3)] + [compose([(a.lower(), b.axis["XYZ".index(a)] * k)
+                                 for a in b.axis_order]) for b in sk.bones]
+    # root's axes are its rotation
+    return np.array(cs)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("angle", ["deg", "rad"])
+def test_fk_matches_reference_random(seed, angle):
+    rng = np.random.default_rng(seed)
+    root_order = tuple(rng.permutation(ROOT_DOFS))
+    sk = random_skeleton(rng, angle=angle, translations=seed % 2 == 1,
+                         root_order=root_order, root_axis=AXIS_ORDERS[seed],
+                         orientation=rng.uniform(-90, 90, 3))
+    mo = random_motion(rng, sk, angle=angle)
+    assert_matches_reference(sk, mo)
+
+
+def test_fk_units_metres():
+    rng = np.random.default_rng(7)
+    sk = random_skeleton(rng)
+    sk = Skeleton(sk.name, sk.bones, sk.parents, root=sk.root, units=Units(length=0.45))
+    mo = random_motion(rng, sk)
+    pa = forward_kinematics(sk, mo, units="asf")
+    pm = forward_kinematics(sk, mo, units="m")
+    k = 0.0254 / 0.45
+    assert pm.units == "m" and pa.units == "asf" and pm.scale_used == pytest.approx(k)
+    np.testing.assert_allclose(pm.ends, pa.ends * k, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(pm.rotations, pa.rotations)
+    np.testing.assert_allclose(pa.in_metres().starts, pm.starts, rtol=1e-15)
+    with pytest.raises(MusclemotionError):
+        forward_kinematics(sk, mo, units="cm")
+
+
+def test_bone_lengths_preserved():
+    rng = np.random.default_rng(8)
+    sk = random_skeleton(rng, n_bones=12)
+    p = forward_kinematics(sk, random_motion(rng, sk, n_frames=40))
+    lengths = np.linalg.norm(p.ends - p.starts, axis=-1)
+    want = np.array([0.0] + [b.length for b in sk.bones])
+    np.testing.assert_allclose(lengths, np.broadcast_to(want, lengths.shape), atol=1e-12)
+
+
+def test_zero_motion_is_rest_chain():
+    rng = np.random.default_rng(9)
+    sk = random_skeleton(rng, n_bones=12)
+    chain = rest_end_points(sk) + sk.root.position          # independent: skeleton.py
+    p = rest_pose(sk)
+    assert p.n_frames == 1
+    np.testing.assert_allclose(p.ends[0, 1:], chain, atol=1e-12)
+    np.testing.assert_allclose(p.rotations[0], np.broadcast_to(np.eye(3), (13, 3, 3)),
+                               atol=1e-15)
+    # all-zero channels give the same as no channels
+    mo = random_motion(rng, sk, n_frames=3)
+    z = Motion(np.zeros_like(mo.values), mo.channels, mo.frame_numbers)
+    np.testing.assert_allclose(forward_kinematics(sk, z).ends[2], p.ends[0], atol=1e-12)
+
+
+def test_dof_reordering_with_equivalent_angles_same_positions():
+    rng = np.random.default_rng(10)
+    sk = random_skeleton(rng, n_bones=8, zero_len=False)
+    sk = Skeleton(sk.name, tuple(Bone(b.name, b.direction, b.length, b.axis, b.axis_order,
+                                      ("rx", "ry", "rz")) for b in sk.bones),
+                  sk.parents, root=sk.root, units=sk.units)
+    mo = random_motion(rng, sk, n_frames=11, scale=80)
+    base = forward_kinematics(sk, mo)
+    for order in ("zyx", "yxz", "zxy"):
+        bones = tuple(Bone(b.name, b.direction, b.length, b.axis, b.axis_order,
+                           tuple("r" + a for a in order)) for b in sk.bones)
+        sk2 = Skeleton(sk.name, bones, sk.parents, root=sk.root, units=sk.units)
+        vals = mo.values.copy()
+        channels = list(mo.channels)
+        for b in sk.bones:
+            cols = mo.columns(b.name)
+            q = Rotation.from_euler("xyz", mo.values[:, cols], degrees=True)
+            vals[:, cols] = q.as_euler(order, degrees=True)
+            for c, a in zip(cols, order, strict=True):
+                channels[c] = (b.name, "r" + a)
+        p = forward_kinematics(sk2, Motion(vals, tuple(channels), mo.frame_numbers))
+        np.testing.assert_allclose(p.ends, base.ends, atol=1e-9)
+        np.testing.assert_allclose(p.rotations, base.rotations, atol=1e-12)
+
+
+def test_axis_reordering_with_equivalent_angles_same_positions():
+    rng = np.random.default_rng(11)
+    sk = random_skeleton(rng, n_bones=8)
+    mo = random_motion(rng, sk, n_frames=9)
+    base = forward_kinematics(sk, mo)
+    for order in AXIS_ORDERS:
+        bones = []
+        for b in sk.bones:
+            c = Rotation.from_euler(b.axis_order.lower(), [b.axis["XYZ".index(a)]
+                                                           for a in b.axis_order], degrees=True)
+            a_ord = c.as_euler(order.lower(), degrees=True)
+            xyz = np.array([a_ord[order.index(a)] for a in "XYZ"])
+            bones.append(Bone(b.name, b.direction, b.length, xyz, order, b.dof))
+        sk2 = Skeleton(sk.name, tuple(bones), sk.parents, root=sk.root, units=sk.units)
+        p = forward_kinematics(sk2, mo)
+        np.testing.assert_allclose(p.ends, base.ends, atol=1e-9)
+        np.testing.assert_allclose(p.starts, base.starts, atol=1e-9)
+
+
+def test_root_translation_moves_everything_rigidly():
+    rng = np.random.default_rng(12)
+    sk = random_skeleton(rng, translations=True)
+    mo = random_motion(rng, sk, n_frames=8)
+    delta = rng.normal(size=(8, 3)) * 10
+    vals = mo.values.copy()
+    for k, d in enumerate(("tx", "ty", "tz")):
+        vals[:, mo.channels.index(("root", d))] += delta[:, k]
+    a = forward_kinematics(sk, mo)
+    b = forward_kinematics(sk, Motion(vals, mo.channels, mo.frame_numbers))
+    np.testing.assert_allclose(b.ends, a.ends + delta[:, None], atol=1e-9)
+    np.testing.assert_allclose(b.starts, a.starts + delta[:, None], atol=1e-9)
+    np.testing.assert_allclose(b.rotations, a.rotations, atol=0)
+
+
+def test_permuted_root_order_independent_of_listing():
+    rng = np.random.default_rng(13)
+    sk = random_skeleton(rng)
+    mo = random_motion(rng, sk, n_frames=5)
+    base = forward_kinematics(sk, mo).ends
+    for perm in itertools.islice(itertools.permutations(range(6)), 0, 720, 97):
+        cols = [mo.channels.index(("root", ROOT_DOFS[i])) for i in perm]
+        rest = [c for c in range(len(mo.channels)) if c not in cols]
+        new = cols + rest
+        root = Root(order=tuple(ROOT_DOFS[i].upper() for i in perm), axis=sk.root.axis,
+                    position=sk.root.position, orientation=sk.root.orientation)
+        sk2 = Skeleton(sk.name, sk.bones, sk.parents, root=root, units=sk.units)
+        mo2 = Motion(mo.values[:, new], tuple(mo.channels[c] for c in new), mo.frame_numbers)
+        np.testing.assert_allclose(forward_kinematics(sk2, mo2).ends, base, atol=1e-12)
+
+
+def test_unknown_bone_in_motion_is_an_error():
+    rng = np.random.default_rng(14)
+    sk = random_skeleton(rng)
+    mo = Motion(np.zeros((2, 1)), (("nosuch", "rx"),), np.array([1, 2]), source="x.amc")
+    with pytest.raises(MusclemotionError, match="nosuch"):
+        forward_kinematics(sk, mo)
