@@ -1,0 +1,265 @@
+"""What the viewer shows, as plain numpy (no viser): parts grouped into instanced meshes,
+per-frame instance transforms, muscle curves for the plot, camera presets and projection.
+
+Everything here is computed for all frames at once when the viewer starts, so a frame
+change only slices arrays.  World frame as in :mod:`musclemotion.geometry.scene`:
+metres, Y up, right-handed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry.scene import Mesh, Part, Scene
+
+#: RGB colour per tissue (0-255)
+TISSUE_COLOURS: dict[str, tuple[int, int, int]] = {
+    "stick": (70, 110, 170),
+    "bone": (226, 215, 190),
+    "muscle": (182, 58, 58),
+    "tendon": (236, 232, 214),
+}
+#: colour of the selected muscle's parts
+HIGHLIGHT_COLOUR = (255, 205, 0)
+
+MuscleKey = tuple[str, str]
+
+
+def matrices_to_wxyz(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``[..., 4]`` (w, x, y, z), w >= 0, of rotation matrices ``[..., 3, 3]``.
+
+    Shepperd's method, vectorised: for each matrix the largest of (w, x, y, z) is found
+    from the trace and diagonal and the others from the off-diagonal sums, so the result
+    is accurate for every rotation (also near 180 degrees).
+    """
+    m = np.asarray(rotation, dtype=float)
+    shape = m.shape[:-2]
+    m = m.reshape(-1, 3, 3)
+    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
+    cand = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22,
+                     1 - m00 + m11 - m22, 1 - m00 - m11 + m22], axis=-1)
+    k = np.argmax(cand, axis=-1)
+    s = np.sqrt(np.maximum(cand[np.arange(len(k)), k], 1e-300))  # = 4 |q_k| / 2 ... 2|q_k|
+    d21, d02, d10 = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]
+    s21, s02, s10 = m[:, 2, 1] + m[:, 1, 2], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 0] + m[:, 0, 1]
+    q = np.empty((len(k), 4))
+    rows = [np.stack([s * s, d21, d02, d10], -1),      # w largest
+            np.stack([d21, s * s, s10, s02], -1),      # x largest
+            np.stack([d02, s10, s * s, s21], -1),      # y largest
+            np.stack([d10, s02, s21, s * s], -1)]      # z largest
+    for i in range(4):
+        sel = k == i
+        q[sel] = rows[i][sel] / (2.0 * s[sel, None])
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return q.reshape(*shape, 4)
+
+
+@dataclass(frozen=True)
+class PartGroup:
+    """Parts that share one mesh, a layer and a side: drawn as one instanced mesh.
+
+    ``positions`` ``[F, N, 3]`` metres, ``wxyzs`` ``[F, N, 4]``, ``scales`` ``[F, N, 3]``
+    (float32, ready to send); ``animated_scale`` is False when no scale changes over the
+    frames (rigid bones), so only positions and rotations need sending.
+    """
+
+    name: str
+    layer: str
+    side: str
+    mesh: Mesh
+    parts: tuple[Part, ...]
+    positions: np.ndarray
+    wxyzs: np.ndarray
+    scales: np.ndarray
+    colours: np.ndarray
+    animated_scale: bool
+
+    def muscle_keys(self) -> tuple[MuscleKey | None, ...]:
+        """Per instance, ``(side, muscle)`` for muscle/tendon parts, else ``None``."""
+        return tuple((p.side, p.muscle) if p.muscle else None for p in self.parts)
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "_-" else "_" for c in text) or "none"
+
+
+def group_parts(scene: Scene) -> list[PartGroup]:
+    """Group ``scene.parts`` by (layer, side, mesh object) into instanced meshes.
+
+    Parts built from the same primitive (every stick, every ellipsoid belly) share a
+    :class:`Mesh` object; each group becomes one batched mesh with one instance per part,
+    so a frame change costs a few messages per group, not per part.
+    """
+    order: list[tuple[str, str, int]] = []
+    members: dict[tuple[str, str, int], list[Part]] = {}
+    for p in scene.parts:
+        key = (p.layer, p.side, id(p.mesh))
+        if key not in members:
+            order.append(key)
+            members[key] = []
+        members[key].append(p)
+    groups = []
+    for n, key in enumerate(order):
+        parts = members[key]
+        layer, side, _ = key
+        pos = np.stack([p.translation for p in parts], axis=1).astype(np.float32)
+        rot = np.stack([p.rotation for p in parts], axis=1)
+        scl = np.stack([p.scale for p in parts], axis=1).astype(np.float32)
+        colours = np.array([TISSUE_COLOURS.get(p.tissue, (160, 160, 160)) for p in parts],
+                           dtype=np.uint8)
+        animated = bool(np.ptp(scl, axis=0).max(initial=0.0) > 0.0)
+        groups.append(PartGroup(
+            name=f"/body/{layer}/{_slug(side)}/{n}", layer=layer, side=side,
+            mesh=parts[0].mesh, parts=tuple(parts), positions=pos,
+            wxyzs=matrices_to_wxyz(rot).astype(np.float32), scales=scl, colours=colours,
+            animated_scale=animated))
+    return groups
+
+
+@dataclass(frozen=True)
+class MuscleCurve:
+    """One muscle's curves over the whole take, for the plot.
+
+    ``length_m``, ``strain``, ``activation``: ``[F]`` (the mean over the muscle's segments
+    for multi-segment muscles; NaN where unknown). ``segments`` counts the rows averaged.
+    """
+
+    side: str
+    muscle: str
+    length_m: np.ndarray
+    strain: np.ndarray
+    activation: np.ndarray
+    segments: int
+
+    @property
+    def label(self) -> str:
+        """``"right biceps_long"``."""
+        return f"{self.side} {self.muscle}".strip()
+
+
+def muscle_curves(states: object) -> dict[MuscleKey, MuscleCurve]:
+    """Per ``(side, muscle)``, its curves from a
+    :class:`~musclemotion.muscles.states.MuscleStates` (``keys``, ``length_m``, ``strain``,
+    ``activation`` ``[F, K]``), averaging the segments of multi-segment muscles."""
+    keys = list(states.keys)  # type: ignore[attr-defined]
+    out: dict[MuscleKey, MuscleCurve] = {}
+    names: list[MuscleKey] = []
+    for side, muscle, _seg in keys:
+        if (side, muscle) not in names:
+            names.append((side, muscle))
+    for side, muscle in names:
+        cols = [k for k, (s, m, _) in enumerate(keys) if (s, m) == (side, muscle)]
+        out[(side, muscle)] = MuscleCurve(
+            side, muscle,
+            np.asarray(states.length_m, dtype=float)[:, cols].mean(axis=1),  # type: ignore[attr-defined]
+            np.asarray(states.strain, dtype=float)[:, cols].mean(axis=1),  # type: ignore[attr-defined]
+            np.asarray(states.activation, dtype=float)[:, cols].mean(axis=1),  # type: ignore[attr-defined]
+            len(cols))
+    return out
+
+
+def curves_from_scene(scene: Scene) -> dict[MuscleKey, MuscleCurve]:
+    """Per ``(side, muscle)`` on the muscles layer, curves from the parts' ``values``
+    (``strain``, ``activation``; NaN when a part lacks them).  Length is not carried by
+    parts, so it is NaN: pass muscle states to the viewer for the length curve."""
+    f = scene.n_frames
+    nan = np.full(f, np.nan)
+    rows: dict[MuscleKey, list[Part]] = {}
+    for p in scene.layer("muscles"):
+        if p.muscle:
+            rows.setdefault((p.side, p.muscle), []).append(p)
+    out = {}
+    for (side, muscle), parts in rows.items():
+        def mean(name: str, parts: list[Part] = parts) -> np.ndarray:
+            vals = [np.asarray(p.values[name], float) for p in parts if name in p.values]
+            return np.mean(vals, axis=0) if vals else nan.copy()
+        out[(side, muscle)] = MuscleCurve(side, muscle, nan.copy(), mean("strain"),
+                                          mean("activation"), len(parts))
+    return out
+
+
+def plot_indices(n_frames: int, max_points: int = 600) -> np.ndarray:
+    """Frame indices the plot samples: all frames, or ``max_points`` evenly spread
+    (first and last included) for long takes."""
+    if n_frames <= max_points:
+        return np.arange(n_frames)
+    return np.unique(np.round(np.linspace(0, n_frames - 1, max_points)).astype(int))
+
+
+def _joint(scene: Scene, *names: str) -> int | None:
+    lowered = [n.lower() for n in scene.joint_names]
+    for n in names:
+        if n in lowered:
+            return lowered.index(n)
+    return None
+
+
+def body_frame(scene: Scene, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The body's centre, forward and left unit vectors (horizontal) and height at
+    ``frame``: centre = mean joint position (metres); left = from the right to the left
+    shoulder/hip joints (CMU names, else world +X); forward = left x up (Y up, right-
+    handed); height = vertical extent of the joints over the take (metres, at least 0.5)."""
+    pts = scene.joint_positions[frame]
+    centre = pts.mean(axis=0)
+    up = np.array([0.0, 1.0, 0.0])
+    left = np.zeros(3)
+    for ln, rn in (("lhumerus", "rhumerus"), ("lclavicle", "rclavicle"), ("lfemur", "rfemur"),
+                   ("lhipjoint", "rhipjoint")):
+        li, ri = _joint(scene, ln), _joint(scene, rn)
+        if li is not None and ri is not None:
+            left += scene.joint_starts[frame, li] - scene.joint_starts[frame, ri]
+    left[1] = 0.0
+    if np.linalg.norm(left) < 1e-9:
+        left = np.array([1.0, 0.0, 0.0])
+    left /= np.linalg.norm(left)
+    forward = np.cross(left, up)
+    height = float(np.ptp(scene.joint_positions[..., 1])) if scene.joint_positions.size else 0.0
+    return centre, forward, left, max(height, 0.5)
+
+
+#: camera preset names, as the page's buttons show them
+CAMERA_PRESETS = ("front", "side", "left arm", "right arm")
+
+
+def camera_preset(scene: Scene, frame: int, preset: str) -> tuple[np.ndarray, np.ndarray]:
+    """Camera ``(position, look_at)`` in world metres for ``preset`` (one of
+    :data:`CAMERA_PRESETS`) at ``frame``: front = in front of the body, side = at its
+    right, each arm = in front of and beside that elbow, closer."""
+    centre, forward, left, height = body_frame(scene, frame)
+    dist = 1.6 * height
+    if preset == "front":
+        return centre + forward * dist, centre
+    if preset == "side":
+        return centre - left * dist, centre
+    if preset in ("left arm", "right arm"):
+        sign = 1.0 if preset.startswith("left") else -1.0
+        prefix = "l" if sign > 0 else "r"
+        j = _joint(scene, f"{prefix}humerus", f"{prefix}radius")
+        target = scene.joint_positions[frame, j] if j is not None else centre + sign * left * 0.3
+        offset = (forward * 0.7 + sign * left * 0.7) * 0.6 * height
+        return target + offset + np.array([0.0, 0.1 * height, 0.0]), target
+    raise ValueError(f"unknown camera preset {preset!r}")
+
+
+def project_points(points: np.ndarray, position: np.ndarray, wxyz: np.ndarray,
+                   fov_rad: float, aspect: float) -> np.ndarray:
+    """Normalised screen coordinates ``[N, 2]`` (0..1, origin top left, as viser's
+    ``screen_pos``) of world ``points`` ``[N, 3]`` seen by a camera at ``position`` with
+    orientation ``wxyz`` (OpenCV convention: camera looks along its +z, y down, as viser's
+    ``CameraHandle.wxyz``), vertical field of view ``fov_rad`` and width/height ``aspect``.
+    Points behind the camera get NaN."""
+    w, x, y, z = (float(c) for c in wxyz)
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    cam = (np.asarray(points, float) - position) @ r  # world -> camera: R^T (p - c)
+    f = 0.5 / np.tan(fov_rad / 2.0)  # focal length in units of the image height
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = 0.5 + f * cam[:, 0] / cam[:, 2] / aspect
+        v = 0.5 + f * cam[:, 1] / cam[:, 2]
+    out = np.column_stack([u, v])
+    out[cam[:, 2] <= 0] = np.nan
+    return out
