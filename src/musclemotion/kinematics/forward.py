@@ -33,7 +33,7 @@ from ..errors import MusclemotionError
 from ..motion import Motion
 from ..skeleton import Skeleton, scale_to_metres
 from .poses import Poses
-from .rotations import euler_matrices
+from .rotations import elementary_matrices, euler_matrices
 
 _ROT = ("rx", "ry", "rz")
 _TRANS = ("tx", "ty", "tz")
@@ -70,8 +70,11 @@ def bone_depths(skeleton: Skeleton) -> np.ndarray:
 def _xyz_matrix(xyz: np.ndarray, order: str, unit: str) -> np.ndarray:
     """Rotation of angles given as (x, y, z) values, composed in ``order`` (e.g. "ZYX")."""
     order = order.lower()
-    ang = _to_rad(np.array([xyz["xyz".index(a)] for a in order]), unit)
-    return euler_matrices(ang, order)
+    ang = _to_rad(np.array([xyz["xyz".index(a)] for a in order], dtype=float), unit)
+    out = np.eye(3)
+    for a, th in zip(order, ang, strict=True):
+        out = elementary_matrices(th, a) @ out
+    return out
 
 
 def axis_matrices(skeleton: Skeleton) -> np.ndarray:
@@ -135,71 +138,82 @@ def forward_kinematics(skeleton: Skeleton, motion: Motion, *, units: str = "asf"
                          skeleton.units.angle)
     r_root = orient @ euler_matrices(rang, raxis)
 
-    rotations = np.empty((n_frames, n_joints, 3, 3))
-    axes_out = np.empty((n_frames, n_joints, 3, 3))
-    starts = np.empty((n_frames, n_joints, 3))
-    ends = np.empty((n_frames, n_joints, 3))
-    rotations[:, 0] = r_root
-    axes_out[:, 0] = r_root
-    starts[:, 0] = pos
-    ends[:, 0] = pos
+    # Storage is component-major, frames last: rotations/axes [J, 3 (column), 3 (row), F],
+    # positions [J, 3, F], so each per-bone product is one BLAS call on contiguous rows;
+    # the Poses get [F, J, ...] views of it (transposed, not copied).
+    rot_s = np.empty((n_joints, 3, 3, n_frames))
+    axes_s = np.empty((n_joints, 3, 3, n_frames))
+    starts_s = np.empty((n_joints, 3, n_frames))
+    ends_s = np.empty((n_joints, 3, n_frames))
+    rot_s[0] = r_root.transpose(2, 1, 0)
+    axes_s[0] = rot_s[0]
+    starts_s[0] = pos.T
+    ends_s[0] = pos.T
 
     if n_bones:
+        # Chain on the axis frames A = R @ C:  A_i = A_p @ (C_p^T C_i) @ M_i, so the only
+        # per-frame products are the elementary rotations of M (two-column updates);
+        # R_i = A_i @ C_i^T and the end offset A_i @ (C_i^T d l) use constant matrices.
         cmat = axis_matrices(skeleton)                      # [B, 3, 3]
+        cpar = np.concatenate([np.eye(3)[None], cmat])      # C of every joint (root: I)
         dirs = np.stack([np.asarray(b.direction, dtype=float) for b in skeleton.bones])
         lengths = np.array([float(b.length) for b in skeleton.bones])
-
-        # --- local motion M of every bone, grouped by rotation-channel order ---
-        m_all = np.broadcast_to(np.eye(3), (n_frames, n_bones, 3, 3)).copy()
-        groups: dict[str, tuple[list[int], list[list[int]]]] = {}
-        trans: dict[int, list[tuple[int, int]]] = {}
-        stretch: dict[int, list[int]] = {}
+        par_j = joint_parents(skeleton)[1:]
+        bone_depths(skeleton)                               # validates breadth-first order
+        rot_cols = [c for c, (b, d) in enumerate(motion.channels)
+                    if b != "root" and d.lower() in _ROT]
+        col_pos = {c: n for n, c in enumerate(rot_cols)}
+        ang = _to_rad(vals[:, rot_cols].T, motion.angle_unit)          # [Cr, F]
+        cos, sin = np.cos(ang), np.sin(ang)
+        eye = np.eye(3)
         for i, b in enumerate(skeleton.bones):
-            rot_cols = []
-            order = ""
-            for c, d in per.get(b.name, []):
+            j, p = i + 1, par_j[i]
+            ci = cmat[i]
+            a = axes_s[j]                                   # [3 col, 3 row, F], in place
+            a2 = a.reshape(3, -1)
+            d_i = cpar[p].T @ ci
+            if np.array_equal(d_i, eye):                    # same axis frame as the parent
+                a[...] = axes_s[p]
+            else:
+                # columns of A_p D_i: column k = sum_m D[m, k] * column m of A_p
+                np.matmul(d_i.T, axes_s[p].reshape(3, -1), out=a2)
+            chans = per.get(b.name, [])
+            t = None
+            stretch = None
+            if any(d in _TRANS for _, d in chans):
+                t = np.zeros((3, n_frames))
+                base = a.copy()                             # R_p C_i, for translations
+            for c, d in reversed(chans):                    # M = E_last ... E_first
                 if d in _ROT:
-                    rot_cols.append(c)
-                    order += d[1]
+                    k = "xyz".index(d[1])
+                    q, r = (k + 1) % 3, (k + 2) % 3
+                    cs, sn = cos[col_pos[c]], sin[col_pos[c]]
+                    aq = a[q].copy()
+                    a[q] *= cs
+                    a[q] += a[r] * sn
+                    a[r] *= cs
+                    a[r] -= aq * sn
                 elif d in _TRANS:
-                    trans.setdefault(i, []).append((c, _TRANS.index(d)))
+                    t[_TRANS.index(d)] += vals[:, c]
                 else:
-                    stretch.setdefault(i, []).append(c)
-            if order:
-                g = groups.setdefault(order, ([], []))
-                g[0].append(i)
-                g[1].append(rot_cols)
-        for order, (idx, cols) in groups.items():
-            ang = _to_rad(vals[:, np.asarray(cols)], motion.angle_unit)   # [F, Bg, n]
-            m_all[:, idx] = euler_matrices(ang, order)
-        local = cmat[None] @ m_all @ np.swapaxes(cmat, -1, -2)[None]     # C M C^-1
+                    stretch = vals[:, c] if stretch is None else stretch + vals[:, c]
+            if np.array_equal(ci, eye):
+                rot_s[j] = a
+            else:
+                np.matmul(ci, a2, out=rot_s[j].reshape(3, -1))
+            end = ends_s[j]
+            np.matmul((ci.T @ (dirs[i] * lengths[i])), a2, out=end.reshape(-1))
+            end += ends_s[p]
+            if stretch is not None:
+                end += ((ci.T @ dirs[i]) @ a2).reshape(3, n_frames) * stretch
+            if t is not None:
+                end += (base * t[:, None, :]).sum(axis=0)
+            starts_s[j] = ends_s[p]
 
-        offsets = np.broadcast_to(dirs * lengths[:, None], (n_frames, n_bones, 3)).copy()
-        for i, cols in stretch.items():
-            offsets[:, i] += dirs[i] * vals[:, cols].sum(axis=1)[:, None]
-        tvec = np.zeros((n_frames, n_bones, 3)) if trans else None
-        for i, cols in trans.items():
-            for c, k in cols:
-                tvec[:, i, k] += vals[:, c]
-
-        # --- chain, one hierarchy level at a time ---
-        par_j = joint_parents(skeleton)[1:]                 # parent joint of each bone
-        depth = bone_depths(skeleton)
-        for lev in range(1, int(depth.max()) + 1):
-            idx = np.flatnonzero(depth == lev)
-            jdx = idx + 1
-            pj = par_j[idx]
-            r_par = rotations[:, pj]
-            r = r_par @ local[:, idx]
-            rotations[:, jdx] = r
-            axes_out[:, jdx] = r @ cmat[idx][None]
-            start = ends[:, pj]
-            starts[:, jdx] = start
-            end = start + (r @ offsets[:, idx, :, None])[..., 0]
-            if tvec is not None:
-                end += ((r_par @ cmat[idx][None]) @ tvec[:, idx, :, None])[..., 0]
-            ends[:, jdx] = end
-
+    rotations = rot_s.transpose(3, 0, 2, 1)
+    axes_out = axes_s.transpose(3, 0, 2, 1)
+    starts = starts_s.transpose(2, 0, 1)
+    ends = ends_s.transpose(2, 0, 1)
     scale, rule = scale_to_metres(skeleton)
     if units == "m":
         starts *= scale
