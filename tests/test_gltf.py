@@ -1,0 +1,338 @@
+"""glTF export: read back with an independent evaluator, the Khronos validator, sizes.
+
+The evaluator (tests/test_gltf_helpers.py) samples the file's animation and composes
+node transforms from the glTF spec; every check compares against the Scene written.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from musclemotion.errors import MusclemotionError
+from musclemotion.export.gltf import write_gltf
+from test_gltf_helpers import NAMES, GltfFile, make_scene
+
+JS = Path(__file__).resolve().parent / "js"
+TOL_M = 1e-5
+
+
+def _joint_position_nodes(f: GltfFile, scene) -> list[int]:
+    """For each scene joint, the node whose origin is its end point (its end node, else
+    the node of a child, which starts there)."""
+    out = []
+    for j, name in enumerate(scene.joint_names):
+        end = [i for i, n in enumerate(f.doc.nodes) if n.name == f"{name}_end"]
+        if end:
+            out.append(end[0])
+        else:
+            kids = np.flatnonzero(scene.joint_parents == j)
+            out.append(f.node_index(scene.joint_names[kids[0]]))
+    return out
+
+
+def _check_round_trip(path: Path, scene, layers=None) -> dict[str, float]:
+    """Worst errors (metres) over all frames of joints, muscle centres/axes, vertices."""
+    f = GltfFile(path)
+    jnodes = [f.node_index(n) for n in scene.joint_names]
+    pnodes = _joint_position_nodes(f, scene)
+    by_part = {n.extras["part"]: i for i, n in enumerate(f.doc.nodes)
+               if isinstance(n.extras, dict) and "part" in n.extras}
+    parts = [p for p in scene.parts if layers is None or p.layer in layers]
+    assert set(by_part) == {p.name for p in parts}
+    worst = dict.fromkeys(("starts", "rotations", "positions", "centres", "axes", "verts"),
+                          0.0)
+    for fr, t in enumerate(scene.times_s):
+        w = f.world_matrices(float(t))
+        worst["starts"] = max(worst["starts"], np.abs(
+            w[jnodes, :3, 3] - scene.joint_starts[fr]).max())
+        worst["rotations"] = max(worst["rotations"], np.abs(
+            w[jnodes, :3, :3] - scene.joint_rotations[fr]).max())
+        worst["positions"] = max(worst["positions"], np.abs(
+            w[pnodes, :3, 3] - scene.joint_positions[fr]).max())
+        for p in parts:
+            i = by_part[p.name]
+            if f.doc.nodes[i].skin is not None:
+                got = f.skinned_vertices(i, w)
+            else:
+                m = w[i]
+                got = f.mesh_vertices(i) @ m[:3, :3].T + m[:3, 3]
+                # centre and semi-axes (columns of R diag(s): direction times length)
+                worst["centres"] = max(worst["centres"],
+                                       np.abs(m[:3, 3] - p.translation[fr]).max())
+                axes = p.rotation[fr] * p.scale[fr][None, :]
+                worst["axes"] = max(worst["axes"], np.abs(m[:3, :3] - axes).max())
+            worst["verts"] = max(worst["verts"], np.abs(got - p.world_vertices(fr)).max())
+    return worst
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".gltf"])
+def test_round_trip_reproduces_every_frame(tmp_path, suffix):
+    scene = make_scene(n_frames=30)
+    out = tmp_path / f"take{suffix}"
+    write_gltf(scene, out)
+    worst = _check_round_trip(out, scene)
+    print({k: f"{v:.2e}" for k, v in worst.items()})
+    for key in ("starts", "positions", "centres", "verts"):
+        assert worst[key] < TOL_M, (key, worst[key])
+    assert worst["axes"] < TOL_M and worst["rotations"] < 1e-5
+
+
+def test_structure_skin_tracks_materials(tmp_path):
+    scene = make_scene(n_frames=20)
+    out = tmp_path / "take.glb"
+    write_gltf(scene, out)
+    f = GltfFile(out)
+    doc = f.doc
+    skin = doc.skins[0]
+    # one joint node per scene joint, plus end nodes for bones without a child
+    leaves = [n for j, n in enumerate(NAMES) if not np.any(scene.joint_parents == j)]
+    joint_names = [doc.nodes[i].name for i in skin.joints]
+    assert joint_names == list(NAMES) + [f"{n}_end" for n in leaves]
+    # inverse bind matrices invert the rest pose: identity rotations, rest offsets summed
+    ibm = f.accessor(skin.inverseBindMatrices)
+    rest = np.zeros((len(NAMES), 3))
+    rest[0] = scene.joint_starts[0, 0]
+    for j in range(1, len(NAMES)):
+        p = scene.joint_parents[j]
+        parent_offset = scene.joint_starts[0, j] - scene.joint_starts[0, p]
+        local = scene.joint_rotations[0, p].T @ parent_offset
+        rest[j] = rest[p] + local
+    np.testing.assert_allclose(ibm[:len(NAMES), :3, :3], np.broadcast_to(np.eye(3),
+                               (len(NAMES), 3, 3)), atol=1e-7)
+    np.testing.assert_allclose(ibm[:len(NAMES), :3, 3], -rest, atol=1e-6)
+    # animation: one shared time input; a rotation track per animated joint, root translation
+    anim = doc.animations[0]
+    inputs = {s.input for s in anim.samplers}
+    assert len(inputs) == 1
+    np.testing.assert_allclose(f.accessor(inputs.pop())[:, 0], scene.times_s, atol=1e-6)
+    tracked = {(doc.nodes[c.target.node].name, c.target.path) for c in anim.channels}
+    for name in NAMES:
+        if name != "lowerback":  # it has no rotation of its own: constant, dropped
+            assert (name, "rotation") in tracked
+    assert ("lowerback", "rotation") not in tracked
+    assert ("root", "translation") in tracked
+    assert not any(p == "translation" and n in NAMES[1:] for n, p in tracked)
+    # muscles: own nodes named after muscle, side, segment; shared unit sphere mesh
+    muscles = [n for n in doc.nodes if n.name.startswith("muscle-")]
+    assert sorted(n.name for n in muscles) == sorted(
+        p.name.replace("/", "-") for p in scene.parts if p.layer == "muscles")
+    assert len({n.mesh for n in muscles}) == 1
+    for n in muscles:
+        assert (n.name, "scale") in tracked
+    # a belly fixed in its bone's frame (it only swells) hangs under that joint's node,
+    # with no translation/rotation tracks; the others stay in world space, fully tracked
+    m0 = f.node_index("muscle-right-biceps_0-0")
+    assert m0 in doc.nodes[f.node_index("rhumerus")].children
+    assert {("muscle-right-biceps_0-0", "translation"),
+            ("muscle-right-biceps_0-0", "rotation")}.isdisjoint(tracked)
+    m1 = f.node_index("muscle-left-biceps_1-0")
+    assert f.parent[m1] == f.node_index("layer-muscles")
+    assert {("muscle-left-biceps_1-0", p) for p in ("translation", "rotation")} <= tracked
+    # bones and sticks are skinned with weight 1 to their joint
+    for part in ("bone-rhumerus", "stick-lhumerus"):
+        node = doc.nodes[f.node_index(part)]
+        assert node.skin == 0 and node.mesh is not None
+        prim = doc.meshes[node.mesh].primitives[0]
+        np.testing.assert_array_equal(f.accessor(prim.attributes.WEIGHTS_0),
+                                      np.tile([1, 0, 0, 0], (len(f.accessor(
+                                          prim.attributes.POSITION)), 1)))
+        joint = node.extras["joint"]
+        assert {doc.nodes[skin.joints[k]].name for k in
+                f.accessor(prim.attributes.JOINTS_0)[:, 0].astype(int)} == {joint}
+    # materials per tissue, PBR metallic-roughness
+    mats = {m.name: m for m in doc.materials}
+    assert {"bone", "muscle", "tendon", "stick"} == set(mats)
+    red = mats["muscle"].pbrMetallicRoughness.baseColorFactor
+    assert red[0] > 2 * red[1] and red[0] > 2 * red[2]
+    for m in mats.values():
+        assert m.pbrMetallicRoughness.metallicFactor == 0.0
+
+
+def test_layers_select_parts(tmp_path):
+    scene = make_scene(n_frames=10)
+    out = tmp_path / "m.glb"
+    write_gltf(scene, out, layers=["muscles"])
+    worst = _check_round_trip(out, scene, layers=["muscles"])
+    assert worst["verts"] < TOL_M
+    f = GltfFile(out)
+    assert not any(n.name.startswith(("bone-", "tendon-", "stick-")) for n in f.doc.nodes)
+    with pytest.raises(MusclemotionError, match="unknown layer"):
+        write_gltf(scene, tmp_path / "x.glb", layers=["skin"])
+
+
+def test_keep_constant_tracks_gives_same_geometry(tmp_path):
+    scene = make_scene(n_frames=8)
+    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+    write_gltf(scene, a)
+    write_gltf(scene, b, keep_constant_tracks=True)
+    fa, fb = GltfFile(a), GltfFile(b)
+    assert len(fb.doc.animations[0].channels) > len(fa.doc.animations[0].channels)
+    for t in scene.times_s:
+        np.testing.assert_allclose(fa.world_matrices(t), fb.world_matrices(t), atol=1e-6)
+
+
+def test_between_frames_interpolates_smoothly(tmp_path):
+    """Quaternion signs are kept continuous: halfway between two frames, each joint's
+    rotation is close to both neighbours (a sign flip would swing it through 180 deg)."""
+    scene = make_scene(n_frames=60, fps=120.0)
+    out = tmp_path / "s.glb"
+    write_gltf(scene, out)
+    f = GltfFile(out)
+    jn = [f.node_index(n) for n in NAMES]
+    for fr in range(len(scene.times_s) - 1):
+        mid = 0.5 * (scene.times_s[fr] + scene.times_s[fr + 1])
+        w = f.world_matrices(mid)[jn, :3, :3]
+        step = np.abs(scene.joint_rotations[fr + 1] - scene.joint_rotations[fr]).max()
+        assert np.abs(w - scene.joint_rotations[fr]).max() <= step + 1e-6
+
+
+def test_bad_input_is_a_musclemotion_error_and_leaves_target(tmp_path):
+    scene = make_scene(n_frames=5)
+    with pytest.raises(MusclemotionError, match=r"\.glb or \.gltf"):
+        write_gltf(scene, tmp_path / "x.obj")
+    target = tmp_path / "keep.glb"
+    target.write_bytes(b"old")
+    bad = make_scene(n_frames=5)
+    bad.parts[0].translation[2, 1] = np.nan
+    with pytest.raises(MusclemotionError, match="non-finite"):
+        write_gltf(bad, target)
+    assert target.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.glb"]  # no temp file left
+    with pytest.raises(MusclemotionError, match="does not exist"):
+        write_gltf(scene, tmp_path / "no" / "such.glb")
+
+
+# ---------------------------------------------------------------------------------------
+# the Khronos glTF validator (node + tests/js/node_modules/gltf-validator)
+
+
+def _validate(path: Path) -> dict:
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (apt-get install nodejs)")
+    if not (JS / "node_modules" / "gltf-validator").is_dir():
+        pytest.skip("tests/js/node_modules missing: run `npm ci --prefix tests/js` "
+                    "(.ci/run does)")
+    res = subprocess.run([node, str(JS / "validate.mjs"), str(path)], capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+def _report_summary(report: dict) -> str:
+    issues = report["issues"]
+    codes = sorted({m["code"] for m in issues["messages"]})
+    return (f"errors={issues['numErrors']} warnings={issues['numWarnings']} "
+            f"infos={issues['numInfos']} hints={issues['numHints']} codes={codes}")
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".gltf"])
+def test_khronos_validator_reports_no_errors(tmp_path, suffix):
+    scene = make_scene(n_frames=40)
+    out = tmp_path / f"v{suffix}"
+    write_gltf(scene, out)
+    report = _validate(out)
+    print(_report_summary(report))
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
+    info = report["info"]
+    assert info["animationCount"] == 1 and info["hasSkins"] is True
+    assert info["materialCount"] == 4
+
+
+def test_validator_catches_a_broken_file(tmp_path):
+    """The validator run is live: a file with a corrupted quaternion is reported."""
+    import pygltflib
+    scene = make_scene(n_frames=10)
+    out = tmp_path / "ok.gltf"
+    write_gltf(scene, out)
+    doc = pygltflib.GLTF2().load(str(out))
+    doc.nodes[0].rotation = [0.0, 0.0, 0.0, 2.0]  # not a unit quaternion
+    broken = tmp_path / "broken.gltf"
+    doc.save_json(str(broken))
+    assert _validate(broken)["issues"]["numErrors"] >= 1
+
+
+# ---------------------------------------------------------------------------------------
+# size: 1000 frames of a full body with muscles
+
+
+def _big_scene(n_frames: int = 1000):
+    """31 joints (the CMU skeleton's count), 20 rigid bones, and per side 10 fusiform
+    muscles (a moving belly, two tendons each anchored on a bone), 4 deltoid segments and
+    4 pectoralis cones (anchored on the humerus): 96 parts, all changing every frame."""
+    from musclemotion.geometry.scene import Part, Scene
+    from test_gltf_helpers import box, rot_xyz, unit_cylinder, uv_sphere
+    rng = np.random.default_rng(3)
+    n_j = 31
+    names = tuple(["root"] + [f"b{i}" for i in range(1, n_j)])
+    parents = np.array([-1] + [int(rng.integers(0, i)) for i in range(1, n_j)])
+    t = np.arange(n_frames) / 120.0
+    loc = rot_xyz(*(np.sin(t[:, None] * rng.uniform(1, 3, (1, n_j)) + k).ravel()
+                    for k in range(3))).reshape(n_frames, n_j, 3, 3)
+    rot = np.zeros_like(loc)
+    starts = np.zeros((n_frames, n_j, 3))
+    ends = np.zeros_like(starts)
+    offs = rng.normal(0, 0.15, (n_j, 3))
+    for j in range(n_j):
+        p = parents[j]
+        rot[:, j] = loc[:, j] if p < 0 else rot[:, p] @ loc[:, j]
+        starts[:, j] = np.stack([t, np.ones_like(t), 0 * t], -1) if p < 0 else ends[:, p]
+        ends[:, j] = starts[:, j] + (0 if p < 0 else rot[:, j] @ offs[j])
+    sphere, cyl, cone = uv_sphere(12, 16), unit_cylinder(12), unit_cylinder(6)
+    ones = np.ones((n_frames, 3))
+    parts = [Part(f"bone/b{j}", "bones", "bone", box((0.05, 0.3, 0.05)), starts[:, j],
+                  rot[:, j], ones, joint=f"b{j}") for j in range(1, 21)]
+
+    def wobble(k):
+        return 1 + 0.1 * np.sin(t[:, None] * (1 + 0.1 * k) + np.arange(3) + k)
+
+    def anchored(j, k):
+        return starts[:, j] + np.einsum("fij,j->fi", rot[:, j], offs[(j + k) % n_j] * 0.3)
+
+    k = 0
+    for side in ("left", "right"):
+        for m in range(10):
+            a, b = 1 + (m + k) % (n_j - 1), 1 + (3 * m + k + 5) % (n_j - 1)
+            pa, pb = anchored(a, m), anchored(b, m + 1)
+            parts.append(Part(f"muscle/{side}/m{m}/0", "muscles", "muscle", sphere,
+                              0.5 * (pa + pb), rot[:, a] @ loc[:, b], 0.05 * wobble(k)))
+            for end, pt in (("proximal", pa), ("distal", pb)):
+                parts.append(Part(f"tendon/{side}/m{m}/{end}/0", "tendons", "tendon", cyl,
+                                  pt, rot[:, b] @ loc[:, a], 0.01 * wobble(k + 1)))
+            k += 1
+        for seg in range(8):
+            name = "deltoid" if seg < 4 else "pectoralis"
+            hum = 5 + (k % 20)
+            parts.append(Part(f"muscle/{side}/{name}/{seg % 4}", "muscles", "muscle", cone,
+                              anchored(hum, seg), rot[:, hum] @ loc[:, (hum + 3) % n_j],
+                              0.08 * wobble(k + seg)))
+    return Scene(tuple(parts), t, 120.0, names, parents, ends, starts, rot,
+                 np.arange(n_frames), "big")
+
+
+def test_thousand_frames_full_body_synthetic_under_5_mb(tmp_path):
+    """A synthetic full body (see _big_scene) for 1000 frames stays under 5 MB, and is
+    still exact at every frame.  (The real full body is checked in test_gltf_real.py
+    once geometry.build has muscles.)"""
+    scene = _big_scene(1000)
+    out = tmp_path / "big.glb"
+    write_gltf(scene, out)
+    size = out.stat().st_size
+    print(f"1000 frames, 31 joints, {len(scene.parts)} parts: {size / 1e6:.2f} MB")
+    assert size < 5e6
+    f = GltfFile(out)
+    by_part = {n.extras["part"]: i for i, n in enumerate(f.doc.nodes)
+               if isinstance(n.extras, dict) and "part" in n.extras}
+    for fr in (0, 1, 499, 999):  # spot frames (the evaluator is slow); exactness is above
+        w = f.world_matrices(float(scene.times_s[fr]))
+        for p in scene.parts:
+            i = by_part[p.name]
+            got = (f.skinned_vertices(i, w) if f.doc.nodes[i].skin is not None
+                   else f.mesh_vertices(i) @ w[i, :3, :3].T + w[i, :3, 3])
+            assert np.abs(got - p.world_vertices(fr)).max() < TOL_M
