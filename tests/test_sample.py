@@ -25,9 +25,13 @@ from musclemotion.sample.generate import (
 from musclemotion.skeleton import scale_to_metres
 
 try:
-    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.acclaim import read_asf
 except ImportError:  # pragma: no cover - the reader lands separately
-    read_asf = read_amc = None
+    read_asf = None
+try:
+    from musclemotion.acclaim.amc import read_amc
+except ImportError:  # pragma: no cover
+    read_amc = None
 
 CMU_BONES = (
     "lhipjoint lfemur ltibia lfoot ltoes rhipjoint rfemur rtibia rfoot rtoes lowerback "
@@ -36,8 +40,8 @@ CMU_BONES = (
 MIRROR = np.array([-1.0, 1.0, 1.0])
 
 
-def need_reader() -> None:
-    if read_asf is None:
+def need_reader(amc: bool = False) -> None:
+    if read_asf is None or (amc and read_amc is None):
         pytest.skip("musclemotion.acclaim.read_asf/read_amc not available yet")
 
 
@@ -51,12 +55,12 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def arm_vectors(skeleton, motion) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """side -> (humerus vector, forearm vector = radius start -> wrist end), [F, 3] m."""
+    """side -> (humerus vector, forearm vector = the radius bone), [F, 3] m."""
     p = forward_kinematics(skeleton, motion, units="m")
     out = {}
     for s in "lr":
-        h, r, w = (p.index(f"{s}{b}") for b in ("humerus", "radius", "wrist"))
-        out[s] = (p.ends[:, h] - p.starts[:, h], p.ends[:, w] - p.starts[:, r])
+        h, r = p.index(f"{s}humerus"), p.index(f"{s}radius")
+        out[s] = (p.ends[:, h] - p.starts[:, h], p.ends[:, r] - p.starts[:, r])
     return out
 
 
@@ -96,7 +100,7 @@ def test_shipped_skeleton_reads_back_as_designed() -> None:
 
 
 def test_shipped_motion_reads_back_as_generated() -> None:
-    need_reader()
+    need_reader(amc=True)
     asf, amc = sample_paths()
     sk = read_asf(asf)
     motion = read_amc(amc, sk)
@@ -197,7 +201,16 @@ def closed_form_humerus(side: str, abd: np.ndarray, flex: np.ndarray) -> np.ndar
     return np.stack([s * np.sin(a), -np.cos(a) * np.cos(b), np.cos(a) * np.sin(b)], axis=-1)
 
 
+def rest_elbow_bend_deg(sk, side: str) -> float:
+    """Angle between the rest directions of humerus and radius (real files bend the elbow
+    a little in the rest pose: up to 1.1 deg in HDM05's HDM_mm.asf; ours is straight)."""
+    return float(angle_deg(sk.bone(f"{side}humerus").direction,
+                           sk.bone(f"{side}radius").direction))
+
+
 def check_arm_helper(sk) -> None:
+    """The forearm may be off its ideal direction by the skeleton's own rest elbow bend."""
+    tol = max(rest_elbow_bend_deg(sk, "l"), rest_elbow_bend_deg(sk, "r")) + 1e-6
     name = sk.source or sk.name
     n = 7
     abd = np.array([0, 90, 0, 0, 0, 45, 30])
@@ -212,21 +225,22 @@ def check_arm_helper(sk) -> None:
         hum, fore = v[s]
         # hanging = straight down; abduction 90 = lateral; flexion 90 = forward
         assert angle_deg(hum[0], [0, -1, 0]) < 1e-6, name
-        assert angle_deg(fore[0], [0, -1, 0]) < 1e-6, name
+        assert angle_deg(fore[0], [0, -1, 0]) < tol, name
         assert angle_deg(hum[1], [lateral, 0, 0]) < 1e-6, name
         assert angle_deg(hum[2], [0, 0, 1]) < 1e-6, name
         # elbow 90 with the arm hanging: forearm forward, perpendicular to the humerus
-        assert angle_deg(fore[3], [0, 0, 1]) < 1e-6, name
+        assert angle_deg(fore[3], [0, 0, 1]) < tol, name
         # elbow 130: forward and up
-        assert angle_deg(fore[4], [0, np.sin(np.deg2rad(40)), np.cos(np.deg2rad(40))]) < 1e-6
+        assert angle_deg(fore[4], [0, np.sin(np.deg2rad(40)), np.cos(np.deg2rad(40))]) < tol
         # every frame: the humerus on the closed form, the elbow angle as asked
         np.testing.assert_allclose(unit(hum), closed_form_humerus(s, abd, flex), atol=1e-9,
                                    err_msg=name)
-        np.testing.assert_allclose(angle_deg(hum, fore), elbow, atol=1e-6, err_msg=name)
+        np.testing.assert_allclose(angle_deg(hum, fore), elbow, atol=tol, err_msg=name)
     # left mirrors right (directions: CMU subjects' two arms differ in length)
-    for k in (0, 1):
-        np.testing.assert_allclose(unit(v["l"][k]), unit(v["r"][k]) * MIRROR, atol=1e-9,
-                                   err_msg=name)
+    np.testing.assert_allclose(unit(v["l"][0]), unit(v["r"][0]) * MIRROR, atol=1e-9,
+                               err_msg=name)
+    np.testing.assert_allclose(unit(v["l"][1]), unit(v["r"][1]) * MIRROR,
+                               atol=np.deg2rad(2 * tol), err_msg=name)
     # elbow flexion is the radius's rx, positive, as CMU's limits (-10 170) expect
     for s in "lr":
         rx = motion.bone_values(f"{s}radius")[:, sk.bone(f"{s}radius").dof.index("rx")]
@@ -236,7 +250,9 @@ def check_arm_helper(sk) -> None:
 
 
 def test_arm_helper_on_the_sample_skeleton() -> None:
-    check_arm_helper(sample_skeleton())
+    sk = sample_skeleton()
+    assert rest_elbow_bend_deg(sk, "l") < 1e-9
+    check_arm_helper(sk)
 
 
 def test_arm_helper_on_shared_cmu_skeletons(asfamc_dir: Path) -> None:

@@ -22,8 +22,11 @@ bones, by inverse kinematics of the rotations (exact, not fitted):
    with ``s = +1`` for the left arm and ``-1`` for the right (the left mirrors the
    right).  Positive humeral rotation is *internal* (with the elbow at 90 deg the hand
    swings towards the belly).
-3. Desired global rotations: humerus ``T A R0``, radius ``T A Rot(-x, elbow) R0``
-   (``T`` = the thorax's rotation; with every other bone at zero it cancels).  Local
+3. Desired global rotations: humerus ``T A R0``, radius ``T A R0 Rot(a, elbow)`` with
+   ``a`` the radius's rest x axis, which ``R0`` maps to -x (exactly when the skeleton's
+   elbow axis is perpendicular to its humerus, as in our sample; real CMU files are off
+   by up to ~0.005 deg); ``T`` = the thorax's rotation, which cancels as every other
+   bone is at zero.  Local
    dof rotation ``M = C^-1 R_parent^-1 R C`` (``C`` = the bone's ``axis`` matrix),
    decomposed into the bone's own ``dof`` order with scipy; angles are unwrapped along
    the frames so they do not jump by 360 deg.
@@ -201,9 +204,11 @@ def arm_local_rotations(skeleton: Skeleton, side: str, angles: ArmAngles,
                                 file=skeleton.source)
     r0 = hanging_reference(skeleton, side)
     a = shoulder_rotation(side, abd, flex, rot)
-    r_hum = a @ r0                                                   # thorax frame
-    r_rad = a @ elementary_matrices(-elbow, "x") @ r0
     c_h, c_r = cmat[ih], cmat[ir]
+    r_hum = a @ r0                                                   # thorax frame
+    # the elbow turns about the radius's own rest x axis (R0 maps it to -x, up to the
+    # skeleton's own tiny non-orthogonality), so M of the radius is exactly Rx(elbow)
+    r_rad = r_hum @ _axis_angle(c_r[:, 0], elbow)
     m_hum = c_h.T @ r_hum @ c_h                                      # R_parent = T
     m_rad = c_r.T @ np.swapaxes(r_hum, -1, -2) @ r_rad @ c_r        # R_parent = humerus
     return m_hum, m_rad
