@@ -1,0 +1,107 @@
+"""three.js's GLTFLoader loads and plays our glTF in headless Chromium.
+
+The page (tests/js/gltf_three.html) and three.js (tests/js/node_modules/three, from
+``npm ci --prefix tests/js``) are served with the file by a local http.server on
+127.0.0.1; the page samples node world positions and a skinned vertex with an
+AnimationMixer, which must match the Scene written; a screenshot goes to
+test-artifacts/gltf_three.png.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import http.server
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+TESTS = Path(__file__).resolve().parents[1]
+JS = TESTS / "js"
+THREE = JS / "node_modules" / "three"
+sys.path.insert(0, str(TESTS))
+
+from musclemotion.export.gltf import write_gltf  # noqa: E402
+from test_gltf_helpers import make_scene  # noqa: E402
+
+pytestmark = pytest.mark.browser
+
+
+class _Quiet(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, *args: object) -> None:  # keep the test output clean
+        pass
+
+
+@contextlib.contextmanager
+def _serve(folder: Path) -> Iterator[str]:
+    """Serve ``folder`` on 127.0.0.1 at a free port; yields the base URL."""
+    handler = functools.partial(_Quiet, directory=str(folder))
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}"
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=5)
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".gltf"])
+def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix):
+    if not (THREE / "build" / "three.module.js").is_file():
+        pytest.skip("tests/js/node_modules/three missing: run `npm ci --prefix tests/js` "
+                    "(.ci/run does)")
+    scene = make_scene(n_frames=48, fps=24.0)
+    write_gltf(scene, tmp_path / f"model{suffix}")
+    (tmp_path / "three").symlink_to(THREE, target_is_directory=True)
+    (tmp_path / "index.html").write_bytes((JS / "gltf_three.html").read_bytes())
+
+    frames = [0, 7, 23, 47]
+    times = ",".join(repr(float(scene.times_s[f])) for f in frames)
+    joints = ["root", "rhumerus", "rradius", "rradius_end"]
+    muscle = "muscle-left-biceps_1-0"
+    with _serve(tmp_path) as base:
+        page.goto(f"{base}/index.html?model=model{suffix}&times={times}"
+                  f"&nodes={','.join(joints + [muscle])}&skinned=bone-rhumerus&step=0.25")
+        page.wait_for_function("window.result !== null", timeout=60_000)
+        result = page.evaluate("window.result")
+        page.screenshot(path=str(artifacts_dir / f"gltf_three{suffix.replace('.', '_')}.png"))
+
+    assert "error" not in result, result
+    assert page.console_errors == []
+    # the clip: its duration is the last frame's time; one track per animated property
+    assert result["duration"] == pytest.approx(scene.times_s[-1], abs=1e-6)
+    assert result["name"] == "synthetic"
+    tracks = set(result["tracks"])
+    for name in ("root", "rhumerus", "rradius", "thorax"):
+        assert f"{name}.quaternion" in tracks
+    assert "root.position" in tracks
+    assert {f"{muscle}.position", f"{muscle}.quaternion", f"{muscle}.scale"} <= tracks
+    assert result["skinnedMeshes"] == 2 and result["meshes"] == len(scene.parts)
+
+    # three.js's sampled poses are ours, frame by frame
+    j_index = {n: i for i, n in enumerate(scene.joint_names)}
+    bone = next(p for p in scene.parts if p.name == "bone/rhumerus")
+    mus = next(p for p in scene.parts if p.name == "muscle/left/biceps_1/0")
+    for f, got in zip(frames, result["samples"], strict=True):
+        for name in ("root", "rhumerus", "rradius"):
+            np.testing.assert_allclose(got[name], scene.joint_starts[f, j_index[name]],
+                                       atol=1e-5)
+        np.testing.assert_allclose(got["rradius_end"],
+                                   scene.joint_positions[f, j_index["rradius"]], atol=1e-5)
+        np.testing.assert_allclose(got[muscle], mus.translation[f], atol=1e-5)
+        np.testing.assert_allclose(got["bone-rhumerus"], bone.world_vertices(f)[0], atol=1e-5)
+
+    # advancing the mixer moves a joint (0.25 s at 24 fps = frame 6)
+    moved = np.linalg.norm(np.subtract(result["after"]["rradius"], result["before"]["rradius"]))
+    expected = np.linalg.norm(scene.joint_starts[6, j_index["rradius"]]
+                              - scene.joint_starts[0, j_index["rradius"]])
+    assert moved == pytest.approx(expected, abs=1e-5) and moved > 1e-3
+    # the body was drawn (pixels other than the blue background), muscles in red
+    print(f"drawn {result['drawnFraction']:.1%}, red {result['redFraction']:.1%}")
+    assert result["drawnFraction"] > 0.01 and result["redFraction"] > 0.002
