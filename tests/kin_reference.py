@@ -86,3 +86,34 @@ def reference_fk(skeleton, motion, frames=None):
         out_s.append(S)
         out_e.append(E)
     return np.array(out_r), np.array(out_s), np.array(out_e)
+
+
+def shared_pairs(asfamc_dir) -> list[tuple[object, object]]:
+    """(ASF path, AMC path) for every AMC in the shared set, paired via MANIFEST.tsv.
+
+    An AMC pairs with the ASF of the same subject in its own folder (or the folder's only
+    ASF); failing that, with a full skeleton of the same subject from another folder.
+    """
+    import csv
+    from pathlib import Path
+
+    root = Path(asfamc_dir)
+    with open(root / "MANIFEST.tsv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh, delimiter="\t"))
+    asfs = [r for r in rows if r["file"].lower().endswith(".asf")]
+    pairs = []
+    for r in rows:
+        if not r["file"].lower().endswith(".amc"):
+            continue
+        folder = r["file"].split("/")[0]
+        here = [a for a in asfs if a["file"].split("/")[0] == folder]
+        same = [a for a in here if a["subject"] == r["subject"]]
+        if not same and len(here) == 1:
+            same = here
+        if not same:
+            same = [a for a in asfs if a["subject"] == r["subject"]
+                    and "subset" not in a["motion"]]
+        if len(same) != 1:
+            raise LookupError(f"cannot pair {r['file']}: candidates {[a['file'] for a in same]}")
+        pairs.append((root / same[0]["file"], root / r["file"]))
+    return pairs

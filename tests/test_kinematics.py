@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kin_reference import compose, reference_fk
+from kin_reference import compose, reference_fk, shared_pairs
 from musclemotion.errors import MusclemotionError
 from musclemotion.kinematics import euler_matrices, forward_kinematics, rest_pose
 from musclemotion.motion import Motion
@@ -245,3 +245,48 @@ def test_unknown_bone_in_motion_is_an_error():
     mo = Motion(np.zeros((2, 1)), (("nosuch", "rx"),), np.array([1, 2]), source="x.amc")
     with pytest.raises(MusclemotionError, match="nosuch"):
         forward_kinematics(sk, mo)
+
+
+# ---------------------------------------------------------------- every shared pair
+def _pairs():
+    from conftest import shared_root
+
+    d = shared_root() / "data" / "asfamc"
+    if not (d / "MANIFEST.tsv").is_file():
+        return []
+    return shared_pairs(d)
+
+
+PAIRS = _pairs()
+
+
+def _read_pair(asf, amc):
+    acclaim = pytest.importorskip("musclemotion.acclaim")
+    sk = acclaim.read_asf(asf)
+    mo = acclaim.read_amc(amc, sk, allow_nan=True)   # one shared file carries nan frames
+    return sk, mo
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("pair", PAIRS or [None],
+                         ids=[f"{a.stem}+{b.stem}" for a, b in PAIRS] or ["no-shared-data"])
+def test_fk_matches_reference_on_shared_pair(pair, asfamc_dir):
+    if pair is None:
+        pytest.skip(f"no shared ASF/AMC pairs under {asfamc_dir}")
+    sk, mo = _read_pair(*pair)
+    n = mo.n_frames
+    frames = sorted(set(np.linspace(0, n - 1, min(n, 25)).round().astype(int).tolist()))
+    p = assert_matches_reference(sk, mo, frames, atol=1e-9)
+    # invariants over every frame: lengths preserved (no translation dofs in these files)
+    lengths = np.linalg.norm(p.ends - p.starts, axis=-1)
+    want = np.array([0.0] + [b.length for b in sk.bones])
+    ok = np.all(np.isfinite(lengths), axis=1)
+    np.testing.assert_allclose(lengths[ok], np.broadcast_to(want, lengths[ok].shape),
+                               atol=1e-9)
+    rest = rest_pose(sk)
+    root = np.asarray(sk.root.position)
+    if np.allclose(sk.root.orientation, 0):
+        np.testing.assert_allclose(rest.ends[0, 1:], rest_end_points(sk) + root, atol=1e-9)
+    pm = forward_kinematics(sk, mo, units="m")
+    np.testing.assert_allclose(pm.ends[ok], p.ends[ok] * pm.scale_used, rtol=1e-12,
+                               atol=1e-12)
