@@ -1,0 +1,16 @@
+"""Anatomical bone frames on the mocap bones, calibration to the subject, and the spine.
+
+Public API: :func:`calibrate` -> :class:`Calibration`; :func:`pose_anatomy` and
+:func:`anatomical_rest_pose` -> :class:`AnatomyPoses` (frames of thorax, clavicle,
+scapula, humerus, ulna and radius per side, all frames at once, in the Holzbaur-family
+body frames of the right arm, mirrored for the left); :func:`spine_frames`.
+"""
+
+from .calibration import BoneMount, Calibration, calibrate, minimal_rotation
+from .frames import AnatomyPoses, anatomical_rest_pose, humeral_elevation_rad, pose_anatomy
+from .model import ARM_BONES, BONES, JOINTS, SIDES
+from .spine import spine_frames
+
+__all__ = ["ARM_BONES", "BONES", "JOINTS", "SIDES", "AnatomyPoses", "BoneMount", "Calibration",
+           "anatomical_rest_pose", "calibrate", "humeral_elevation_rad", "minimal_rotation",
+           "pose_anatomy", "spine_frames"]

@@ -1,0 +1,335 @@
+"""Calibration of the anatomical model to one subject (one ASF skeleton).
+
+Two steps, as the source presentation names them:
+
+1. **Scale** each segment by the subject's bone length over the model's (isotropic, per
+   segment and side):
+
+   * humerus: subject ``|GH -> elbow|`` (the ``rhumerus`` bone) over 0.2907 m;
+   * forearm (ulna, radius): subject elbow -> wrist over 0.258 m.  CMU splits the
+     forearm into ``rradius`` and ``rwrist`` (whose only dof, ``ry``, is the forearm
+     twist), so the subject's wrist is the END of ``rwrist`` when that bone exists and
+     continues ``rradius``; otherwise the end of ``rradius``;
+   * shoulder girdle (clavicle, scapula): the subject's jugular notch -> GH distance over
+     the model's (0.171 m); CMU's ``rclavicle`` runs from the neck base to the shoulder
+     joint, so GH is that bone's end;
+   * thorax: half the subject's GH-to-GH width over the model's (0.170 m).
+
+2. **Align** the model's rest pose (arms hanging, elbows straight, palms forward; every
+   body frame parallel to the thorax frame) with the ASF rest pose, which is read from
+   the subject's ``direction`` vectors -- never assumed (CMU stands in a T-pose):
+
+   * thorax: y = the ``thorax`` bone's direction, z = from the left to the right GH
+     (made perpendicular to y), x = y x z (anterior);
+   * girdle: the minimal rotation (in the plane of the two) taking the model's
+     jugular-notch -> GH vector onto the subject's;
+   * humerus: the minimal rotation taking the model's GH -> elbow axis onto the
+     ``rhumerus`` direction, then a twist about that axis (the smallest one, within
+     +-90 deg) that makes the model's elbow flexion axis (its z) parallel to the
+     subject's elbow hinge (the single rotation axis of ``rradius``; skipped when that
+     bone has no or several rotation dofs);
+   * ulna/radius: the minimal rotation taking the model's elbow -> wrist axis, carried by
+     the humerus alignment, onto the subject's forearm direction.
+
+   Each anatomical frame is then fixed to its mocap bone (``R_bone @ K``, origin at a
+   fixed offset in the bone's frame), so it rides on the bone in every frame.  Every
+   step is a geometric construction from the rest directions, so a rotated or
+   re-posed (arms-down) copy of a skeleton gives the same anatomy in the same posed
+   frames, and a mirrored skeleton gives mirrored frames.
+
+Residual problems (as the presentation names them): mocap markers sit on the skin, not
+on bone, so the estimated joint centres (and the bone lengths that scale the model) carry
+skin-motion and marker-placement error of a centimetre or more; the CMU clavicle pivots
+at the neck base rather than at the SC joint, so the anatomical SC joint slides over the
+thorax by up to ~2 cm when the clavicle elevates (GH is kept exactly at the mocap
+shoulder, which matters more for the shoulder muscles); the hands are coarse (a few
+rigid segments; forearm pronation/supination is not applied to the radius, which keeps
+the model's fixed offset from the ulna, palm forward relative to the elbow).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import MusclemotionError
+from ..skeleton import Skeleton
+from . import model
+from .model import MIRROR, SIDES
+
+_PREFIX = {"right": "r", "left": "l"}
+
+
+def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation (about ``a x b``) taking direction ``a`` onto direction ``b``.
+
+    ``a``, ``b``: ``[3]`` (any non-zero length). Returns ``[3, 3]``. For opposite vectors
+    a half turn about an axis perpendicular to ``a`` is returned.
+    """
+    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
+    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
+    v = np.cross(a, b)
+    s = float(np.linalg.norm(v))
+    c = float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0.0, 0.0])
+        if np.linalg.norm(perp) < 1e-6:
+            perp = np.cross(a, [0.0, 1.0, 0.0])
+        return axis_angle(perp, np.pi)
+    return axis_angle(v, float(np.arctan2(s, c)))
+
+
+def axis_angle(axis: np.ndarray, angle_rad: float | np.ndarray) -> np.ndarray:
+    """Rotation matrix (or ``[..., 3, 3]`` matrices) of ``angle_rad`` about ``axis``
+    (``[3]`` or ``[..., 3]``, any non-zero length), right-hand rule (Rodrigues)."""
+    k = np.asarray(axis, dtype=float)
+    k = k / np.linalg.norm(k, axis=-1, keepdims=True)
+    ang = np.asarray(angle_rad, dtype=float)
+    c, s = np.cos(ang)[..., None, None], np.sin(ang)[..., None, None]
+    kx = np.zeros((*k.shape[:-1], 3, 3))
+    kx[..., 0, 1], kx[..., 0, 2] = -k[..., 2], k[..., 1]
+    kx[..., 1, 0], kx[..., 1, 2] = k[..., 2], -k[..., 0]
+    kx[..., 2, 0], kx[..., 2, 1] = -k[..., 1], k[..., 0]
+    return np.eye(3) + s * kx + (1.0 - c) * (kx @ kx)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return np.asarray(v, dtype=float) / np.linalg.norm(v)
+
+
+@dataclass(frozen=True)
+class BoneMount:
+    """How one anatomical frame rides on a mocap bone.
+
+    In a frame where the mocap joint has global rotation ``R`` and start ``p`` (metres),
+    the anatomical frame has rotation ``R @ rotation`` (columns = anatomical x, y, z in
+    world) and origin ``p + R @ offset_m``.
+
+    Attributes:
+        joint: the ASF bone name the frame rides on (as the skeleton spells it).
+        rotation: ``[3, 3]`` fixed rotation K.
+        offset_m: ``[3]`` origin offset in the mocap bone's global-rotation frame, metres.
+        scale: model-to-subject scale of this bone (subject length / model length).
+        mirror: True on the left side (local points are mirrored z -> -z).
+        rest_origin_m: ``[3]`` origin at the anatomical rest pose, world metres.
+        rest_rotation: ``[3, 3]`` rotation at the anatomical rest pose.
+    """
+
+    joint: str
+    rotation: np.ndarray
+    offset_m: np.ndarray
+    scale: float
+    mirror: bool
+    rest_origin_m: np.ndarray
+    rest_rotation: np.ndarray
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The anatomical model fitted to one subject.
+
+    Attributes:
+        skeleton_name: the ASF ``:name``.
+        metres_per_unit: ASF length unit in metres.
+        mounts: ``{(side, bone): BoneMount}``; the thorax has side ``""``.
+        subject_lengths_m: ``{(side, segment): metres}`` for segments ``"humerus"``,
+            ``"forearm"``, ``"girdle"`` (jugular notch -> GH) and ``("", "thorax")``
+            (half GH-to-GH width).
+        model_lengths_m: the model's lengths of the same segments, metres.
+        alignment_deg: ``{(side, bone): degrees}`` angle of each alignment rotation
+            (model rest pose -> ASF rest pose), for reports.
+        elbow_twist_deg: ``{side: degrees}`` twist applied to match the elbow hinge
+            (0 when the skeleton gives no single hinge axis).
+    """
+
+    skeleton_name: str
+    metres_per_unit: float
+    mounts: dict[tuple[str, str], BoneMount]
+    subject_lengths_m: dict[tuple[str, str], float]
+    model_lengths_m: dict[tuple[str, str], float]
+    alignment_deg: dict[tuple[str, str], float] = field(default_factory=dict)
+    elbow_twist_deg: dict[str, float] = field(default_factory=dict)
+
+    def key(self, side: str, bone: str) -> tuple[str, str]:
+        """Normalised ``(side, bone)`` key: the thorax takes any side and gives ``""``."""
+        return bone_key(side, bone)
+
+    def mount(self, side: str, bone: str) -> BoneMount:
+        """The :class:`BoneMount` of ``(side, bone)``."""
+        return self.mounts[self.key(side, bone)]
+
+    def scale(self, side: str, bone: str) -> float:
+        """Model-to-subject scale of ``(side, bone)`` (dimensionless)."""
+        return self.mount(side, bone).scale
+
+
+def bone_key(side: str, bone: str) -> tuple[str, str]:
+    """``(side, bone)`` checked and normalised (thorax -> side ``""``)."""
+    if bone not in model.BONES:
+        raise MusclemotionError(f"unknown anatomical bone {bone!r} (expected one of "
+                                f"{', '.join(model.BONES)})")
+    if bone == "thorax":
+        if side not in ("", "right", "left"):
+            raise MusclemotionError(f"unknown side {side!r} (expected right or left)")
+        return ("", "thorax")
+    if side not in SIDES:
+        raise MusclemotionError(f"unknown side {side!r} for {bone} (expected right or left)")
+    return (side, bone)
+
+
+def _joint(skeleton: Skeleton, name: str) -> tuple[int, str]:
+    """Joint index (root 0) and exact bone name of ``name``, or a clear error."""
+    try:
+        i = skeleton.index(name)
+    except KeyError:
+        raise MusclemotionError(
+            f"skeleton {skeleton.name!r} has no bone {name!r}, which the anatomical model "
+            f"needs (CMU/HDM05 names: thorax, lclavicle/rclavicle, lhumerus/rhumerus, "
+            f"lradius/rradius)", file=skeleton.source) from None
+    return i + 1, skeleton.bones[i].name
+
+
+def _hinge_axis(skeleton: Skeleton, bone_index: int, axes_rest: np.ndarray) -> np.ndarray | None:
+    """World axis of a bone's single rotation dof at rest, or None."""
+    rots = [d for d in skeleton.bones[bone_index].dof if d in ("rx", "ry", "rz")]
+    if len(rots) != 1:
+        return None
+    return axes_rest[:, "xyz".index(rots[0][1])]
+
+
+def calibrate(skeleton: Skeleton) -> Calibration:
+    """Fit the anatomical model to ``skeleton`` (see the module docstring).
+
+    Needs the bones ``thorax``, ``lclavicle``/``rclavicle``, ``lhumerus``/``rhumerus``,
+    ``lradius``/``rradius`` (``lwrist``/``rwrist`` optional); raises
+    :class:`MusclemotionError` naming a missing one.  Lengths in metres.
+    """
+    from ..kinematics import rest_pose
+
+    rest = rest_pose(skeleton, units="m")
+    rots, starts, ends, axes = (rest.rotations[0], rest.starts[0], rest.ends[0],
+                                rest.axes[0])
+    j_thorax, n_thorax = _joint(skeleton, "thorax")
+    j_clav = {s: _joint(skeleton, _PREFIX[s] + "clavicle") for s in SIDES}
+    gh = {s: ends[j_clav[s][0]] for s in SIDES}
+
+    # --- thorax frame at the ASF rest pose, from directions ---
+    y = _unit(ends[j_thorax] - starts[j_thorax])
+    lat = gh["right"] - gh["left"]
+    z = lat - np.dot(lat, y) * y
+    if np.linalg.norm(z) < 1e-9:
+        raise MusclemotionError("the shoulders (clavicle ends) of the rest pose coincide or "
+                                "lie along the thorax: cannot find the body's right",
+                                file=skeleton.source)
+    z = _unit(z)
+    x = np.cross(y, z)
+    a_thorax = np.column_stack([x, y, z])
+    gh_model = model.gh_in_thorax()
+    width = float(np.linalg.norm(lat))
+    s_thorax = width / (2.0 * abs(gh_model[2]))
+    mid = 0.5 * (gh["right"] + gh["left"])
+    o_thorax = mid - s_thorax * a_thorax @ np.array([gh_model[0], gh_model[1], 0.0])
+
+    mounts: dict[tuple[str, str], BoneMount] = {}
+    align: dict[tuple[str, str], float] = {}
+    twist: dict[str, float] = {}
+    subj: dict[tuple[str, str], float] = {("", "thorax"): width / 2.0}
+    mod: dict[tuple[str, str], float] = {("", "thorax"): float(abs(gh_model[2]))}
+
+    def mount(key: tuple[str, str], j: int, name: str, rot: np.ndarray, origin: np.ndarray,
+              scale: float, mirror: bool, rest_o: np.ndarray, rest_r: np.ndarray) -> None:
+        r_j = rots[j]
+        mounts[key] = BoneMount(joint=name, rotation=r_j.T @ rot,
+                                offset_m=r_j.T @ (origin - starts[j]), scale=float(scale),
+                                mirror=mirror, rest_origin_m=np.array(rest_o, dtype=float),
+                                rest_rotation=np.array(rest_r, dtype=float))
+
+    mount(("", "thorax"), j_thorax, n_thorax, a_thorax, o_thorax, s_thorax, False,
+          o_thorax, a_thorax)
+    align[("", "thorax")] = 0.0
+
+    for side in SIDES:
+        d = MIRROR if side == "left" else np.eye(3)
+        mirror = side == "left"
+        jc, nc = j_clav[side]
+        jh, nh = _joint(skeleton, _PREFIX[side] + "humerus")
+        jr, nr = _joint(skeleton, _PREFIX[side] + "radius")
+
+        # girdle: clavicle + scapula ride on the clavicle bone, GH at its end
+        tg_model = a_thorax @ d @ gh_model
+        tg_subj = gh[side] - o_thorax
+        q_g = minimal_rotation(tg_model, tg_subj)
+        s_g = float(np.linalg.norm(tg_subj) / np.linalg.norm(gh_model))
+        r_g = q_g @ a_thorax
+        o_scap = gh[side] - s_g * r_g @ d @ model.gh_in_scapula()
+        o_clav = o_scap - s_g * r_g @ d @ model.ac_in_clavicle()
+        mount((side, "clavicle"), jc, nc, r_g, o_clav, s_g, mirror, o_clav, r_g)
+        mount((side, "scapula"), jc, nc, r_g, o_scap, s_g, mirror, o_scap, r_g)
+        ang_g = float(np.degrees(np.arccos(np.clip((np.trace(q_g) - 1) / 2, -1, 1))))
+        align[(side, "clavicle")] = align[(side, "scapula")] = ang_g
+        subj[(side, "girdle")] = float(np.linalg.norm(tg_subj))
+        mod[(side, "girdle")] = float(np.linalg.norm(gh_model))
+
+        # humerus: rides on the humerus bone, origin at its start (GH)
+        m_h = d @ model.elbow_in_humerus()
+        d_h = ends[jh] - starts[jh]
+        if np.linalg.norm(d_h) < 1e-9:
+            raise MusclemotionError(f"bone {nh} has zero length", file=skeleton.source)
+        q_h = minimal_rotation(a_thorax @ m_h, d_h)
+        hinge = _hinge_axis(skeleton, jr - 1, axes[jr])
+        tw = 0.0
+        if hinge is not None:
+            dh = _unit(d_h)
+            u = q_h @ a_thorax[:, 2]
+            u = u - np.dot(u, dh) * dh
+            h = hinge - np.dot(hinge, dh) * dh
+            if np.linalg.norm(u) > 1e-9 and np.linalg.norm(h) > 1e-9:
+                tw = float(np.arctan2(np.dot(dh, np.cross(u, h)), np.dot(u, h)))
+                if tw > np.pi / 2:
+                    tw -= np.pi
+                elif tw < -np.pi / 2:
+                    tw += np.pi
+                q_h = axis_angle(dh, tw) @ q_h
+        twist[side] = float(np.degrees(tw))
+        r_h = q_h @ a_thorax
+        s_h = float(np.linalg.norm(d_h) / np.linalg.norm(m_h))
+        mount((side, "humerus"), jh, nh, r_h, starts[jh], s_h, mirror, gh[side], a_thorax)
+        align[(side, "humerus")] = float(np.degrees(
+            np.arccos(np.clip((np.trace(q_h) - 1) / 2, -1, 1))))
+        subj[(side, "humerus")] = float(np.linalg.norm(d_h))
+        mod[(side, "humerus")] = model.humerus_length_m()
+
+        # forearm: ulna and radius ride on the radius bone, origin at its start (elbow)
+        wrist_end = ends[jr]
+        try:
+            jw, _ = _joint(skeleton, _PREFIX[side] + "wrist")
+        except MusclemotionError:
+            jw = -1
+        if jw > 0 and skeleton.parents[jw - 1] == jr - 1:
+            w_dir = ends[jw] - starts[jw]
+            r_dir = ends[jr] - starts[jr]
+            if np.linalg.norm(w_dir) > 0 and np.dot(_unit(w_dir), _unit(r_dir)) > 0.95:
+                wrist_end = ends[jw]
+        d_f = wrist_end - starts[jr]
+        if np.linalg.norm(d_f) < 1e-9:
+            raise MusclemotionError(f"bone {nr} has zero length", file=skeleton.source)
+        m_f = d @ model.wrist_in_ulna()
+        q_f = minimal_rotation(r_h @ m_f, d_f)
+        r_u = q_f @ r_h
+        s_f = float(np.linalg.norm(d_f) / np.linalg.norm(m_f))
+        elbow_rest = gh[side] + s_h * a_thorax @ m_h
+        mount((side, "ulna"), jr, nr, r_u, starts[jr], s_f, mirror, elbow_rest, a_thorax)
+        o_rad = starts[jr] + s_f * r_u @ d @ model.radius_in_ulna()
+        o_rad_rest = elbow_rest + s_f * a_thorax @ d @ model.radius_in_ulna()
+        mount((side, "radius"), jr, nr, r_u, o_rad, s_f, mirror, o_rad_rest, a_thorax)
+        ang_f = float(np.degrees(np.arccos(np.clip((np.trace(q_f @ q_h) - 1) / 2, -1, 1))))
+        align[(side, "ulna")] = align[(side, "radius")] = ang_f
+        subj[(side, "forearm")] = float(np.linalg.norm(d_f))
+        mod[(side, "forearm")] = model.forearm_length_m()
+
+    return Calibration(skeleton_name=skeleton.name, metres_per_unit=float(rest.scale_used),
+                       mounts=mounts, subject_lengths_m=subj, model_lengths_m=mod,
+                       alignment_deg=align, elbow_twist_deg=twist)

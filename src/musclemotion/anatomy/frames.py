@@ -1,0 +1,202 @@
+"""Anatomical bone frames on the posed mocap skeleton, every frame at once.
+
+:func:`pose_anatomy` gives, for every ``(side, bone)`` of :data:`~.model.BONES`, the
+origin ``[F, 3]`` (world metres) and rotation ``[F, 3, 3]`` (columns = the anatomical
+x anterior, y superior, z axes in world) of the Holzbaur-family body frame, riding on
+its mocap bone as :mod:`~musclemotion.anatomy.calibration` fixed it:
+
+* thorax on the ASF ``thorax`` bone;
+* clavicle and scapula (CMU has no scapula) on ``rclavicle``/``lclavicle``, whose end is
+  the shoulder joint (GH); with ``scapulohumeral_rhythm=True`` the scapula also turns
+  upward by one third of the humeral elevation (1 deg scapular upward rotation per
+  2 deg glenohumeral), about the axis through GH along the scapula's x (anterior) axis,
+  so the glenoid stays at the mocap shoulder;
+* humerus on ``rhumerus`` (origin at GH = the bone's start);
+* ulna on ``rradius`` (origin at the elbow = the bone's start); radius = the ulna frame
+  plus the model's fixed offset (no pronation/supination).
+
+Points of a bone are given in the RIGHT-side frame (model size, metres); on the left they
+are mirrored (z -> -z) before the left frame (right-handed, columns x anterior,
+y superior, z = x cross y) carries them into the world, scaled by the calibration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import MusclemotionError
+from ..kinematics.poses import Poses
+from ..skeleton import Skeleton
+from . import model
+from .calibration import Calibration, axis_angle, bone_key, calibrate
+from .model import MIRROR, SIDES
+
+_JOINT_BONE = {"sc": ("clavicle", None), "ac": ("scapula", None),
+               "gh": ("humerus", None), "elbow": ("ulna", None),
+               "wrist": ("radius", "wrist_in_radius")}
+
+
+@dataclass(frozen=True)
+class AnatomyPoses:
+    """Anatomical frames of every bone in every frame.
+
+    Attributes:
+        origins: ``{(side, bone): [F, 3]}`` world metres (thorax: side ``""``).
+        rotations: ``{(side, bone): [F, 3, 3]}`` columns = anatomical x, y, z in world.
+        scales: ``{(side, bone): float}`` model-to-subject scale.
+        times_s: ``[F]`` seconds from the first frame.
+        frame_numbers: ``[F]`` mocap frame numbers.
+        calibration: the :class:`Calibration` used.
+    """
+
+    origins: dict[tuple[str, str], np.ndarray]
+    rotations: dict[tuple[str, str], np.ndarray]
+    scales: dict[tuple[str, str], float]
+    times_s: np.ndarray
+    frame_numbers: np.ndarray
+    calibration: Calibration
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames F."""
+        return int(self.times_s.shape[0])
+
+    def origin(self, side: str, bone: str) -> np.ndarray:
+        """``[F, 3]`` origin of ``bone``'s frame, world metres."""
+        return self.origins[bone_key(side, bone)]
+
+    def rotation(self, side: str, bone: str) -> np.ndarray:
+        """``[F, 3, 3]`` rotation of ``bone``'s frame (columns = its axes in world)."""
+        return self.rotations[bone_key(side, bone)]
+
+    def scale(self, side: str, bone: str) -> float:
+        """Model-to-subject scale of ``bone`` on ``side``."""
+        return self.scales[bone_key(side, bone)]
+
+    def to_world(self, side: str, bone: str, points: np.ndarray) -> np.ndarray:
+        """Points in the RIGHT-side Holzbaur frame of ``bone`` (metres, model size) to world.
+
+        ``points`` ``[P, 3]`` -> ``[F, P, 3]`` world metres; a single point ``[3]`` gives
+        ``[F, 3]``.  Left side: mirrored z -> -z in the local frame, then carried by the
+        (right-handed) left frame; all sides scaled by the calibration scale.
+        """
+        key = bone_key(side, bone)
+        p = np.asarray(points, dtype=float)
+        single = p.ndim == 1
+        p2 = p.reshape(-1, 3)
+        if key[0] == "left":
+            p2 = p2 @ MIRROR
+        out = (self.origins[key][:, None, :]
+               + self.scales[key] * np.einsum("fij,pj->fpi", self.rotations[key], p2))
+        return out[:, 0] if single else out
+
+    def to_local(self, side: str, bone: str, points_world: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`to_world`: ``[F, P, 3]`` (or ``[F, 3]``) world metres to the
+        right-side model frame of ``bone`` (metres, model size)."""
+        key = bone_key(side, bone)
+        w = np.asarray(points_world, dtype=float)
+        single = w.ndim == 2
+        w3 = w[:, None, :] if single else w
+        rel = w3 - self.origins[key][:, None, :]
+        p = np.einsum("fji,fpj->fpi", self.rotations[key], rel) / self.scales[key]
+        if key[0] == "left":
+            p = p @ MIRROR
+        return p[:, 0] if single else p
+
+    def joint_centre(self, side: str, name: str) -> np.ndarray:
+        """``[F, 3]`` world metres of joint ``name`` in ``("sc", "ac", "gh", "elbow",
+        "wrist")`` on ``side``."""
+        if name not in _JOINT_BONE:
+            raise MusclemotionError(f"unknown joint {name!r} (expected one of "
+                                    f"{', '.join(model.JOINTS)})")
+        bone, point = _JOINT_BONE[name]
+        if point is None:
+            return self.origin(side, bone)
+        return self.to_world(side, bone, getattr(model, point)())
+
+
+def _check_poses(skeleton: Skeleton, poses: Poses) -> None:
+    if tuple(poses.joint_names) != tuple(skeleton.joint_names):
+        raise MusclemotionError("poses do not belong to this skeleton (joint names differ)",
+                                file=skeleton.source)
+
+
+def pose_anatomy(skeleton: Skeleton, poses: Poses, calibration: Calibration | None = None,
+                 *, scapulohumeral_rhythm: bool = False) -> AnatomyPoses:
+    """Anatomical frames of thorax, clavicles, scapulae, humeri, ulnae and radii in every
+    frame of ``poses`` (forward kinematics of ``skeleton``; any length unit).
+
+    ``calibration`` defaults to :func:`calibrate(skeleton) <calibrate>`.  All frames at
+    once (the only loop runs over the bones).  See the module docstring for the rules.
+    """
+    _check_poses(skeleton, poses)
+    poses = poses.in_metres()
+    cal = calibration if calibration is not None else calibrate(skeleton)
+    names = tuple(poses.joint_names)
+    origins: dict[tuple[str, str], np.ndarray] = {}
+    rotations: dict[tuple[str, str], np.ndarray] = {}
+    scales: dict[tuple[str, str], float] = {}
+    for key, m in cal.mounts.items():
+        j = names.index(m.joint)
+        r_j = poses.rotations[:, j]
+        rotations[key] = r_j @ m.rotation
+        origins[key] = poses.starts[:, j] + r_j @ m.offset_m
+        scales[key] = m.scale
+    if scapulohumeral_rhythm:
+        _apply_rhythm(origins, rotations, scales)
+    return AnatomyPoses(origins=origins, rotations=rotations, scales=scales,
+                        times_s=poses.times_s,
+                        frame_numbers=np.asarray(poses.frame_numbers), calibration=cal)
+
+
+def humeral_elevation_rad(anat: AnatomyPoses, side: str) -> np.ndarray:
+    """``[F]`` angle between the humerus long axis (GH -> elbow) and the thorax's down
+    direction (-y), radians: 0 with the arm hanging straight down along the thorax."""
+    return _elevation(anat.rotations, side)
+
+
+def _elevation(rotations: dict[tuple[str, str], np.ndarray], side: str) -> np.ndarray:
+    e = model.elbow_in_humerus()
+    e = e / np.linalg.norm(e)
+    if side == "left":
+        e = MIRROR @ e
+    w = rotations[(side, "humerus")] @ e
+    down = -rotations[("", "thorax")][:, :, 1]
+    return np.arccos(np.clip(np.einsum("fi,fi->f", w, down), -1.0, 1.0))
+
+
+def _apply_rhythm(origins: dict, rotations: dict, scales: dict) -> None:
+    """Scapular upward rotation = (humeral elevation - its value at rest) / 3, about the
+    axis through GH along the scapula's x axis (in place)."""
+    e = model.elbow_in_humerus()
+    rest_elev = float(np.arccos(np.clip(-e[1] / np.linalg.norm(e), -1.0, 1.0)))
+    gh = model.gh_in_scapula()
+    for side in SIDES:
+        phi = np.maximum(_elevation(rotations, side) - rest_elev, 0.0) / 3.0
+        key = (side, "scapula")
+        r = rotations[key]
+        d = MIRROR if side == "left" else np.eye(3)
+        gh_w = origins[key] + scales[key] * r @ (d @ gh)
+        # right side: glenoid (+z) turns up = rotation by -phi about local x; left mirrors
+        sign = -1.0 if side == "right" else 1.0
+        local = axis_angle(np.array([1.0, 0.0, 0.0]), sign * phi)
+        r_new = r @ local
+        rotations[key] = r_new
+        origins[key] = gh_w - scales[key] * r_new @ (d @ gh)
+
+
+def anatomical_rest_pose(skeleton: Skeleton, calibration: Calibration | None = None
+                         ) -> AnatomyPoses:
+    """The subject's anatomical rest pose (one frame): thorax and shoulder girdle as in the
+    ASF rest pose, arms hanging with elbows straight and palms forward (humerus, ulna and
+    radius frames parallel to the thorax frame, as the model's rest pose), joints at the
+    subject's scaled positions.  Muscle strain is measured against this pose."""
+    cal = calibration if calibration is not None else calibrate(skeleton)
+    origins = {k: m.rest_origin_m[None].copy() for k, m in cal.mounts.items()}
+    rotations = {k: m.rest_rotation[None].copy() for k, m in cal.mounts.items()}
+    scales = {k: m.scale for k, m in cal.mounts.items()}
+    return AnatomyPoses(origins=origins, rotations=rotations, scales=scales,
+                        times_s=np.zeros(1), frame_numbers=np.ones(1, dtype=np.int64),
+                        calibration=cal)
