@@ -23,7 +23,8 @@ class Motion:
         values: ``[F, C]`` float64 channel values, frame-major.
         channels: ``C`` pairs ``(bone_name, dof)``; the root's dofs are its ``order``
             tokens, lower-case (``"tx"``, ..., ``"rz"``); other bones use their ``dof``
-            tokens (under ``:FORCE-ALL-JOINTS-BE-3DOF``, ``"rx", "ry", "rz"``).
+            tokens (under ``:FORCE-ALL-JOINTS-BE-3DOF``, the ``dof`` tokens followed by the
+            rotations among ``rx ry rz`` they lack, as mocapPlayer reads them).
         frame_numbers: ``[F]`` int64 frame numbers as written in the file.
         angle_unit: ``"deg"`` or ``"rad"``.
         fps: frames per second (CMU: 120).

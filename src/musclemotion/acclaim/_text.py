@@ -9,12 +9,9 @@ import numpy as np
 
 from ..errors import MusclemotionError
 
-#: bytes that may appear in a text file: TAB LF VT FF CR, printable ASCII, and 0x80-0xFF
-#: (Latin-1 / UTF-8 in comments).  Everything else (NUL, other C0 controls, DEL) = binary.
-_TEXT_BYTE = np.ones(256, dtype=bool)
-_TEXT_BYTE[:32] = False
-_TEXT_BYTE[[9, 10, 11, 12, 13]] = True
-_TEXT_BYTE[127] = False
+#: bytes that may not appear in a text file: C0 controls other than TAB LF VT FF CR, and
+#: DEL.  (0x80-0xFF are allowed: Latin-1 / UTF-8 in comments.)
+_BINARY_BYTES = bytes([*range(9), *range(14, 32), 127])
 
 
 def as_bytes(data: bytes | bytearray | memoryview | str) -> bytes:
@@ -31,9 +28,9 @@ def check_text(data: bytes, source: str) -> None:
     """
     if not data.strip():
         raise MusclemotionError("empty file", file=source, line=1 if data else None)
-    arr = np.frombuffer(data, dtype=np.uint8)
-    bad = ~_TEXT_BYTE[arr]
-    if bad.any():
+    if len(data.translate(None, _BINARY_BYTES)) != len(data):  # C speed, no copy kept
+        arr = np.frombuffer(data, dtype=np.uint8)
+        bad = np.isin(arr, np.frombuffer(_BINARY_BYTES, dtype=np.uint8))
         pos = int(np.argmax(bad))
         line = data.count(b"\n", 0, pos) + 1
         raise MusclemotionError(
@@ -46,6 +43,12 @@ def normalise_newlines(data: bytes) -> bytes:
     if b"\r" in data:
         data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
     return data
+
+
+def has_lone_cr(data: bytes) -> bool:
+    """True if some CR is not followed by LF (old Mac line endings)."""
+    n_cr = data.count(b"\r")
+    return n_cr > 0 and n_cr != data.count(b"\r\n")
 
 
 def decode(data: bytes) -> str:
