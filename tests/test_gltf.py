@@ -48,7 +48,9 @@ def _check_round_trip(path: Path, scene, layers=None) -> dict[str, float]:
     worst = dict.fromkeys(("starts", "rotations", "positions", "centres", "axes", "verts"),
                           0.0)
     for fr, t in enumerate(scene.times_s):
-        w = f.world_matrices(float(t))
+        # at the frame's time as a glTF file can hold it (float32 seconds): between two
+        # float32 neighbours a fast joint turns by ~1e-5 rad at 5 s (~1e-6 m at the hand)
+        w = f.world_matrices(float(np.float32(t)))
         worst["starts"] = max(worst["starts"], np.abs(
             w[jnodes, :3, 3] - scene.joint_starts[fr]).max())
         worst["rotations"] = max(worst["rotations"], np.abs(

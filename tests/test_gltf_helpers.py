@@ -195,6 +195,14 @@ class GltfFile:
         self.parent = {c: i for i, n in enumerate(self.doc.nodes) for c in (n.children or [])}
 
     def accessor(self, index: int) -> np.ndarray:
+        """Accessor ``index`` decoded to float64 ``[count, k]`` (MAT4: ``[count, 4, 4]``)."""
+        if not hasattr(self, "_cache"):
+            self._cache: dict[int, np.ndarray] = {}
+        if index not in self._cache:
+            self._cache[index] = self._decode(index)
+        return self._cache[index]
+
+    def _decode(self, index: int) -> np.ndarray:
         acc = self.doc.accessors[index]
         view = self.doc.bufferViews[acc.bufferView]
         dt = np.dtype(_DTYPES[acc.componentType])

@@ -19,7 +19,9 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   joint, a translation track on the root (and on any joint whose offset changes, e.g. an
   ``l`` channel), and translation / rotation / scale tracks on every animated part node.
   Keys are the exported frames themselves (LINEAR), so sampling at a frame time gives
-  that frame exactly (to float32).  Tracks whose value never changes are dropped
+  that frame exactly (to float32; the key times are float32 seconds too, so a client
+  asking for ``f / fps`` in float64 may land up to one float32 step, ~0.5 us at 8 s, past
+  the key).  Tracks whose value never changes are dropped
   (``keep_constant_tracks=False``) -- the node's default TRS carries the value.  Node
   defaults are the **first frame**, so a viewer that does not play the animation shows
   frame 0 consistently for all parts.

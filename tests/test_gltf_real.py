@@ -1,0 +1,74 @@
+"""glTF export of real takes: the shipped sample and a shared CMU take, built by
+geometry.build_scene, checked frame by frame with the independent evaluator, the Khronos
+validator and the 5 MB budget for 1000 frames of the full body with muscles."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from musclemotion.export.gltf import write_gltf
+from test_gltf import TOL_M, _check_round_trip, _report_summary, _validate
+
+CMU_ASF = "cmu-via-cyrochak-CSCI-4611/05.asf"
+CMU_AMC = "cmu-via-cyrochak-CSCI-4611/05_02.amc"  # 1123 frames, dance with expressive arms
+
+
+def _build(asf: Path, amc: Path, frames: slice | None = None):
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.geometry.build import build_scene
+    sk = read_asf(asf)
+    return build_scene(sk, read_amc(amc, sk), frames=frames)
+
+
+def _sample_paths() -> tuple[Path, Path]:
+    data = resources.files("musclemotion") / "data" / "sample"
+    return Path(str(data / "skeleton.asf")), Path(str(data / "motion.amc"))
+
+
+def test_sample_take_round_trip_every_frame(tmp_path):
+    asf, amc = _sample_paths()
+    scene = _build(asf, amc, frames=slice(0, 240))
+    out = tmp_path / "sample.glb"
+    write_gltf(scene, out)
+    worst = _check_round_trip(out, scene)
+    print(f"{len(scene.parts)} parts, {scene.n_frames} frames:",
+          {k: f"{v:.1e}" for k, v in worst.items()})
+    for key in ("starts", "positions", "centres", "axes", "verts"):
+        assert worst[key] < TOL_M, (key, worst[key])
+    report = _validate(out)
+    print(_report_summary(report))
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
+
+
+@pytest.mark.shared
+def test_cmu_thousand_frames_full_body(asfamc_dir, tmp_path):
+    """1000 frames of a CMU dance: every frame reproduced, validator clean, size < 5 MB
+    (the size check needs muscles in the scene: skipped, saying so, until build_scene
+    makes them)."""
+    asf, amc = asfamc_dir / CMU_ASF, asfamc_dir / CMU_AMC
+    if not (asf.is_file() and amc.is_file()):
+        pytest.skip(f"{CMU_ASF} / {CMU_AMC} not in the shared data set")
+    scene = _build(asf, amc, frames=slice(0, 1000))
+    assert scene.n_frames == 1000
+    out = tmp_path / "cmu.glb"
+    write_gltf(scene, out)
+    size = out.stat().st_size
+    layers = sorted({p.layer for p in scene.parts})
+    print(f"CMU 05_02, 1000 frames, {len(scene.parts)} parts {layers}: {size / 1e6:.2f} MB")
+    worst = _check_round_trip(out, scene)
+    print({k: f"{v:.1e}" for k, v in worst.items()})
+    for key in ("starts", "positions", "centres", "axes", "verts"):
+        assert worst[key] < TOL_M, (key, worst[key])
+    report = _validate(out)
+    print(_report_summary(report))
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
+    n_muscles = sum(p.layer == "muscles" for p in scene.parts)
+    if n_muscles == 0:
+        pytest.skip(f"geometry.build_scene makes no muscles yet ({size / 1e6:.2f} MB "
+                    "without them); the 5 MB budget with muscles is not checked")
+    assert size < 5e6
+    assert np.isfinite(size)
