@@ -1,0 +1,275 @@
+"""The muscle table: which muscles exist, where they attach and how big they are (data,
+not code; the file is ``musclemotion/data/muscles/muscles.toml``).
+
+Every point is in the right-side anatomical (Holzbaur) frame of its bone, metres; the
+left side is the mirror image (the anatomy layer's ``to_world`` mirrors it).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the tomli backport (a dependency there)
+    import tomli as tomllib  # type: ignore[no-redef]
+
+from ..errors import MusclemotionError
+from .states import KINDS, MUSCLE_NAMES
+
+#: bones a point may be attached to
+BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
+#: wrap surface types
+SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
+
+DEFAULT_TABLE = Path(__file__).resolve().parents[1] / "data" / "muscles" / "muscles.toml"
+
+
+def rotation_xyz_body(angles_rad: np.ndarray) -> np.ndarray:
+    """OpenSim ``xyz_body_rotation``: ``Rx(a) @ Ry(b) @ Rz(c)`` (body-fixed X, then Y, then Z);
+    columns are the surface's local axes in the bone frame."""
+    a, b, c = (float(v) for v in angles_rad)
+    ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), \
+        math.cos(c), math.sin(c)
+    rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+    rz = np.array([[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]])
+    return rx @ ry @ rz
+
+
+@dataclass(frozen=True)
+class PathPoint:
+    """An attachment or via point: ``at`` ``[3]`` metres in ``bone``'s right-side frame;
+    ``role`` "origin" | "via" | "insertion"."""
+
+    bone: str
+    at: np.ndarray
+    role: str
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A wrap surface fixed to ``bone``: ``centre`` ``[3]`` m, ``axes`` ``[3, 3]`` (columns =
+    local x, y, z in the bone frame), ``radii_m`` ``[3]`` (cylinder/sphere: all = radius)."""
+
+    name: str
+    type: str
+    bone: str
+    centre: np.ndarray
+    axes: np.ndarray
+    radii_m: np.ndarray
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class Wrap:
+    """Use of ``surface`` on leg ``leg`` (between points ``leg`` and ``leg + 1``);
+    ``direction`` +1/-1 forces counter-clockwise/clockwise about a cylinder axis, 0 = shorter."""
+
+    surface: str
+    leg: int
+    direction: int = 0
+
+
+@dataclass(frozen=True)
+class SegmentSpec:
+    """One row of a muscle (a fusiform belly, a deltoid segment or a pectoralis cone).
+
+    ``volume_m3``: volume at the model's size (m^3); ``tendon_fraction``: tendon length /
+    musculotendon length at rest (0 for cones)."""
+
+    index: int
+    points: tuple[PathPoint, ...]
+    wraps: tuple[Wrap, ...]
+    volume_m3: float
+    tendon_fraction: float
+
+
+@dataclass(frozen=True)
+class MuscleSpec:
+    """One muscle of the table (see the comments in ``muscles.toml``)."""
+
+    name: str
+    kind: str
+    source: str
+    segments: tuple[SegmentSpec, ...]
+    height_to_width: float = 1.0
+    proximal_tendon_share: float = 0.5
+    outward_bone: str = "humerus"
+    outward_vector: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
+    control_points: int = 0
+    control_surface: str = ""
+    max_isometric_force_N: float | None = None
+    optimal_fibre_length_m: float | None = None
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class MuscleTable:
+    """All muscles, the wrap surfaces and the model constants."""
+
+    muscles: tuple[MuscleSpec, ...]
+    surfaces: dict[str, Surface]
+    specific_tension_Pa: float
+    activation_bulge: float
+    min_belly_fraction: float
+    source: str = ""
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Muscle names in table order."""
+        return tuple(m.name for m in self.muscles)
+
+    def muscle(self, name: str) -> MuscleSpec:
+        """The muscle called ``name`` (``KeyError`` if absent)."""
+        for m in self.muscles:
+            if m.name == name:
+                return m
+        raise KeyError(name)
+
+    def only(self, names: tuple[str, ...] | list[str]) -> MuscleTable:
+        """A table with only the muscles ``names`` (in table order)."""
+        unknown = set(names) - set(self.names)
+        if unknown:
+            raise MusclemotionError(f"unknown muscle(s) {', '.join(sorted(unknown))}; "
+                                    f"choose from {', '.join(self.names)}")
+        return MuscleTable(tuple(m for m in self.muscles if m.name in names), self.surfaces,
+                           self.specific_tension_Pa, self.activation_bulge,
+                           self.min_belly_fraction, self.source)
+
+
+def _line_of(text: str, needle: str) -> int | None:
+    for i, line in enumerate(text.splitlines(), 1):
+        if needle in line:
+            return i
+    return None
+
+
+def _vec(value: object, n: int, what: str, path: str, text: str, key: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float) if isinstance(value, list) else None
+    if arr is None or arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise MusclemotionError(f"{what} must be a list of {n} finite numbers",
+                                file=path, line=_line_of(text, key))
+    return arr
+
+
+def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
+    """Parse the TOML text of a muscle table; raises :class:`MusclemotionError` on bad input."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        line = None
+        msg = str(exc)
+        if "(at line" in msg:
+            try:
+                line = int(msg.split("(at line")[1].split(",")[0])
+            except ValueError:
+                line = None
+        raise MusclemotionError(f"not valid TOML: {msg}", file=path, line=line) from None
+    model = data.get("model", {})
+    surfaces: dict[str, Surface] = {}
+    for name, s in data.get("surface", {}).items():
+        where = f"[surface.{name}]"
+        stype = s.get("type")
+        if stype not in SURFACE_TYPES:
+            raise MusclemotionError(f"surface {name}: type must be one of "
+                                    f"{', '.join(SURFACE_TYPES)}", file=path,
+                                    line=_line_of(text, where))
+        if s.get("bone") not in BONES:
+            raise MusclemotionError(f"surface {name}: bone must be one of {', '.join(BONES)}",
+                                    file=path, line=_line_of(text, where))
+        centre = _vec(s.get("centre"), 3, f"surface {name} centre", path, text, where)
+        axes = rotation_xyz_body(_vec(s.get("rotation_xyz_rad", [0.0, 0.0, 0.0]), 3,
+                                      f"surface {name} rotation", path, text, where))
+        if stype == "ellipsoid":
+            radii = _vec(s.get("radii_m"), 3, f"surface {name} radii_m", path, text, where)
+        else:
+            r = s.get("radius_m")
+            if not isinstance(r, int | float) or r <= 0:
+                raise MusclemotionError(f"surface {name}: radius_m must be a positive number",
+                                        file=path, line=_line_of(text, where))
+            radii = np.full(3, float(r))
+        surfaces[name] = Surface(name, stype, s["bone"], centre, axes, radii,
+                                 s.get("source", ""))
+    muscles: list[MuscleSpec] = []
+    for m in data.get("muscle", []):
+        name = m.get("name", "")
+        where = f'name = "{name}"'
+        line = _line_of(text, where)
+        if name not in MUSCLE_NAMES:
+            raise MusclemotionError(f"unknown muscle name {name!r}; expected one of "
+                                    f"{', '.join(MUSCLE_NAMES)}", file=path, line=line)
+        kind = m.get("kind")
+        if kind not in KINDS:
+            raise MusclemotionError(f"muscle {name}: kind must be one of {', '.join(KINDS)}",
+                                    file=path, line=line)
+        segs: list[SegmentSpec] = []
+        for i, sg in enumerate(m.get("segment", [])):
+            points = []
+            for p in sg.get("points", []):
+                if p.get("bone") not in BONES:
+                    raise MusclemotionError(f"muscle {name} segment {i}: bone must be one of "
+                                            f"{', '.join(BONES)}", file=path, line=line)
+                points.append(PathPoint(p["bone"], _vec(p.get("at"), 3,
+                                        f"muscle {name} point", path, text, where),
+                                        p.get("role", "via")))
+            if len(points) < 2:
+                raise MusclemotionError(f"muscle {name} segment {i}: needs at least an origin "
+                                        "and an insertion", file=path, line=line)
+            wraps = []
+            for w in sg.get("wraps", []):
+                if w.get("surface") not in surfaces:
+                    raise MusclemotionError(f"muscle {name}: unknown wrap surface "
+                                            f"{w.get('surface')!r}", file=path, line=line)
+                leg = int(w.get("leg", 0))
+                if not 0 <= leg < len(points) - 1:
+                    raise MusclemotionError(f"muscle {name}: wrap leg {leg} out of range",
+                                            file=path, line=line)
+                wraps.append(Wrap(w["surface"], leg, int(w.get("direction", 0))))
+            vol = float(sg.get("volume_m3", 0.0))
+            tfrac = float(sg.get("tendon_fraction", 0.0))
+            if not vol > 0 or not 0 <= tfrac < 1:
+                raise MusclemotionError(f"muscle {name} segment {i}: volume_m3 must be > 0 and "
+                                        "0 <= tendon_fraction < 1", file=path, line=line)
+            segs.append(SegmentSpec(i, tuple(points), tuple(wraps), vol, tfrac))
+        if not segs:
+            raise MusclemotionError(f"muscle {name}: no [[muscle.segment]]", file=path,
+                                    line=line)
+        outward = m.get("outward", {"bone": "humerus", "vector": [1.0, 0.0, 0.0]})
+        cs = m.get("control_surface", "")
+        if cs and cs not in surfaces:
+            raise MusclemotionError(f"muscle {name}: unknown control_surface {cs!r}",
+                                    file=path, line=line)
+        muscles.append(MuscleSpec(
+            name=name, kind=kind, source=m.get("source", ""), segments=tuple(segs),
+            height_to_width=float(m.get("height_to_width", 1.0)),
+            proximal_tendon_share=float(m.get("proximal_tendon_share", 0.5)),
+            outward_bone=outward.get("bone", "humerus"),
+            outward_vector=_vec(outward.get("vector"), 3, f"muscle {name} outward", path,
+                                text, where),
+            control_points=int(m.get("control_points", 0)), control_surface=cs,
+            max_isometric_force_N=m.get("max_isometric_force_N"),
+            optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", "")))
+    if not muscles:
+        raise MusclemotionError("no [[muscle]] in the table", file=path)
+    return MuscleTable(tuple(muscles), surfaces,
+                       float(model.get("specific_tension_Pa", 6.0e5)),
+                       float(model.get("activation_bulge", 0.5)),
+                       float(model.get("min_belly_fraction", 0.15)), path)
+
+
+def load_muscle_table(path: str | os.PathLike[str] | None = None) -> MuscleTable:
+    """Read a muscle table (TOML); ``None`` = the table shipped with the package."""
+    p = Path(path) if path is not None else DEFAULT_TABLE
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise MusclemotionError("no such muscle table", file=p) from None
+    except UnicodeDecodeError:
+        raise MusclemotionError("muscle table is not UTF-8 text", file=p) from None
+    return parse_muscle_table(text, str(p))
