@@ -1,0 +1,212 @@
+"""Cameras that frame the subject over a whole take, all frames at once.
+
+A camera path is an eye and a target per frame (metres, world frame, Y up), a vertical
+field of view (degrees) and near/far planes (metres).  The subject's root trajectory is
+smoothed over the whole take with a Gaussian (``scipy.ndimage.gaussian_filter1d``,
+vectorised), so the camera follows without jitter as the root moves.
+
+Presets (``--camera``):
+
+* ``follow``: a three-quarter view from the subject's front-left, following.
+* ``front``, ``side``: the subject's mean front / left side, following.
+* ``orbit``: circles the subject once every :data:`ORBIT_PERIOD_S` seconds.
+* ``left-arm``, ``right-arm``: close on that arm, from its side and a little in front.
+
+"Front" is the subject's mean facing direction over the take: the horizontal direction
+``left x up`` where ``left`` runs from the right hip (or shoulder) to the left one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import MusclemotionError
+from ..geometry.scene import Scene
+
+#: ``--camera`` choices
+CAMERAS = ("follow", "front", "side", "orbit", "left-arm", "right-arm")
+#: seconds per revolution of the ``orbit`` camera
+ORBIT_PERIOD_S = 12.0
+#: Gaussian sigma of the root smoothing, seconds (body cameras / arm cameras)
+SMOOTH_BODY_S = 0.6
+SMOOTH_ARM_S = 0.35
+UP = np.array([0.0, 1.0, 0.0])
+
+
+@dataclass(frozen=True)
+class CameraPath:
+    """Eye and target per frame.
+
+    Attributes:
+        eye: ``[F, 3]`` camera position, metres.
+        target: ``[F, 3]`` point looked at, metres.
+        fov_y_deg: vertical field of view, degrees.
+        near, far: clip distances, metres.
+        floor_y: height of the floor plane, metres (lowest joint over the take).
+    """
+
+    eye: np.ndarray
+    target: np.ndarray
+    fov_y_deg: float
+    near: float
+    far: float
+    floor_y: float
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames F."""
+        return int(self.eye.shape[0])
+
+
+def smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
+    """Gaussian smoothing along axis 0 (frames) with ``sigma_frames`` frames; edges are
+    extended with the end values.  Returns a float copy."""
+    x = np.asarray(x, dtype=float)
+    if sigma_frames <= 0 or x.shape[0] < 2:
+        return x.copy()
+    from scipy.ndimage import gaussian_filter1d
+    return gaussian_filter1d(x, sigma_frames, axis=0, mode="nearest")
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
+    """World-to-camera (view) matrices ``[F, 4, 4]`` for eyes and targets ``[F, 3]``
+    (OpenGL convention: the camera looks down its -z axis, y up)."""
+    eye = np.atleast_2d(np.asarray(eye, dtype=float))
+    target = np.atleast_2d(np.asarray(target, dtype=float))
+    f = target - eye
+    f /= np.maximum(np.linalg.norm(f, axis=-1, keepdims=True), 1e-12)
+    s = np.cross(f, up)
+    bad = np.linalg.norm(s, axis=-1) < 1e-9            # looking straight up or down
+    s[bad] = np.array([1.0, 0.0, 0.0])
+    s /= np.linalg.norm(s, axis=-1, keepdims=True)
+    u = np.cross(s, f)
+    m = np.zeros((eye.shape[0], 4, 4))
+    m[:, 0, :3], m[:, 1, :3], m[:, 2, :3] = s, u, -f
+    m[:, 0, 3] = -np.sum(s * eye, axis=-1)
+    m[:, 1, 3] = -np.sum(u * eye, axis=-1)
+    m[:, 2, 3] = np.sum(f * eye, axis=-1)
+    m[:, 3, 3] = 1.0
+    return m
+
+
+def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
+    """OpenGL perspective projection ``[4, 4]`` (``aspect`` = width / height)."""
+    t = 1.0 / np.tan(np.radians(fov_y_deg) / 2.0)
+    m = np.zeros((4, 4))
+    m[0, 0] = t / aspect
+    m[1, 1] = t
+    m[2, 2] = (far + near) / (near - far)
+    m[2, 3] = 2.0 * far * near / (near - far)
+    m[3, 2] = -1.0
+    return m
+
+
+def sample_rate(scene: Scene) -> float:
+    """Frames per second of the scene's samples (from ``times_s``; ``scene.fps`` if one
+    frame)."""
+    t = np.asarray(scene.times_s, dtype=float)
+    if t.shape[0] < 2:
+        return float(scene.fps)
+    dt = float(np.median(np.diff(t)))
+    return 1.0 / dt if dt > 0 else float(scene.fps)
+
+
+def _joint(scene: Scene, *names: str) -> int | None:
+    low = [n.lower() for n in scene.joint_names]
+    for n in names:
+        if n in low:
+            return low.index(n)
+    return None
+
+
+def facing(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """The subject's mean horizontal (forward, left) unit vectors over the take.
+
+    ``left`` is the mean of left-minus-right hip and shoulder positions (joints named
+    ``lfemur``/``rfemur``, ``lhumerus``/``rhumerus`` or ``lhipjoint``/``rhipjoint``, their
+    starts), flattened to the floor; without such joints, the root's rotation applied to
+    +x.  ``forward = left x up``.
+    """
+    lat = np.zeros(3)
+    for a, b in (("lfemur", "rfemur"), ("lhumerus", "rhumerus"), ("lhipjoint", "rhipjoint")):
+        i, j = _joint(scene, a), _joint(scene, b)
+        if i is not None and j is not None:
+            lat += (scene.joint_starts[:, i] - scene.joint_starts[:, j]).mean(axis=0)
+    lat[1] = 0.0
+    if np.linalg.norm(lat) < 1e-9:
+        lat = (scene.joint_rotations[:, 0] @ np.array([1.0, 0.0, 0.0])).mean(axis=0)
+        lat[1] = 0.0
+    if np.linalg.norm(lat) < 1e-9:
+        lat = np.array([1.0, 0.0, 0.0])
+    left = lat / np.linalg.norm(lat)
+    fwd = np.cross(left, UP)
+    return fwd / np.linalg.norm(fwd), left
+
+
+def _arm_points(scene: Scene, side: str) -> np.ndarray:
+    """``[F, K, 3]`` points of one arm: shoulder, elbow, wrist joints when named as in CMU
+    (``lhumerus`` start/end, ``lradius`` end), else that side's muscle/bone part origins."""
+    p = side[0]
+    idx_h = _joint(scene, f"{p}humerus")
+    idx_r = _joint(scene, f"{p}radius")
+    if idx_h is not None and idx_r is not None:
+        return np.stack([scene.joint_starts[:, idx_h], scene.joint_positions[:, idx_h],
+                         scene.joint_positions[:, idx_r]], axis=1)
+    parts = [q for q in scene.parts if q.side == side and q.layer in ("muscles", "bones")]
+    if not parts:
+        raise MusclemotionError(f"the {side}-arm camera needs the {side} arm "
+                                f"({p}humerus/{p}radius joints or {side} parts)")
+    return np.stack([q.translation for q in parts], axis=1)
+
+
+def camera_path(scene: Scene, preset: str = "follow", aspect: float = 16 / 9,
+                fov_y_deg: float = 30.0, margin: float = 1.15) -> CameraPath:
+    """The camera for ``preset`` (one of :data:`CAMERAS`) over every frame of ``scene``.
+
+    The distance is chosen once for the take so the subject's height and width (joint
+    extents about the smoothed centre, over all frames, times ``margin``) fit the view of
+    ``fov_y_deg`` degrees at ``aspect`` (width / height); the eye sits a little above the
+    target, looking 8 degrees down.
+    """
+    if preset not in CAMERAS:
+        raise MusclemotionError(f"unknown camera {preset!r}; choose from {', '.join(CAMERAS)}")
+    pos = np.concatenate([scene.joint_positions, scene.joint_starts], axis=1)  # [F, 2J, 3]
+    n = pos.shape[0]
+    floor_y = float(pos[..., 1].min()) - 0.02   # toe joints sit above the sole
+    fwd, left = facing(scene)
+    tan_y = np.tan(np.radians(fov_y_deg) / 2.0)
+    if preset in ("left-arm", "right-arm"):
+        side = preset.split("-")[0]
+        pts = _arm_points(scene, side)
+        centre = smooth(pts.mean(axis=1), SMOOTH_ARM_S * sample_rate(scene))
+        radius = float(np.linalg.norm(pts - centre[:, None], axis=-1).max()) + 0.12
+        lateral = left if side == "left" else -left
+        az = np.radians(30.0)
+        direction = np.cos(az) * lateral + np.sin(az) * fwd
+    else:
+        centre_xz = smooth(scene.joint_positions[:, 0], SMOOTH_BODY_S * sample_rate(scene))
+        top = float(pos[..., 1].max()) + 0.12      # the head joint is below the crown
+        centre = centre_xz.copy()
+        centre[:, 1] = 0.5 * (floor_y + top)
+        rel = pos - centre[:, None]
+        half_h = 0.5 * (top - floor_y)
+        half_w = float(np.linalg.norm(rel[..., [0, 2]], axis=-1).max())
+        radius = max(half_h, half_w / aspect)
+        direction = {"follow": np.cos(np.radians(35)) * fwd + np.sin(np.radians(35)) * left,
+                     "front": fwd, "side": left, "orbit": fwd}[preset]
+    dist = margin * radius / tan_y
+    elev = np.radians(8.0)
+    if preset == "orbit":
+        times = np.asarray(scene.times_s, dtype=float)
+        ang = 2.0 * np.pi * (times - times[0]) / ORBIT_PERIOD_S
+        base = np.arctan2(direction[0], direction[2])
+        dirs = np.stack([np.sin(base + ang), np.zeros(n), np.cos(base + ang)], axis=-1)
+    else:
+        dirs = np.broadcast_to(direction, (n, 3))
+    horiz = dirs * np.cos(elev)
+    eye = centre + dist * (horiz + UP * np.sin(elev))
+    near = max(0.05, dist - 4.0 * radius) * 0.5
+    return CameraPath(eye=eye, target=centre, fov_y_deg=float(fov_y_deg), near=near,
+                      far=dist + 60.0, floor_y=floor_y)

@@ -1,0 +1,414 @@
+"""Offscreen OpenGL renderer (moderngl, EGL, Mesa's software rasteriser) behind a small
+interface: load meshes once, then draw a frame from per-instance transforms and colours.
+
+The renderer knows nothing about scenes or cameras; :mod:`musclemotion.render.video`
+turns a :class:`~musclemotion.geometry.scene.Scene` into :class:`FrameInput` objects.
+
+* One draw call per distinct mesh: every instance carries its rotation (3 columns), its
+  translation (metres), its per-axis scale and an sRGB colour + specular strength, packed
+  as :data:`INSTANCE_FLOATS` float32 numbers (see :func:`pack_instances`).
+* Smooth vertex normals, transformed by ``R diag(1/s)`` (correct under per-axis scale).
+* Three-point lighting fixed to the camera (key upper left, fill right, rim behind), a
+  sky/ground ambient term (shading in linear light, gamma 2 encoding: cheap on a CPU),
+  a floor with an anti-aliased grid and soft contact shadows
+  (Gaussian blobs under points such as the joints, fainter and wider with height).
+* Anti-aliasing: ``"fxaa"`` (a post pass, cheap), ``"msaa"`` (4 samples), or ``"none"``.
+  The scene is drawn upside down (projection y negated, front faces clockwise) so that
+  the rows read back come top first, without a flip pass; ``"none"`` reads the scene
+  framebuffer directly.
+
+moderngl is imported inside :func:`open_context`, never at module import.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import MusclemotionError
+from ..geometry.scene import Mesh
+from .colours import BACKGROUND, FLOOR
+
+#: float32 numbers per instance: rotation columns (9), translation (3), scale (3), rgba (4)
+INSTANCE_FLOATS = 19
+#: the most shadow casters the floor shader takes
+MAX_CASTERS = 64
+#: anti-aliasing modes
+AA_MODES = ("fxaa", "msaa", "none")
+#: system packages that provide EGL and Mesa's software OpenGL (Debian/Ubuntu names)
+GL_PACKAGES = "libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri"
+
+
+def open_context():  # -> moderngl.Context (moderngl is imported lazily)
+    """A standalone headless OpenGL 3.3+ context through EGL.
+
+    The backend is ``$MUSCLEMOTION_GL_BACKEND`` if set (default ``"egl"``; any other value
+    is passed to moderngl, which lets tests force a failure).  Raises
+    :class:`MusclemotionError` with one line naming the system packages to install when
+    no context can be made.
+    """
+    backend = os.environ.get("MUSCLEMOTION_GL_BACKEND", "egl")
+    try:
+        import moderngl
+    except ImportError as exc:
+        raise MusclemotionError(
+            f"rendering needs moderngl ({exc}); install it with: pip install "
+            "'musclemotion[render]'") from None
+    try:
+        return moderngl.create_standalone_context(backend=backend, require=330)
+    except Exception as exc:  # glcontext raises several types; all mean "no EGL here"
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise MusclemotionError(
+            f"cannot start headless OpenGL (EGL backend {backend!r}: {reason}); install the "
+            f"system packages {GL_PACKAGES} (e.g. sudo apt-get install {GL_PACKAGES})"
+        ) from None
+
+
+def pack_instances(rotation: np.ndarray, translation: np.ndarray, scale: np.ndarray,
+                   colour: np.ndarray) -> np.ndarray:
+    """Pack instance data ``[..., N, ...]`` into ``[..., N, 19]`` float32.
+
+    ``rotation`` ``[..., N, 3, 3]`` (local -> world), ``translation`` ``[..., N, 3]``
+    metres, ``scale`` ``[..., N, 3]``, ``colour`` ``[..., N, 4]`` (sRGB + specular).
+    """
+    lead = translation.shape[:-1]
+    out = np.empty((*lead, INSTANCE_FLOATS), dtype=np.float32)
+    out[..., 0:9] = np.swapaxes(rotation, -1, -2).reshape(*lead, 9)   # columns of R
+    out[..., 9:12] = translation
+    out[..., 12:15] = scale
+    out[..., 15:19] = colour
+    return out
+
+
+@dataclass
+class FrameInput:
+    """Everything the renderer needs for one frame.
+
+    Attributes:
+        view: ``[4, 4]`` world-to-camera matrix.
+        proj: ``[4, 4]`` projection matrix.
+        instances: one ``[N_g, 19]`` float32 array per loaded mesh, in load order.
+        floor_y: floor height, metres (``None``: no floor).
+        floor_centre: ``(x, z)`` of the floor patch centre, metres.
+        casters: ``[K, 4]`` shadow casters: x, y, z (metres) and blob radius (metres).
+    """
+
+    view: np.ndarray
+    proj: np.ndarray
+    instances: Sequence[np.ndarray]
+    floor_y: float | None = None
+    floor_centre: tuple[float, float] = (0.0, 0.0)
+    casters: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
+
+
+_MESH_VS = """
+#version 330
+uniform mat4 u_view;
+uniform mat4 u_proj;
+in vec3 in_pos;
+in vec3 in_normal;
+in vec3 i_r0; in vec3 i_r1; in vec3 i_r2;
+in vec3 i_t; in vec3 i_s; in vec4 i_col;
+out vec3 v_pos;      // view space
+out vec3 v_normal;   // view space
+out vec3 v_wnormal;  // world space
+out vec4 v_col;
+void main() {
+    mat3 R = mat3(i_r0, i_r1, i_r2);
+    vec3 s = sign(i_s) * max(abs(i_s), vec3(1e-6));
+    vec3 w = R * (i_s * in_pos) + i_t;
+    vec3 n = normalize(R * (in_normal / s));
+    vec4 pv = u_view * vec4(w, 1.0);
+    v_pos = pv.xyz;
+    v_normal = mat3(u_view) * n;
+    v_wnormal = n;
+    v_col = vec4(i_col.rgb * i_col.rgb, i_col.a);   // sRGB -> linear (gamma 2)
+    gl_Position = u_proj * pv;
+}
+"""
+
+_MESH_FS = """
+#version 330
+in vec3 v_pos;
+in vec3 v_normal;
+in vec3 v_wnormal;
+in vec4 v_col;
+out vec4 f_col;
+const vec3 KEY_DIR = normalize(vec3(-0.55, 0.65, 0.55));
+const vec3 FILL_DIR = normalize(vec3(0.75, 0.05, 0.55));
+const vec3 RIM_DIR = normalize(vec3(0.25, 0.45, -0.85));
+void main() {
+    vec3 n = normalize(v_normal);
+    vec3 wn = normalize(v_wnormal);
+    if (!gl_FrontFacing) { n = -n; wn = -wn; }
+    vec3 V = normalize(-v_pos);
+    vec3 albedo = v_col.rgb;
+    float spec_k = v_col.a;
+    float key = max(dot(n, KEY_DIR), 0.0);
+    float fill = max(dot(n, FILL_DIR), 0.0);
+    float edge = 1.0 - max(dot(n, V), 0.0);
+    float rim = edge * edge * edge * max(dot(n, RIM_DIR) + 0.4, 0.0);
+    float hemi = 0.5 + 0.5 * wn.y;
+    vec3 ambient = mix(vec3(0.10, 0.09, 0.08), vec3(0.20, 0.21, 0.24), hemi);
+    vec3 H = normalize(KEY_DIR + V);
+    float spec = pow(max(dot(n, H), 0.0), 40.0) * spec_k * step(0.0, dot(n, KEY_DIR));
+    vec3 lin = albedo * (ambient + 1.05 * key * vec3(1.0, 0.97, 0.92)
+                         + 0.35 * fill * vec3(0.85, 0.90, 1.0))
+             + 0.55 * rim * vec3(1.0) + spec * vec3(1.0, 0.98, 0.95);
+    f_col = vec4(sqrt(clamp(lin, 0.0, 1.0)), 1.0);
+}
+"""
+
+_FLOOR_VS = """
+#version 330
+uniform mat4 u_view;
+uniform mat4 u_proj;
+uniform vec2 u_centre;
+uniform float u_floor_y;
+uniform float u_half;
+in vec2 in_xz;
+out vec3 v_world;
+void main() {
+    vec3 w = vec3(u_centre.x + u_half * in_xz.x, u_floor_y, u_centre.y + u_half * in_xz.y);
+    v_world = w;
+    gl_Position = u_proj * (u_view * vec4(w, 1.0));
+}
+"""
+
+_FLOOR_FS = """
+#version 330
+uniform vec2 u_centre;
+uniform float u_floor_y;
+uniform float u_half;
+uniform vec3 u_floor_col;
+uniform vec3 u_bg_col;
+uniform int u_ncasters;
+uniform vec4 u_casters[MAX_CASTERS];
+uniform vec2 u_shadow_centre;
+uniform float u_shadow_radius;
+in vec3 v_world;
+out vec4 f_col;
+float grid(vec2 p, float spacing) {
+    vec2 q = p / spacing;
+    vec2 w = fwidth(q);
+    vec2 g = abs(fract(q - 0.5) - 0.5) / max(w, vec2(1e-6));
+    float line = 1.0 - min(min(g.x, g.y), 1.0);
+    float fade = 1.0 - smoothstep(0.15, 0.5, max(w.x, w.y));   // no moire far away
+    return line * fade;
+}
+void main() {
+    vec2 p = v_world.xz;
+    vec3 col = u_floor_col * u_floor_col;
+    float g = max(grid(p, 0.5) * 0.35, grid(p, 1.0) * 0.6);
+    col *= 1.0 - 0.35 * g;
+    float occ = 0.0;
+    int nc = length(p - u_shadow_centre) < u_shadow_radius ? u_ncasters : 0;
+    for (int k = 0; k < nc; ++k) {
+        vec4 c = u_casters[k];
+        float h = max(c.y - u_floor_y, 0.0);
+        float r = c.w + 0.25 * h;
+        vec2 d = p - c.xz;
+        occ += exp(-1.8 * h) * 0.45 * exp(-dot(d, d) / (r * r));
+    }
+    col *= 1.0 - 0.7 * clamp(occ, 0.0, 1.0);
+    float dist = length(p - u_centre);
+    float fog = smoothstep(0.35 * u_half, 0.95 * u_half, dist);
+    col = mix(col, u_bg_col * u_bg_col, fog);
+    f_col = vec4(sqrt(col), 1.0);
+}
+""".replace("MAX_CASTERS", str(MAX_CASTERS))
+
+_POST_VS = """
+#version 330
+out vec2 v_uv;
+void main() {
+    vec2 p = vec2((gl_VertexID << 1) & 2, gl_VertexID & 2);
+    v_uv = p;
+    gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+}
+"""
+
+_POST_FS = """
+#version 330
+uniform sampler2D u_tex;
+uniform vec2 u_px;
+in vec2 v_uv;
+out vec4 f_col;
+const vec3 LUMA = vec3(0.299, 0.587, 0.114);
+void main() {
+    vec3 m = texture(u_tex, v_uv).rgb;
+    vec3 nw = texture(u_tex, v_uv + vec2(-1.0, -1.0) * u_px).rgb;
+    vec3 ne = texture(u_tex, v_uv + vec2(1.0, -1.0) * u_px).rgb;
+    vec3 sw = texture(u_tex, v_uv + vec2(-1.0, 1.0) * u_px).rgb;
+    vec3 se = texture(u_tex, v_uv + vec2(1.0, 1.0) * u_px).rgb;
+    float lm = dot(m, LUMA), lnw = dot(nw, LUMA), lne = dot(ne, LUMA);
+    float lsw = dot(sw, LUMA), lse = dot(se, LUMA);
+    float lmin = min(lm, min(min(lnw, lne), min(lsw, lse)));
+    float lmax = max(lm, max(max(lnw, lne), max(lsw, lse)));
+    if (lmax - lmin < max(0.04, 0.125 * lmax)) { f_col = vec4(m, 1.0); return; }
+    vec2 dir = vec2(-((lnw + lne) - (lsw + lse)), (lnw + lsw) - (lne + lse));
+    float reduce = max((lnw + lne + lsw + lse) * (0.25 / 8.0), 1.0 / 128.0);
+    float rcp = 1.0 / (min(abs(dir.x), abs(dir.y)) + reduce);
+    dir = clamp(dir * rcp, vec2(-8.0), vec2(8.0)) * u_px;
+    vec3 a = 0.5 * (texture(u_tex, v_uv + dir * (1.0 / 3.0 - 0.5)).rgb
+                  + texture(u_tex, v_uv + dir * (2.0 / 3.0 - 0.5)).rgb);
+    vec3 b = 0.5 * a + 0.25 * (texture(u_tex, v_uv - 0.5 * dir).rgb
+                             + texture(u_tex, v_uv + 0.5 * dir).rgb);
+    float lb = dot(b, LUMA);
+    f_col = vec4((lb < lmin || lb > lmax) ? a : b, 1.0);
+}
+"""
+
+
+class GLRenderer:
+    """Draws frames of instanced meshes into an offscreen framebuffer.
+
+    Usage: ``r = GLRenderer(1280, 720); r.load_meshes(meshes); img = r.draw(frame)``
+    where ``img`` is ``[height, width, 3]`` uint8, rows top first; ``r.close()`` frees
+    the context.  ``aa`` is one of :data:`AA_MODES`.
+    """
+
+    def __init__(self, width: int, height: int, *, aa: str = "fxaa", ctx=None) -> None:
+        if aa not in AA_MODES:
+            raise MusclemotionError(f"unknown anti-aliasing {aa!r}; choose from "
+                                    f"{', '.join(AA_MODES)}")
+        if width < 16 or height < 16 or width > 8192 or height > 8192:
+            raise MusclemotionError(f"image size {width}x{height} outside 16..8192 pixels")
+        self.width, self.height, self.aa = int(width), int(height), aa
+        self.ctx = ctx if ctx is not None else open_context()
+        ctx = self.ctx
+        size = (self.width, self.height)
+        self._mesh_prog = ctx.program(vertex_shader=_MESH_VS, fragment_shader=_MESH_FS)
+        self._floor_prog = ctx.program(vertex_shader=_FLOOR_VS, fragment_shader=_FLOOR_FS)
+        self._post_prog = ctx.program(vertex_shader=_POST_VS, fragment_shader=_POST_FS)
+        self._colour_tex = ctx.texture(size, 4)
+        self._colour_tex.filter = (_linear(), _linear())
+        self._colour_tex.repeat_x = self._colour_tex.repeat_y = False
+        if aa == "msaa":
+            samples = min(4, ctx.max_samples)
+            self._scene_fbo = ctx.framebuffer(
+                color_attachments=[ctx.renderbuffer(size, 4, samples=samples)],
+                depth_attachment=ctx.depth_renderbuffer(size, samples=samples))
+            self._resolve_fbo = ctx.framebuffer(color_attachments=[self._colour_tex])
+        else:
+            self._scene_fbo = ctx.framebuffer(color_attachments=[self._colour_tex],
+                                              depth_attachment=ctx.depth_renderbuffer(size))
+            self._resolve_fbo = None
+        self._out_fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 3)])
+        self._post_vao = ctx.vertex_array(self._post_prog, [])
+        self._post_prog["u_px"].value = (1.0 / self.width, 1.0 / self.height)
+        self._post_prog["u_tex"].value = 0
+        quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype=np.float32)
+        self._floor_vbo = ctx.buffer(quad.tobytes())
+        self._floor_vao = ctx.vertex_array(self._floor_prog, [(self._floor_vbo, "2f", "in_xz")])
+        self._floor_prog["u_floor_col"].value = tuple(FLOOR)
+        self._floor_prog["u_bg_col"].value = tuple(BACKGROUND)
+        self._groups: list[list] = []   # (vao, instance buffer, capacity)
+        self._mesh_res: list[object] = []
+
+    def load_meshes(self, meshes: Sequence[Mesh]) -> None:
+        """Upload the meshes; :attr:`FrameInput.instances` then follows this order."""
+        self._release_meshes()
+        ctx = self.ctx
+        for mesh in meshes:
+            verts = np.hstack([np.asarray(mesh.vertices, np.float32),
+                               np.asarray(mesh.normals, np.float32)])
+            vbo = ctx.buffer(np.ascontiguousarray(verts).tobytes())
+            ibo = ctx.buffer(np.ascontiguousarray(mesh.faces, dtype=np.int32).tobytes())
+            inst = ctx.buffer(reserve=INSTANCE_FLOATS * 4 * 16, dynamic=True)
+            vao = ctx.vertex_array(
+                self._mesh_prog,
+                [(vbo, "3f 3f", "in_pos", "in_normal"),
+                 (inst, "3f 3f 3f 3f 3f 4f/i", "i_r0", "i_r1", "i_r2", "i_t", "i_s", "i_col")],
+                index_buffer=ibo, index_element_size=4)
+            self._groups.append([vao, inst, 16])
+            self._mesh_res += [vbo, ibo]
+
+    def draw(self, frame: FrameInput) -> np.ndarray:
+        """Render ``frame``; returns ``[height, width, 3]`` uint8, rows top first."""
+        import moderngl
+        ctx = self.ctx
+        self._scene_fbo.use()
+        ctx.viewport = (0, 0, self.width, self.height)
+        ctx.clear(*BACKGROUND, 1.0, depth=1.0)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE)
+        ctx.front_face = "cw"                       # the image is drawn upside down
+        view = np.ascontiguousarray(frame.view.T, dtype=np.float32).tobytes()  # column-major
+        flipped = np.diag([1.0, -1.0, 1.0, 1.0]) @ frame.proj
+        proj = np.ascontiguousarray(flipped.T, dtype=np.float32).tobytes()
+        if frame.floor_y is not None:
+            fp = self._floor_prog
+            fp["u_view"].write(view)
+            fp["u_proj"].write(proj)
+            fp["u_centre"].value = tuple(float(c) for c in frame.floor_centre)
+            fp["u_floor_y"].value = float(frame.floor_y)
+            fp["u_half"].value = 12.0
+            casters = np.zeros((MAX_CASTERS, 4), np.float32)
+            k = min(len(frame.casters), MAX_CASTERS)
+            casters[:k] = frame.casters[:k]
+            fp["u_casters"].write(casters.tobytes())
+            fp["u_ncasters"].value = k
+            if k:   # no caster loop for floor pixels beyond every blob's reach
+                c = casters[:k]
+                lo, hi = c[:, [0, 2]].min(axis=0), c[:, [0, 2]].max(axis=0)
+                mid = 0.5 * (lo + hi)
+                reach = float(np.max(c[:, 3] + 0.25 * np.maximum(c[:, 1] - frame.floor_y, 0)))
+                fp["u_shadow_centre"].value = (float(mid[0]), float(mid[1]))
+                fp["u_shadow_radius"].value = float(np.linalg.norm(hi - lo) / 2 + 3 * reach)
+            self._floor_vao.render(moderngl.TRIANGLE_STRIP)
+        mp = self._mesh_prog
+        mp["u_view"].write(view)
+        mp["u_proj"].write(proj)
+        if len(frame.instances) != len(self._groups):
+            raise ValueError("one instance array per loaded mesh is needed")
+        for group, inst in zip(self._groups, frame.instances, strict=True):
+            n = int(inst.shape[0])
+            if n == 0:
+                continue
+            vao, buf, cap = group
+            if n > cap:
+                buf.orphan(INSTANCE_FLOATS * 4 * n)
+                group[2] = n
+            buf.write(np.ascontiguousarray(inst, dtype=np.float32).tobytes())
+            vao.render(moderngl.TRIANGLES, instances=n)
+        if self._resolve_fbo is not None:
+            ctx.copy_framebuffer(self._resolve_fbo, self._scene_fbo)
+        ctx.disable(moderngl.DEPTH_TEST)
+        if self.aa == "fxaa":
+            self._out_fbo.use()
+            self._colour_tex.use(0)
+            self._post_vao.render(moderngl.TRIANGLES, vertices=3)
+            src = self._out_fbo
+        else:
+            src = self._resolve_fbo if self._resolve_fbo is not None else self._scene_fbo
+        buf = bytearray(self.width * self.height * 3)
+        src.read_into(buf, components=3, alignment=1)
+        return np.frombuffer(buf, dtype=np.uint8).reshape(self.height, self.width, 3)
+
+    def _release_meshes(self) -> None:
+        for vao, inst, _ in self._groups:
+            vao.release()
+            inst.release()
+        for r in self._mesh_res:
+            r.release()
+        self._groups, self._mesh_res = [], []
+
+    def close(self) -> None:
+        """Free the GL objects and the context."""
+        self._release_meshes()
+        self.ctx.release()
+
+    def __enter__(self) -> GLRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _linear() -> int:
+    import moderngl
+    return moderngl.LINEAR

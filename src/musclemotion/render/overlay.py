@@ -1,0 +1,103 @@
+"""Text and legend drawn into rendered frames (numpy arrays), with Pillow.
+
+Only small regions are touched per frame: a caption box top left (take name, time in
+seconds, mocap frame) and, when colouring by a value, a colour bar bottom right, which
+is drawn once and pasted into every frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .colours import ACTIVATION_MAP, STRAIN_MAP, colour_map
+
+
+def _font(size: int):
+    from PIL import ImageFont
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1: bitmap font, one size
+        return ImageFont.load_default()
+
+
+def _text_mask(text: str, font, pad: int) -> np.ndarray:
+    """``[h, w]`` float32 coverage (0..1) of ``text`` with ``pad`` pixels around."""
+    from PIL import Image, ImageDraw
+    x0, y0, x1, y1 = font.getbbox(text)
+    w, h = int(x1 - min(x0, 0)) + 2 * pad, int(y1 - min(y0, 0)) + 2 * pad
+    im = Image.new("L", (max(w, 1), max(h, 1)), 0)
+    ImageDraw.Draw(im).text((pad - min(x0, 0), pad - min(y0, 0)), text, fill=255, font=font)
+    return np.asarray(im, dtype=np.float32) / 255.0
+
+
+def _paste_box(img: np.ndarray, mask: np.ndarray, x: int, y: int,
+               text_rgb: tuple[int, int, int] = (255, 255, 255), box_dim: float = 0.45) -> None:
+    """Darken a box at (x, y) by ``box_dim`` and draw ``mask`` into it, in place."""
+    h = min(mask.shape[0], img.shape[0] - y)
+    w = min(mask.shape[1], img.shape[1] - x)
+    if h <= 0 or w <= 0:
+        return
+    region = img[y:y + h, x:x + w].astype(np.float32) * (1.0 - box_dim)
+    m = mask[:h, :w, None]
+    region = region * (1.0 - m) + np.asarray(text_rgb, np.float32) * m
+    img[y:y + h, x:x + w] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
+
+
+class Overlay:
+    """Draws the caption and legend into ``[H, W, 3]`` uint8 frames.
+
+    ``title`` is the take name; ``legend`` is ``None``, ``("activation", 0, 1)`` or
+    ``("strain", -r, r)`` (dimensionless); ``caption`` turns the take/time/frame text on.
+    """
+
+    def __init__(self, width: int, height: int, title: str = "", *,
+                 legend: tuple[str, float, float] | None = None, caption: bool = True) -> None:
+        self.width, self.height, self.title = width, height, title
+        self.caption = caption
+        self.size = max(10, round(height / 36))
+        self.pad = max(3, self.size // 3)
+        self._font = _font(self.size) if (caption or legend) else None
+        self._legend = self._make_legend(*legend) if legend else None
+
+    def _make_legend(self, name: str, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+        """The colour bar as (rgb [h, w, 3] float32, alpha [h, w] float32)."""
+        bar_w, bar_h = max(60, self.width // 5), max(8, self.size * 2 // 3)
+        vals = np.linspace(0.0, 1.0, bar_w)
+        if name == "activation":
+            rgb = colour_map(ACTIVATION_MAP, vals)
+            label = f"activation  {lo:g} .. {hi:g}"
+        else:
+            rgb = colour_map(STRAIN_MAP, 2.0 * vals - 1.0)
+            label = f"strain  {lo:+.2f} (short) .. {hi:+.2f} (long)"
+        mask = _text_mask(label, self._font, self.pad)
+        w = max(bar_w + 2 * self.pad, mask.shape[1])
+        h = mask.shape[0] + bar_h + self.pad
+        out = np.zeros((h, w, 3), np.float32)
+        alpha = np.full((h, w), 0.45, np.float32)     # darkened box
+        out[:mask.shape[0], :mask.shape[1]] = 255.0 * mask[..., None]
+        alpha[:mask.shape[0], :mask.shape[1]] = np.maximum(0.45, mask)
+        y0, x0 = mask.shape[0], self.pad
+        out[y0:y0 + bar_h, x0:x0 + bar_w] = 255.0 * rgb[None]
+        alpha[y0:y0 + bar_h, x0:x0 + bar_w] = 1.0
+        return out, alpha
+
+    def apply(self, img: np.ndarray, time_s: float, frame_number: float) -> np.ndarray:
+        """Draw into ``img`` (in place) and return it: caption with ``time_s`` seconds and
+        mocap ``frame_number``, and the legend."""
+        if self.caption:
+            fn = float(frame_number)
+            ftxt = f"{fn:.0f}" if abs(fn - round(fn)) < 1e-6 else f"{fn:.1f}"
+            parts = [self.title] if self.title else []
+            parts += [f"{time_s:7.2f} s", f"frame {ftxt}"]
+            mask = _text_mask("   ".join(parts), self._font, self.pad)
+            _paste_box(img, mask, self.pad, self.pad)
+        if self._legend is not None:
+            rgb, alpha = self._legend
+            h, w = alpha.shape
+            y, x = self.height - h - self.pad, self.width - w - self.pad
+            if y >= 0 and x >= 0:
+                region = img[y:y + h, x:x + w].astype(np.float32)
+                a = alpha[..., None]
+                region = region * (1.0 - a) + rgb * a
+                img[y:y + h, x:x + w] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
+        return img

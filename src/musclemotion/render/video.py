@@ -1,0 +1,314 @@
+"""Videos and stills of a :class:`~musclemotion.geometry.scene.Scene`.
+
+:class:`SceneFrames` turns a scene into per-frame renderer inputs (all frames' instance
+data packed at once, grouped by mesh so each mesh is one instanced draw call);
+:func:`render_video` draws every frame and encodes it with ffmpeg (imageio-ffmpeg's
+libx264, yuv420p, ``+faststart``: plays in browsers) in a separate thread fed through a
+bounded queue, so rendering and encoding overlap; :func:`render_still` writes one PNG.
+Outputs go through :func:`musclemotion.atomic.atomic_path` (temp file, renamed when
+complete).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..atomic import atomic_path
+from ..errors import MusclemotionError
+from ..geometry.scene import LAYERS, Mesh, Part, Scene
+from .camera import camera_path, look_at, perspective
+from .colours import part_colours, strain_range
+from .gl import FrameInput, GLRenderer, pack_instances
+from .overlay import Overlay
+
+#: radius of the soft shadow blob under each joint, metres
+SHADOW_RADIUS_M = 0.07
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """How to draw: image size (pixels), camera preset (:data:`~.camera.CAMERAS`), layers,
+    colouring (:data:`~.colours.COLOR_BY`), caption overlay, anti-aliasing
+    (:data:`~.gl.AA_MODES`), vertical field of view (degrees)."""
+
+    width: int = 1280
+    height: int = 720
+    camera: str = "follow"
+    layers: tuple[str, ...] = LAYERS
+    color_by: str = "anatomy"
+    overlay: bool = True
+    aa: str = "fxaa"
+    fov_y_deg: float = 30.0
+    #: added to ``scene.times_s`` in the caption (seconds of the take before frame 0)
+    time_offset_s: float = 0.0
+
+
+class SceneFrames:
+    """Per-frame :class:`~musclemotion.render.gl.FrameInput` for a scene.
+
+    Attributes:
+        parts: the drawn parts (those on ``options.layers``).
+        meshes: the distinct meshes (by identity), in first-use order.
+        packed: per mesh, ``[F, N_g, 19]`` float32 instance data for all frames.
+        camera: the :class:`~musclemotion.render.camera.CameraPath`.
+        views: ``[F, 4, 4]`` view matrices; ``proj``: ``[4, 4]`` projection.
+        legend: ``None`` or (value name, low, high) of the colour scale.
+    """
+
+    def __init__(self, scene: Scene, options: RenderOptions = RenderOptions()) -> None:
+        self.scene, self.options = scene, options
+        self.parts: tuple[Part, ...] = tuple(p for p in scene.parts if p.layer in options.layers)
+        f = scene.n_frames
+        if f == 0:
+            raise MusclemotionError("nothing to render: the scene has no frames")
+        half = None
+        if options.color_by == "strain":
+            half = strain_range(self.parts)
+        colours = part_colours(self.parts, f, options.color_by, half)
+        groups: dict[int, list[int]] = {}
+        meshes: list[Mesh] = []
+        for i, p in enumerate(self.parts):
+            key = id(p.mesh)
+            if key not in groups:
+                groups[key] = []
+                meshes.append(p.mesh)
+            groups[key].append(i)
+        self.meshes = meshes
+        self.packed: list[np.ndarray] = []
+        for idx in groups.values():
+            sel = [self.parts[i] for i in idx]
+            self.packed.append(pack_instances(
+                np.stack([p.rotation for p in sel], axis=1),
+                np.stack([p.translation for p in sel], axis=1),
+                np.stack([p.scale for p in sel], axis=1),
+                colours[:, idx]))
+        aspect = options.width / options.height
+        self.camera = camera_path(scene, options.camera, aspect, options.fov_y_deg)
+        self.views = look_at(self.camera.eye, self.camera.target)
+        self.proj = perspective(options.fov_y_deg, aspect, self.camera.near, self.camera.far)
+        casters = np.empty((f, scene.joint_positions.shape[1], 4), np.float32)
+        casters[..., :3] = scene.joint_positions
+        casters[..., 3] = SHADOW_RADIUS_M
+        self.casters = casters
+        self.legend: tuple[str, float, float] | None = None
+        if options.color_by == "activation":
+            self.legend = ("activation", 0.0, 1.0)
+        elif options.color_by == "strain":
+            self.legend = ("strain", -float(half), float(half))
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames F."""
+        return self.scene.n_frames
+
+    def frame(self, i: int) -> FrameInput:
+        """The renderer input for frame index ``i``."""
+        t = self.camera.target[i]
+        return FrameInput(view=self.views[i], proj=self.proj,
+                          instances=[g[i] for g in self.packed],
+                          floor_y=self.camera.floor_y, floor_centre=(float(t[0]), float(t[2])),
+                          casters=self.casters[i])
+
+    def overlay(self) -> Overlay:
+        """The :class:`Overlay` for these options (caption only if ``options.overlay``)."""
+        o = self.options
+        return Overlay(o.width, o.height, _take_name(self.scene.title), legend=self.legend,
+                       caption=o.overlay)
+
+
+def _take_name(title: str) -> str:
+    base = os.path.basename(title)
+    stem, ext = os.path.splitext(base)
+    return stem if ext.lower() in (".amc", ".asf", ".bvh") else base
+
+
+class Progress:
+    """A one-line progress bar on stderr (``\\r`` updates on a terminal, a line every 10 %
+    otherwise); silent when ``quiet``."""
+
+    def __init__(self, total: int, label: str = "render", quiet: bool = False,
+                 stream=None) -> None:
+        self.total, self.label, self.quiet = max(total, 1), label, quiet
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.t0 = time.perf_counter()
+        self._last = -1.0
+        self._last_decile = -1
+
+    def update(self, done: int) -> None:
+        """Report ``done`` frames finished."""
+        if self.quiet:
+            return
+        now = time.perf_counter()
+        frac = done / self.total
+        if self.tty:
+            if now - self._last < 0.2 and done < self.total:
+                return
+            self._last = now
+            bar = "#" * int(30 * frac)
+            rate = done / max(now - self.t0, 1e-9)
+            self.stream.write(f"\r{self.label} [{bar:<30}] {done}/{self.total} frames "
+                              f"{rate:5.1f} fps")
+            if done >= self.total:
+                self.stream.write("\n")
+            self.stream.flush()
+        else:
+            decile = int(10 * frac)
+            if decile > self._last_decile:
+                self._last_decile = decile
+                rate = done / max(now - self.t0, 1e-9)
+                self.stream.write(f"{self.label}: {done}/{self.total} frames "
+                                  f"({rate:.1f} fps)\n")
+                self.stream.flush()
+
+
+class VideoWriter:
+    """H.264 (libx264, yuv420p) encoder fed from a bounded queue by a background thread.
+
+    ``write(frame)`` blocks only when ``queue_size`` frames are waiting; errors in the
+    encoder are raised on the next ``write`` or on ``close``.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], width: int, height: int, fps: float, *,
+                 crf: int = 20, preset: str = "veryfast", queue_size: int = 8) -> None:
+        if width % 2 or height % 2:
+            raise MusclemotionError(f"video size must be even for yuv420p, got {width}x{height}")
+        import imageio_ffmpeg
+        self._gen = imageio_ffmpeg.write_frames(
+            str(path), (width, height), fps=float(fps), codec="libx264", pix_fmt_in="rgb24",
+            pix_fmt_out="yuv420p", quality=None, macro_block_size=2,
+            ffmpeg_log_level="error",
+            output_params=["-crf", str(crf), "-preset", preset, "-movflags", "+faststart"])
+        self._gen.send(None)
+        self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="musclemotion-encode",
+                                        daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is not None:
+                continue                      # drain after a failure
+            try:
+                self._gen.send(item)
+            except BaseException as exc:  # noqa: BLE001 -- re-raised in the main thread
+                self._error = exc
+
+    def write(self, frame: np.ndarray) -> None:
+        """Queue one ``[H, W, 3]`` uint8 frame (RGB, rows top first)."""
+        if self._error is not None:
+            raise MusclemotionError(f"video encoder failed: {self._error}")
+        self._queue.put(frame)
+
+    def close(self) -> None:
+        """Finish encoding (waits for the queue to drain and ffmpeg to exit)."""
+        self._queue.put(None)
+        self._thread.join()
+        try:
+            self._gen.close()
+        except Exception as exc:  # noqa: BLE001
+            if self._error is None:
+                self._error = exc
+        if self._error is not None:
+            raise MusclemotionError(f"video encoder failed: {self._error}")
+
+
+def render_frames(frames: SceneFrames, indices: Iterable[int] | None = None,
+                  renderer: GLRenderer | None = None) -> Iterable[np.ndarray]:
+    """Yield ``[H, W, 3]`` uint8 images of ``frames`` (all, or ``indices``), overlay drawn.
+
+    ``renderer``: an open renderer of the right size (one is made and closed otherwise).
+    """
+    o = frames.options
+    own = renderer is None
+    r = renderer if renderer is not None else GLRenderer(o.width, o.height, aa=o.aa)
+    try:
+        r.load_meshes(frames.meshes)
+        ov = frames.overlay()
+        scene = frames.scene
+        for i in (range(frames.n_frames) if indices is None else indices):
+            img = r.draw(frames.frame(i))
+            yield ov.apply(img, float(scene.times_s[i]) + o.time_offset_s,
+                           float(scene.frame_numbers[i]))
+    finally:
+        if own:
+            r.close()
+
+
+def render_still(scene: Scene, path: str | os.PathLike[str], frame: int = 0,
+                 options: RenderOptions = RenderOptions()) -> np.ndarray:
+    """Render frame index ``frame`` (0-based) of ``scene`` to a PNG at ``path``; returns
+    the image ``[H, W, 3]`` uint8."""
+    if not 0 <= frame < scene.n_frames:
+        raise MusclemotionError(f"frame {frame} outside 0..{scene.n_frames - 1}")
+    img = render_image(scene, frame, options)
+    from PIL import Image
+    with atomic_path(path) as tmp:
+        Image.fromarray(img).save(tmp, format="PNG", optimize=False)
+    return img
+
+
+def render_image(scene: Scene, frame: int = 0,
+                 options: RenderOptions = RenderOptions()) -> np.ndarray:
+    """Frame index ``frame`` of ``scene`` as an ``[H, W, 3]`` uint8 array (no file)."""
+    return next(iter(render_frames(SceneFrames(scene, options), [frame])))
+
+
+def render_video(scene: Scene, path: str | os.PathLike[str], fps: float,
+                 options: RenderOptions = RenderOptions(), *, quiet: bool = False,
+                 crf: int = 20, preset: str = "veryfast",
+                 on_frame: Callable[[int], None] | None = None,
+                 renderer: GLRenderer | None = None) -> int:
+    """Render every frame of ``scene`` to an H.264 MP4 at ``path``, ``fps`` frames per
+    second (the scene's frames are the video's frames: sample the take at the video's
+    frame times when building it).  Returns the number of frames written.
+
+    A progress bar goes to stderr unless ``quiet``; ``crf``/``preset`` are libx264's
+    quality and speed settings; ``renderer``: an open :class:`GLRenderer` of the right
+    size to reuse (it is left open).
+    """
+    frames = SceneFrames(scene, options)
+    n = frames.n_frames
+    progress = Progress(n, quiet=quiet)
+    with atomic_path(path) as tmp:
+        writer = VideoWriter(tmp, options.width, options.height, fps, crf=crf, preset=preset)
+        try:
+            for k, img in enumerate(render_frames(frames, renderer=renderer)):
+                writer.write(img)
+                progress.update(k + 1)
+                if on_frame is not None:
+                    on_frame(k)
+        except BaseException:
+            with contextlib.suppress(Exception):
+                writer.close()
+            raise
+        writer.close()
+    return n
+
+
+def video_times(duration_s: float, fps: float, start_s: float = 0.0) -> np.ndarray:
+    """Frame times (seconds) of a video at ``fps`` covering ``duration_s`` seconds of a take
+    from ``start_s``: ``start_s + k / fps`` for ``k = 0 .. round(duration_s * fps) - 1``
+    (at least one frame)."""
+    if fps <= 0:
+        raise MusclemotionError(f"--fps must be positive, got {fps:g}")
+    n = max(1, int(round(duration_s * fps)))
+    return start_s + np.arange(n) / float(fps)
+
+
+__all__ = ("RenderOptions", "SceneFrames", "VideoWriter", "Progress",
+                          "render_frames", "render_image", "render_still", "render_video",
+                          "video_times")
