@@ -89,6 +89,21 @@ def reference_fk(skeleton, motion, frames=None):
 
 
 def shared_pairs(asfamc_dir) -> list[tuple[object, object]]:
+    """(ASF path, AMC path) for every AMC in the shared set.
+
+    Uses the project's table ``tests/shared_pairs.py`` when present; otherwise pairs via
+    MANIFEST.tsv (:func:`manifest_pairs`).
+    """
+    from pathlib import Path
+
+    try:
+        from shared_pairs import amc_pairs
+    except ImportError:
+        return manifest_pairs(asfamc_dir)
+    return [(p.asf, p.amc) for p in amc_pairs(Path(asfamc_dir))]
+
+
+def manifest_pairs(asfamc_dir) -> list[tuple[object, object]]:
     """(ASF path, AMC path) for every AMC in the shared set, paired via MANIFEST.tsv.
 
     An AMC pairs with the ASF of the same subject in its own folder (or the folder's only

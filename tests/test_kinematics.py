@@ -290,3 +290,12 @@ def test_fk_matches_reference_on_shared_pair(pair, asfamc_dir):
     pm = forward_kinematics(sk, mo, units="m")
     np.testing.assert_allclose(pm.ends[ok], p.ends[ok] * pm.scale_used, rtol=1e-12,
                                atol=1e-12)
+
+
+def test_manifest_pairing_agrees_with_project_table(asfamc_dir):
+    table = pytest.importorskip("shared_pairs")
+    from kin_reference import manifest_pairs
+
+    ours = sorted((str(a), str(b)) for a, b in manifest_pairs(asfamc_dir))
+    theirs = sorted((str(p.asf), str(p.amc)) for p in table.amc_pairs(asfamc_dir))
+    assert ours == theirs and len(ours) >= 30
