@@ -1,0 +1,171 @@
+"""Build the layered body (a :class:`~musclemotion.geometry.scene.Scene`) from a skeleton and
+a motion: the one place that turns poses, anatomy and muscle states into parts.
+
+Every output (render, export, view) starts from :func:`build_scene`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from ..kinematics import forward_kinematics, resample
+from ..kinematics.poses import Poses
+from ..motion import Motion
+from ..muscles.states import MuscleStates
+from ..skeleton import Skeleton
+from .primitives import frame_from_z, unit_cone, unit_cylinder, unit_sphere
+from .scene import LAYERS, Part, Scene
+
+#: radius of the stick-figure bones, metres
+STICK_RADIUS_M = 0.012
+#: radius drawn for tendons, metres
+TENDON_RADIUS_M = 0.0035
+#: at most this many straight pieces drawn per tendon polyline (wrap arcs are subsampled,
+#: keeping both ends, so files and draw calls stay small)
+MAX_TENDON_PIECES = 6
+
+
+def _constant(a: np.ndarray, n: int) -> np.ndarray:
+    return np.broadcast_to(a, (n, *a.shape)).copy()
+
+
+def stick_parts(poses: Poses) -> list[Part]:
+    """One cylinder per bone of non-zero length, following the bone rigidly.
+
+    The cylinder's rotation is the bone's axis frame (``poses.axes``) times a constant
+    rotation taking z to the bone's direction in that frame, so it never flips between
+    frames (TRS tracks interpolate cleanly); translation = the bone's start.
+    """
+    mesh = unit_cylinder()
+    f = poses.n_frames
+    parts = []
+    for j in range(1, len(poses.joint_names)):
+        vec = poses.ends[:, j] - poses.starts[:, j]
+        length = np.linalg.norm(vec, axis=-1)
+        if float(length.max(initial=0.0)) < 1e-6:
+            continue
+        k = int(np.argmax(length))
+        local_dir = poses.axes[k, j].T @ (vec[k] / length[k])
+        q = frame_from_z(local_dir)
+        rot = poses.axes[:, j] @ q
+        scale = np.column_stack([np.full(f, STICK_RADIUS_M), np.full(f, STICK_RADIUS_M), length])
+        name = poses.joint_names[j]
+        parts.append(Part(name=f"stick/{name}", layer="skeleton", tissue="stick", mesh=mesh,
+                          translation=poses.starts[:, j].copy(), rotation=rot, scale=scale,
+                          side=_side_of(name), joint=name))
+    return parts
+
+
+def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS) -> list[Part]:
+    """Parts for every muscle row (layer "muscles") and tendon segment (layer "tendons").
+
+    Bellies and deltoid segments are the unit sphere scaled by (b, a, c) = (width, height,
+    half length) in the row's frame; pectoralis cones are the unit cone scaled by
+    (r, r, l); each tendon polyline becomes one cylinder per straight piece.
+    """
+    parts: list[Part] = []
+    f = states.n_frames
+    sphere, cone, tube = unit_sphere(), unit_cone(), unit_cylinder()
+    for k, (side, muscle, segment) in enumerate(states.keys):
+        values = {"activation": states.activation[:, k], "strain": states.strain[:, k]}
+        if "muscles" in layers:
+            if states.kinds[k] == "multi_attachment":
+                mesh = cone
+                scale = np.column_stack([states.radius_b_m[:, k], states.radius_a_m[:, k],
+                                         2.0 * states.half_length_m[:, k]])
+            else:
+                mesh = sphere
+                scale = np.column_stack([states.radius_b_m[:, k], states.radius_a_m[:, k],
+                                         states.half_length_m[:, k]])
+            parts.append(Part(name=f"muscle/{side}/{muscle}/{segment}", layer="muscles",
+                              tissue="muscle", mesh=mesh,
+                              translation=states.centre[:, k].copy(),
+                              rotation=states.rotation[:, k].copy(), scale=scale, side=side,
+                              muscle=muscle, segment=segment, values=values))
+        if "tendons" not in layers:
+            continue
+        for t, line in enumerate(states.tendons.get((side, muscle, segment), ())):
+            if line.shape[1] > MAX_TENDON_PIECES + 1:
+                keep = np.unique(np.round(np.linspace(0, line.shape[1] - 1,
+                                                      MAX_TENDON_PIECES + 1)).astype(int))
+                line = line[:, keep]
+            for i in range(line.shape[1] - 1):
+                vec = line[:, i + 1] - line[:, i]
+                length = np.linalg.norm(vec, axis=-1)
+                if float(length.max(initial=0.0)) < 1e-6:
+                    continue
+                scale = np.column_stack([np.full(f, TENDON_RADIUS_M),
+                                         np.full(f, TENDON_RADIUS_M), length])
+                parts.append(Part(name=f"tendon/{side}/{muscle}/{segment}/{t}/{i}",
+                                  layer="tendons", tissue="tendon", mesh=tube,
+                                  translation=line[:, i].copy(), rotation=frame_from_z(vec),
+                                  scale=scale, side=side, muscle=muscle, segment=segment,
+                                  values=values))
+    return parts
+
+
+def _side_of(bone: str) -> str:
+    low = bone.lower()
+    if low.startswith(("l", "left")) and not low.startswith(("low", "lowerback")):
+        return "left"
+    if low.startswith(("r", "right")) and not low.startswith("root"):
+        return "right"
+    return ""
+
+
+def layered_muscle_states(skeleton: Skeleton, poses: Poses, times_s: np.ndarray, *,
+                          activation: dict[str, float] | None = None) -> MuscleStates:
+    """Muscle states on already computed poses (metres): anatomy calibrated to the subject,
+    its anatomical rest pose, then the muscle model."""
+    from ..anatomy import anatomical_rest_pose, calibrate, pose_anatomy
+    from ..muscles import compute_muscle_states
+
+    calibration = calibrate(skeleton)
+    anatomy = pose_anatomy(skeleton, poses, calibration)
+    rest = anatomical_rest_pose(skeleton, calibration)
+    return compute_muscle_states(anatomy, rest, activation=activation, fps=poses.fps,
+                                 times_s=times_s, frame_numbers=poses.frame_numbers)
+
+
+def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = LAYERS,
+                frames: slice | None = None, times_s: np.ndarray | None = None,
+                activation: dict[str, float] | None = None, title: str = "") -> Scene:
+    """The layered body for ``motion`` on ``skeleton``.
+
+    Args:
+        layers: which of :data:`~musclemotion.geometry.scene.LAYERS` to build.
+        frames: 0-based half-open slice of mocap frames to keep (before resampling).
+        times_s: if given, sample the (selected) take at these times, seconds from its first
+            frame, by interpolating poses (e.g. a 30 fps video of a 120 fps take).
+        activation: per-muscle activation overrides in [0, 1] (muscle name -> value).
+        title: name of the take, for overlays.
+    Returns:
+        A :class:`Scene` in metres, Y up.
+    """
+    layers = tuple(layers)
+    unknown = set(layers) - set(LAYERS)
+    if unknown:
+        from ..errors import MusclemotionError
+        raise MusclemotionError(f"unknown layer(s) {', '.join(sorted(unknown))}; "
+                                f"choose from {', '.join(LAYERS)}")
+    if frames is not None:
+        motion = motion.select(frames)
+    poses = forward_kinematics(skeleton, motion, units="m")
+    if times_s is not None:
+        poses = resample(poses, np.asarray(times_s, dtype=float))
+        times = np.asarray(times_s, dtype=float)
+    else:
+        times = poses.times_s
+    parts: list[Part] = []
+    if "skeleton" in layers:
+        parts += stick_parts(poses)
+    if "muscles" in layers or "tendons" in layers:
+        states = layered_muscle_states(skeleton, poses, times, activation=activation)
+        parts += muscle_parts(states, layers)
+    return Scene(parts=tuple(parts), times_s=times, fps=motion.fps,
+                 joint_names=poses.joint_names, joint_parents=poses.parents,
+                 joint_positions=poses.ends, joint_starts=poses.starts,
+                 joint_rotations=poses.rotations, frame_numbers=poses.frame_numbers,
+                 title=title or (motion.source or ""))
