@@ -166,15 +166,17 @@ def forward_kinematics(skeleton: Skeleton, motion: Motion, *, units: str = "asf"
         ang = _to_rad(vals[:, rot_cols].T, motion.angle_unit)          # [Cr, F]
         cos, sin = np.cos(ang), np.sin(ang)
         eye = np.eye(3)
+        tmp_q = np.empty((3, n_frames))
+        tmp_r = np.empty((3, n_frames))
         for i, b in enumerate(skeleton.bones):
             j, p = i + 1, par_j[i]
             ci = cmat[i]
             a = axes_s[j]                                   # [3 col, 3 row, F], in place
             a2 = a.reshape(3, -1)
-            d_i = cpar[p].T @ ci
-            if np.array_equal(d_i, eye):                    # same axis frame as the parent
+            if np.array_equal(cpar[p], ci):                 # same axis frame as the parent
                 a[...] = axes_s[p]
             else:
+                d_i = cpar[p].T @ ci
                 # columns of A_p D_i: column k = sum_m D[m, k] * column m of A_p
                 np.matmul(d_i.T, axes_s[p].reshape(3, -1), out=a2)
             chans = per.get(b.name, [])
@@ -188,11 +190,12 @@ def forward_kinematics(skeleton: Skeleton, motion: Motion, *, units: str = "asf"
                     k = "xyz".index(d[1])
                     q, r = (k + 1) % 3, (k + 2) % 3
                     cs, sn = cos[col_pos[c]], sin[col_pos[c]]
-                    aq = a[q].copy()
+                    np.multiply(a[q], sn, out=tmp_q)
+                    np.multiply(a[r], sn, out=tmp_r)
                     a[q] *= cs
-                    a[q] += a[r] * sn
+                    a[q] += tmp_r
                     a[r] *= cs
-                    a[r] -= aq * sn
+                    a[r] -= tmp_q
                 elif d in _TRANS:
                     t[_TRANS.index(d)] += vals[:, c]
                 else:

@@ -12,7 +12,10 @@ class Poses:
     """The skeleton posed in every frame.
 
     Joint axis J: index 0 is the root, index ``i + 1`` is ``skeleton.bones[i]``
-    (breadth-first).  All arrays cover every frame F at once.
+    (breadth-first).  All arrays cover every frame F at once.  Arrays from
+    :func:`~musclemotion.kinematics.forward_kinematics` are transposed views of a
+    frames-last buffer (not C-contiguous); use ``np.ascontiguousarray`` where a
+    library needs contiguous memory.
 
     Attributes:
         joint_names: ``[J]`` names, ``"root"`` first.
