@@ -1,0 +1,81 @@
+"""Blender imports our glTF and plays it as we wrote it (optional: needs ``bpy``).
+
+How to run it: ``bpy`` (Blender as a Python module) must match the Python version --
+bpy 4.5 wheels are for Python 3.11, bpy 5.x for 3.13.  In a separate venv::
+
+    python3.11 -m venv /tmp/bpyvenv
+    /tmp/bpyvenv/bin/pip install "bpy==4.5.*" numpy scipy pygltflib pytest pytest-timeout
+    PYTHONPATH=src /tmp/bpyvenv/bin/python -m pytest tests/test_gltf_blender.py -q
+
+or inside a Blender install whose Python has pytest, numpy, scipy and pygltflib::
+
+    blender -b --python-expr "import sys, pytest; sys.path.insert(0, 'src');
+    sys.exit(pytest.main(['tests/test_gltf_blender.py']))"
+
+Without ``bpy`` the test is skipped, saying so.  Blender's importer turns glTF's Y up into
+its Z up: glTF (x, y, z) is Blender (x, -z, y).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from musclemotion.export.gltf import write_gltf
+from test_gltf_helpers import make_scene
+
+TOL_M = 1e-5  # as the issue asks (Blender keeps float32 and re-keys bones in its own frames)
+
+
+def _to_blender(p: np.ndarray) -> np.ndarray:
+    p = np.asarray(p, dtype=float)
+    return np.stack([p[..., 0], -p[..., 2], p[..., 1]], -1)
+
+
+def test_blender_imports_skin_muscles_and_animation(tmp_path):
+    bpy = pytest.importorskip("bpy", reason="Blender's bpy module is not installed "
+                              "(see this file's docstring for how to run the test)")
+    scene = make_scene(n_frames=30, fps=30.0)
+    out = tmp_path / "take.glb"
+    write_gltf(scene, out)
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.context.scene.render.fps = 30
+    bpy.context.scene.render.fps_base = 1.0
+    result = bpy.ops.import_scene.gltf(filepath=str(out))
+    assert result == {"FINISHED"}
+
+    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    bone_names = {b.name for b in arm.data.bones}
+    assert set(scene.joint_names) <= bone_names
+    objects = {o.name for o in bpy.data.objects}
+    for part in scene.parts:
+        assert part.name.replace("/", "-") in objects, part.name
+    assert len(bpy.data.actions) >= 1
+    start = min(a.frame_range[0] for a in bpy.data.actions)
+    end = max(a.frame_range[1] for a in bpy.data.actions)
+    assert end - start == pytest.approx(scene.n_frames - 1, abs=1e-3)
+
+    j_index = {n: i for i, n in enumerate(scene.joint_names)}
+    muscle = next(p for p in scene.parts if p.name == "muscle/left/biceps_1/0")
+    bone = next(p for p in scene.parts if p.name == "bone/rhumerus")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    for f in (0, 9, 29):
+        bpy.context.scene.frame_set(int(round(start)) + f)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        for name in ("rhumerus", "rradius", "lhumerus"):
+            head = np.array(arm.matrix_world @ arm.pose.bones[name].head)
+            np.testing.assert_allclose(head, _to_blender(scene.joint_starts[f, j_index[name]]),
+                                       atol=TOL_M)
+        obj = bpy.data.objects[muscle.name.replace("/", "-")]
+        np.testing.assert_allclose(np.array(obj.matrix_world.translation),
+                                   _to_blender(muscle.translation[f]), atol=TOL_M)
+        # the skinned bone: its evaluated (deformed) vertices are ours, in any order
+        ev = bpy.data.objects[bone.name.replace("/", "-")].evaluated_get(depsgraph)
+        mesh = ev.to_mesh()
+        got = np.array([ev.matrix_world @ v.co for v in mesh.vertices])
+        ev.to_mesh_clear()
+        want = _to_blender(bone.world_vertices(f))
+        dist = np.linalg.norm(want[:, None] - got[None], axis=-1).min(axis=1)
+        print(f"frame {f}: skinned bone vertices within {dist.max():.1e} m")
+        assert dist.max() < TOL_M, dist.max()
