@@ -483,12 +483,13 @@ def _best_parent(rot: np.ndarray, trans: np.ndarray, rot_g: np.ndarray, starts: 
     best = (cost(rot, trans), -1, rot, trans)
     if len(rot) < 2 or best[0] == 0:
         return best[1], best[2], best[3]
-    local_r = np.einsum("fjki,fkl->jfil", rot_g, rot)                    # R_j^T R
-    local_t = np.einsum("fjki,fjk->jfi", rot_g, trans[:, None] - starts)  # R_j^T (t - s_j)
-    var_r = np.abs(local_r - local_r[:, :1]).reshape(len(local_r), -1).max(axis=1)
-    var_t = np.abs(local_t - local_t[:, :1]).reshape(len(local_t), -1).max(axis=1)
+    rot_gt = np.swapaxes(rot_g, -1, -2)
+    local_r = rot_gt @ rot[:, None]                                     # [F, J, 3, 3] R_j^T R
+    local_t = (rot_gt @ (trans[:, None] - starts)[..., None])[..., 0]   # [F, J, 3]
+    var_r = np.abs(local_r - local_r[:1]).max(axis=(0, 2, 3))
+    var_t = np.abs(local_t - local_t[:1]).max(axis=(0, 2))
     costs = 16 * (var_r > CONSTANT_TOLERANCE) + 12 * (var_t > CONSTANT_TOLERANCE)
     j = int(np.argmin(costs))
     if costs[j] < best[0]:
-        best = (int(costs[j]), j, local_r[j], local_t[j])
+        best = (int(costs[j]), j, local_r[:, j], local_t[:, j])
     return best[1], best[2], best[3]
