@@ -1,0 +1,63 @@
+# musclemotion: set-up, demo, tests, benchmarks.  Needs only python3 (>= 3.10) and the
+# package registries; everything goes into .venv/.
+#
+#   make demo    .venv with '.[all]', then `musclemotion demo -o out` (prints what it wrote)
+#   make test    .venv with '.[dev]', then the whole pytest suite and ruff
+#   make bench   every benchmarks/bench_*.py (timings beside their baselines)
+#   make lint    ruff check src tests benchmarks
+#
+# Stamp files in .venv/ remember what was installed, so a second `make test` does not
+# reinstall; editing pyproject.toml makes them stale.  PYTEST_ARGS passes extra options
+# to pytest (e.g. `make test PYTEST_ARGS="-x -k cli"`).
+
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+OUT ?= out
+PYTEST_ARGS ?=
+STAMP_ALL := $(VENV)/.stamp-all
+STAMP_DEV := $(VENV)/.stamp-dev
+# the folders ruff checks (benchmarks/ may not exist yet on a fresh clone)
+LINT_DIRS := $(wildcard src tests benchmarks)
+
+.PHONY: demo test bench lint venv clean distclean
+
+demo: $(STAMP_ALL)
+	$(BIN)/musclemotion demo -o $(OUT)
+	@echo "results in $(OUT)/:"
+	@ls -l $(OUT)
+
+test: $(STAMP_DEV)
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/ruff check $(LINT_DIRS)
+
+bench: $(STAMP_DEV)
+	@set -e; found=0; \
+	for f in benchmarks/bench_*.py; do \
+	  [ -e "$$f" ] || continue; found=1; \
+	  echo "== $$f"; $(BIN)/python "$$f"; \
+	done; \
+	[ $$found = 1 ] || echo "no benchmarks/bench_*.py yet"
+
+lint: $(STAMP_DEV)
+	$(BIN)/ruff check $(LINT_DIRS)
+
+venv: $(STAMP_DEV)
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP_ALL): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --disable-pip-version-check -q -e '.[all]'
+	touch $@
+
+# '.[dev]' includes '.[all]', so it satisfies the demo's stamp too
+$(STAMP_DEV): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --disable-pip-version-check -q -e '.[dev]'
+	touch $@ $(STAMP_ALL)
+
+clean:
+	rm -rf $(OUT) test-artifacts .pytest_cache .ruff_cache
+
+distclean: clean
+	rm -rf $(VENV)
