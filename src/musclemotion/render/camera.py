@@ -61,13 +61,23 @@ class CameraPath:
 
 
 def smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
-    """Gaussian smoothing along axis 0 (frames) with ``sigma_frames`` frames; edges are
-    extended with the end values.  Returns a float copy."""
+    """Gaussian smoothing along axis 0 (frames) with ``sigma_frames`` frames.
+
+    The ends are extended by point reflection (``2 x[0] - x[k]``), so a trajectory that
+    is linear in time (steady walking) comes back unchanged, right up to the first and
+    last frames: the camera does not lag at the start or overshoot at the end.
+    Returns a float copy.
+    """
     x = np.asarray(x, dtype=float)
-    if sigma_frames <= 0 or x.shape[0] < 2:
+    n = x.shape[0]
+    if sigma_frames <= 0 or n < 2:
         return x.copy()
     from scipy.ndimage import gaussian_filter1d
-    return gaussian_filter1d(x, sigma_frames, axis=0, mode="nearest")
+    pad = min(n - 1, int(np.ceil(4 * sigma_frames)))
+    head = 2 * x[:1] - x[pad:0:-1]
+    tail = 2 * x[-1:] - x[-2:-pad - 2:-1]
+    padded = np.concatenate([head, x, tail], axis=0)
+    return gaussian_filter1d(padded, sigma_frames, axis=0, mode="nearest")[pad:pad + n]
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
