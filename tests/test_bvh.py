@@ -163,6 +163,9 @@ def test_bvh_frames_and_units(tmp_path):
     assert not (tmp_path / "y.bvh").exists()
     with pytest.raises(MusclemotionError):
         write_bvh(sk, mo, tmp_path / "y.bvh", units="cm")
+    with pytest.raises(MusclemotionError):
+        write_bvh(sk, mo, tmp_path / "y.bvh", frames=slice(None, None, -1))
+    assert not (tmp_path / "y.bvh").exists()
 
 
 def _bvhio_check(path, sk, mo, units, atol):

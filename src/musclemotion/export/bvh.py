@@ -59,10 +59,10 @@ def format_bvh(skeleton: Skeleton, motion: Motion, *, units: str = "m",
         raise MusclemotionError(f"units must be 'm' or 'asf', got {units!r}")
     fps = float(motion.fps)
     if frames is not None:
+        if frames.step is not None and frames.step < 1:
+            raise MusclemotionError(f"frames must run forwards (step >= 1), got {frames}")
         motion = motion.select(frames)
         if frames.step not in (None, 1):
-            if frames.step < 0:
-                raise MusclemotionError("frames must run forwards (a positive step)")
             fps /= frames.step                            # every k-th frame: fps / k
     if motion.n_frames == 0:
         raise MusclemotionError("no frames to write", file=motion.source)
