@@ -408,7 +408,7 @@ def format_amc(motion: Motion, skeleton: Skeleton) -> str:
     cells[:, 0] = list(map(str, motion.frame_numbers.tolist()))
     cells[:, 1:] = np.array(list(map(repr, vals.ravel().tolist())),
                             dtype=object).reshape(n_f, n_c)
-    head = [f"#{c}" for c in motion.header] or ["# AMC written by musclemotion"]
+    head = [f"#{c}" for c in motion.header]
     if motion.fully_specified:
         head.append(":FULLY-SPECIFIED")
     if motion.force_all_3dof:
