@@ -324,3 +324,43 @@ def test_demo_default_folder_is_out(tmp_path: Path) -> None:
     blocker.write_text("x")
     proc = run("demo", "-o", blocker)
     assert_bad_input(proc, blocker)
+
+
+# ---------------------------------------------------------------- shared pieces
+
+
+def test_parse_frames_is_a_python_slice() -> None:
+    from musclemotion.cli.common import parse_frame, parse_frames
+
+    items = list(range(10))
+    for text, want in (("2:5", items[2:5]), (":3", items[:3]), ("7:", items[7:]),
+                       (":", items[:]), (" 1 : 4 ", items[1:4]), ("8:100", items[8:100])):
+        assert items[parse_frames(text)] == want, text
+    for bad in ("", "3", "a:", "-1:", "1:-1", "5:5", "6:2", "1:2:3", "1.5:3"):
+        with pytest.raises(ValueError):
+            parse_frames(bad)
+    assert parse_frame("0") == 0 and parse_frame("17") == 17
+    for bad in ("-1", "x", "1.0", ""):
+        with pytest.raises(ValueError):
+            parse_frame(bad)
+
+
+def test_info_warns_about_frame_gaps_and_skipped_bones(tmp_path: Path) -> None:
+    lines = Path(SAMPLE_AMC).read_text().splitlines(keepends=True)
+    per_frame = 30                                   # number line + root + 28 bones
+    assert lines[3].strip() == "1" and lines[3 + per_frame].strip() == "2"
+    head, frames = lines[:3], lines[3:]
+    gap = write(tmp_path / "gap.amc", "".join(head + frames[:per_frame * 5]
+                                              + frames[per_frame * 7:per_frame * 9]))
+    proc = run("info", SAMPLE_ASF, gap, "--json")
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    assert info["motion"]["frames"] == 7
+    assert any("gap" in w and "5 -> 8" in w for w in info["warnings"]), info["warnings"]
+    unknown = write(tmp_path / "unknown.amc", "".join(head + frames[:per_frame * 3]).replace(
+        "lthumb 0 0\n", "lthumb 0 0\nextrabone 1 2\n"))
+    proc = run("info", SAMPLE_ASF, unknown)
+    assert_bad_input(proc, unknown, line=True)
+    proc = run("info", SAMPLE_ASF, unknown, "--json", "--skip-unknown-bones")
+    assert proc.returncode == 0, proc.stderr
+    assert any("extrabone" in w for w in json.loads(proc.stdout)["warnings"])
