@@ -29,6 +29,7 @@ def two_frame_poses(rng, n_joints=4, fps=10.0):
                    for _ in range(n_joints)])
     axes_ = [_unit(rng.normal(size=3)) for _ in range(n_joints)]
     angles = rng.uniform(0.1, 3.0, n_joints)
+    angles[:3] = [1e-7, math.pi - 1e-6, 2.5]             # tiny and nearly half-turn arcs
     r1 = np.stack([r0[j] @ rodrigues(axes_[j], angles[j]) for j in range(n_joints)])
     c = np.stack([rodrigues(_unit(rng.normal(size=3)), rng.uniform(0, 3))
                   for _ in range(n_joints)])
