@@ -291,3 +291,20 @@ def test_blender_imports_bvh(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     line = [ln for ln in res.stdout.splitlines() if ln.startswith("BONES")][-1].split()
     assert int(line[1]) == len(sk.bones) + 1 and int(line[3]) >= mo.n_frames
+
+
+def test_bvhio_and_float64_on_shipped_sample(tmp_path):
+    acclaim = pytest.importorskip("musclemotion.acclaim")
+    from musclemotion.sample import sample_paths
+
+    asf, amc = sample_paths()
+    if not amc.is_file():
+        pytest.skip(f"shipped sample not generated yet at {amc}")
+    sk = acclaim.read_asf(asf)
+    mo = acclaim.read_amc(amc, sk)
+    out = tmp_path / "sample.bvh"
+    write_bvh(sk, mo, out)
+    assert_bvh_matches_fk(out.read_text(), sk, mo, "m", atol=1e-9)   # every frame
+    sel = slice(0, mo.n_frames, max(1, mo.n_frames // 25))
+    write_bvh(sk, mo, out, frames=sel)
+    _bvhio_check(out, sk, mo.select(sel), "m", atol=1e-6)
