@@ -29,11 +29,12 @@ import numpy as np
 from . import fusiform, multi_attachment, multi_belly
 from .activation import apply_overrides, estimate_activation
 from .reference import ReferenceArm
-from .states import Key, MuscleStates
+from .states import Key, LazyTendons, MuscleStates
 from .table import BONES, MuscleSpec, MuscleTable, SegmentSpec, load_muscle_table
 from .wrapping import cumulative_length, points_at, wrap_cylinder, wrap_sphere
 
 SIDES = ("right", "left")
+_BASIS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
 Id = tuple[str, int]
 
 
@@ -63,21 +64,61 @@ class _Compiled:
             for sg in m.segments:
                 self.rows.append((m, sg, [reg(p.bone, p.at) for p in sg.points]))
         self.bank = {b: np.array(v) for b, v in bank.items() if v}
+        offset, start = 0, {}
+        for b, v in self.bank.items():
+            start[b] = offset
+            offset += len(v)
+        self.n_points = offset
+        self.start = start
+        #: (muscle, [row indices]) in table order
+        self.groups: list[tuple[MuscleSpec, list[int]]] = []
+        for i, (m, _, _) in enumerate(self.rows):
+            if not self.groups or self.groups[-1][0] is not m:
+                self.groups.append((m, []))
+            self.groups[-1][1].append(i)
         self._model_rest: np.ndarray | None = None
 
-    def world(self, anatomy: Any, side: str) -> dict[str, np.ndarray]:
-        return {b: np.asarray(anatomy.to_world(side, b, pts), dtype=float)
-                for b, pts in self.bank.items()}
+    def world(self, anatomy: Any, side: str) -> np.ndarray:
+        """World positions ``[F, P, 3]`` of every banked point (global index, see
+        :meth:`index`).
+
+        ``to_world`` is affine (rotation, mirror, uniform scale, translation), so it is asked
+        only for the bone origin and the three unit points; the map is then applied to all
+        points with one matrix product."""
+        out = None
+        for b, pts in self.bank.items():
+            four = np.asarray(anatomy.to_world(side, b, _BASIS), dtype=float)   # [F, 4, 3]
+            o = four[:, 0]
+            m = four[:, 1:] - o[:, None, :]         # [F, 3, 3]: row j = image of unit j
+            f = m.shape[0]
+            if out is None:
+                out = np.empty((f, self.n_points, 3))
+            flat = pts @ m.transpose(1, 0, 2).reshape(3, -1)          # one 2-D product
+            i0 = self.start[b]
+            np.add(flat.reshape(len(pts), f, 3).transpose(1, 0, 2), o[:, None, :],
+                   out=out[:, i0:i0 + len(pts)])
+        return out
+
+    def index(self, i: Id) -> int:
+        """Global index of a banked point."""
+        return self.start[i[0]] + i[1]
 
     def model_rest_lengths(self) -> np.ndarray:
         """``[R]`` each row's path length on the Holzbaur model at rest (metres)."""
         if self._model_rest is None:
             geo = _side_geometry(self, ReferenceArm(), "right")
-            self._model_rest = np.array([g["length"][0] for g in geo["rows"]])
+            self._model_rest = np.concatenate([g["length"][0] for g in geo["muscles"]])
         return self._model_rest
 
 
 _CACHE: dict[int, _Compiled] = {}
+_DEFAULT: list[MuscleTable] = []
+
+
+def _default_table() -> MuscleTable:
+    if not _DEFAULT:
+        _DEFAULT.append(load_muscle_table())
+    return _DEFAULT[0]
 
 
 def _compiled(table: MuscleTable) -> _Compiled:
@@ -92,33 +133,47 @@ def _surface_world(comp: _Compiled, name: str, get) -> tuple[np.ndarray, np.ndar
     _, c, ends = comp.surfaces[name]
     cw = get(c)
     vecs = np.stack([get(e) - cw for e in ends], axis=-1)      # [F, 3, 3] columns
-    radii = np.linalg.norm(vecs, axis=1)                         # [F, 3]
+    radii = np.sqrt(np.sum(vecs * vecs, axis=1))                 # [F, 3]
     return cw, vecs / np.maximum(radii[:, None, :], 1e-12), radii
 
 
-def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int = 9) -> dict:
-    """World paths of every row of one side (``rows``: list of dicts), plus joints."""
+def _rep(a: np.ndarray, s: int) -> np.ndarray:
+    """``[F, ...]`` -> ``[F * s, ...]``, each frame repeated for the s segments."""
+    return np.repeat(a, s, axis=0)
+
+
+def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int = 4) -> dict:
+    """World paths of one side, per muscle (``muscles``: list of dicts with ``path``
+    [F, S, P, 3], ``cum`` [F, S, P], ``length`` [F, S], ``first``/``second`` [F, S, 3]),
+    plus the GH and AC centres and each muscle's outward vector [F, 3]."""
     w = comp.world(anatomy, side)
 
     def get(i: Id) -> np.ndarray:
-        return w[i[0]][:, i[1]]
+        return w[:, comp.index(i)]
 
-    rows = []
-    for m, sg, ids in comp.rows:
-        pts = [get(i) for i in ids]
+    muscles = []
+    for m, segs in comp.groups:
+        s_n = len(segs)
+        idx = np.array([[comp.index(i) for i in comp.rows[r][2]] for r in segs])  # [S, n]
+        f = w.shape[0]
+        gathered = w[:, idx.T.reshape(-1)].reshape(f, idx.shape[1], s_n, 3)
+        # pts[j]: [F * S, 3], point j of every segment, frame-major then segment
+        pts = [gathered[:, j].reshape(-1, 3) for j in range(idx.shape[1])]
+        sg0 = comp.rows[segs[0]][1]
         pieces: list[np.ndarray] = [pts[0][:, None]]
-        wraps = {wr.leg: wr for wr in sg.wraps}
         if m.kind == "multi_attachment" and m.control_points > 0:
             c, ax, radii = _surface_world(comp, m.control_surface, get)
-            pieces.append(multi_attachment.control_points(pts[0], pts[-1], m.control_points,
-                                                          c, ax, radii))
+            pieces.append(multi_attachment.control_points(
+                pts[0], pts[-1], m.control_points, _rep(c, s_n), _rep(ax, s_n),
+                _rep(radii, s_n)))
             pieces.append(pts[-1][:, None])
         else:
+            wraps = {wr.leg: wr for wr in sg0.wraps}
             for leg in range(len(pts) - 1):
                 wr = wraps.get(leg)
                 if wr is not None:
                     surf = comp.surfaces[wr.surface][0]
-                    c, ax, radii = _surface_world(comp, wr.surface, get)
+                    c, ax, radii = (_rep(a, s_n) for a in _surface_world(comp, wr.surface, get))
                     if surf.type == "cylinder":
                         pieces.append(wrap_cylinder(pts[leg], pts[leg + 1], c, ax[..., 0],
                                                     ax[..., 1], ax[..., 2],
@@ -127,17 +182,18 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                     elif surf.type == "sphere":
                         pieces.append(wrap_sphere(pts[leg], pts[leg + 1], c, radii.mean(axis=1),
                                                   wrap_samples))
-                    else:  # an ellipsoid used on a leg: push the leg's midpoint out of it
-                        mid = multi_attachment.control_points(pts[leg], pts[leg + 1], 1, c, ax,
-                                                              radii)
-                        pieces.append(mid)
+                    else:  # an ellipsoid on a leg: push the leg's midpoint out of it
+                        pieces.append(multi_attachment.control_points(pts[leg], pts[leg + 1], 1,
+                                                                      c, ax, radii))
                 pieces.append(pts[leg + 1][:, None])
         path = np.concatenate(pieces, axis=1)
         cum = cumulative_length(path)
-        rows.append({"muscle": m, "segment": sg, "path": path, "cum": cum,
-                     "length": cum[:, -1], "first": pts[0], "second": pts[-1]})
+        p_n = path.shape[1]
+        muscles.append({"muscle": m, "rows": segs, "path": path.reshape(f, s_n, p_n, 3),
+                        "cum": cum.reshape(f, s_n, p_n), "length": cum[:, -1].reshape(f, s_n),
+                        "first": pts[0].reshape(f, s_n, 3), "second": pts[-1].reshape(f, s_n, 3)})
     outward = {name: get(b) - get(a) for name, (a, b) in comp.outward.items()}
-    return {"rows": rows, "gh": get(comp.gh), "ac": get(comp.ac), "outward": outward}
+    return {"muscles": muscles, "gh": get(comp.gh), "ac": get(comp.ac), "outward": outward}
 
 
 def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | None = None,
@@ -145,7 +201,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                           sides: tuple[str, ...] = SIDES, fps: float | None = None,
                           times_s: np.ndarray | None = None,
                           frame_numbers: np.ndarray | None = None,
-                          wrap_samples: int = 9) -> MuscleStates:
+                          wrap_samples: int = 4) -> MuscleStates:
     """Muscle states of both arms over all frames of ``anatomy``.
 
     Args:
@@ -155,7 +211,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
         table: the muscle table (default: the package's).
         activation: overrides, muscle name (both sides) or ``"side:muscle"`` -> a value in
             [0, 1] or an ``[F]`` array; other muscles follow
-            :func:`~musclemotion.muscles.activation.estimate_activation`.
+            :func:`~musclemotion.muscles.activation.estimate_activation` (per row).
         sides: which arms, default both.
         fps, times_s, frame_numbers: timing, when ``anatomy`` does not carry it
             (default 120 fps, frames numbered from 1).
@@ -163,31 +219,26 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
     Returns:
         :class:`MuscleStates`, rows ordered side, then table muscle, then segment.
     """
-    table = table if table is not None else load_muscle_table()
+    table = table if table is not None else _default_table()
     comp = _compiled(table)
     model_rest = comp.model_rest_lengths()
     fps = float(fps if fps is not None else getattr(anatomy, "fps", 120.0))
-    keys: list[Key] = []
-    kinds: list[str] = []
-    per_side = {}
-    for side in sides:
-        geo = _side_geometry(comp, anatomy, side, wrap_samples)
-        rest = _side_geometry(comp, rest_anatomy, side, wrap_samples)
-        per_side[side] = (geo, rest)
-        for g in geo["rows"]:
-            keys.append((side, g["muscle"].name, g["segment"].index))
-            kinds.append(g["muscle"].kind)
-    f = per_side[sides[0]][0]["rows"][0]["length"].shape[0]
+    n_rows = len(comp.rows)
+    keys: list[Key] = [(side, m.name, sg.index) for side in sides for m, sg, _ in comp.rows]
+    kinds = [m.kind for _ in sides for m, _, _ in comp.rows]
+    per_side = {side: (_side_geometry(comp, anatomy, side, wrap_samples),
+                       _side_geometry(comp, rest_anatomy, side, wrap_samples))
+                for side in sides}
+    f = per_side[sides[0]][0]["muscles"][0]["length"].shape[0]
     k_all = len(keys)
     length = np.empty((f, k_all))
     rest_len = np.empty(k_all)
-    k = 0
-    for side in sides:
+    for si, side in enumerate(sides):
         geo, rest = per_side[side]
-        for g, r in zip(geo["rows"], rest["rows"], strict=True):
-            length[:, k] = g["length"]
-            rest_len[k] = r["length"][0]
-            k += 1
+        for g, r in zip(geo["muscles"], rest["muscles"], strict=True):
+            cols = [si * n_rows + i for i in g["rows"]]
+            length[:, cols] = g["length"]
+            rest_len[cols] = r["length"][0]
     strain = length / rest_len[None, :] - 1.0
     act = apply_overrides(estimate_activation(strain, fps), tuple(keys), activation)
 
@@ -196,22 +247,14 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
             "half_length_m", "volume_m3")}
     centre = np.empty((f, k_all, 3))
     rotation = np.empty((f, k_all, 3, 3))
-    tendons: dict[Key, tuple[np.ndarray, ...]] = {}
+    tendons: dict[Key, Any] = {}
     paths: dict[Key, np.ndarray] = {}
-    n_rows = len(comp.rows)
     for si, side in enumerate(sides):
         geo, rest = per_side[side]
-        base = si * n_rows
-        # group rows by muscle (deltoid frames need all its segments together)
-        start = 0
-        while start < n_rows:
-            m = geo["rows"][start]["muscle"]
-            stop = start
-            while stop < n_rows and geo["rows"][stop]["muscle"] is m:
-                stop += 1
-            _muscle_rows(table, m, geo, rest, range(start, stop), base, model_rest, length,
-                         rest_len, act, out, centre, rotation, tendons, paths, keys)
-            start = stop
+        for g, r in zip(geo["muscles"], rest["muscles"], strict=True):
+            cols = np.array([si * n_rows + i for i in g["rows"]])
+            _muscle(table, comp, g, r, geo, rest, cols, model_rest[g["rows"]], length,
+                    rest_len, act, out, centre, rotation, tendons, paths, keys)
 
     if times_s is None:
         times_s = getattr(anatomy, "times_s", None)
@@ -223,86 +266,79 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
     return MuscleStates(keys=tuple(keys), kinds=tuple(kinds), times_s=times,
                         frame_numbers=frames, length_m=length, strain=strain,
                         activation=act, centre=centre, rotation=rotation,
-                        rest_length_m=rest_len, tendons=tendons, paths=paths, **out)
+                        rest_length_m=rest_len, tendons=LazyTendons(tendons), paths=paths,
+                        **out)
 
 
-def _muscle_rows(table: MuscleTable, m: MuscleSpec, geo: dict, rest: dict, rows: range,
-                 base: int, model_rest: np.ndarray, length: np.ndarray, rest_len: np.ndarray,
-                 act: np.ndarray, out: dict[str, np.ndarray], centre: np.ndarray,
-                 rotation: np.ndarray, tendons: dict, paths: dict, keys: list[Key]) -> None:
-    """Fill the output arrays for the rows of one muscle on one side."""
-    cols = [base + i for i in rows]
-    f = length.shape[0]
+def _muscle(table: MuscleTable, comp: _Compiled, g: dict, r: dict, geo: dict, rest: dict,
+            cols: np.ndarray, model_rest: np.ndarray, length: np.ndarray,
+            rest_len: np.ndarray, act: np.ndarray, out: dict[str, np.ndarray],
+            centre: np.ndarray, rotation: np.ndarray, tendons: dict, paths: dict,
+            keys: list[Key]) -> None:
+    """Fill the output columns ``cols`` (its S segments) of one muscle on one side."""
+    m: MuscleSpec = g["muscle"]
+    segs = [comp.rows[i][1] for i in g["rows"]]
+    f, s_n = g["length"].shape
+    scale = rest_len[cols] / model_rest                               # [S]
+    vol = np.array([sg.volume_m3 for sg in segs]) * scale ** 3        # [S]
+    ell = length[:, cols]                                             # [F, S]
+    for j, k in enumerate(cols):
+        paths[keys[k]] = g["path"][:, j]
     if m.kind == "multi_attachment":
-        first = np.stack([geo["rows"][i]["first"] for i in rows], axis=1)
-        second = np.stack([geo["rows"][i]["second"] for i in rows], axis=1)
-        rot = multi_attachment.cone_frames(first, second, geo["gh"], geo["ac"])
-        for j, (i, k) in enumerate(zip(rows, cols, strict=True)):
-            s = rest_len[k] / model_rest[i]
-            vol = geo["rows"][i]["segment"].volume_m3 * s ** 3
-            ell = length[:, k]
-            r = multi_attachment.cone_radius(vol, ell)
-            out["belly_length_m"][:, k] = ell
-            out["tendon_length_m"][:, k] = 0.0
-            out["radius_a_m"][:, k] = r
-            out["radius_b_m"][:, k] = r
-            out["half_length_m"][:, k] = 0.5 * ell
-            out["volume_m3"][:, k] = np.pi * r ** 2 * ell / 3.0
-            centre[:, k] = first[:, j]
-            rotation[:, k] = rot[:, j]
-            tendons[keys[k]] = ()
-            paths[keys[k]] = geo["rows"][i]["path"]
+        rad = multi_attachment.cone_radius(vol[None, :], ell)
+        out["belly_length_m"][:, cols] = ell
+        out["tendon_length_m"][:, cols] = 0.0
+        out["radius_a_m"][:, cols] = rad
+        out["radius_b_m"][:, cols] = rad
+        out["half_length_m"][:, cols] = 0.5 * ell
+        out["volume_m3"][:, cols] = np.pi * rad ** 2 * ell / 3.0
+        centre[:, cols] = g["first"]
+        rotation[:, cols] = multi_attachment.cone_frames(g["first"], g["second"], geo["gh"],
+                                                         geo["ac"])
+        none = {keys[k]: () for k in cols}
+        for k in cols:
+            tendons[keys[k]] = lambda none=none: none
         return
-    belly_centres = []
-    rest_centres = []
-    z_dirs = []
-    for i, k in zip(rows, cols, strict=True):
-        g, gr = geo["rows"][i], rest["rows"][i]
-        sg = g["segment"]
-        s = rest_len[k] / model_rest[i]
-        vol = sg.volume_m3 * s ** 3
-        tendon = sg.tendon_fraction * rest_len[k]
-        belly_rest = rest_len[k] - tendon
-        ell = length[:, k]
-        belly = np.maximum(ell - tendon, table.min_belly_fraction * belly_rest)
-        t_len = ell - belly
-        prox = m.proximal_tendon_share * t_len
-        dist = t_len - prox
-        ratio = fusiform.bulge_ratio(m.height_to_width, act[:, k], table.activation_bulge)
-        a, b, c = fusiform.semi_axes(vol, ratio, belly)
-        out["belly_length_m"][:, k] = belly
-        out["tendon_length_m"][:, k] = t_len
-        out["radius_a_m"][:, k] = a
-        out["radius_b_m"][:, k] = b
-        out["half_length_m"][:, k] = c
-        out["volume_m3"][:, k] = 4.0 / 3.0 * np.pi * a * b * c
-        path, cum = g["path"], g["cum"]
-        marks = np.stack([prox, prox + 0.5 * belly, ell - dist], axis=1)
-        e0, mid, e1 = np.moveaxis(points_at(path, cum, marks), 1, 0)
-        centre[:, k] = mid
-        belly_centres.append(mid)
-        z_dirs.append(e1 - e0)
-        tp_rest = m.proximal_tendon_share * tendon
-        rest_mid = points_at(gr["path"], gr["cum"],
-                             np.array([[tp_rest + 0.5 * belly_rest]]))[:, 0]
-        rest_centres.append(rest_mid)
-        tendons[keys[k]] = (_tendon_part(path, cum, prox, e0, proximal=True),
-                            _tendon_part(path, cum, ell - dist, e1, proximal=False))
-        paths[keys[k]] = path
+    tendon = np.array([sg.tendon_fraction for sg in segs]) * rest_len[cols]   # [S]
+    belly_rest = rest_len[cols] - tendon
+    belly = np.maximum(ell - tendon[None, :], table.min_belly_fraction * belly_rest[None, :])
+    t_len = ell - belly
+    prox = m.proximal_tendon_share * t_len
+    dist = t_len - prox
+    ratio = fusiform.bulge_ratio(m.height_to_width, act[:, cols], table.activation_bulge)
+    a, b, c = fusiform.semi_axes(vol[None, :], ratio, belly)
+    out["belly_length_m"][:, cols] = belly
+    out["tendon_length_m"][:, cols] = t_len
+    out["radius_a_m"][:, cols] = a
+    out["radius_b_m"][:, cols] = b
+    out["half_length_m"][:, cols] = c
+    out["volume_m3"][:, cols] = 4.0 / 3.0 * np.pi * a * b * c
+    p_n = g["path"].shape[2]
+    path = g["path"].reshape(f * s_n, p_n, 3)
+    cum = g["cum"].reshape(f * s_n, p_n)
+    marks = np.stack([prox, prox + 0.5 * belly, ell - dist], axis=-1).reshape(f * s_n, 3)
+    e0, mid, e1 = np.moveaxis(points_at(path, cum, marks), 1, 0)      # [F * S, 3] each
+    centre[:, cols] = mid.reshape(f, s_n, 3)
+    row_keys = [keys[k] for k in cols]
+
+    prox_flat, split_flat = prox.reshape(-1), (ell - dist).reshape(-1)
+
+    def make() -> dict[Key, tuple[np.ndarray, ...]]:
+        prox_t = _tendon_part(path, cum, prox_flat, e0, proximal=True).reshape(f, s_n, -1, 3)
+        dist_t = _tendon_part(path, cum, split_flat, e1, proximal=False).reshape(f, s_n, -1, 3)
+        return {key: (prox_t[:, j], dist_t[:, j]) for j, key in enumerate(row_keys)}
+
+    for key in row_keys:
+        tendons[key] = make
     if m.kind == "multi_belly":
-        first = np.stack([geo["rows"][i]["first"] for i in rows], axis=1)
-        second = np.stack([geo["rows"][i]["second"] for i in rows], axis=1)
-        rfirst = np.stack([rest["rows"][i]["first"] for i in rows], axis=1)
-        rsecond = np.stack([rest["rows"][i]["second"] for i in rows], axis=1)
-        sign = multi_belly.outward_signs(rfirst, rsecond, np.stack(rest_centres, axis=1),
-                                         rest["gh"])
-        rot = multi_belly.segment_frames(first, second, sign)
-        for j, k in enumerate(cols):
-            rotation[:, k] = rot[:, j]
+        tp_rest = m.proximal_tendon_share * tendon
+        rest_mid = points_at(r["path"][0], r["cum"][0],
+                             (tp_rest + 0.5 * belly_rest)[:, None])[:, 0]     # [S, 3]
+        sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None], rest["gh"])
+        rotation[:, cols] = multi_belly.segment_frames(g["first"], g["second"], sign)
     else:
-        outward = np.broadcast_to(geo["outward"][m.name], (f, 3))
-        for j, k in enumerate(cols):
-            rotation[:, k] = fusiform.belly_frame(z_dirs[j], outward)
+        outward = np.broadcast_to(geo["outward"][m.name][:, None, :], (f, s_n, 3))
+        rotation[:, cols] = fusiform.belly_frame((e1 - e0).reshape(f, s_n, 3), outward)
 
 
 def _tendon_part(path: np.ndarray, cum: np.ndarray, split: np.ndarray, split_point: np.ndarray,
@@ -312,7 +348,12 @@ def _tendon_part(path: np.ndarray, cum: np.ndarray, split: np.ndarray, split_poi
     collapsed onto the split point; vertices never on that side are dropped."""
     inside = cum < split[:, None] if proximal else cum > split[:, None]
     keep = np.flatnonzero(inside.any(axis=0))
-    pts = np.where(inside[:, keep, None], path[:, keep], split_point[:, None, :])
+    pts = np.empty((path.shape[0], len(keep) + 1, 3))
+    body = pts[:, :-1] if proximal else pts[:, 1:]
+    body[...] = path[:, keep]
+    np.copyto(body, split_point[:, None, :], where=~inside[:, keep, None])
     if proximal:
-        return np.concatenate([pts, split_point[:, None, :]], axis=1)
-    return np.concatenate([split_point[:, None, :], pts], axis=1)
+        pts[:, -1] = split_point
+    else:
+        pts[:, 0] = split_point
+    return pts

@@ -21,6 +21,7 @@ Shapes per ``kinds[k]``:
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +37,42 @@ TABLE_COLUMNS = ("frame", "time_s", "side", "muscle", "segment", "length_m",
                  "half_length_m", "volume_m3", "activation")
 
 Key = tuple[str, str, int]
+
+
+class LazyTendons(Mapping):
+    """``{key: (proximal [F, n, 3], distal [F, m, 3])}`` computed on first access.
+
+    Tendon polylines are only needed for drawing, so :func:`compute_muscle_states` leaves
+    them to be built per muscle when first asked for (then cached).  ``makers[key]`` is a
+    function returning ``{key: polylines}`` for that key's whole muscle."""
+
+    def __init__(self, makers: dict[Key, Callable[[], dict[Key, tuple[np.ndarray, ...]]]],
+                 frames: slice | np.ndarray | None = None,
+                 parent: LazyTendons | None = None) -> None:
+        self._makers = makers
+        self._cache: dict[Key, tuple[np.ndarray, ...]] = {}
+        self._frames = frames
+        self._parent = parent
+
+    def __getitem__(self, key: Key) -> tuple[np.ndarray, ...]:
+        if key not in self._cache:
+            if self._parent is not None:
+                self._cache[key] = tuple(t[self._frames] for t in self._parent[key])
+            elif key in self._makers:
+                self._cache.update(self._makers[key]())
+            else:
+                raise KeyError(key)
+        return self._cache[key]
+
+    def __iter__(self) -> Iterator[Key]:
+        return iter(self._parent if self._parent is not None else self._makers)
+
+    def __len__(self) -> int:
+        return len(self._parent) if self._parent is not None else len(self._makers)
+
+    def select(self, frames: slice | np.ndarray) -> LazyTendons:
+        """The same tendons restricted to ``frames``."""
+        return LazyTendons({}, frames=frames, parent=self)
 
 
 @dataclass(frozen=True)
@@ -61,7 +98,8 @@ class MuscleStates:
             belly, first end to second end), local -> world.
         rest_length_m: ``[K]`` musculotendon length in the anatomical rest pose.
         tendons: per key, the tendon polylines ``[F, n, 3]`` world metres (proximal first,
-            then distal; each includes its wrap/via points); empty tuple for none.
+            then distal; each includes its wrap/via points); empty tuple for none.  A
+            mapping (computed lazily by :func:`compute_muscle_states`).
         paths: per key, the full musculotendon path ``[F, P, 3]`` world metres, from the
             origin through via/wrap points to the insertion.
     """
@@ -82,7 +120,7 @@ class MuscleStates:
     centre: np.ndarray
     rotation: np.ndarray
     rest_length_m: np.ndarray
-    tendons: dict[Key, tuple[np.ndarray, ...]] = field(default_factory=dict)
+    tendons: Mapping[Key, tuple[np.ndarray, ...]] = field(default_factory=dict)
     paths: dict[Key, np.ndarray] = field(default_factory=dict)
 
     @property
@@ -143,5 +181,6 @@ class MuscleStates:
             half_length_m=sub(self.half_length_m), volume_m3=sub(self.volume_m3),
             activation=sub(self.activation), centre=sub(self.centre),
             rotation=sub(self.rotation), rest_length_m=self.rest_length_m,
-            tendons={key: tuple(sub(t) for t in ts) for key, ts in self.tendons.items()},
+            tendons=(self.tendons.select(frames) if isinstance(self.tendons, LazyTendons)
+                     else {key: tuple(sub(t) for t in ts) for key, ts in self.tendons.items()}),
             paths={key: sub(p) for key, p in self.paths.items()})

@@ -20,7 +20,7 @@ _EPS = 1e-12
 
 def unit(v: np.ndarray) -> np.ndarray:
     """``v`` normalised along its last axis (zero vectors stay zero)."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
     return v / np.maximum(n, _EPS)
 
 
@@ -53,11 +53,16 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     aq = np.arccos(np.clip(r / np.maximum(dq, _EPS), -1.0, 1.0))
     phi = theta_q - ap - aq
     wrapped = phi > 0
-    k = np.arange(n) / max(n - 1, 1)
-    beta = ap[:, None] + np.maximum(phi, 0.0)[:, None] * k[None, :]
-    arc = centre[:, None, :] + r[:, None, None] * (np.cos(beta)[..., None] * e1[:, None, :]
-                                                   + np.sin(beta)[..., None] * e2[:, None, :])
-    return np.where(wrapped[:, None, None], arc, _straight(p, q, n))
+    out = np.empty((p.shape[0], n, 3))
+    nw = np.flatnonzero(~wrapped)
+    out[nw] = _straight(p[nw], q[nw], n)
+    w = np.flatnonzero(wrapped)
+    if len(w):
+        k = np.arange(n) / max(n - 1, 1)
+        beta = ap[w, None] + phi[w, None] * k[None, :]
+        out[w] = centre[w, None, :] + r[w, None, None] * (
+            np.cos(beta)[..., None] * e1[w, None, :] + np.sin(beta)[..., None] * e2[w, None, :])
+    return out
 
 
 def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarray,
@@ -90,18 +95,24 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     phi = delta - ap - aq
     short_side = delta <= np.pi
     wrapped = np.where(short_side, phi > 0, (2 * np.pi - delta) > ap + aq)
-    phi = np.maximum(phi, 0.0)
-    tl_p = np.sqrt(np.maximum(dp ** 2 - r ** 2, 0.0))
-    tl_q = np.sqrt(np.maximum(dq ** 2 - r ** 2, 0.0))
+    out = np.empty((p.shape[0], n, 3))
+    nw = np.flatnonzero(~wrapped)
+    out[nw] = _straight(p[nw], q[nw], n)
+    w = np.flatnonzero(wrapped)
+    if len(w) == 0:
+        return out
+    phi, r, s, ap = np.maximum(phi[w], 0.0), r[w], s[w], ap[w]
+    tl_p = np.sqrt(np.maximum(dp[w] ** 2 - r ** 2, 0.0))
+    tl_q = np.sqrt(np.maximum(dq[w] ** 2 - r ** 2, 0.0))
     total = np.maximum(tl_p + r * phi + tl_q, _EPS)
     k = np.arange(n) / max(n - 1, 1)
-    beta = (tp_ang + s * ap)[:, None] + (s * phi)[:, None] * k[None, :]
+    beta = (tp_ang[w] + s * ap)[:, None] + (s * phi)[:, None] * k[None, :]
     along = (tl_p[:, None] + (r * phi)[:, None] * k[None, :]) / total[:, None]
-    h = hp[:, None] + (hq - hp)[:, None] * along
-    arc = (centre[:, None, :] + (r[:, None] * np.cos(beta))[..., None] * ex[:, None, :]
-           + (r[:, None] * np.sin(beta))[..., None] * ey[:, None, :]
-           + h[..., None] * ez[:, None, :])
-    return np.where(wrapped[:, None, None], arc, _straight(p, q, n))
+    h = hp[w, None] + (hq - hp)[w, None] * along
+    out[w] = (centre[w, None, :] + (r[:, None] * np.cos(beta))[..., None] * ex[w, None, :]
+              + (r[:, None] * np.sin(beta))[..., None] * ey[w, None, :]
+              + h[..., None] * ez[w, None, :])
+    return out
 
 
 def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
@@ -113,30 +124,35 @@ def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
     semi-axes in metres."""
     shape = x.shape
     xf = x.reshape(shape[0], -1, 3)
-    loc = np.einsum("fpi,fij->fpj", xf - centre[:, None, :], axes) / radii[:, None, :]
-    rho = np.linalg.norm(loc, axis=-1, keepdims=True)
-    loc = np.where(rho < 1.0, loc / np.maximum(rho, _EPS), loc)
-    out = centre[:, None, :] + np.einsum("fij,fpj->fpi", axes, loc * radii[:, None, :])
+    d = xf - centre[:, None, :]
+    loc = np.sum(d[..., :, None] * axes[:, None, :, :], axis=2) / radii[:, None, :]
+    rho = np.sqrt(np.sum(loc * loc, axis=-1, keepdims=True))
+    loc = np.where(rho < 1.0, loc / np.maximum(rho, _EPS), loc) * radii[:, None, :]
+    out = centre[:, None, :] + np.sum(axes[:, None, :, :] * loc[..., None, :], axis=3)
     return out.reshape(shape)
 
 
 def cumulative_length(path: np.ndarray) -> np.ndarray:
     """``[F, P]`` arc length from the first point of each polyline ``path`` [F, P, 3]."""
-    seg = np.linalg.norm(np.diff(path, axis=1), axis=-1)
-    return np.concatenate([np.zeros((path.shape[0], 1)), np.cumsum(seg, axis=1)], axis=1)
+    d = np.diff(path, axis=1)
+    cum = np.empty(path.shape[:2])
+    cum[:, 0] = 0.0
+    np.cumsum(np.sqrt(np.einsum("fpi,fpi->fp", d, d)), axis=1, out=cum[:, 1:])
+    return cum
 
 
 def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths ``s`` [F, n] (metres from the start) on polylines ``path``
     [F, P, 3] with cumulative lengths ``cum`` [F, P]: ``[F, n, 3]`` (clamped to the ends)."""
-    p = path.shape[1]
+    n_b, p = path.shape[:2]
     idx = np.sum(cum[:, None, :] <= s[:, :, None], axis=2) - 1
-    idx = np.clip(idx, 0, p - 2)
-    c0 = np.take_along_axis(cum, idx, axis=1)
-    c1 = np.take_along_axis(cum, idx + 1, axis=1)
+    np.clip(idx, 0, p - 2, out=idx)
+    flat_c = cum.reshape(-1)
+    base = (np.arange(n_b) * p)[:, None] + idx
+    c0, c1 = flat_c[base], flat_c[base + 1]
     t = np.clip((s - c0) / np.maximum(c1 - c0, _EPS), 0.0, 1.0)
-    x0 = np.take_along_axis(path, idx[..., None], axis=1)
-    x1 = np.take_along_axis(path, (idx + 1)[..., None], axis=1)
+    flat = path.reshape(-1, 3)
+    x0, x1 = flat[base], flat[base + 1]
     return x0 + t[..., None] * (x1 - x0)
 
 
