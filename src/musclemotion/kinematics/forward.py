@@ -33,7 +33,7 @@ from ..errors import MusclemotionError
 from ..motion import Motion
 from ..skeleton import Skeleton, scale_to_metres
 from .poses import Poses
-from .rotations import elementary_matrices, euler_matrices
+from .rotations import elementary_matrices
 
 _ROT = ("rx", "ry", "rz")
 _TRANS = ("tx", "ty", "tz")
@@ -46,6 +46,22 @@ def _to_rad(values: np.ndarray, unit: str) -> np.ndarray:
     if unit.startswith("rad"):
         return np.asarray(values, dtype=float)
     raise MusclemotionError(f"unknown angle unit {unit!r} (expected deg or rad)")
+
+
+def _right_rotate(a: np.ndarray, axis: str, cs: np.ndarray, sn: np.ndarray,
+                  tmp_q: np.ndarray, tmp_r: np.ndarray) -> None:
+    """In place ``A <- A @ E(axis, angle)`` for ``a`` stored as ``[3 column, 3 row, F]``.
+
+    ``E`` only mixes two columns: ``q' = q cos + r sin``, ``r' = r cos - q sin``.
+    """
+    k = "xyz".index(axis)
+    q, r = (k + 1) % 3, (k + 2) % 3
+    np.multiply(a[q], sn, out=tmp_q)
+    np.multiply(a[r], sn, out=tmp_r)
+    a[q] *= cs
+    a[q] += tmp_r
+    a[r] *= cs
+    a[r] -= tmp_q
 
 
 def joint_parents(skeleton: Skeleton) -> np.ndarray:
@@ -128,16 +144,6 @@ def forward_kinematics(skeleton: Skeleton, motion: Motion, *, units: str = "asf"
     for k, d in enumerate(_TRANS):
         if d in root_ch:
             pos[:, k] += vals[:, root_ch[d]]
-    raxis = root.axis.lower()
-    rang = np.zeros((n_frames, 3))
-    for k, ax in enumerate(raxis):
-        d = "r" + ax
-        if d in root_ch:
-            rang[:, k] = _to_rad(vals[:, root_ch[d]], motion.angle_unit)
-    orient = _xyz_matrix(np.asarray(root.orientation, dtype=float), raxis,
-                         skeleton.units.angle)
-    r_root = orient @ euler_matrices(rang, raxis)
-
     # Storage is component-major, frames last: rotations/axes [J, 3 (column), 3 (row), F],
     # positions [J, 3, F], so each per-bone product is one BLAS call on contiguous rows;
     # the Poses get [F, J, ...] views of it (transposed, not copied).
@@ -145,8 +151,20 @@ def forward_kinematics(skeleton: Skeleton, motion: Motion, *, units: str = "asf"
     axes_s = np.empty((n_joints, 3, 3, n_frames))
     starts_s = np.empty((n_joints, 3, n_frames))
     ends_s = np.empty((n_joints, 3, n_frames))
-    rot_s[0] = r_root.transpose(2, 1, 0)
-    axes_s[0] = rot_s[0]
+    tmp_q = np.empty((3, n_frames))
+    tmp_r = np.empty((3, n_frames))
+    # root: R = E(orientation) @ E(channels), both in root.axis order (first letter first)
+    raxis = root.axis.lower()
+    orient = _xyz_matrix(np.asarray(root.orientation, dtype=float), raxis,
+                         skeleton.units.angle)
+    a = rot_s[0]
+    a[...] = orient.T[:, :, None]                           # [column, row] of orient
+    for ax in reversed(raxis):
+        d = "r" + ax
+        if d in root_ch:
+            ang = _to_rad(vals[:, root_ch[d]], motion.angle_unit)
+            _right_rotate(a, ax, np.cos(ang), np.sin(ang), tmp_q, tmp_r)
+    axes_s[0] = a
     starts_s[0] = pos.T
     ends_s[0] = pos.T
 
@@ -166,8 +184,6 @@ def forward_kinematics(skeleton: Skeleton, motion: Motion, *, units: str = "asf"
         ang = _to_rad(vals[:, rot_cols].T, motion.angle_unit)          # [Cr, F]
         cos, sin = np.cos(ang), np.sin(ang)
         eye = np.eye(3)
-        tmp_q = np.empty((3, n_frames))
-        tmp_r = np.empty((3, n_frames))
         for i, b in enumerate(skeleton.bones):
             j, p = i + 1, par_j[i]
             ci = cmat[i]
@@ -187,15 +203,7 @@ def forward_kinematics(skeleton: Skeleton, motion: Motion, *, units: str = "asf"
                 base = a.copy()                             # R_p C_i, for translations
             for c, d in reversed(chans):                    # M = E_last ... E_first
                 if d in _ROT:
-                    k = "xyz".index(d[1])
-                    q, r = (k + 1) % 3, (k + 2) % 3
-                    cs, sn = cos[col_pos[c]], sin[col_pos[c]]
-                    np.multiply(a[q], sn, out=tmp_q)
-                    np.multiply(a[r], sn, out=tmp_r)
-                    a[q] *= cs
-                    a[q] += tmp_r
-                    a[r] *= cs
-                    a[r] -= tmp_q
+                    _right_rotate(a, d[1], cos[col_pos[c]], sin[col_pos[c]], tmp_q, tmp_r)
                 elif d in _TRANS:
                     t[_TRANS.index(d)] += vals[:, c]
                 else:
