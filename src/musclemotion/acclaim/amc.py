@@ -31,12 +31,13 @@ from collections.abc import Callable
 from typing import NoReturn
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from ..atomic import atomic_open
 from ..errors import InputWarning, MusclemotionError
 from ..motion import Motion
 from ..skeleton import Skeleton
-from ._text import as_bytes, check_text, decode, has_lone_cr, normalise_newlines
+from ._text import as_bytes, check_text, decode, normalise_newlines
 
 _COMMENT_LINE = re.compile(rb"(?m)^[ \t\x0b\x0c]*#[^\n]*")
 _ROT = ("rx", "ry", "rz")
@@ -134,7 +135,12 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
     check_text(raw, source)
     # CR before LF is whitespace to the tokenizer below, so CRLF needs no copy; only
     # lone CRs (old Mac files) are turned into LFs
-    text = normalise_newlines(raw) if has_lone_cr(raw) else raw
+    text = raw
+    if b"\r" in raw:
+        raw_arr = np.frombuffer(raw, dtype=np.uint8)
+        after_cr = np.flatnonzero(raw_arr == 13) + 1
+        if after_cr[-1] == len(raw) or (raw_arr[after_cr[after_cr < len(raw)]] != 10).any():
+            text = normalise_newlines(raw)
     start, line0, info = _parse_header(text, source)
     body = text[start:]
     if b"#" in body:  # blank comment lines, keeping their newline so line numbers stay
@@ -190,20 +196,25 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
 
     # --- bone lines: name -> bone index via a dict of the few distinct names ----------
     bone_lines = np.flatnonzero((counts > 0) & ~is_frame)
-    bone_names = _pick(tokens, first_tok[bone_lines])
     n_bl = len(bone_lines)
+    name_mat = _name_matrix(body, tok_start[first_tok[bone_lines]])  # [n_bl, W] bytes
+
+    def line_name(k: int) -> bytes:
+        return name_mat[k].tobytes().rstrip(b"\0")
+
     per = n_bl // n_frames
-    if (per * n_frames == n_bl and (n_bl == 0 or bone_lines[0] == frame_lines[0] + 1)
+    if (per * n_frames == n_bl and per > 0 and bone_lines[0] == frame_lines[0] + 1
             and (np.diff(frame_lines) == per + 1).all()
-            and bone_names[per:] == bone_names[:-per or None]):
-        # every frame lists the same bones in the same order (C-speed list comparison)
-        distinct = bone_names[:per]
+            and (name_mat.reshape(n_frames, per, -1) == name_mat[None, :per]).all()):
+        periodic = True  # every frame lists the same bones in the same order
+        distinct = [line_name(k) for k in range(per)]
         uid = np.tile(np.arange(per), n_frames)
     else:
-        index: dict[bytes, int] = {}
-        distinct = list(dict.fromkeys(bone_names))
-        index = {nm: k for k, nm in enumerate(distinct)}
-        uid = np.fromiter(map(index.__getitem__, bone_names), dtype=np.int64, count=n_bl)
+        periodic = False
+        rows = np.ascontiguousarray(name_mat).view(f"V{name_mat.shape[1]}").ravel()
+        uniq, first_at, uid = np.unique(rows, return_index=True, return_inverse=True)
+        distinct = [line_name(int(k)) for k in first_at]
+        uid = uid.ravel()
     exact = {nm.encode("utf-8", "surrogateescape"): k for k, nm in enumerate(names)}
     lower = {k_.lower(): v for k_, v in exact.items()}
     all_bones = {b.name.encode("utf-8", "surrogateescape").lower() for b in skeleton.bones}
@@ -224,7 +235,7 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
     if (u_bone <= -10).any():
         if not skip_unknown_bones:
             k = int(np.argmax(bone_id <= -10))
-            nm = decode(bone_names[k])
+            nm = decode(line_name(k))
             if nm.startswith(":"):
                 hint = " (keywords belong in the header, before the first frame)"
             elif nm.isdigit():
@@ -243,7 +254,7 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
         if bad.any():
             k = int(np.argmax(bad))
             raise MusclemotionError(
-                f"bone {decode(bone_names[k])!r} has no dof in the skeleton but {n_vals[k]} "
+                f"bone {decode(line_name(k))!r} has no dof in the skeleton but {n_vals[k]} "
                 "value(s) here", file=source, line=lineno(bone_lines[k]))
     keep = bone_id >= 0
     all_kept = bool(keep.all())
@@ -315,9 +326,14 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
                     else "is infinite or overflows a double")
             _raise_value(tok, kind, first_tok, bone_lines, bone_id, names, tokens, source,
                          lineno)
-    offset = np.arange(total) - np.repeat(np.cumsum(n_vals) - n_vals, n_vals)
     values = np.empty((n_frames, n_chan), dtype=np.float64)
-    values[row[line_of_val], col0[bone_id[line_of_val]] + offset] = vals
+    if periodic and all_kept:  # the same column layout in every frame: one column gather
+        b0 = bone_id[:per]
+        cols = np.concatenate([col0[b] + np.arange(n_expect[b]) for b in b0.tolist()])
+        values[:, cols] = vals.reshape(n_frames, -1)
+    else:
+        offset = np.arange(total) - np.repeat(np.cumsum(n_vals) - n_vals, n_vals)
+        values[row[line_of_val], col0[bone_id[line_of_val]] + offset] = vals
 
     # --- warnings and the result -------------------------------------------------------
     if (steps > 1).any():
@@ -337,6 +353,21 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
                   fully_specified=bool(info["fully"]), force_all_3dof=force,
                   header=tuple(info["comments"]),  # type: ignore[arg-type]
                   warnings=tuple(warnings), source=source)
+
+
+def _name_matrix(body: bytes, starts: np.ndarray) -> np.ndarray:
+    """``[len(starts), W]`` uint8: the token starting at each byte offset, zero-padded (W is
+    grown until no token fills it, so every name is complete)."""
+    width = 16
+    while True:
+        padded = np.frombuffer(body + b"\0" * width, dtype=np.uint8)
+        rows = as_strided(padded, shape=(len(body), width), strides=(1, 1), writeable=False)
+        mat = rows[starts]  # one row gather, no [n, W] index array
+        ends = mat <= 32
+        if len(starts) == 0 or ends.any(axis=1).all():
+            mat[np.arange(width) >= np.argmax(ends, axis=1)[:, None]] = 0
+            return mat
+        width *= 4
 
 
 def _pick(tokens: list[bytes], idx: np.ndarray) -> list[bytes]:
