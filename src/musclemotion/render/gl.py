@@ -10,9 +10,11 @@ turns a :class:`~musclemotion.geometry.scene.Scene` into :class:`FrameInput` obj
 * Smooth vertex normals, transformed by ``R diag(1/s)`` (correct under per-axis scale).
 * Three-point lighting fixed to the camera (key upper left, fill right, rim behind), a
   sky/ground ambient term (shading in linear light, gamma 2 encoding: cheap on a CPU),
-  a floor with an anti-aliased grid and soft contact shadows
-  (Gaussian blobs under points such as the joints, fainter and wider with height).
-* Anti-aliasing: ``"fxaa"`` (a post pass, cheap), ``"msaa"`` (4 samples), or ``"none"``.
+  a floor with an anti-aliased grid and soft contact shadows: Gaussian blobs under
+  points such as the joints, fainter and wider with height, splatted additively into a
+  small texture each frame and sampled by the floor.
+* Anti-aliasing: ``"fxaa"`` (a post pass, cheap, run only over the rectangle holding
+  the body: texture fetches are what costs on a CPU), ``"msaa"`` (4 samples), ``"none"``.
   The scene is drawn upside down (projection y negated, front faces clockwise) so that
   the rows read back come top first, without a flip pass; ``"none"`` reads the scene
   framebuffer directly.
@@ -34,8 +36,12 @@ from .colours import BACKGROUND, FLOOR
 
 #: float32 numbers per instance: rotation columns (9), translation (3), scale (3), rgba (4)
 INSTANCE_FLOATS = 19
-#: the most shadow casters the floor shader takes
-MAX_CASTERS = 64
+#: the most shadow casters drawn
+MAX_CASTERS = 256
+#: texels along each side of the contact-shadow texture (it covers the casters' reach)
+SHADOW_TEXELS = 128
+#: half the side of the floor square drawn around the subject, metres
+FLOOR_HALF_M = 12.0
 #: anti-aliasing modes
 AA_MODES = ("fxaa", "msaa", "none")
 #: system packages that provide EGL and Mesa's software OpenGL (Debian/Ubuntu names)
@@ -94,6 +100,9 @@ class FrameInput:
         floor_y: floor height, metres (``None``: no floor).
         floor_centre: ``(x, z)`` of the floor patch centre, metres.
         casters: ``[K, 4]`` shadow casters: x, y, z (metres) and blob radius (metres).
+        aa_rect: pixel rectangle (x0, y0, x1, y1), rows from the top, that holds every
+            mesh edge; FXAA runs only there (the floor grid is anti-aliased in its own
+            shader).  ``None``: the whole image.
     """
 
     view: np.ndarray
@@ -102,6 +111,7 @@ class FrameInput:
     floor_y: float | None = None
     floor_centre: tuple[float, float] = (0.0, 0.0)
     casters: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
+    aa_rect: tuple[float, float, float, float] | None = None
 
 
 _MESH_VS = """
@@ -181,45 +191,67 @@ void main() {
 _FLOOR_FS = """
 #version 330
 uniform vec2 u_centre;
-uniform float u_floor_y;
 uniform float u_half;
 uniform vec3 u_floor_col;
 uniform vec3 u_bg_col;
-uniform int u_ncasters;
-uniform vec4 u_casters[MAX_CASTERS];
-uniform vec2 u_shadow_centre;
-uniform float u_shadow_radius;
+uniform sampler2D u_shadow;
+uniform vec4 u_shadow_rect;     // x0, z0, 1/width, 1/depth of the shadow texture, metres
 in vec3 v_world;
 out vec4 f_col;
-float grid(vec2 p, float spacing) {
-    vec2 q = p / spacing;
+float grid(vec2 q) {
     vec2 w = fwidth(q);
     vec2 g = abs(fract(q - 0.5) - 0.5) / max(w, vec2(1e-6));
     float line = 1.0 - min(min(g.x, g.y), 1.0);
-    float fade = 1.0 - smoothstep(0.15, 0.5, max(w.x, w.y));   // no moire far away
-    return line * fade;
+    return line * (1.0 - smoothstep(0.15, 0.5, max(w.x, w.y)));   // no moire far away
 }
 void main() {
     vec2 p = v_world.xz;
-    vec3 col = u_floor_col * u_floor_col;
-    float g = max(grid(p, 0.5) * 0.35, grid(p, 1.0) * 0.6);
-    col *= 1.0 - 0.35 * g;
-    float occ = 0.0;
-    int nc = length(p - u_shadow_centre) < u_shadow_radius ? u_ncasters : 0;
-    for (int k = 0; k < nc; ++k) {
-        vec4 c = u_casters[k];
-        float h = max(c.y - u_floor_y, 0.0);
-        float r = c.w + 0.25 * h;
-        vec2 d = p - c.xz;
-        occ += exp(-1.8 * h) * 0.45 * exp(-dot(d, d) / (r * r));
-    }
-    col *= 1.0 - 0.7 * clamp(occ, 0.0, 1.0);
     float dist = length(p - u_centre);
     float fog = smoothstep(0.35 * u_half, 0.95 * u_half, dist);
-    col = mix(col, u_bg_col * u_bg_col, fog);
+    vec3 bg = u_bg_col * u_bg_col;
+    if (fog >= 1.0) { f_col = vec4(u_bg_col, 1.0); return; }
+    vec3 col = u_floor_col * u_floor_col;
+    vec2 q = 2.0 * p;                                 // lines every 0.5 m, stronger every 1 m
+    float major = grid(0.5 * q);
+    col *= 1.0 - 0.35 * max(0.35 * grid(q), 0.6 * major);
+    vec2 st = (p - u_shadow_rect.xy) * u_shadow_rect.zw;
+    if (all(greaterThan(st, vec2(0.0))) && all(lessThan(st, vec2(1.0)))) {
+        col *= 1.0 - 0.7 * texture(u_shadow, st).r;
+    }
+    col = mix(col, bg, fog);
     f_col = vec4(sqrt(col), 1.0);
 }
-""".replace("MAX_CASTERS", str(MAX_CASTERS))
+"""
+
+#: splats one soft blob per shadow caster into the shadow texture (additive)
+_SHADOW_VS = """
+#version 330
+uniform vec4 u_shadow_rect;
+uniform float u_floor_y;
+in vec2 in_xz;          // corner of the unit quad, -1..1
+in vec4 i_caster;       // x, y, z, radius
+out vec2 v_d;           // offset from the blob centre in units of its radius
+out float v_k;          // strength
+void main() {
+    float h = max(i_caster.y - u_floor_y, 0.0);
+    float r = i_caster.w + 0.25 * h;
+    vec2 p = i_caster.xz + 3.0 * r * in_xz;
+    v_d = 3.0 * in_xz;
+    v_k = 0.45 * exp(-1.8 * h);
+    vec2 st = (p - u_shadow_rect.xy) * u_shadow_rect.zw;
+    gl_Position = vec4(st * 2.0 - 1.0, 0.0, 1.0);
+}
+"""
+
+_SHADOW_FS = """
+#version 330
+in vec2 v_d;
+in float v_k;
+out vec4 f_col;
+void main() {
+    f_col = vec4(v_k * exp(-dot(v_d, v_d)), 0.0, 0.0, 1.0);
+}
+"""
 
 _POST_VS = """
 #version 330
@@ -239,11 +271,13 @@ in vec2 v_uv;
 out vec4 f_col;
 const vec3 LUMA = vec3(0.299, 0.587, 0.114);
 void main() {
-    vec3 m = texture(u_tex, v_uv).rgb;
-    vec3 nw = texture(u_tex, v_uv + vec2(-1.0, -1.0) * u_px).rgb;
-    vec3 ne = texture(u_tex, v_uv + vec2(1.0, -1.0) * u_px).rgb;
-    vec3 sw = texture(u_tex, v_uv + vec2(-1.0, 1.0) * u_px).rgb;
-    vec3 se = texture(u_tex, v_uv + vec2(1.0, 1.0) * u_px).rgb;
+    ivec2 ij = ivec2(gl_FragCoord.xy);
+    ivec2 top = textureSize(u_tex, 0) - 1;
+    vec3 m = texelFetch(u_tex, ij, 0).rgb;
+    vec3 nw = texelFetch(u_tex, clamp(ij + ivec2(-1, -1), ivec2(0), top), 0).rgb;
+    vec3 ne = texelFetch(u_tex, clamp(ij + ivec2(1, -1), ivec2(0), top), 0).rgb;
+    vec3 sw = texelFetch(u_tex, clamp(ij + ivec2(-1, 1), ivec2(0), top), 0).rgb;
+    vec3 se = texelFetch(u_tex, clamp(ij + ivec2(1, 1), ivec2(0), top), 0).rgb;
     float lm = dot(m, LUMA), lnw = dot(nw, LUMA), lne = dot(ne, LUMA);
     float lsw = dot(sw, LUMA), lse = dot(se, LUMA);
     float lmin = min(lm, min(min(lnw, lne), min(lsw, lse)));
@@ -297,13 +331,23 @@ class GLRenderer:
             self._scene_fbo = ctx.framebuffer(color_attachments=[self._colour_tex],
                                               depth_attachment=ctx.depth_renderbuffer(size))
             self._resolve_fbo = None
-        self._out_fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 3)])
+        self._out_fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)])
         self._post_vao = ctx.vertex_array(self._post_prog, [])
         self._post_prog["u_px"].value = (1.0 / self.width, 1.0 / self.height)
         self._post_prog["u_tex"].value = 0
         quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype=np.float32)
         self._floor_vbo = ctx.buffer(quad.tobytes())
         self._floor_vao = ctx.vertex_array(self._floor_prog, [(self._floor_vbo, "2f", "in_xz")])
+        self._shadow_prog = ctx.program(vertex_shader=_SHADOW_VS, fragment_shader=_SHADOW_FS)
+        self._shadow_tex = ctx.texture((SHADOW_TEXELS, SHADOW_TEXELS), 1, dtype="f2")
+        self._shadow_tex.filter = (_linear(), _linear())
+        self._shadow_tex.repeat_x = self._shadow_tex.repeat_y = False
+        self._shadow_fbo = ctx.framebuffer(color_attachments=[self._shadow_tex])
+        self._caster_buf = ctx.buffer(reserve=MAX_CASTERS * 16, dynamic=True)
+        self._shadow_vao = ctx.vertex_array(
+            self._shadow_prog, [(self._floor_vbo, "2f", "in_xz"),
+                                (self._caster_buf, "4f/i", "i_caster")])
+        self._floor_prog["u_shadow"].value = 1
         self._floor_prog["u_floor_col"].value = tuple(FLOOR)
         self._floor_prog["u_bg_col"].value = tuple(BACKGROUND)
         self._groups: list[list] = []   # (vao, instance buffer, capacity)
@@ -331,6 +375,9 @@ class GLRenderer:
         """Render ``frame``; returns ``[height, width, 3]`` uint8, rows top first."""
         import moderngl
         ctx = self.ctx
+        if len(frame.instances) != len(self._groups):
+            raise ValueError("one instance array per loaded mesh is needed")
+        rect = self._draw_shadows(frame) if frame.floor_y is not None else None
         self._scene_fbo.use()
         ctx.viewport = (0, 0, self.width, self.height)
         ctx.clear(*BACKGROUND, 1.0, depth=1.0)
@@ -340,31 +387,9 @@ class GLRenderer:
         view = np.ascontiguousarray(frame.view.T, dtype=np.float32).tobytes()  # column-major
         flipped = np.diag([1.0, -1.0, 1.0, 1.0]) @ frame.proj
         proj = np.ascontiguousarray(flipped.T, dtype=np.float32).tobytes()
-        if frame.floor_y is not None:
-            fp = self._floor_prog
-            fp["u_view"].write(view)
-            fp["u_proj"].write(proj)
-            fp["u_centre"].value = tuple(float(c) for c in frame.floor_centre)
-            fp["u_floor_y"].value = float(frame.floor_y)
-            fp["u_half"].value = 12.0
-            casters = np.zeros((MAX_CASTERS, 4), np.float32)
-            k = min(len(frame.casters), MAX_CASTERS)
-            casters[:k] = frame.casters[:k]
-            fp["u_casters"].write(casters.tobytes())
-            fp["u_ncasters"].value = k
-            if k:   # no caster loop for floor pixels beyond every blob's reach
-                c = casters[:k]
-                lo, hi = c[:, [0, 2]].min(axis=0), c[:, [0, 2]].max(axis=0)
-                mid = 0.5 * (lo + hi)
-                reach = float(np.max(c[:, 3] + 0.25 * np.maximum(c[:, 1] - frame.floor_y, 0)))
-                fp["u_shadow_centre"].value = (float(mid[0]), float(mid[1]))
-                fp["u_shadow_radius"].value = float(np.linalg.norm(hi - lo) / 2 + 3 * reach)
-            self._floor_vao.render(moderngl.TRIANGLE_STRIP)
         mp = self._mesh_prog
         mp["u_view"].write(view)
         mp["u_proj"].write(proj)
-        if len(frame.instances) != len(self._groups):
-            raise ValueError("one instance array per loaded mesh is needed")
         for group, inst in zip(self._groups, frame.instances, strict=True):
             n = int(inst.shape[0])
             if n == 0:
@@ -375,19 +400,80 @@ class GLRenderer:
                 group[2] = n
             buf.write(np.ascontiguousarray(inst, dtype=np.float32).tobytes())
             vao.render(moderngl.TRIANGLES, instances=n)
+        if rect is not None:   # after the body: the depth test skips floor hidden by it
+            fp = self._floor_prog
+            fp["u_view"].write(view)
+            fp["u_proj"].write(proj)
+            fp["u_centre"].value = tuple(float(c) for c in frame.floor_centre)
+            fp["u_floor_y"].value = float(frame.floor_y)
+            fp["u_half"].value = FLOOR_HALF_M
+            fp["u_shadow_rect"].value = rect
+            self._shadow_tex.use(1)
+            self._floor_vao.render(moderngl.TRIANGLE_STRIP)
         if self._resolve_fbo is not None:
             ctx.copy_framebuffer(self._resolve_fbo, self._scene_fbo)
         ctx.disable(moderngl.DEPTH_TEST)
-        if self.aa == "fxaa":
-            self._out_fbo.use()
-            self._colour_tex.use(0)
-            self._post_vao.render(moderngl.TRIANGLES, vertices=3)
-            src = self._out_fbo
-        else:
-            src = self._resolve_fbo if self._resolve_fbo is not None else self._scene_fbo
+        src = self._resolve_fbo if self._resolve_fbo is not None else self._scene_fbo
         buf = bytearray(self.width * self.height * 3)
         src.read_into(buf, components=3, alignment=1)
-        return np.frombuffer(buf, dtype=np.uint8).reshape(self.height, self.width, 3)
+        img = np.frombuffer(buf, dtype=np.uint8).reshape(self.height, self.width, 3)
+        if self.aa == "fxaa":
+            rect = self._clip_rect(frame.aa_rect)
+            if rect is not None:
+                x0, y0, x1, y1 = rect           # image rows are GL rows (drawn upside down)
+                w, h = x1 - x0, y1 - y0
+                self._out_fbo.use()
+                ctx.viewport = (0, 0, self.width, self.height)
+                ctx.scissor = (x0, y0, w, h)
+                self._colour_tex.use(0)
+                self._post_vao.render(moderngl.TRIANGLES, vertices=3)
+                ctx.scissor = None
+                part = bytearray(w * h * 3)
+                self._out_fbo.read_into(part, viewport=(x0, y0, w, h), components=3,
+                                        alignment=1)
+                img[y0:y1, x0:x1] = np.frombuffer(part, dtype=np.uint8).reshape(h, w, 3)
+        return img
+
+    def _clip_rect(self, rect) -> tuple[int, int, int, int] | None:
+        """The anti-aliased rectangle (x0, y0, x1, y1) clipped to the image; the whole
+        image when ``rect`` is None; None when empty."""
+        if rect is None:
+            return 0, 0, self.width, self.height
+        x0, y0 = max(int(rect[0]), 0), max(int(rect[1]), 0)
+        x1, y1 = min(int(np.ceil(rect[2])), self.width), min(int(np.ceil(rect[3])), self.height)
+        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+    def _draw_shadows(self, frame: FrameInput) -> tuple[float, float, float, float]:
+        """Splat the casters' blobs into the shadow texture; returns the rectangle it
+        covers on the floor as (x0, z0, 1/width, 1/depth), metres."""
+        import moderngl
+        ctx = self.ctx
+        k = min(len(frame.casters), MAX_CASTERS)
+        c = np.asarray(frame.casters[:k], dtype=np.float32)
+        if k:
+            reach = 3.0 * (c[:, 3] + 0.25 * np.maximum(c[:, 1] - frame.floor_y, 0.0))
+            lo = (c[:, [0, 2]] - reach[:, None]).min(axis=0)
+            hi = (c[:, [0, 2]] + reach[:, None]).max(axis=0)
+        else:
+            lo = hi = np.zeros(2)
+        size = max(float((hi - lo).max()), 0.5)
+        mid = 0.5 * (lo + hi)
+        x0, z0 = float(mid[0] - size / 2), float(mid[1] - size / 2)
+        rect = (x0, z0, 1.0 / size, 1.0 / size)
+        self._shadow_fbo.use()
+        ctx.viewport = (0, 0, SHADOW_TEXELS, SHADOW_TEXELS)
+        self._shadow_fbo.clear(0.0, 0.0, 0.0, 1.0)
+        if k:
+            self._caster_buf.write(np.ascontiguousarray(c).tobytes())
+            sp = self._shadow_prog
+            sp["u_shadow_rect"].value = rect
+            sp["u_floor_y"].value = float(frame.floor_y)
+            ctx.disable(moderngl.DEPTH_TEST)
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = moderngl.ONE, moderngl.ONE
+            self._shadow_vao.render(moderngl.TRIANGLE_STRIP, instances=k)
+            ctx.disable(moderngl.BLEND)
+        return rect
 
     def _release_meshes(self) -> None:
         for vao, inst, _ in self._groups:

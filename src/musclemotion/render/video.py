@@ -99,6 +99,7 @@ class SceneFrames:
         casters[..., :3] = scene.joint_positions
         casters[..., 3] = SHADOW_RADIUS_M
         self.casters = casters
+        self.aa_rects = self._body_rects()
         self.legend: tuple[str, float, float] | None = None
         if options.color_by == "activation":
             self.legend = ("activation", 0.0, 1.0)
@@ -110,13 +111,34 @@ class SceneFrames:
         """Number of frames F."""
         return self.scene.n_frames
 
+    def _body_rects(self, margin_m: float = 0.06) -> np.ndarray:
+        """``[F, 4]`` pixel rectangles (x0, y0, x1, y1; rows from the top) around the body:
+        the projections of every joint, part origin and part end (origin + scaled local
+        z), grown by ``margin_m`` metres at the nearest depth.  All frames at once."""
+        s = self.scene
+        pts = [s.joint_positions, s.joint_starts]
+        if self.parts:
+            t = np.stack([p.translation for p in self.parts], axis=1)
+            z = np.stack([p.rotation[:, :, 2] * p.scale[:, 2:3] for p in self.parts], axis=1)
+            pts += [t, t + z]
+        p = np.concatenate(pts, axis=1)                                   # [F, K, 3]
+        cam = np.einsum("fij,fkj->fki", self.views[:, :3, :3], p) + self.views[:, None, :3, 3]
+        depth = np.maximum(-cam[..., 2], self.camera.near)
+        o = self.options
+        focal = 0.5 * o.height / np.tan(np.radians(o.fov_y_deg) / 2)
+        x = 0.5 * o.width + focal * cam[..., 0] / depth
+        y = 0.5 * o.height - focal * cam[..., 1] / depth
+        grow = margin_m * focal / depth.min(axis=1) + 2.0
+        return np.stack([x.min(axis=1) - grow, y.min(axis=1) - grow,
+                         x.max(axis=1) + grow, y.max(axis=1) + grow], axis=1)
+
     def frame(self, i: int) -> FrameInput:
         """The renderer input for frame index ``i``."""
         t = self.camera.target[i]
         return FrameInput(view=self.views[i], proj=self.proj,
                           instances=[g[i] for g in self.packed],
                           floor_y=self.camera.floor_y, floor_centre=(float(t[0]), float(t[2])),
-                          casters=self.casters[i])
+                          casters=self.casters[i], aa_rect=tuple(self.aa_rects[i]))
 
     def overlay(self) -> Overlay:
         """The :class:`Overlay` for these options (caption only if ``options.overlay``)."""
