@@ -106,14 +106,18 @@ class Viewer:
         self._plot_idx = plot_indices(scene.n_frames)
 
         label = title if title is not None else (scene.title or "musclemotion")
-        self.server = viser.ViserServer(host=host, port=port, label=label, verbose=verbose)
+        self._verbose = verbose
+        with self._quiet():
+            self.server = viser.ViserServer(host=host, port=port, label=label,
+                                            verbose=verbose)
         try:
             if port != 0 and self.server.get_port() != port:
                 raise MusclemotionError(f"port {port} on {host} is already in use; "
                                         "choose another with --port")
             self._build()
         except BaseException:
-            self.server.stop()
+            with self._quiet():
+                self.server.stop()
             raise
         self._thread = threading.Thread(target=self._run, name="musclemotion-view-playback",
                                         daemon=True)
@@ -231,7 +235,15 @@ class Viewer:
         self._stop.set()
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=5.0)
-        self.server.stop()
+        with self._quiet():
+            self.server.stop()
+
+    def _quiet(self) -> contextlib.AbstractContextManager[object]:
+        """Silence viser's banners (it prints them whatever ``verbose`` says)."""
+        if self._verbose:
+            return contextlib.nullcontext()
+        import io
+        return contextlib.redirect_stdout(io.StringIO())
 
     def __enter__(self) -> Viewer:
         return self
