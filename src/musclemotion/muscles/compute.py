@@ -4,7 +4,9 @@ frame at once (loops run over muscles and segments only).
 The anatomy object (``musclemotion.anatomy.AnatomyPoses``, or
 :class:`~musclemotion.muscles.reference.ReferenceArm`) must offer
 ``to_world(side, bone, points[P, 3]) -> [F, P, 3]`` (world metres of points given in the
-right-side Holzbaur frame of ``bone``, mirrored for the left side) and ``n_frames``; its
+right-side Holzbaur frame of ``bone``, mirrored for the left side; the thorax is asked for
+as side ``""``, one frame for both sides, and left-side thorax points are mirrored here)
+and ``n_frames``; its
 ``times_s``, ``frame_numbers`` and ``fps`` are used when present.
 
 Per row (side, muscle, segment):
@@ -28,7 +30,7 @@ import numpy as np
 
 from . import fusiform, multi_attachment, multi_belly
 from .activation import apply_overrides, estimate_activation
-from .reference import ReferenceArm
+from .reference import MIRROR, ReferenceArm
 from .states import Key, LazyTendons, MuscleStates
 from .table import BONES, MuscleSpec, MuscleTable, SegmentSpec, load_muscle_table
 from .wrapping import cumulative_length, points_at, wrap_cylinder, wrap_sphere
@@ -87,7 +89,11 @@ class _Compiled:
         points with one matrix product."""
         out = None
         for b, pts in self.bank.items():
-            four = np.asarray(anatomy.to_world(side, b, _BASIS), dtype=float)   # [F, 4, 3]
+            if b == "thorax":   # one thorax for both sides: mirror left-side points here
+                basis = _BASIS @ MIRROR if side == "left" else _BASIS
+                four = np.asarray(anatomy.to_world("", b, basis), dtype=float)
+            else:
+                four = np.asarray(anatomy.to_world(side, b, _BASIS), dtype=float)  # [F, 4, 3]
             o = four[:, 0]
             m = four[:, 1:] - o[:, None, :]         # [F, 3, 3]: row j = image of unit j
             f = m.shape[0]
@@ -142,7 +148,7 @@ def _rep(a: np.ndarray, s: int) -> np.ndarray:
     return np.repeat(a, s, axis=0)
 
 
-def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int = 4) -> dict:
+def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int = 6) -> dict:
     """World paths of one side, per muscle (``muscles``: list of dicts with ``path``
     [F, S, P, 3], ``cum`` [F, S, P], ``length`` [F, S], ``first``/``second`` [F, S, 3]),
     plus the GH and AC centres and each muscle's outward vector [F, 3]."""
@@ -201,7 +207,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                           sides: tuple[str, ...] = SIDES, fps: float | None = None,
                           times_s: np.ndarray | None = None,
                           frame_numbers: np.ndarray | None = None,
-                          wrap_samples: int = 4) -> MuscleStates:
+                          wrap_samples: int = 6) -> MuscleStates:
     """Muscle states of both arms over all frames of ``anatomy``.
 
     Args:

@@ -79,8 +79,11 @@ class ReferenceArm:
 
     def to_world(self, side: str, bone: str, points: np.ndarray) -> np.ndarray:
         """World positions ``[F, P, 3]`` (metres) of ``points`` [P, 3] given in the right-side
-        frame of ``bone`` (mirrored for the left side)."""
+        frame of ``bone`` (mirrored for the left side; the thorax, one bone for both sides,
+        is never mirrored, as in :class:`musclemotion.anatomy.AnatomyPoses`)."""
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        if bone == "thorax" or side == "":   # one thorax for both sides, never mirrored
+            side = "right"
         if side == "left":
             pts = pts @ MIRROR
         r, o = self.rotation[(side, bone)], self.origin[(side, bone)]

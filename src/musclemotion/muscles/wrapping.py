@@ -2,10 +2,13 @@
 
 Every function takes frame-major arrays (``[F, 3]`` points, metres) and loops over nothing
 but fixed small sample counts.  A wrapped leg from P to Q is returned as the ``n`` points
-strictly between P and Q (the two tangent points and the arc between them); when the
-straight leg clears the surface, the ``n`` points lie evenly on the straight segment, so a
-path always has the same number of points and its length is continuous when wrapping starts
-or stops (the arc shrinks to a point on the straight line).
+strictly between P and Q: the two tangent points and, between them, ``n - 2`` vertices of the
+polygon *circumscribed* about the arc (every edge tangent to the surface, so the polyline
+never enters it; it is longer than the arc by about ``x^2/3`` of the arc, ``x`` = half the
+angle step: 1.6 % of the wrapped part for a 150 deg wrap with n = 8).  When the straight leg
+clears the surface the ``n`` points lie evenly on the straight segment, so a path always has
+the same number of points and its length is continuous when wrapping starts or stops (the
+arc shrinks to a point on the straight line).
 
 Frames of surfaces come in as world images of their local axes (``ex``, ``ey``, ``ez``); only
 dot products with them are used, so a mirrored (left-side) frame works unchanged.
@@ -24,6 +27,21 @@ def unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(n, _EPS)
 
 
+def _polygon(phi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For arcs of angle ``phi`` [W] sampled by ``n`` points (tangent point, n - 2 vertices of
+    the circumscribed polygon, tangent point): angle fractions [W, n] of phi, radius factors
+    [W, n] (1 at the tangent points, 1/cos(step/2) between) and the polygon length in units
+    of the radius at each point [W, n] (from the first tangent point)."""
+    m = max(n - 2, 1)
+    frac = np.concatenate([[0.0], (np.arange(1, m + 1) - 0.5) / m, [1.0]])[:n]
+    half = 0.5 * phi / m
+    radius = np.ones((len(phi), n))
+    radius[:, 1:-1] = 1.0 / np.cos(half)[:, None]
+    t = np.tan(half)[:, None]
+    along = np.concatenate([[0.0], 2 * np.arange(1, m + 1) - 1, [2 * m]])[:n] * t
+    return np.broadcast_to(frac, (len(phi), n)), radius, along
+
+
 def _straight(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
     t = np.arange(1, n + 1) / (n + 1)
     return p[:, None, :] + t[None, :, None] * (q - p)[:, None, :]
@@ -34,8 +52,9 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     """The shortest path from ``p`` to ``q`` [F, 3] around a sphere (``centre`` [F, 3],
     ``radius`` metres, scalar or [F]): ``[F, n, 3]`` points between p and q.
 
-    The path lies in the plane through the centre, p and q: tangent line, great-circle arc,
-    tangent line.  A point inside the sphere is treated as lying on it.
+    The path lies in the plane through the centre, p and q: tangent line, great-circle arc
+    (as a circumscribed polygon, see the module docstring), tangent line.  A point inside
+    the sphere is treated as lying on it.
     """
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
@@ -58,10 +77,11 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     out[nw] = _straight(p[nw], q[nw], n)
     w = np.flatnonzero(wrapped)
     if len(w):
-        k = np.arange(n) / max(n - 1, 1)
-        beta = ap[w, None] + phi[w, None] * k[None, :]
-        out[w] = centre[w, None, :] + r[w, None, None] * (
-            np.cos(beta)[..., None] * e1[w, None, :] + np.sin(beta)[..., None] * e2[w, None, :])
+        frac, rad_f, _ = _polygon(phi[w], n)
+        beta = ap[w, None] + phi[w, None] * frac
+        rr = r[w, None] * rad_f
+        out[w] = centre[w, None, :] + (rr * np.cos(beta))[..., None] * e1[w, None, :] + (
+            rr * np.sin(beta))[..., None] * e2[w, None, :]
     return out
 
 
@@ -104,13 +124,14 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     phi, r, s, ap = np.maximum(phi[w], 0.0), r[w], s[w], ap[w]
     tl_p = np.sqrt(np.maximum(dp[w] ** 2 - r ** 2, 0.0))
     tl_q = np.sqrt(np.maximum(dq[w] ** 2 - r ** 2, 0.0))
-    total = np.maximum(tl_p + r * phi + tl_q, _EPS)
-    k = np.arange(n) / max(n - 1, 1)
-    beta = (tp_ang[w] + s * ap)[:, None] + (s * phi)[:, None] * k[None, :]
-    along = (tl_p[:, None] + (r * phi)[:, None] * k[None, :]) / total[:, None]
+    frac, rad_f, poly = _polygon(phi, n)
+    total = np.maximum(tl_p + r * poly[:, -1] + tl_q, _EPS)
+    beta = (tp_ang[w] + s * ap)[:, None] + (s * phi)[:, None] * frac
+    along = (tl_p[:, None] + r[:, None] * poly) / total[:, None]
     h = hp[w, None] + (hq - hp)[w, None] * along
-    out[w] = (centre[w, None, :] + (r[:, None] * np.cos(beta))[..., None] * ex[w, None, :]
-              + (r[:, None] * np.sin(beta))[..., None] * ey[w, None, :]
+    rr = r[:, None] * rad_f
+    out[w] = (centre[w, None, :] + (rr * np.cos(beta))[..., None] * ex[w, None, :]
+              + (rr * np.sin(beta))[..., None] * ey[w, None, :]
               + h[..., None] * ez[w, None, :])
     return out
 
