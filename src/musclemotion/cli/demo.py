@@ -86,11 +86,28 @@ def step_positions(ctx: DemoContext) -> None:
         ctx.wrote(out)
 
 
+def step_render(ctx: DemoContext) -> None:
+    """``demo.mp4`` (the whole sample, 30 fps, 1280x720) and ``demo.png`` (one frame)."""
+    from ..geometry.build import build_scene
+    from ..render.video import RenderOptions, render_still, render_video, video_times
+
+    m = ctx.motion
+    scene = build_scene(ctx.skeleton, m, times_s=video_times(m.n_frames / m.fps, 30.0),
+                        title=ctx.motion_path.stem)
+    out = ctx.path("demo.mp4")
+    render_video(scene, out, 30.0, RenderOptions(), quiet=True)
+    ctx.wrote(out)
+    out = ctx.path("demo.png")
+    render_still(scene, out, frame=scene.n_frames // 2, options=RenderOptions())
+    ctx.wrote(out)
+
+
 #: the demo's steps, in order: (name, function)
 STEPS: list[tuple[str, Callable[[DemoContext], None]]] = [
     ("info", step_info),
     ("bvh", step_bvh),
     ("positions", step_positions),
+    ("render", step_render),
 ]
 
 
