@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from ..errors import MusclemotionError
 
 #: sub-command modules, in the order ``--help`` lists them
-COMMAND_MODULES = ("info", "convert", "render", "view", "demo")
+COMMAND_MODULES = ("info", "convert", "render", "view", "muscles", "plot", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
