@@ -364,8 +364,9 @@ def _name_matrix(body: bytes, starts: np.ndarray) -> np.ndarray:
         rows = as_strided(padded, shape=(len(body), width), strides=(1, 1), writeable=False)
         mat = rows[starts]  # one row gather, no [n, W] index array
         ends = mat <= 32
-        if len(starts) == 0 or ends.any(axis=1).all():
-            mat[np.arange(width) >= np.argmax(ends, axis=1)[:, None]] = 0
+        length = np.argmax(ends, axis=1)  # first whitespace/padding byte = token length
+        if len(starts) == 0 or ends[np.arange(len(starts)), length].all():
+            mat *= np.arange(width) < length[:, None]
             return mat
         width *= 4
 
