@@ -343,12 +343,20 @@ class Viewer:
         with gui.add_folder("Camera"):
             self._camera_buttons = gui.add_button_group("View", options=list(CAMERA_PRESETS))
             self._camera_buttons.on_click(self._on_camera)
+            self._follow = gui.add_checkbox(
+                "Follow", initial_value=True,
+                hint="move the camera with the body (horizontally) as the take plays")
             gui.add_markdown("Drag to orbit, scroll to zoom, right-drag to pan.")
         pos, look = camera_preset(sc, 0, "front")
         srv.initial_camera.position = tuple(pos)
         srv.initial_camera.look_at = tuple(look)
         srv.initial_camera.up = (0.0, 1.0, 0.0)
         srv.initial_camera.fov = np.deg2rad(45.0)
+        root = sc.joint_positions[:, 0].copy() if sc.joint_positions.size else \
+            np.zeros((sc.n_frames, 3))
+        root[:, 1] = 0.0
+        self._root_xz = root
+        srv.on_client_connect(self._on_connect)
         self._update_visibility()
 
     @staticmethod
@@ -399,6 +407,8 @@ class Viewer:
     def _show(self, frame: int, cursor: bool) -> None:
         """Send frame ``frame`` to the clients (caller holds the lock)."""
         if frame != self._frame:
+            if self._follow.value:
+                self._follow_body(self._root_xz[frame] - self._root_xz[self._frame])
             with self.server.atomic():
                 for g, h in zip(self.groups, self._handles, strict=True):
                     if h.visible:
@@ -412,6 +422,36 @@ class Viewer:
         now = time.monotonic()
         if cursor or now - self._last_cursor >= 1.0 / CURSOR_HZ:
             self._update_cursor()
+
+    def _follow_body(self, delta: np.ndarray) -> None:
+        """Move every client's camera (and its look-at point) by ``delta`` metres."""
+        if not np.any(np.abs(delta) > 1e-9):
+            return
+        for client in self.server.get_clients().values():
+            cam = client.camera
+            if cam._state.update_timestamp == 0.0:  # its camera is not known yet
+                continue
+            with contextlib.suppress(Exception):  # a client leaving meanwhile
+                cam.position = np.asarray(cam.position) + delta
+
+    def _set_camera(self, client: object, preset: str) -> None:
+        pos, look = camera_preset(self.scene, self._frame, preset)
+        cam = client.camera  # type: ignore[attr-defined]
+        with client.atomic():  # type: ignore[attr-defined]
+            cam.up_direction = (0.0, 1.0, 0.0)
+            cam.position = tuple(pos)
+            cam.look_at = tuple(look)
+
+    def _on_connect(self, client: object) -> None:
+        """A new page: look at the body where it is now (front preset), once its camera
+        state has arrived."""
+        end = time.monotonic() + 10.0
+        while client.camera._state.update_timestamp == 0.0:  # type: ignore[attr-defined]
+            if time.monotonic() > end or self._stop.is_set():
+                return
+            time.sleep(0.05)
+        with contextlib.suppress(Exception):
+            self._set_camera(client, "front")
 
     def _plot_data(self) -> tuple[np.ndarray, ...]:
         sc = self.scene
@@ -500,12 +540,7 @@ class Viewer:
         client = getattr(event, "client", None)
         if client is None:
             return
-        preset = self._camera_buttons.value
-        pos, look = camera_preset(self.scene, self._frame, preset)
-        with client.atomic():
-            client.camera.up_direction = (0.0, 1.0, 0.0)
-            client.camera.position = tuple(pos)
-            client.camera.look_at = tuple(look)
+        self._set_camera(client, self._camera_buttons.value)
 
     def _run(self) -> None:
         """Playback: advance the time by the wall clock times the speed."""
