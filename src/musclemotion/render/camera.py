@@ -80,6 +80,17 @@ def smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
     return gaussian_filter1d(padded, sigma_frames, axis=0, mode="nearest")[pad:pad + n]
 
 
+def envelope(x: np.ndarray, sigma_frames: float) -> np.ndarray:
+    """A smooth upper envelope of ``x`` ``[F]``: the maximum over +-3 sigma frames, then
+    :func:`smooth` -- at least 99.7 % of ``x`` at every frame, without jitter."""
+    x = np.asarray(x, dtype=float)
+    if sigma_frames <= 0 or x.shape[0] < 2:
+        return x.copy()
+    from scipy.ndimage import maximum_filter1d
+    width = 2 * int(np.ceil(3 * sigma_frames)) + 1
+    return smooth(maximum_filter1d(x, width, mode="nearest"), sigma_frames)
+
+
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
     """World-to-camera (view) matrices ``[F, 4, 4]`` for eyes and targets ``[F, 3]``
     (OpenGL convention: the camera looks down its -z axis, y up)."""
@@ -172,13 +183,14 @@ def _arm_points(scene: Scene, side: str) -> np.ndarray:
 
 
 def camera_path(scene: Scene, preset: str = "follow", aspect: float = 16 / 9,
-                fov_y_deg: float = 30.0, margin: float = 1.15) -> CameraPath:
+                fov_y_deg: float = 30.0, margin: float = 1.25) -> CameraPath:
     """The camera for ``preset`` (one of :data:`CAMERAS`) over every frame of ``scene``.
 
-    The distance is chosen once for the take so the subject's height and width (joint
-    extents about the smoothed centre, over all frames, times ``margin``) fit the view of
-    ``fov_y_deg`` degrees at ``aspect`` (width / height); the eye sits a little above the
-    target, looking 8 degrees down.
+    The distance follows the pose smoothly: per frame, the subject's height (floor to
+    crown) and width (joint extent about the smoothed centre), each through
+    :func:`envelope` (so the zoom widens before a wide pose, never during it), times
+    ``margin``, fit the view of ``fov_y_deg`` degrees at ``aspect`` (width / height).
+    The eye sits a little above the target, looking 8 degrees down.
     """
     if preset not in CAMERAS:
         raise MusclemotionError(f"unknown camera {preset!r}; choose from {', '.join(CAMERAS)}")
@@ -187,26 +199,26 @@ def camera_path(scene: Scene, preset: str = "follow", aspect: float = 16 / 9,
     floor_y = float(pos[..., 1].min()) - 0.02   # toe joints sit above the sole
     fwd, left = facing(scene)
     tan_y = np.tan(np.radians(fov_y_deg) / 2.0)
+    rate = sample_rate(scene)
     if preset in ("left-arm", "right-arm"):
         side = preset.split("-")[0]
         pts = _arm_points(scene, side)
-        centre = smooth(pts.mean(axis=1), SMOOTH_ARM_S * sample_rate(scene))
-        radius = float(np.linalg.norm(pts - centre[:, None], axis=-1).max()) + 0.12
+        centre = smooth(pts.mean(axis=1), SMOOTH_ARM_S * rate)
+        reach = np.linalg.norm(pts - centre[:, None], axis=-1).max(axis=1) + 0.12
+        radius = envelope(reach, SMOOTH_ARM_S * rate)
         lateral = left if side == "left" else -left
         az = np.radians(30.0)
         direction = np.cos(az) * lateral + np.sin(az) * fwd
     else:
-        centre_xz = smooth(scene.joint_positions[:, 0], SMOOTH_BODY_S * sample_rate(scene))
-        top = float(pos[..., 1].max()) + 0.12      # the head joint is below the crown
-        centre = centre_xz.copy()
+        centre = smooth(scene.joint_positions[:, 0], SMOOTH_BODY_S * rate)
+        top = envelope(pos[..., 1].max(axis=1) + 0.12, SMOOTH_BODY_S * rate)  # crown
         centre[:, 1] = 0.5 * (floor_y + top)
-        rel = pos - centre[:, None]
         half_h = 0.5 * (top - floor_y)
-        half_w = float(np.linalg.norm(rel[..., [0, 2]], axis=-1).max())
-        radius = max(half_h, half_w / aspect)
+        half_w = np.linalg.norm((pos - centre[:, None])[..., [0, 2]], axis=-1).max(axis=1)
+        radius = np.maximum(half_h, envelope(half_w, SMOOTH_BODY_S * rate) / aspect)
         direction = {"follow": np.cos(np.radians(35)) * fwd + np.sin(np.radians(35)) * left,
                      "front": fwd, "side": left, "orbit": fwd}[preset]
-    dist = margin * radius / tan_y
+    dist = margin * radius / tan_y                      # [F]: zooms smoothly with the pose
     elev = np.radians(8.0)
     if preset == "orbit":
         times = np.asarray(scene.times_s, dtype=float)
@@ -216,7 +228,7 @@ def camera_path(scene: Scene, preset: str = "follow", aspect: float = 16 / 9,
     else:
         dirs = np.broadcast_to(direction, (n, 3))
     horiz = dirs * np.cos(elev)
-    eye = centre + dist * (horiz + UP * np.sin(elev))
-    near = max(0.05, dist - 4.0 * radius) * 0.5
+    eye = centre + dist[:, None] * (horiz + UP * np.sin(elev))
+    near = max(0.05, float(np.min(dist - 4.0 * radius))) * 0.5
     return CameraPath(eye=eye, target=centre, fov_y_deg=float(fov_y_deg), near=near,
-                      far=dist + 60.0, floor_y=floor_y)
+                      far=float(dist.max()) + 60.0, floor_y=floor_y)

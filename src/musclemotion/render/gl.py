@@ -216,7 +216,7 @@ void main() {
     col *= 1.0 - 0.35 * max(0.35 * grid(q), 0.6 * major);
     vec2 st = (p - u_shadow_rect.xy) * u_shadow_rect.zw;
     if (all(greaterThan(st, vec2(0.0))) && all(lessThan(st, vec2(1.0)))) {
-        col *= 1.0 - 0.7 * texture(u_shadow, st).r;
+        col *= 1.0 - 0.6 * min(texture(u_shadow, st).r, 1.0);
     }
     col = mix(col, bg, fog);
     f_col = vec4(sqrt(col), 1.0);
@@ -237,7 +237,7 @@ void main() {
     float r = i_caster.w + 0.25 * h;
     vec2 p = i_caster.xz + 3.0 * r * in_xz;
     v_d = 3.0 * in_xz;
-    v_k = 0.45 * exp(-1.8 * h);
+    v_k = 0.3 * exp(-1.8 * h);
     vec2 st = (p - u_shadow_rect.xy) * u_shadow_rect.zw;
     gl_Position = vec4(st * 2.0 - 1.0, 0.0, 1.0);
 }

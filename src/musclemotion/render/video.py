@@ -50,6 +50,9 @@ class RenderOptions:
     fov_y_deg: float = 30.0
     #: added to ``scene.times_s`` in the caption (seconds of the take before frame 0)
     time_offset_s: float = 0.0
+    #: mesh detail: "full", "low" (the shared unit sphere drawn with fewer triangles:
+    #: triangles are what a CPU rasteriser pays for) or "auto" (low except arm close-ups)
+    detail: str = "auto"
 
 
 class SceneFrames:
@@ -82,6 +85,9 @@ class SceneFrames:
                 groups[key] = []
                 meshes.append(p.mesh)
             groups[key].append(i)
+        if options.detail == "low" or (options.detail == "auto"
+                                       and not options.camera.endswith("-arm")):
+            meshes = [_coarser(m) for m in meshes]
         self.meshes = meshes
         self.packed: list[np.ndarray] = []
         for idx in groups.values():
@@ -145,6 +151,19 @@ class SceneFrames:
         o = self.options
         return Overlay(o.width, o.height, _take_name(self.scene.title), legend=self.legend,
                        caption=o.overlay)
+
+
+#: rings and segments of the coarser unit sphere drawn at ``detail="low"``
+LOW_SPHERE = (10, 16)
+
+
+def _coarser(mesh: Mesh) -> Mesh:
+    """The mesh to draw for ``mesh`` at low detail: a coarser tessellation of the shared
+    unit sphere (same surface, smooth normals), any other mesh unchanged."""
+    from ..geometry.primitives import unit_sphere
+    if mesh is unit_sphere():
+        return unit_sphere(*LOW_SPHERE)
+    return mesh
 
 
 def _take_name(title: str) -> str:
