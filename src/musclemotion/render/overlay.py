@@ -88,7 +88,7 @@ class Overlay:
             fn = float(frame_number)
             ftxt = f"{fn:.0f}" if abs(fn - round(fn)) < 1e-6 else f"{fn:.1f}"
             parts = [self.title] if self.title else []
-            parts += [f"{time_s:7.2f} s", f"frame {ftxt}"]
+            parts += [f"{time_s:7.2f} s", f"AMC frame {ftxt}"]
             mask = _text_mask("   ".join(parts), self._font, self.pad)
             _paste_box(img, mask, self.pad, self.pad)
         if self._legend is not None:
