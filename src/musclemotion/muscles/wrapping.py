@@ -53,12 +53,15 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     ``radius`` metres, scalar or [F]): ``[F, n, 3]`` points between p and q.
 
     The path lies in the plane through the centre, p and q: tangent line, great-circle arc
-    (as a circumscribed polygon, see the module docstring), tangent line.  A point inside
-    the sphere is treated as lying on it.
+    (as a circumscribed polygon, see the module docstring), tangent line.  If an end lies
+    inside the sphere, the sphere shrinks to pass through it (so the length stays
+    continuous; this happens when a subject's scapula is scaled much smaller than its
+    humerus).
     """
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
     dp, dq = np.linalg.norm(rp, axis=-1), np.linalg.norm(rq, axis=-1)
+    r = np.minimum(r, np.minimum(dp, dq))      # an end inside: shrink to pass through it
     e1 = rp / np.maximum(dp, _EPS)[:, None]
     perp = rq - np.sum(rq * e1, axis=-1, keepdims=True) * e1
     pn = np.linalg.norm(perp, axis=-1)
@@ -96,13 +99,15 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     it rises linearly with the in-plane length (a helix on the surface: the geodesic).
     ``direction`` +1 forces the way round counter-clockwise from ex towards ey, -1 clockwise,
     0 takes the shorter way.  The path wraps only when the straight leg would cut the
-    cylinder (seen along the axis); points inside the cylinder are treated as on it.
+    cylinder (seen along the axis); if an end lies inside the cylinder, the radius shrinks
+    to pass through it (continuous length).
     """
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
     px, py, hp = (np.sum(rp * e, axis=-1) for e in (ex, ey, ez))
     qx, qy, hq = (np.sum(rq * e, axis=-1) for e in (ex, ey, ez))
     dp, dq = np.hypot(px, py), np.hypot(qx, qy)
+    r = np.minimum(r, np.minimum(dp, dq))      # an end inside: shrink to pass through it
     tp_ang, tq_ang = np.arctan2(py, px), np.arctan2(qy, qx)
     ap = np.arccos(np.clip(r / np.maximum(dp, _EPS), -1.0, 1.0))
     aq = np.arccos(np.clip(r / np.maximum(dq, _EPS), -1.0, 1.0))
