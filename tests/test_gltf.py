@@ -6,6 +6,7 @@ node transforms from the glTF spec; every check compares against the Scene writt
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -47,29 +48,39 @@ def _check_round_trip(path: Path, scene, layers=None) -> dict[str, float]:
     assert set(by_part) == {p.name for p in parts}
     worst = dict.fromkeys(("starts", "rotations", "positions", "centres", "axes", "verts"),
                           0.0)
-    for fr, t in enumerate(scene.times_s):
-        # at the frame's time as a glTF file can hold it (float32 seconds): between two
-        # float32 neighbours a fast joint turns by ~1e-5 rad at 5 s (~1e-6 m at the hand)
-        w = f.world_matrices(float(np.float32(t)))
+    # at each frame's time as a glTF file can hold it (float32 seconds): between two
+    # float32 neighbours a fast joint turns by ~1e-5 rad at 5 s (~1e-6 m at the hand)
+    times = scene.times_s.astype(np.float32).astype(np.float64)
+    for lo in range(0, len(times), 250):  # chunks of frames, all at once
+        sl = slice(lo, lo + 250)
+        w = f.world_matrices(times[sl])                                  # [T, N, 4, 4]
+        weights = f.weights
         worst["starts"] = max(worst["starts"], np.abs(
-            w[jnodes, :3, 3] - scene.joint_starts[fr]).max())
+            w[:, jnodes][..., :3, 3] - scene.joint_starts[sl]).max())
         worst["rotations"] = max(worst["rotations"], np.abs(
-            w[jnodes, :3, :3] - scene.joint_rotations[fr]).max())
+            w[:, jnodes][..., :3, :3] - scene.joint_rotations[sl]).max())
         worst["positions"] = max(worst["positions"], np.abs(
-            w[pnodes, :3, 3] - scene.joint_positions[fr]).max())
+            w[:, pnodes][..., :3, 3] - scene.joint_positions[sl]).max())
         for p in parts:
             i = by_part[p.name]
+            want = (np.einsum("fij,fvj->fvi", p.rotation[sl],
+                              p.mesh.vertices[None] * p.scale[sl][:, None, :])
+                    + p.translation[sl][:, None, :])
             if f.doc.nodes[i].skin is not None:
                 got = f.skinned_vertices(i, w)
             else:
-                m = w[i]
-                got = f.mesh_vertices(i) @ m[:3, :3].T + m[:3, 3]
+                m = w[:, i]
+                local = f.mesh_vertices(i, weights[i])
+                if local.ndim == 2:
+                    local = np.broadcast_to(local, (len(m), *local.shape))
+                got = np.einsum("fij,fvj->fvi", m[:, :3, :3], local) + m[:, None, :3, 3]
                 # centre and semi-axes (columns of R diag(s): direction times length)
                 worst["centres"] = max(worst["centres"],
-                                       np.abs(m[:3, 3] - p.translation[fr]).max())
-                axes = p.rotation[fr] * p.scale[fr][None, :]
-                worst["axes"] = max(worst["axes"], np.abs(m[:3, :3] - axes).max())
-            worst["verts"] = max(worst["verts"], np.abs(got - p.world_vertices(fr)).max())
+                                       np.abs(m[:, :3, 3] - p.translation[sl]).max())
+                if not f.doc.meshes[f.doc.nodes[i].mesh].primitives[0].targets:
+                    axes = p.rotation[sl] * p.scale[sl][:, None, :]
+                    worst["axes"] = max(worst["axes"], np.abs(m[:, :3, :3] - axes).max())
+            worst["verts"] = max(worst["verts"], np.abs(got - want).max())
     return worst
 
 
@@ -154,6 +165,46 @@ def test_structure_skin_tracks_materials(tmp_path):
     assert red[0] > 2 * red[1] and red[0] > 2 * red[2]
     for m in mats.values():
         assert m.pbrMetallicRoughness.metallicFactor == 0.0
+
+
+def test_compact_tracks_int16_rotations_morph_lengths_shared(tmp_path):
+    """Small parts get int16 rotations (within the budget), a tendon's changing length
+    rides on a morph weight, identical tracks share one accessor -- and the geometry is
+    still the scene's (within the budget for the int16 part)."""
+    from musclemotion.export.gltf import QUANTIZE_BUDGET_M
+    scene = make_scene(n_frames=30)
+    twin = next(p for p in scene.parts if p.name == "tendon/right/biceps_0/proximal/0")
+    scene = dataclasses.replace(scene, parts=(*scene.parts, dataclasses.replace(
+        twin, name="tendon/right/biceps_0/proximal/1")))           # an identical twin
+    out = tmp_path / "c.glb"
+    write_gltf(scene, out)
+    f = GltfFile(out)
+    doc, anim = f.doc, f.doc.animations[0]
+
+    def channel(node_name, path):
+        i = f.node_index(node_name)
+        return next(c for c in anim.channels if c.target.node == i and c.target.path == path)
+
+    rot = doc.accessors[anim.samplers[channel("tendon-right-biceps_0-proximal-0",
+                                              "rotation").sampler].output]
+    assert rot.componentType == 5122 and rot.normalized            # SHORT, normalized
+    big = doc.accessors[anim.samplers[channel("muscle-left-biceps_1-0",
+                                              "rotation").sampler].output]
+    assert big.componentType == 5126                              # too big for int16
+    tendon = f.node_index("tendon-right-biceps_0-distal-0")
+    assert doc.meshes[doc.nodes[tendon].mesh].primitives[0].targets
+    paths = {c.target.path for c in anim.channels if c.target.node == tendon}
+    assert "weights" in paths and "scale" not in paths
+    a, b = (channel(f"tendon-right-biceps_0-proximal-{k}", "rotation") for k in (0, 1))
+    assert a.sampler == b.sampler
+    worst = _check_round_trip(out, scene)
+    assert worst["verts"] <= QUANTIZE_BUDGET_M + 1e-7
+    # without quantisation every rotation is float32 and the error is float rounding only
+    write_gltf(scene, out, quantize_m=None)
+    f = GltfFile(out)
+    assert all(f.doc.accessors[s.output].componentType == 5126
+               for s in f.doc.animations[0].samplers)
+    assert _check_round_trip(out, scene)["verts"] < 1e-6
 
 
 def test_layers_select_parts(tmp_path):

@@ -59,6 +59,7 @@ def test_blender_imports_skin_muscles_and_animation(tmp_path):
     j_index = {n: i for i, n in enumerate(scene.joint_names)}
     muscle = next(p for p in scene.parts if p.name == "muscle/left/biceps_1/0")
     bone = next(p for p in scene.parts if p.name == "bone/rhumerus")
+    tendons = [p for p in scene.parts if p.layer == "tendons"]
     depsgraph = bpy.context.evaluated_depsgraph_get()
     for f in (0, 9, 29):
         bpy.context.scene.frame_set(int(round(start)) + f)
@@ -70,12 +71,14 @@ def test_blender_imports_skin_muscles_and_animation(tmp_path):
         obj = bpy.data.objects[muscle.name.replace("/", "-")]
         np.testing.assert_allclose(np.array(obj.matrix_world.translation),
                                    _to_blender(muscle.translation[f]), atol=TOL_M)
-        # the skinned bone: its evaluated (deformed) vertices are ours, in any order
-        ev = bpy.data.objects[bone.name.replace("/", "-")].evaluated_get(depsgraph)
-        mesh = ev.to_mesh()
-        got = np.array([ev.matrix_world @ v.co for v in mesh.vertices])
-        ev.to_mesh_clear()
-        want = _to_blender(bone.world_vertices(f))
-        dist = np.linalg.norm(want[:, None] - got[None], axis=-1).min(axis=1)
-        print(f"frame {f}: skinned bone vertices within {dist.max():.1e} m")
-        assert dist.max() < TOL_M, dist.max()
+        # the skinned bone, a tendon whose length is a shape key, one with int16
+        # rotations: their evaluated (deformed) vertices are ours, in any order
+        for part in (bone, *tendons):
+            ev = bpy.data.objects[part.name.replace("/", "-")].evaluated_get(depsgraph)
+            mesh = ev.to_mesh()
+            got = np.array([ev.matrix_world @ v.co for v in mesh.vertices])
+            ev.to_mesh_clear()
+            want = _to_blender(part.world_vertices(f))
+            dist = np.linalg.norm(want[:, None] - got[None], axis=-1).min(axis=1)
+            print(f"frame {f}: {part.name} vertices within {dist.max():.1e} m")
+            assert dist.max() < TOL_M, (part.name, dist.max())

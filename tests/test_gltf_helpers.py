@@ -164,6 +164,14 @@ def make_scene(n_frames: int = 24, fps: float = 30.0, seed: int = 0,
     parts.append(Part("tendon/right/biceps_0/distal/0", "tendons", "tendon", cyl, a, r_t,
                       np.stack([np.full(n_frames, 0.004), length, np.full(n_frames, 0.004)],
                                -1), side="right", muscle="biceps_0", segment=0))
+    # a short tendon piece (2-3 cm) sweeping around: small enough for int16 rotations
+    hum = NAMES.index("rhumerus")
+    sweep = rot_xyz(0.8 * np.sin(2 * t), 0.5 * np.cos(3 * t), 0.3 * t)
+    parts.append(Part("tendon/right/biceps_0/proximal/0", "tendons", "tendon", cyl,
+                      starts[:, hum].copy(), sweep,
+                      np.stack([np.full(n_frames, 0.003), 0.025 + 0.005 * np.sin(4 * t),
+                                np.full(n_frames, 0.003)], -1),
+                      side="right", muscle="biceps_0", segment=0))
     return Scene(parts=tuple(parts), times_s=t, fps=fps, joint_names=NAMES,
                  joint_parents=PARENTS.copy(), joint_positions=ends, joint_starts=starts,
                  joint_rotations=rot, frame_numbers=np.arange(1, n_frames + 1),
@@ -227,45 +235,62 @@ class GltfFile:
         return hits[0]
 
     # ---- animation ------------------------------------------------------------------
-    def sample_trs(self, time_s: float, animation: int = 0) -> list[dict[str, np.ndarray]]:
-        """Each node's local T, R (quaternion xyzw), S at ``time_s`` (defaults if untracked)."""
-        trs = []
+    def sample(self, times_s: np.ndarray, animation: int = 0) -> list[dict[str, np.ndarray]]:
+        """Each node's local translation, rotation (xyzw), scale ``[T, k]`` and morph
+        weights ``[T, n]`` at ``times_s`` (the node's defaults where nothing is animated)."""
+        times_s = np.atleast_1d(np.asarray(times_s, dtype=np.float64))
+        n_t = len(times_s)
+        out = []
         for n in self.doc.nodes:
-            trs.append({"translation": np.array(n.translation or [0, 0, 0], float),
-                        "rotation": np.array(n.rotation or [0, 0, 0, 1], float),
-                        "scale": np.array(n.scale or [1, 1, 1], float)})
+            w = getattr(n, "weights", None)  # pygltflib's Node lacks it: mesh default
+            if w is None and n.mesh is not None:
+                w = self.doc.meshes[n.mesh].weights
+            out.append({
+                "translation": np.tile(np.array(n.translation or [0, 0, 0], float), (n_t, 1)),
+                "rotation": np.tile(np.array(n.rotation or [0, 0, 0, 1], float), (n_t, 1)),
+                "scale": np.tile(np.array(n.scale or [1, 1, 1], float), (n_t, 1)),
+                "weights": np.tile(np.array(w or [], float), (n_t, 1))})
         if not self.doc.animations:
-            return trs
+            return out
         anim = self.doc.animations[animation]
         for ch in anim.channels:
             s = anim.samplers[ch.sampler]
-            times = self.accessor(s.input)[:, 0]
+            key_t = self.accessor(s.input)[:, 0]
             vals = self.accessor(s.output)
-            trs[ch.target.node][ch.target.path] = _interpolate(times, vals, time_s,
-                                                               s.interpolation,
-                                                               ch.target.path == "rotation")
-        return trs
+            if ch.target.path == "weights":
+                vals = vals.reshape(len(key_t), -1)
+            out[ch.target.node][ch.target.path] = _interpolate(
+                key_t, vals, times_s, s.interpolation, ch.target.path == "rotation")
+        return out
 
-    def world_matrices(self, time_s: float) -> np.ndarray:
-        """``[N, 4, 4]`` world matrix of every node at ``time_s`` (T * R * S composed)."""
-        trs = self.sample_trs(time_s)
-        local = np.array([_trs_matrix(**x) for x in trs])
+    def world_matrices(self, times_s: np.ndarray | float) -> np.ndarray:
+        """``[T, N, 4, 4]`` world matrix of every node at each time (``[N, 4, 4]`` for one
+        float time); morph weights of the same times are left in ``self.weights``."""
+        single = np.ndim(times_s) == 0
+        trs = self.sample(times_s)
+        self.weights = [x["weights"] for x in trs]
+        local = np.stack([_trs_matrix(x["translation"], x["rotation"], x["scale"])
+                          for x in trs], axis=1)                          # [T, N, 4, 4]
         world = np.zeros_like(local)
-        done = np.zeros(len(local), bool)
+        done = np.zeros(local.shape[1], bool)
 
         def get(i: int) -> np.ndarray:
             if not done[i]:
                 p = self.parent.get(i)
-                world[i] = local[i] if p is None else get(p) @ local[i]
+                world[:, i] = local[:, i] if p is None else get(p) @ local[:, i]
                 done[i] = True
-            return world[i]
+            return world[:, i]
 
-        for i in range(len(local)):
+        for i in range(local.shape[1]):
             get(i)
+        if single:
+            self.weights = [w[0] for w in self.weights]
+            return world[0]
         return world
 
     def skinned_vertices(self, node: int, world: np.ndarray) -> np.ndarray:
-        """World positions of a skinned mesh node's vertices (first primitive)."""
+        """World positions of a skinned mesh node's vertices (first primitive), for world
+        matrices ``[N, 4, 4]`` (-> ``[V, 3]``) or ``[T, N, 4, 4]`` (-> ``[T, V, 3]``)."""
         n = self.doc.nodes[node]
         skin = self.doc.skins[n.skin]
         prim = self.doc.meshes[n.mesh].primitives[0]
@@ -273,55 +298,71 @@ class GltfFile:
         joints = self.accessor(prim.attributes.JOINTS_0).astype(int)
         weights = self.accessor(prim.attributes.WEIGHTS_0)
         ibm = self.accessor(skin.inverseBindMatrices)
-        jm = np.array([world[j] for j in skin.joints]) @ ibm  # [K, 4, 4]
+        jm = world[..., skin.joints, :, :] @ ibm                 # [..., K, 4, 4]
         vh = np.c_[v, np.ones(len(v))]
-        out = np.zeros((len(v), 4))
+        out = 0.0
         for k in range(4):
-            out += weights[:, k:k + 1] * np.einsum("vij,vj->vi", jm[joints[:, k]], vh)
-        return out[:, :3]
+            m = jm[..., joints[:, k], :, :]                       # [..., V, 4, 4]
+            out = out + weights[:, k:k + 1] * np.einsum("...vij,vj->...vi", m, vh)
+        return out[..., :3]
 
-    def mesh_vertices(self, node: int) -> np.ndarray:
+    def mesh_vertices(self, node: int, weights: np.ndarray | None = None) -> np.ndarray:
+        """Local vertices of a node's mesh (first primitive) with its morph targets applied
+        by ``weights`` (``[n]`` -> ``[V, 3]``, ``[T, n]`` -> ``[T, V, 3]``; default: the
+        weights of the last :meth:`world_matrices` call)."""
         prim = self.doc.meshes[self.doc.nodes[node].mesh].primitives[0]
-        return self.accessor(prim.attributes.POSITION)
+        v = self.accessor(prim.attributes.POSITION)
+        if not prim.targets:
+            return v
+        w = self.weights[node] if weights is None else weights
+        w = np.asarray(w, dtype=float)
+        out = np.broadcast_to(v, (*w.shape[:-1], *v.shape)).copy()
+        for k, target in enumerate(prim.targets):
+            pos = target["POSITION"] if isinstance(target, dict) else target.POSITION
+            out = out + w[..., k, None, None] * self.accessor(pos)
+        return out
 
 
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def _trs_matrix(translation: np.ndarray, rotation: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3] = _quat_matrix(rotation) * scale[None, :]
-    m[:3, 3] = translation
+def _trs_matrix(translation: np.ndarray, rotation: np.ndarray, scale: np.ndarray
+                ) -> np.ndarray:
+    """``[T, 4, 4]`` = T * R * S, the quaternion used as given (no normalisation: the
+    strictest reading; three.js's Matrix4.compose does the same)."""
+    x, y, z, w = rotation.T
+    r = np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+    m = np.zeros((len(translation), 4, 4))
+    m[:, :3, :3] = r * scale[:, None, :]
+    m[:, :3, 3] = translation
+    m[:, 3, 3] = 1.0
     return m
 
 
-def _slerp(a: np.ndarray, b: np.ndarray, u: float) -> np.ndarray:
-    d = float(np.dot(a, b))
-    if d < 0:
-        b, d = -b, -d
-    if d > 0.9995:
-        q = a + u * (b - a)
-    else:
-        th = np.arccos(d)
-        q = (np.sin((1 - u) * th) * a + np.sin(u * th) * b) / np.sin(th)
-    return q / np.linalg.norm(q)
-
-
-def _interpolate(times: np.ndarray, vals: np.ndarray, t: float, mode: str,
+def _interpolate(key_t: np.ndarray, vals: np.ndarray, t: np.ndarray, mode: str,
                  is_rotation: bool) -> np.ndarray:
-    if t <= times[0]:
-        return vals[0]
-    if t >= times[-1]:
-        return vals[-1]
-    i = int(np.searchsorted(times, t, side="right")) - 1
-    if mode == "STEP":
+    """Sample a channel at times ``t`` ``[T]`` (clamped outside the keys): STEP, or LINEAR
+    with slerp for rotations; exactly the key value at a key time."""
+    i = np.clip(np.searchsorted(key_t, t, side="right") - 1, 0, len(key_t) - 1)
+    if mode == "STEP" or len(key_t) == 1:
         return vals[i]
     assert mode == "LINEAR", mode
-    u = (t - times[i]) / (times[i + 1] - times[i])
-    if is_rotation:
-        return _slerp(vals[i], vals[i + 1], u)
-    return (1 - u) * vals[i] + u * vals[i + 1]
+    j = np.minimum(i + 1, len(key_t) - 1)
+    span = np.where(j > i, key_t[j] - key_t[i], 1.0)
+    u = np.clip((t - key_t[i]) / span, 0.0, 1.0)[:, None]
+    a, b = vals[i], vals[j]
+    if not is_rotation:
+        return (1 - u) * a + u * b
+    d = np.sum(a * b, axis=1, keepdims=True)
+    b = np.where(d < 0, -b, b)
+    d = np.abs(d)
+    th = np.arccos(np.clip(d, -1.0, 1.0))
+    sin = np.sin(th)
+    small = sin < 1e-6
+    wa = np.where(small, 1 - u, np.sin((1 - u) * th) / np.where(small, 1.0, sin))
+    wb = np.where(small, u, np.sin(u * th) / np.where(small, 1.0, sin))
+    q = wa * a + wb * b
+    between = (u > 0) & (u < 1)  # at a key time the key itself, as given
+    return np.where(between, q / np.linalg.norm(q, axis=1, keepdims=True), np.where(
+        u <= 0, a, b))

@@ -65,9 +65,13 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     times = ",".join(repr(float(scene.times_s[f])) for f in frames)
     joints = ["root", "rhumerus", "rradius", "rradius_end"]
     muscle = "muscle-left-biceps_1-0"
+    # a skinned bone, a tendon whose length is a morph weight, one with int16 rotations
+    meshes = ["bone-rhumerus", "tendon-right-biceps_0-distal-0",
+              "tendon-right-biceps_0-proximal-0"]
     with _serve(tmp_path) as base:
         page.goto(f"{base}/index.html?model=model{suffix}&times={times}"
-                  f"&nodes={','.join(joints + [muscle])}&skinned=bone-rhumerus&step=0.25")
+                  f"&nodes={','.join(joints + [muscle])}&verts={','.join(meshes)}"
+                  "&step=0.25")
         page.wait_for_function("window.result !== null", timeout=60_000)
         result = page.evaluate("window.result")
         page.screenshot(path=str(artifacts_dir / f"gltf_three{suffix.replace('.', '_')}.png"))
@@ -86,7 +90,6 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
 
     # three.js's sampled poses are ours, frame by frame
     j_index = {n: i for i, n in enumerate(scene.joint_names)}
-    bone = next(p for p in scene.parts if p.name == "bone/rhumerus")
     mus = next(p for p in scene.parts if p.name == "muscle/left/biceps_1/0")
     for f, got in zip(frames, result["samples"], strict=True):
         for name in ("root", "rhumerus", "rradius"):
@@ -95,7 +98,9 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
         np.testing.assert_allclose(got["rradius_end"],
                                    scene.joint_positions[f, j_index["rradius"]], atol=1e-5)
         np.testing.assert_allclose(got[muscle], mus.translation[f], atol=1e-5)
-        np.testing.assert_allclose(got["bone-rhumerus"], bone.world_vertices(f)[0], atol=1e-5)
+        for name in meshes:
+            part = next(p for p in scene.parts if p.name.replace("/", "-") == name)
+            np.testing.assert_allclose(got[name], part.world_vertices(f)[[0, -1]], atol=1e-5)
 
     # advancing the mixer moves a joint (0.25 s at 24 fps = frame 6)
     moved = np.linalg.norm(np.subtract(result["after"]["rradius"], result["before"]["rradius"]))

@@ -45,6 +45,7 @@ base64 data URI (one file, about a third larger).  The file is written atomicall
 from __future__ import annotations
 
 import base64
+import functools
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -68,19 +69,27 @@ RIGID_TOLERANCE_M = 1e-6
 #: a track is dropped as constant when it varies by at most this (metres / unit quaternion)
 CONSTANT_TOLERANCE = 1e-9
 
-_FLOAT, _UBYTE, _USHORT, _UINT = 5126, 5121, 5123, 5125
+#: default budget (metres) for storing a part's rotations as int16: half the 1e-5 m the
+#: export promises, the rest is float32 rounding
+QUANTIZE_BUDGET_M = 5e-6
+
+_FLOAT, _UBYTE, _SHORT, _USHORT, _UINT = 5126, 5121, 5122, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 
 
 def write_gltf(scene: Scene, path: str | os.PathLike[str], *,
                layers: Sequence[str] | None = None,
-               keep_constant_tracks: bool = False) -> None:
+               keep_constant_tracks: bool = False,
+               quantize_m: float | None = QUANTIZE_BUDGET_M) -> None:
     """Write ``scene`` to ``path`` (``.glb`` binary, or ``.gltf`` with embedded buffer).
 
     ``layers``: which layers' parts to include (names from
     :data:`~musclemotion.geometry.scene.LAYERS`; ``None`` = all).  The skeleton skin and
     its animation are always written.  ``keep_constant_tracks``: write a track even when
-    its value never changes.  Raises :class:`~musclemotion.errors.MusclemotionError` for
+    its value never changes.  ``quantize_m``: a part's rotation track is stored as
+    normalized int16 (8 instead of 16 bytes a frame) when that moves none of its vertices
+    by more than this many metres in any frame; ``None`` keeps every rotation float32.
+    Raises :class:`~musclemotion.errors.MusclemotionError` for
     an unknown suffix or layer, non-finite numbers, or times that do not increase.
     """
     path = os.fspath(path)
@@ -88,7 +97,7 @@ def write_gltf(scene: Scene, path: str | os.PathLike[str], *,
     if suffix not in (".glb", ".gltf"):
         raise MusclemotionError(f"glTF output must end in .glb or .gltf, not {suffix!r}",
                                 file=path)
-    gltf = _build(scene, layers, keep_constant_tracks, path)
+    gltf = _build(scene, layers, keep_constant_tracks, path, quantize_m=quantize_m)
     with atomic_path(path) as tmp:
         if suffix == ".glb":
             gltf.save_binary(str(tmp))
@@ -97,11 +106,13 @@ def write_gltf(scene: Scene, path: str | os.PathLike[str], *,
 
 
 def scene_to_gltf(scene: Scene, *, layers: Sequence[str] | None = None,
-                  keep_constant_tracks: bool = False, embed: bool = False) -> object:
+                  keep_constant_tracks: bool = False,
+                  quantize_m: float | None = QUANTIZE_BUDGET_M,
+                  embed: bool = False) -> object:
     """The ``pygltflib.GLTF2`` document :func:`write_gltf` writes (buffer as binary blob,
     or as a base64 data URI when ``embed``)."""
-    g = _build(scene, layers, keep_constant_tracks, None, embed=embed)
-    return g
+    return _build(scene, layers, keep_constant_tracks, None, embed=embed,
+                  quantize_m=quantize_m)
 
 
 # ----------------------------------------------------------------------------------------
@@ -115,6 +126,7 @@ class _Buffer:
         self.gltf = gltf
         self.chunks: list[bytes] = []
         self.size = 0
+        self.shared: dict[tuple[bytes, str, int, bool], int] = {}
 
     def view(self, data: bytes, target: int | None = None) -> int:
         import pygltflib as g
@@ -129,21 +141,31 @@ class _Buffer:
         return len(self.gltf.bufferViews) - 1
 
     def accessor(self, array: np.ndarray, kind: str, *, target: int | None = None,
-                 minmax: bool = False, component: int = _FLOAT) -> int:
-        """Add ``array`` ([N] or [N, k]) as one accessor of type ``kind`` (SCALAR, VEC3...)."""
+                 minmax: bool = False, component: int = _FLOAT, normalized: bool = False,
+                 shared: bool = False) -> int:
+        """Add ``array`` ([N] or [N, k]) as one accessor of type ``kind`` (SCALAR, VEC3...).
+
+        ``shared``: reuse an identical accessor added before with ``shared`` (animation
+        outputs: e.g. the three triceps heads share their distal tendon pieces)."""
         import pygltflib as g
         dtype = {_FLOAT: np.float32, _UBYTE: np.uint8, _USHORT: np.uint16,
-                 _UINT: np.uint32}[component]
+                 _UINT: np.uint32, _SHORT: np.int16}[component]
         a = np.ascontiguousarray(array, dtype=dtype)
+        data = a.tobytes()
+        key = (data, kind, component, normalized)
+        if shared and key in self.shared:
+            return self.shared[key]
         count = a.shape[0]
         flat = a.reshape(count, -1)
-        view = self.view(a.tobytes(), target)
+        view = self.view(data, target)
         acc = g.Accessor(bufferView=view, byteOffset=0, componentType=component,
-                         count=count, type=kind)
+                         count=count, type=kind, normalized=True if normalized else None)
         if minmax:
             acc.min = [float(x) for x in flat.min(axis=0)]
             acc.max = [float(x) for x in flat.max(axis=0)]
         self.gltf.accessors.append(acc)
+        if shared:
+            self.shared[key] = len(self.gltf.accessors) - 1
         return len(self.gltf.accessors) - 1
 
     def blob(self) -> bytes:
@@ -156,8 +178,25 @@ class _Track:
     """One node's animated property over all frames."""
 
     node: int
-    path: str           # "translation" | "rotation" | "scale"
-    values: np.ndarray  # [F, 3] or [F, 4]
+    path: str           # "translation" | "rotation" | "scale" | "weights"
+    values: np.ndarray  # [F, 3], [F, 4] (rotation: float, or int16 normalized), [F, k]
+
+
+@functools.lru_cache(maxsize=1)
+def _node_with_weights() -> type:
+    """pygltflib's Node plus the glTF ``weights`` property it lacks (a node's default
+    morph weights: here the first frame's, so a viewer not playing shows frame 0)."""
+    import dataclasses
+
+    import pygltflib as g
+    from dataclasses_json import dataclass_json
+
+    @dataclass_json
+    @dataclasses.dataclass
+    class NodeWithWeights(g.Node):
+        weights: list[float] | None = None
+
+    return NodeWithWeights
 
 
 def _quats(rot: np.ndarray) -> np.ndarray:
@@ -209,7 +248,8 @@ def _unit_normals(n: np.ndarray) -> np.ndarray:
 
 
 def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
-           path: str | None, *, embed: bool | None = None) -> object:
+           path: str | None, *, embed: bool | None = None,
+           quantize_m: float | None = QUANTIZE_BUDGET_M) -> object:
     import pygltflib as g
 
     from .. import __version__
@@ -235,7 +275,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     tracks: list[_Track] = []
 
     def add_track(node: int, prop: str, values: np.ndarray) -> None:
-        if keep_constant or n_frames > 1 and not _is_constant(values):
+        if keep_constant or n_frames > 1 and not _is_constant(values.astype(np.float64)):
             tracks.append(_Track(node, prop, values))
 
     # ---- skeleton: joint nodes at each bone's start, with its global rotation ----------
@@ -372,8 +412,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             continue
 
         # animated part: node TRS = the part's own translation, rotation, scale
-        rot = np.array(part.rotation, dtype=np.float64)
-        scl = np.array(part.scale, dtype=np.float64)
+        rot, scl = _rotation_and_scale(part, path)
         mirrored = np.linalg.det(rot) < 0
         if np.any(mirrored):
             rot[mirrored] = rot[mirrored] * np.array([-1.0, 1.0, 1.0])  # R @ diag(-1, 1, 1)
@@ -381,28 +420,52 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         t = np.asarray(part.translation, dtype=np.float64)
         parent, rot, t = _best_parent(rot, t, rot_g, starts)
         q = _quats(rot)
+        q_out: np.ndarray = q
+        if quantize_m is not None and n_frames > 1:
+            q16 = _quantized_rotations(q, rot, scl, verts, quantize_m)
+            if q16 is not None:
+                q_out = q16
+        # a scale changing on one or two axes only (a tendon's length) -> morph targets
+        axes = _morph_axes(scl, part.mesh.normals) if n_frames > 1 else ()
+        node_scale = scl[0].copy()
+        weights = None
+        if axes:
+            top = scl[:, list(axes)].max(axis=0)
+            node_scale[list(axes)] = top
+            weights = scl[:, list(axes)] / top                     # [F, k] in [0, 1]
         key = (verts.astype(np.float32).tobytes(), faces.astype(np.int64).tobytes(),
-               np.asarray(part.mesh.normals, dtype=np.float32).tobytes(), part.tissue)
+               np.asarray(part.mesh.normals, dtype=np.float32).tobytes(), part.tissue, axes)
         if key not in mesh_cache:
+            base = verts.copy()
+            base[:, list(axes)] = 0.0
+            targets = []
+            for a in axes:
+                delta = np.zeros_like(verts)
+                delta[:, a] = verts[:, a]
+                targets.append(g.Attributes(POSITION=buf.accessor(
+                    delta, "VEC3", target=_ARRAY_BUFFER, minmax=True)))
             attrs = g.Attributes(
-                POSITION=buf.accessor(verts, "VEC3", target=_ARRAY_BUFFER, minmax=True),
+                POSITION=buf.accessor(base, "VEC3", target=_ARRAY_BUFFER, minmax=True),
                 NORMAL=buf.accessor(_unit_normals(part.mesh.normals), "VEC3",
                                     target=_ARRAY_BUFFER))
-            gltf.meshes.append(g.Mesh(name=f"{part.tissue}-mesh-{len(mesh_cache)}",
-                                      primitives=[g.Primitive(
-                                          attributes=attrs,
-                                          indices=indices(faces, len(verts)),
-                                          material=material(part.tissue))]))
+            gltf.meshes.append(g.Mesh(
+                name=f"{part.tissue}-mesh-{len(mesh_cache)}",
+                primitives=[g.Primitive(attributes=attrs, indices=indices(faces, len(verts)),
+                                        material=material(part.tissue),
+                                        targets=targets or None)]))
             mesh_cache[key] = len(gltf.meshes) - 1
-        gltf.nodes.append(g.Node(name=_node_name(part.name, used_names),
-                                 mesh=mesh_cache[key],
-                                 translation=[float(x) for x in t[0]],
-                                 rotation=[float(x) for x in q[0]],
-                                 scale=[float(x) for x in scl[0]], extras=extras))
+        gltf.nodes.append(_node_with_weights()(
+            name=_node_name(part.name, used_names), mesh=mesh_cache[key],
+            translation=[float(x) for x in t[0]], rotation=[float(x) for x in q[0]],
+            scale=[float(x) for x in node_scale], extras=extras,
+            weights=None if weights is None else [float(x) for x in weights[0]]))
         idx = len(gltf.nodes) - 1
         add_track(idx, "translation", t)
-        add_track(idx, "rotation", q)
-        add_track(idx, "scale", scl)
+        add_track(idx, "rotation", q_out)
+        if weights is None:
+            add_track(idx, "scale", scl)
+        else:
+            add_track(idx, "weights", weights)
         if parent >= 0:
             gltf.nodes[parent].children.append(idx)  # joint j is node j
             extras["parent_joint"] = names[parent]
@@ -419,13 +482,22 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         t32 = times.astype(np.float32)
         time_acc = buf.accessor(t32, "SCALAR", minmax=True)
         anim = g.Animation(name=scene.title or "motion")
+        sampler_of: dict[int, int] = {}
         for tr in tracks:
-            kind = "VEC4" if tr.path == "rotation" else "VEC3"
-            out = buf.accessor(tr.values, kind)
-            anim.samplers.append(g.AnimationSampler(input=time_acc, output=out,
-                                                    interpolation="LINEAR"))
+            if tr.path == "weights":
+                out = buf.accessor(tr.values.reshape(-1), "SCALAR", shared=True)
+            elif tr.values.dtype == np.int16:
+                out = buf.accessor(tr.values, "VEC4", component=_SHORT, normalized=True,
+                                   shared=True)
+            else:
+                out = buf.accessor(tr.values, "VEC4" if tr.path == "rotation" else "VEC3",
+                                   shared=True)
+            if out not in sampler_of:  # identical tracks share one sampler
+                anim.samplers.append(g.AnimationSampler(input=time_acc, output=out,
+                                                        interpolation="LINEAR"))
+                sampler_of[out] = len(anim.samplers) - 1
             anim.channels.append(g.AnimationChannel(
-                sampler=len(anim.samplers) - 1,
+                sampler=sampler_of[out],
                 target=g.AnimationChannelTarget(node=tr.node, path=tr.path)))
         gltf.animations.append(anim)
 
@@ -493,3 +565,103 @@ def _best_parent(rot: np.ndarray, trans: np.ndarray, rot_g: np.ndarray, starts: 
     if costs[j] < best[0]:
         best = (int(costs[j]), j, local_r[:, j], local_t[:, j])
     return best[1], best[2], best[3]
+
+
+def _rotation_and_scale(part: Part, path: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """The part's ``[F, 3, 3]`` rotations and ``[F, 3]`` scales, with frames whose
+    "rotation" is not orthonormal (e.g. a tendon piece of zero length, whose frame is
+    undefined) rewritten as an orthonormal matrix and scale with the same product
+    ``R diag(s)`` -- a collapsed axis gets scale 0 and a direction taken from the nearest
+    good frame, so the track stays smooth.  Raises MusclemotionError for a shear."""
+    rot = np.array(part.rotation, dtype=np.float64)
+    scl = np.array(part.scale, dtype=np.float64)
+    n = len(rot)
+    err = np.abs(np.swapaxes(rot, -1, -2) @ rot - np.eye(3)).max(axis=(1, 2))
+    bad = err > 1e-6
+    if not np.any(bad):
+        return rot, scl
+    lin = rot * scl[:, None, :]                                     # R diag(s) [F, 3, 3]
+    # the nearest good frame's rotation (forward fill, then back fill; identity if none)
+    idx = np.where(bad, -1, np.arange(n))
+    fwd = np.maximum.accumulate(idx)
+    back = np.minimum.accumulate(np.where(bad, n, np.arange(n))[::-1])[::-1]
+    near = np.where(fwd >= 0, fwd, np.where(back < n, back, -1))
+    guide = np.where((near >= 0)[:, None, None], rot[np.maximum(near, 0)], np.eye(3))
+    b_lin, b_guide = lin[bad], guide[bad]
+    size = np.linalg.norm(b_lin, axis=1)                           # [N, 3] column lengths
+    extent = max(float(np.abs(lin).max()), 1e-12)
+    live = size > 1e-12 * extent
+    cols = np.where(live[:, None, :], b_lin / np.where(live, size, 1.0)[:, None, :], b_guide)
+    # Gram-Schmidt with the live columns first (their directions are kept exactly)
+    order = np.argsort(~live, axis=1, kind="stable")               # live columns first
+    take = np.take_along_axis
+    u = take(cols, order[:, None, :], axis=2)
+    q0 = u[:, :, 0] / np.linalg.norm(u[:, :, 0], axis=1, keepdims=True)
+    q1 = u[:, :, 1] - np.sum(u[:, :, 1] * q0, 1, keepdims=True) * q0
+    q1_len = np.linalg.norm(q1, axis=1, keepdims=True)
+    alt = np.cross(q0, np.eye(3)[np.argmin(np.abs(q0), axis=1)])
+    q1 = np.where(q1_len > 1e-9, q1 / np.maximum(q1_len, 1e-300),
+                  alt / np.linalg.norm(alt, axis=1, keepdims=True))
+    q2 = np.cross(q0, q1)
+    q = np.stack([q0, q1, q2], axis=2)
+    sign = np.sign(np.sum(q2 * u[:, :, 2], axis=1))                # keep the third column's
+    q[:, :, 2] *= np.where(sign == 0, 1.0, sign)[:, None]          # sense (det may go -1)
+    out = np.empty_like(q)
+    np.put_along_axis(out, order[:, None, :], q, axis=2)           # back to x, y, z columns
+    new_s = np.where(live, size, 0.0)
+    if np.abs(out * new_s[:, None, :] - b_lin).max() > 1e-9 * max(extent, 1.0):
+        f = int(np.flatnonzero(bad)[0])
+        raise MusclemotionError(f"{part.name}: frame {f}: the transform is not a rotation "
+                                "and a per-axis scale (it shears); glTF TRS cannot hold it",
+                                file=path)
+    rot[bad], scl[bad] = out, new_s
+    return rot, scl
+
+
+def _morph_axes(scl: np.ndarray, normals: np.ndarray) -> tuple[int, ...]:
+    """Axes along which to carry the scale as morph-target weights instead of a scale
+    track: when one or two axes change (the others stay constant), the scale there is
+    never negative, and every normal is perpendicular to them (so shading under the
+    constant node scale is the same).  ``()`` when a scale track is as cheap."""
+    varying = tuple(int(a) for a in range(3)
+                    if not _is_constant(scl[:, a], CONSTANT_TOLERANCE))
+    if not 1 <= len(varying) <= 2:
+        return ()
+    n = np.asarray(normals, dtype=np.float64)
+    for a in varying:
+        if np.any(scl[:, a] < 0) or scl[:, a].max() <= 0 or np.abs(n[:, a]).max() > 1e-6:
+            return ()
+    return varying
+
+
+def _quat_to_matrix_raw(q: np.ndarray) -> np.ndarray:
+    """``[..., 4]`` (x, y, z, w) -> ``[..., 3, 3]`` with the unit-quaternion formula applied
+    as is (what three.js does with a slightly non-unit quaternion)."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts: np.ndarray,
+                         budget_m: float) -> np.ndarray | None:
+    """``[F, 4]`` int16 (normalized) quaternions for ``q``, or None if some vertex would
+    move by more than ``budget_m`` metres in some frame.  Each component is rounded down
+    or up, whichever of the 16 choices gives the rotation matrix (used un-normalized, the
+    worst a client may do; normalized too) nearest ``rot``."""
+    lo = np.floor(q * 32767.0)
+    bits = (np.arange(16)[:, None] >> np.arange(4)[None, :]) & 1          # [16, 4]
+    cand = np.clip(lo[:, None, :] + bits[None], -32767, 32767)            # [F, 16, 4]
+    qc = cand / 32767.0
+    raw = _quat_to_matrix_raw(qc)
+    unit = _quat_to_matrix_raw(qc / np.linalg.norm(qc, axis=-1, keepdims=True))
+    err = np.maximum(np.linalg.norm(raw - rot[:, None], axis=(2, 3)),
+                     np.linalg.norm(unit - rot[:, None], axis=(2, 3)))   # [F, 16]
+    best = np.argmin(err, axis=1)
+    frames = np.arange(len(q))
+    reach = np.linalg.norm(verts[None, :, :] * scl[:, None, :], axis=2).max(axis=1)  # [F]
+    if float(np.max(err[frames, best] * reach)) > budget_m:
+        return None
+    return cand[frames, best].astype(np.int16)
