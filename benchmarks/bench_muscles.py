@@ -1,0 +1,126 @@
+"""Benchmark: muscle states for all 5003 frames of CMU 55_27 (both arms, every segment:
+40 rows), the issue's target being under 0.2 s.
+
+Prints one table of CPU seconds (best of a few runs; CPU rather than wall time because the
+machine may be shared) and frames/s, beside baselines run here on the same take:
+
+* forward kinematics and the anatomy frames (the steps before the muscles);
+* a floor: straight-line lengths through every row's table points, one vectorised numpy
+  expression per row (no wraps, no shapes) -- what a minimal model costs;
+* a per-frame Python loop doing the same straight-line lengths (the naive way), timed on
+  200 frames and scaled to 5003;
+* the muscle states themselves, and the extra cost of building every tendon polyline
+  (they are built lazily, on first access, for drawing).
+
+Run: ``python benchmarks/bench_muscles.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SUBDIR = "data/asfamc/cmu-via-cyrochak-CSCI-4611"
+TARGET_S = 0.2
+
+
+def shared_dir() -> Path:
+    """$MUSCLEMOTION_SHARED or ../shared beside the repository (as tests/conftest.py)."""
+    env = os.environ.get("MUSCLEMOTION_SHARED")
+    return Path(env) if env else REPO.parent / "shared"
+
+
+def best_time(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
+    """Smallest CPU time of this process over ``repeat`` calls (seconds), and the result."""
+    best, out = float("inf"), None
+    for _ in range(repeat):
+        t0 = time.process_time()
+        out = fn()
+        best = min(best, time.process_time() - t0)
+    return best, out
+
+
+def main() -> int:
+    """Run the benchmark and print the table."""
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.anatomy import anatomical_rest_pose, calibrate, pose_anatomy
+    from musclemotion.kinematics import forward_kinematics
+    from musclemotion.muscles import compute_muscle_states, load_muscle_table
+    from musclemotion.muscles.reference import MIRROR
+
+    d = shared_dir() / SUBDIR
+    if not (d / "55_27.amc").is_file():
+        print(f"skipped: {d / '55_27.amc'} not found (set MUSCLEMOTION_SHARED)")
+        return 0
+    sk = read_asf(d / "55.asf")
+    mo = read_amc(d / "55_27.amc", sk)
+    f = mo.n_frames
+    t_fk, poses = best_time(lambda: forward_kinematics(sk, mo, units="m"), 3)
+    cal = calibrate(sk)
+    t_an, anat = best_time(lambda: pose_anatomy(sk, poses, cal), 3)
+    rest = anatomical_rest_pose(sk, cal)
+    table = load_muscle_table()
+    compute_muscle_states(anat, rest, table)                      # warm-up (table compiled)
+    t_mu, st = best_time(lambda: compute_muscle_states(anat, rest, table), 7)
+
+    def tendons() -> int:
+        s = compute_muscle_states(anat, rest, table)
+        return sum(len(s.tendons[k]) for k in s.keys)
+
+    t_mt, _ = best_time(tendons, 3)
+
+    rows = [(side, m, seg) for side in ("right", "left") for m in table.muscles
+            for seg in m.segments]
+
+    def world(side, p):
+        pts = np.asarray(p.at)[None]
+        if p.bone == "thorax":
+            return anat.to_world("", "thorax", pts @ MIRROR if side == "left" else pts)[:, 0]
+        return anat.to_world(side, p.bone, pts)[:, 0]
+
+    def floor() -> float:
+        total = 0.0
+        for side, _, seg in rows:
+            pts = np.stack([world(side, p) for p in seg.points], axis=1)
+            total += float(np.linalg.norm(np.diff(pts, axis=1), axis=-1).sum(axis=1)[-1])
+        return total
+
+    t_floor, _ = best_time(floor, 3)
+    n_loop = 200
+    per_point = {(side, id(p)): world(side, p)[:n_loop] for side, _, seg in rows
+                 for p in seg.points}
+
+    def loop() -> float:
+        total = 0.0
+        for i in range(n_loop):
+            for side, _, seg in rows:
+                pts = [per_point[(side, id(p))][i] for p in seg.points]
+                total += sum(float(np.sqrt(((b - a) ** 2).sum())) for a, b in
+                             zip(pts[:-1], pts[1:], strict=True))
+        return total
+
+    t_loop, _ = best_time(loop, 2)
+    t_loop *= f / n_loop
+    print(f"muscle states, CMU 55_27: {f} frames x {len(st.keys)} rows "
+          f"(both arms, every segment); CPU seconds, best of several runs")
+    print(f"{'step':58s} {'seconds':>9s} {'frames/s':>10s}")
+    for name, t in (("forward kinematics (baseline: step before)", t_fk),
+                    ("anatomy frames (baseline: step before)", t_an),
+                    ("floor: straight-line lengths, vectorised per row", t_floor),
+                    (f"naive per-frame loop, straight lines ({n_loop} frames, scaled)", t_loop),
+                    ("compute_muscle_states (tendon polylines lazy)", t_mu),
+                    ("compute_muscle_states + every tendon polyline", t_mt)):
+        print(f"{name:58s} {t:9.3f} {f / t:10.0f}")
+    verdict = "meets" if t_mu < TARGET_S else "MISSES"
+    print(f"target: under {TARGET_S} s -> {verdict} ({t_mu:.3f} s; with tendons {t_mt:.3f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
