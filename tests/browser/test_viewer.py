@@ -228,3 +228,87 @@ def test_toggling_muscles_off_changes_the_picture(live_page, viewer, artifacts_d
     page.get_by_role("checkbox", name="Muscles").click()
     _wait(lambda: (lambda p: p if _red(p) > 1000 else None)(_canvas_pixels(page)),
           what="the muscles to come back")
+
+
+def test_camera_presets_move_the_camera(live_page, viewer, artifacts_dir):
+    from musclemotion.view.model import camera_preset
+
+    page = live_page
+    previous = _reset(page, viewer, 0, "before-camera", artifacts_dir)
+    client = _client(viewer)
+    for preset in ("side", "front"):
+        t0 = time.monotonic()
+        page.get_by_role("button", name=preset, exact=True).click()
+        pos, look = camera_preset(viewer.scene, 0, preset)
+        # the click reached the server, which moved this page's camera ...
+        _wait(lambda pos=pos: np.allclose(client.camera.position, pos, atol=1e-3),
+              what=f"the {preset} camera")
+        np.testing.assert_allclose(client.camera.look_at, look, atol=1e-3)
+        # ... and the page shows the body from there (a different picture)
+        name = artifacts_dir / f"viewer-camera-{preset}.png"
+        previous = _wait(lambda prev=previous, name=name: (lambda p: p if np.abs(
+            p - prev).sum(axis=-1).astype(bool).mean() > 0.01 else None)(
+            _canvas_pixels(page, name)), what=f"the {preset} view to be drawn")
+        print(f"{preset}: {time.monotonic() - t0:.1f} s")
+
+
+@pytest.fixture(scope="module")
+def sample_viewer():
+    """The viewer of the shipped sample take, built as ``musclemotion view`` builds it."""
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.geometry.build import build_scene
+    from musclemotion.muscles import muscle_states
+    from musclemotion.sample import sample_paths
+    from musclemotion.view.model import muscle_curves
+    from musclemotion.view.server import Viewer
+
+    asf, amc = sample_paths()
+    skeleton = read_asf(asf)
+    motion = read_amc(amc, skeleton).select(slice(0, 120))
+    scene = build_scene(skeleton, motion, title="sample")
+    curves = muscle_curves(muscle_states(skeleton, motion))
+    v = Viewer(scene, curves=curves, port=0)
+    try:
+        yield v
+    finally:
+        v.stop()
+
+
+def test_sample_take_click_on_a_real_muscle(browser, sample_viewer, artifacts_dir):
+    """The real pipeline's scene: drawn, and a click on the muscle nearest the camera
+    (its centre projected with the page's own camera) selects it and plots it."""
+    v = sample_viewer
+    context = browser.new_context(viewport={"width": 1280, "height": 720})
+    page = context.new_page()
+    try:
+        page.goto(v.url)
+        page.get_by_text("Frame 1 /").first.wait_for(timeout=20_000)
+        px = _wait(lambda: (lambda p: p if _red(p) > 500 else None)(_canvas_pixels(page)),
+                   timeout_s=60.0, what="the sample's muscles to be drawn")
+        _canvas_pixels(page, artifacts_dir / "viewer-sample.png")
+        assert len(np.unique(px.reshape(-1, 3), axis=0)) > 200
+        client = _client(v)
+        time.sleep(1.0)  # the front preset for a new page has been applied
+        cam_pos = np.asarray(client.camera.position)
+        best = None
+        for key in v.curves:
+            uv = v.screen_positions(key, client.camera)
+            centres = [p.translation[0] for p in v.scene.layer("muscles")
+                       if (p.side, p.muscle) == key]
+            for (u, w), c in zip(uv, centres, strict=True):
+                inside = 0.05 < u < PANEL_LEFT - 0.05 and 0.05 < w < 0.95
+                dist = float(np.linalg.norm(c - cam_pos))
+                if inside and (best is None or dist < best[0]):
+                    best = (dist, key, u, w)
+        assert best is not None, "no muscle in view"
+        _, key, u, w = best
+        box = page.locator("canvas").first.bounding_box()
+        page.mouse.click(box["x"] + u * box["width"], box["y"] + w * box["height"])
+        _wait(lambda: v.selected is not None, what=f"a click on {key} to select a muscle")
+        assert v.selected == key
+        page.get_by_text(f"Selected: {key[0]} {key[1]}").wait_for(timeout=10_000)
+        page.locator(".uplot").first.wait_for(state="visible", timeout=10_000)
+        time.sleep(1.0)
+        page.screenshot(path=str(artifacts_dir / "viewer-sample-selected-page.png"))
+    finally:
+        context.close()
