@@ -9,6 +9,8 @@ The output kind follows OUT's suffix through :data:`WRITERS`:
 * ``.csv``  joint positions, one row per frame.
 * ``.asf``  the skeleton (as read; ``--frames``/``--units`` do not apply).
 * ``.amc``  the motion (the ``--frames`` selected), angles as in the input.
+* ``.glb`` / ``.gltf``  glTF 2.0: skinned skeleton, bones, muscles, tendons, animated
+  (metres; ``--layers`` chooses; see :mod:`musclemotion.export.gltf`).
 
 ``--units m`` (default) writes metres; ``asf`` keeps the file's length unit.
 
@@ -79,6 +81,23 @@ def _amc(job: ConvertJob) -> None:
     write_amc(job.motion, job.skeleton, job.output)
 
 
+def _gltf(job: ConvertJob) -> None:
+    """glTF 2.0 (.glb binary, .gltf JSON with embedded buffer): skinned skeleton, bones,
+    muscles and tendons animated (metres; ``--layers`` picks the layers)."""
+    from ..export.gltf import write_gltf
+    from ..geometry.build import build_scene
+    from ..geometry.scene import LAYERS
+
+    if job.units != "m":
+        raise MusclemotionError("glTF is always in metres: --units asf does not apply",
+                                file=job.output)
+    text = getattr(job.args, "layers", None) or ",".join(LAYERS)
+    layers = tuple(t.strip() for t in text.split(",") if t.strip())
+    scene = build_scene(job.skeleton, job.motion, layers=layers,
+                        title=Path(job.args.motion).stem)
+    write_gltf(scene, job.output, layers=layers)
+
+
 #: output suffix (lower-case) -> writer; other modules may add entries
 WRITERS: dict[str, Callable[[ConvertJob], None]] = {
     ".bvh": _bvh,
@@ -86,6 +105,8 @@ WRITERS: dict[str, Callable[[ConvertJob], None]] = {
     ".csv": _csv,
     ".asf": _asf,
     ".amc": _amc,
+    ".glb": _gltf,
+    ".gltf": _gltf,
 }
 
 
@@ -99,6 +120,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_output_arg(p, help="output file; its suffix chooses the format")
     p.add_argument("--units", choices=("m", "asf"), default="m",
                    help="lengths in metres (default) or in the ASF file's unit")
+    p.add_argument("--layers", default=None, metavar="LIST",
+                   help="glTF only: comma-separated layers to export "
+                        "(default skeleton,bones,muscles,tendons)")
     p.set_defaults(func=run)
 
 

@@ -102,12 +102,25 @@ def step_render(ctx: DemoContext) -> None:
     ctx.wrote(out)
 
 
+def step_gltf(ctx: DemoContext) -> None:
+    """``demo.glb``: the whole sample as glTF 2.0 (skinned skeleton, bones, muscles,
+    tendons, animated; metres, Y up)."""
+    from ..export.gltf import write_gltf
+    from ..geometry.build import build_scene
+
+    scene = build_scene(ctx.skeleton, ctx.motion, title=ctx.motion_path.stem)
+    out = ctx.path("demo.glb")
+    write_gltf(scene, out)
+    ctx.wrote(out)
+
+
 #: the demo's steps, in order: (name, function)
 STEPS: list[tuple[str, Callable[[DemoContext], None]]] = [
     ("info", step_info),
     ("bvh", step_bvh),
     ("positions", step_positions),
     ("render", step_render),
+    ("gltf", step_gltf),
 ]
 
 
