@@ -382,18 +382,73 @@ def scapula_mesh() -> Mesh:
 # ------------------------------------------------------------------ thorax (ribs, sternum)
 def sternum_mesh() -> Mesh:
     """Manubrium, body and xiphoid at model size in the thorax frame (origin = jugular
-    notch): a flat plate down the front midline."""
-    y = np.array([0.0, -0.02, -0.05, -0.09, -0.13, -0.165, -0.185])
-    half_w = np.array([0.020, 0.028, 0.016, 0.017, 0.018, 0.012, 0.005])
-    x = 0.012 - 0.09 * (-y) * 0.35 + 0.0          # the sternum leans forward going down
+    notch): a flat plate down the front midline, leaning forward as it descends (the
+    pectoralis origins of TSM2019 follow its lateral edge)."""
+    y = np.array([-0.002, -0.02, -0.045, -0.06, -0.09, -0.12, -0.15, -0.172, -0.19])
+    half_w = np.array([0.018, 0.027, 0.022, 0.015, 0.019, 0.021, 0.018, 0.010, 0.005])
+    x = 0.006 + 0.36 * (-y)
     pts = np.column_stack([x, y, np.zeros_like(y)])
-    return tube_mesh(pts, half_w, segments=12, flatten=np.full(len(y), 0.3),
+    return tube_mesh(pts, half_w, segments=14, flatten=np.full(len(y), 0.32),
                      ref=np.array([0.0, 0.0, 1.0]))
 
 
+def _envelope(profile: dict[str, object], t: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Points ``[N, 3]`` on a profile's surface at heights ``t`` and angles ``phi`` (rad,
+    from the profile's ``ref`` towards ``axis x ref``), bilinear in the table."""
+    a = np.array(profile["axis"], dtype=float)
+    e1 = np.array(profile["ref"], dtype=float)
+    e2 = np.cross(a, e1)
+    ts = np.array(profile["t_m"], dtype=float)
+    c = np.array(profile["centres_m"], dtype=float)
+    r = np.array(profile["radii_m"], dtype=float)
+    k = r.shape[1]
+    tt = np.clip(t, ts[0], ts[-1])
+    i = np.clip(np.searchsorted(ts, tt) - 1, 0, len(ts) - 2)
+    w = (tt - ts[i]) / (ts[i + 1] - ts[i])
+    u = np.mod(phi / (2 * np.pi) * k - 0.5, k)
+    j = np.floor(u).astype(int)
+    v = u - j
+    j1 = (j + 1) % k
+    rad = ((1 - w) * ((1 - v) * r[i, j] + v * r[i, j1])
+           + w * ((1 - v) * r[i + 1, j] + v * r[i + 1, j1]))
+    cen = (1 - w)[:, None] * c[i] + w[:, None] * c[i + 1]
+    d = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
+    return (t[:, None] * a + cen[:, :1] * e1 + cen[:, 1:] * e2 + rad[:, None] * d)
+
+
+def rib_meshes() -> list[Mesh]:
+    """Twelve pairs of ribs at model size in the thorax frame, laid on the rib-cage
+    envelope measured from DAS3 (``bone_profiles.json``): each runs from the spine round
+    to the front, dropping as it goes; ribs 1-7 reach the sternum, 8-10 the costal
+    margin, 11-12 float."""
+    prof = bone_profiles()["bones"]["thorax"]
+    out = []
+    for i in range(1, 13):
+        y_back = 0.040 - 0.0205 * (i - 1)
+        drop = 0.045 + 0.004 * i
+        front = np.radians(13.0 if i <= 7 else 28.0 if i <= 10 else 100.0)
+        for s in (1.0, -1.0):
+            # angle from anterior (0) round to posterior (pi) on the +z (s=1) or -z side
+            ang = np.linspace(np.pi - np.radians(12.0), front, 22)
+            phi = -s * ang              # e2 = y x x = -z: the +z side has negative angles
+            frac = (np.pi - ang) / np.pi
+            t = y_back - drop * (0.5 - 0.5 * np.cos(np.pi * np.clip(frac * 1.1, 0, 1)))
+            pts = _envelope(prof, t, phi)
+            centre_line = np.column_stack([np.zeros_like(t), t, np.zeros_like(t)])
+            inward = centre_line - pts
+            inward[:, 0] += -0.03
+            inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+            pts = pts + 0.004 * inward
+            rad = np.full(len(t), 0.0055 if i > 1 else 0.007)
+            out.append(tube_mesh(pts, rad, segments=8, flatten=np.full(len(t), 0.55),
+                                 ref=inward[len(t) // 2]))
+    return out
+
+
 def thorax_mesh() -> Mesh:
-    """Rib cage (the DAS3-measured envelope) and sternum, model size, thorax frame."""
-    return merge_meshes([profile_mesh(bone_profiles()["bones"]["thorax"]), sternum_mesh()])
+    """Rib cage (twelve pairs of ribs on the DAS3-measured envelope) and sternum, model
+    size, thorax frame (origin at the jugular notch)."""
+    return merge_meshes([*rib_meshes(), sternum_mesh()])
 
 
 def model_bone_mesh(bone: str) -> Mesh:
@@ -618,3 +673,52 @@ def mocap_bone_meshes(skeleton: Skeleton) -> dict[str, Mesh]:
                                     (i + 0.5) / n * d) for i in range(n)]
             out[names[jn]] = local(jn, merge_meshes(verts))
     return out
+
+
+# ------------------------------------------------------------------ scene parts
+def bone_parts(skeleton: Skeleton, poses: object, anatomy: object | None = None, *,
+               n_vertebrae: int = 17) -> list[object]:
+    """The ``"bones"`` layer as :class:`~musclemotion.geometry.scene.Part` objects, all frames.
+
+    ``poses``: forward kinematics of ``skeleton`` (any unit); ``anatomy``: its
+    :class:`~musclemotion.anatomy.AnatomyPoses` (computed with the default calibration when
+    ``None``).  Parts: ``bone/thorax``, ``bone/<side>/<bone>`` for the anatomical bones
+    (rigid on their mocap joint, except a scapula moved by the scapulohumeral rhythm),
+    ``bone/<asf bone>`` for the mocap bones (rigid on that joint) and ``bone/spine/<i>`` for
+    the vertebrae (on the smooth spine, not rigid to one joint).  Metres."""
+    from ..anatomy import pose_anatomy, spine_frames
+    from .scene import Part
+
+    poses = poses.in_metres()
+    anat = anatomy if anatomy is not None else pose_anatomy(skeleton, poses)
+    n = poses.n_frames
+    ones = np.ones((n, 3))
+    parts: list[Part] = []
+    meshes = bone_meshes(anat.calibration)
+    names = tuple(poses.joint_names)
+    for key, mesh in meshes.items():
+        side, bone = key
+        mount = anat.calibration.mounts[key]
+        j = names.index(mount.joint)
+        expected = poses.rotations[:, j] @ mount.rotation
+        rigid = np.allclose(anat.rotations[key], expected, atol=1e-9)
+        parts.append(Part(name=f"bone/{side}/{bone}" if side else f"bone/{bone}",
+                          layer="bones", tissue="bone", mesh=mesh,
+                          translation=anat.origins[key], rotation=anat.rotations[key],
+                          scale=ones, side=side, joint=mount.joint if rigid else ""))
+    for bone, mesh in mocap_bone_meshes(skeleton).items():
+        j = names.index(bone)
+        low = bone.lower()
+        side = "left" if low.startswith("l") else "right" if low.startswith("r") and \
+            low != "root" else ""
+        parts.append(Part(name=f"bone/{bone}", layer="bones", tissue="bone", mesh=mesh,
+                          translation=poses.starts[:, j], rotation=poses.axes[:, j],
+                          scale=ones, side=side, joint=bone))
+    try:
+        origins, rotations = spine_frames(skeleton, poses, n_vertebrae)
+    except MusclemotionError:
+        return parts
+    for i, mesh in enumerate(vertebra_meshes(skeleton, n_vertebrae)):
+        parts.append(Part(name=f"bone/spine/{i}", layer="bones", tissue="bone", mesh=mesh,
+                          translation=origins[:, i], rotation=rotations[:, i], scale=ones))
+    return parts
