@@ -4,8 +4,9 @@ renderer alone and the encoder alone, for the full body with every muscle.
 Run: ``.venv/bin/python benchmarks/bench_render.py [--seconds 4] [--width 1280 --height 720]``.
 Prints frames per second (wall clock) and CPU milliseconds per frame (all threads of this
 process; ffmpeg runs in its own process, so its CPU is not in that figure).  The goal is
-end-to-end >= 30 fps on 2 cores; the baseline beside it is the renderer without
-anti-aliasing and with encoding done one frame after the other (no overlap).
+end-to-end >= 30 fps on 2 cores; the baseline beside it is the same rendering and
+encoding done one after the other (1 / (1/render fps + 1/encode fps)).  The machine's
+load average is printed first: other processes on the 2 cores slow every figure.
 """
 
 from __future__ import annotations
@@ -89,28 +90,19 @@ def main() -> None:
 
     imgs = list(render_frames(frames["fxaa"], range(min(n, 30))))
     with tempfile.TemporaryDirectory() as tmp:
-        print("encoder alone (libx264 veryfast, yuv420p, fed from memory):")
+        print("encoder alone (ffmpeg libx264 veryfast, yuv420p, fed from memory):")
         t0 = _clock()
         w = VideoWriter(os.path.join(tmp, "enc.mp4"), args.width, args.height, fps)
         for k in range(n):
             w.write(imgs[k % len(imgs)])
         w.close()
-        enc = _report("encode", n, t0)
+        enc = _report("encode (CPU column: this process only)", n, t0)
 
-        print("baseline: render (aa=none) then encode, one after the other, no overlap:")
-        r = GLRenderer(args.width, args.height, aa="none")
-        import imageio_ffmpeg
-        gen = imageio_ffmpeg.write_frames(
-            os.path.join(tmp, "seq.mp4"), (args.width, args.height), fps=fps,
-            codec="libx264", quality=None, macro_block_size=2, ffmpeg_log_level="error",
-            output_params=["-crf", "20", "-preset", "veryfast"])
-        gen.send(None)
-        t0 = _clock()
-        for img in render_frames(frames["none"], range(n), r):
-            gen.send(img)
-        gen.close()
-        seq = _report("sequential render + encode (baseline)", n, t0)
-        r.close()
+        # baseline: the same work one after the other (render every frame, then encode)
+        seq = 1.0 / (1.0 / result["none"] + 1.0 / enc)
+        seq_fxaa = 1.0 / (1.0 / result["fxaa"] + 1.0 / enc)
+        print(f"baseline, render then encode one after the other: {seq:.1f} fps (aa=none), "
+              f"{seq_fxaa:.1f} fps (aa=fxaa)")
 
         print("end to end (render_video: build_scene + render + encode overlapped):")
         for aa in ("fxaa", "none"):
@@ -119,7 +111,8 @@ def main() -> None:
             render_video(sc, os.path.join(tmp, f"e2e_{aa}.mp4"), fps,
                          RenderOptions(**{**base.__dict__, "aa": aa}), quiet=True)
             e2e = _report(f"end to end, aa={aa}", n, t0)
-            print(f"    = {e2e / seq:4.2f}x the sequential baseline; goal 30 fps "
+            base_aa = seq_fxaa if aa == "fxaa" else seq
+            print(f"    = {e2e / base_aa:4.2f}x its sequential baseline; goal 30 fps "
                   f"({'met' if e2e >= 30 else 'not met'})")
     print(f"summary: render none/fxaa/msaa {result['none']:.1f}/{result['fxaa']:.1f}/"
           f"{result['msaa']:.1f} fps, encode {enc:.1f} fps, baseline {seq:.1f} fps")

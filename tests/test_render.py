@@ -271,3 +271,35 @@ def test_arm_cameras_look_at_their_arm():
         body = camera_path(s, "front")
         assert (np.linalg.norm(cam.eye - cam.target, axis=-1).max()
                 < 0.6 * np.linalg.norm(body.eye - body.target, axis=-1).min())
+
+
+def test_orbit_camera_circles_at_the_stated_rate():
+    from musclemotion.render.camera import ORBIT_PERIOD_S, camera_path
+    s = arm_curl_scene(n_frames=91, fps=30.0)
+    cam = camera_path(s, "orbit")
+    off = cam.eye - cam.target
+    ang = np.unwrap(np.arctan2(off[:, 0], off[:, 2]))
+    # closed form: 2 pi t / period, the same horizontal distance and height throughout
+    np.testing.assert_allclose(ang - ang[0], 2 * np.pi * s.times_s / ORBIT_PERIOD_S, atol=1e-9)
+    horiz = np.linalg.norm(off[:, [0, 2]], axis=1)
+    np.testing.assert_allclose(horiz, horiz[0], rtol=1e-9)
+    np.testing.assert_allclose(off[:, 1], off[0, 1], rtol=1e-9)
+
+
+def test_colour_by_strain_shortened_muscle_is_blue(scene):
+    opts = RenderOptions(width=W, height=H, camera="left-arm", overlay=False,
+                         color_by="strain")
+    frames = SceneFrames(scene, opts)
+    rest, peak = render_frames(frames, [0, 20])
+    part = next(p for p in scene.parts if p.name == "muscle/left/biceps/0")
+    strain = part.values["strain"]
+    assert strain[20] < -0.05 and strain[0] > strain[20] + 0.1  # curled: biceps shorter
+    rgb = {}
+    for k, img in ((0, rest), (20, peak)):
+        c, r = project(part.translation[k], frames.camera.eye[k], frames.camera.target[k],
+                       opts.fov_y_deg)
+        rgb[k] = window(img, c, r, 1).mean(axis=0)
+    assert rgb[20][2] > rgb[20][0] + 20                          # shortened: blue
+    assert rgb[0][2] - rgb[0][0] < rgb[20][2] - rgb[20][0] - 30  # longer: less blue
+    assert frames.legend is not None and frames.legend[0] == "strain"
+    assert frames.legend[2] >= abs(strain[20]) * 0.5

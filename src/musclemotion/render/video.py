@@ -3,8 +3,9 @@
 :class:`SceneFrames` turns a scene into per-frame renderer inputs (all frames' instance
 data packed at once, grouped by mesh so each mesh is one instanced draw call);
 :func:`render_video` draws every frame and encodes it with ffmpeg (imageio-ffmpeg's
-libx264, yuv420p, ``+faststart``: plays in browsers) in a separate thread fed through a
-bounded queue, so rendering and encoding overlap; :func:`render_still` writes one PNG.
+libx264, yuv420p, ``+faststart``: plays in browsers) in a separate process fed through a
+pipe and ffmpeg's bounded input queue, so rendering and encoding overlap (see
+:class:`VideoWriter`); :func:`render_still` writes one PNG.
 Outputs go through :func:`musclemotion.atomic.atomic_path` (temp file, renamed when
 complete).
 """
@@ -13,9 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-import queue
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -213,58 +212,76 @@ class Progress:
 
 
 class VideoWriter:
-    """H.264 (libx264, yuv420p) encoder fed from a bounded queue by a background thread.
+    """H.264 (libx264, yuv420p, ``+faststart``) encoder: an ffmpeg process (the binary in
+    imageio-ffmpeg's wheel) fed raw RGB frames through a pipe.
 
-    ``write(frame)`` blocks only when ``queue_size`` frames are waiting; errors in the
-    encoder are raised on the next ``write`` or on ``close``.
+    Encoding overlaps rendering because ffmpeg runs in its own process: its demuxer
+    thread drains the pipe (enlarged to 1 MiB where Linux allows) into a bounded packet
+    queue while its encoder threads work, so ``write`` returns after a memory copy unless
+    ffmpeg falls behind (then it blocks: the queue is bounded).  Frames are written from
+    the calling thread on purpose: moderngl keeps the GIL while it renders, so a Python
+    writer thread would only run between frames.  Errors from ffmpeg are raised as
+    :class:`MusclemotionError` by ``write`` or ``close``.
     """
 
     def __init__(self, path: str | os.PathLike[str], width: int, height: int, fps: float, *,
-                 crf: int = 20, preset: str = "veryfast", queue_size: int = 8) -> None:
+                 crf: int = 20, preset: str = "veryfast") -> None:
         if width % 2 or height % 2:
             raise MusclemotionError(f"video size must be even for yuv420p, got {width}x{height}")
-        import imageio_ffmpeg
-        self._gen = imageio_ffmpeg.write_frames(
-            str(path), (width, height), fps=float(fps), codec="libx264", pix_fmt_in="rgb24",
-            pix_fmt_out="yuv420p", quality=None, macro_block_size=2,
-            ffmpeg_log_level="error",
-            output_params=["-crf", str(crf), "-preset", preset, "-movflags", "+faststart"])
-        self._gen.send(None)
-        self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name="musclemotion-encode",
-                                        daemon=True)
-        self._thread.start()
+        import subprocess
+        import tempfile
 
-    def _run(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            if self._error is not None:
-                continue                      # drain after a failure
-            try:
-                self._gen.send(item)
-            except BaseException as exc:  # noqa: BLE001 -- re-raised in the main thread
-                self._error = exc
+        import imageio_ffmpeg
+        self.width, self.height, self.path = int(width), int(height), str(path)
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-f", "rawvideo",
+               "-pix_fmt", "rgb24", "-s", f"{self.width}x{self.height}", "-r", f"{fps:.6g}",
+               "-i", "-", "-an", "-c:v", "libx264", "-preset", preset, "-crf", str(crf),
+               "-pix_fmt", "yuv420p", "-movflags", "+faststart", self.path]
+        self._log = tempfile.TemporaryFile()
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                      stderr=self._log)
+        with contextlib.suppress(Exception):   # Linux: a 1 MiB pipe, fewer wake-ups
+            import fcntl
+            fcntl.fcntl(self._proc.stdin.fileno(), 1031, 1 << 20)   # F_SETPIPE_SZ
+        self.frames = 0
+
+    def _fail(self, what: str) -> MusclemotionError:
+        self._log.seek(0)
+        text = " ".join(self._log.read().decode("utf-8", "replace").split())[-300:]
+        return MusclemotionError(f"video encoder (ffmpeg) failed {what}: {text or 'no message'}",
+                                 file=self.path)
 
     def write(self, frame: np.ndarray) -> None:
-        """Queue one ``[H, W, 3]`` uint8 frame (RGB, rows top first)."""
-        if self._error is not None:
-            raise MusclemotionError(f"video encoder failed: {self._error}")
-        self._queue.put(frame)
+        """Send one ``[H, W, 3]`` uint8 frame (RGB, rows top first)."""
+        if frame.shape != (self.height, self.width, 3) or frame.dtype != np.uint8:
+            raise ValueError(f"frame must be uint8 [{self.height}, {self.width}, 3]")
+        try:
+            self._proc.stdin.write(memoryview(np.ascontiguousarray(frame)).cast("B"))
+        except (BrokenPipeError, OSError):
+            self._proc.wait()
+            raise self._fail(f"at frame {self.frames}") from None
+        self.frames += 1
 
     def close(self) -> None:
-        """Finish encoding (waits for the queue to drain and ffmpeg to exit)."""
-        self._queue.put(None)
-        self._thread.join()
+        """Finish: close the pipe and wait for ffmpeg to write the file."""
+        with contextlib.suppress(BrokenPipeError, OSError):
+            self._proc.stdin.close()
+        rc = self._proc.wait()
         try:
-            self._gen.close()
-        except Exception as exc:  # noqa: BLE001
-            if self._error is None:
-                self._error = exc
-        if self._error is not None:
-            raise MusclemotionError(f"video encoder failed: {self._error}")
+            if rc != 0:
+                raise self._fail(f"with exit status {rc}")
+        finally:
+            self._log.close()
+
+    def abort(self) -> None:
+        """Stop ffmpeg without finishing the file (after an error)."""
+        with contextlib.suppress(Exception):
+            self._proc.kill()
+        with contextlib.suppress(Exception):
+            self._proc.stdin.close()
+        with contextlib.suppress(Exception):
+            self._proc.wait()
+        self._log.close()
 
 
 def render_frames(frames: SceneFrames, indices: Iterable[int] | None = None,
@@ -333,8 +350,7 @@ def render_video(scene: Scene, path: str | os.PathLike[str], fps: float,
                 if on_frame is not None:
                     on_frame(k)
         except BaseException:
-            with contextlib.suppress(Exception):
-                writer.close()
+            writer.abort()
             raise
         writer.close()
     return n
