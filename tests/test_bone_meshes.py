@@ -350,3 +350,33 @@ def test_mocap_bone_meshes_follow_the_bones(subject):
     assert pel[:, 0].min() < min(h[0] for h in hips) and pel[:, 0].max() > max(h[0] for h in hips)
     verts = vertebra_meshes(sk, 17)
     assert len(verts) == 17 and all(_signed_volume(v) > 0 for v in verts)
+
+
+@pytest.mark.shared
+def test_bone_parts_follow_their_joints(subject):
+    from musclemotion.geometry.bones import bone_parts
+    from musclemotion.kinematics import forward_kinematics
+    sk, mo = subject
+    poses = forward_kinematics(sk, mo, units="m")
+    parts = bone_parts(sk, poses)
+    names = [p.name for p in parts]
+    assert len(names) == len(set(names))
+    assert {"bone/thorax", "bone/right/humerus", "bone/left/scapula", "bone/lfemur",
+            "bone/root", "bone/spine/0", "bone/spine/16"} <= set(names)
+    anat = pose_anatomy(sk, poses)
+    for p in parts:
+        assert p.layer == "bones" and p.tissue == "bone"
+        assert p.translation.shape == (poses.n_frames, 3)
+        if p.joint:
+            j = poses.index(p.joint)
+            # rigid on its joint: the part's pose relative to the joint never changes
+            rel = np.swapaxes(poses.rotations[:, j], 1, 2) @ p.rotation
+            np.testing.assert_allclose(rel, np.broadcast_to(rel[0], rel.shape), atol=1e-9)
+            off = np.einsum("fji,fj->fi", poses.rotations[:, j],
+                            p.translation - poses.starts[:, j])
+            np.testing.assert_allclose(off, np.broadcast_to(off[0], off.shape), atol=1e-9)
+    hum = parts[names.index("bone/right/humerus")]
+    w = hum.world_vertices(3)
+    want = hum.mesh.vertices @ anat.rotation("right", "humerus")[3].T + anat.origin(
+        "right", "humerus")[3]
+    np.testing.assert_allclose(w, want, atol=1e-12)

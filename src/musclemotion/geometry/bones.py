@@ -536,11 +536,20 @@ def _pelvis(hips: np.ndarray, up: np.ndarray, fwd: np.ndarray) -> Mesh:
     lat = lat / w
     parts = []
     for s, hip in ((1.0, hips[0]), (-1.0, hips[1])):
-        wing_c = hip + 0.09 * up + 0.01 * s * lat - 0.01 * fwd
+        # iliac wing: a broad thin fan above the hip joint, flaring out and forward
+        u1 = s * lat + 0.9 * fwd
+        u1 = u1 / np.linalg.norm(u1)
+        u2 = up + 0.35 * s * lat
+        u2 = u2 - np.dot(u2, u1) * u1
+        u2 = u2 / np.linalg.norm(u2)
+        wing_c = hip + 0.075 * up + 0.015 * s * lat - 0.02 * fwd
         parts.append(ellipsoid_mesh(wing_c, np.column_stack(
-            [0.055 * (s * lat + 0.5 * fwd) / np.linalg.norm(s * lat + 0.5 * fwd),
-             0.06 * up, 0.012 * np.cross(up, s * lat)])))
-        parts.append(ellipsoid_mesh(hip, np.eye(3) * 0.028))          # acetabulum rim
+            [0.07 * u1, 0.07 * u2, 0.01 * np.cross(u1, u2)]), rings=12, segments=20))
+        parts.append(ellipsoid_mesh(hip, np.eye(3) * 0.024))          # acetabulum rim
+        # ischium: down and back from the hip joint
+        parts.append(tube_mesh(np.stack([hip - 0.01 * up, hip - 0.05 * up - 0.02 * fwd
+                                         - 0.01 * s * lat]), np.array([0.014, 0.011]),
+                               segments=10))
     ring = np.array([hips[0], 0.5 * (hips[0] + hips[1]) + 0.05 * fwd - 0.03 * up, hips[1]])
     tt = np.linspace(0, 1, 9)
     bez = ((1 - tt) ** 2)[:, None] * ring[0] + (2 * tt * (1 - tt))[:, None] * ring[1] \
