@@ -291,3 +291,16 @@ def test_arm_helper_inputs() -> None:
         sk, bones=tuple(dataclasses.replace(b, name="x" + b.name) for b in sk.bones))
     with pytest.raises(MusclemotionError):
         arm_motion(no_arm)
+
+
+def test_arm_motion_writes_and_reads_back_as_amc(tmp_path: Path) -> None:
+    need_reader(amc=True)
+    from musclemotion.acclaim import write_amc
+
+    sk = sample_skeleton()
+    m = arm_motion(sk, right=ArmAngles(30.0, np.linspace(0, 90, 4), 45.0))
+    out = tmp_path / "arm.amc"
+    write_amc(m, sk, out)
+    back = read_amc(out, sk)
+    assert back.channels == m.channels
+    np.testing.assert_array_equal(back.values, m.values)

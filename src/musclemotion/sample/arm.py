@@ -266,5 +266,5 @@ def arm_motion(skeleton: Skeleton, *, fps: float = 120.0, right: ArmAngles | Non
                   frame_numbers=np.arange(1, n + 1, dtype=np.int64),
                   angle_unit="deg" if skeleton.units.angle.lower().startswith("deg")
                   else "rad",
-                  fps=float(fps), bone_order=tuple(b.name for b in skeleton.bones if b.dof),
+                  fps=float(fps), bone_order=("root", *(b.name for b in skeleton.bones if b.dof)),
                   fully_specified=True)
