@@ -381,12 +381,23 @@ class GLRenderer:
         self._scene_fbo.use()
         ctx.viewport = (0, 0, self.width, self.height)
         ctx.clear(*BACKGROUND, 1.0, depth=1.0)
-        ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE)
         ctx.front_face = "cw"                       # the image is drawn upside down
         view = np.ascontiguousarray(frame.view.T, dtype=np.float32).tobytes()  # column-major
         flipped = np.diag([1.0, -1.0, 1.0, 1.0]) @ frame.proj
         proj = np.ascontiguousarray(flipped.T, dtype=np.float32).tobytes()
+        if rect is not None:   # the floor is background: drawn first, no depth test/write
+            ctx.disable(moderngl.DEPTH_TEST)
+            fp = self._floor_prog
+            fp["u_view"].write(view)
+            fp["u_proj"].write(proj)
+            fp["u_centre"].value = tuple(float(c) for c in frame.floor_centre)
+            fp["u_floor_y"].value = float(frame.floor_y)
+            fp["u_half"].value = FLOOR_HALF_M
+            fp["u_shadow_rect"].value = rect
+            self._shadow_tex.use(1)
+            self._floor_vao.render(moderngl.TRIANGLE_STRIP)
+        ctx.enable(moderngl.DEPTH_TEST)
         mp = self._mesh_prog
         mp["u_view"].write(view)
         mp["u_proj"].write(proj)
@@ -400,16 +411,6 @@ class GLRenderer:
                 group[2] = n
             buf.write(np.ascontiguousarray(inst, dtype=np.float32).tobytes())
             vao.render(moderngl.TRIANGLES, instances=n)
-        if rect is not None:   # after the body: the depth test skips floor hidden by it
-            fp = self._floor_prog
-            fp["u_view"].write(view)
-            fp["u_proj"].write(proj)
-            fp["u_centre"].value = tuple(float(c) for c in frame.floor_centre)
-            fp["u_floor_y"].value = float(frame.floor_y)
-            fp["u_half"].value = FLOOR_HALF_M
-            fp["u_shadow_rect"].value = rect
-            self._shadow_tex.use(1)
-            self._floor_vao.render(moderngl.TRIANGLE_STRIP)
         if self._resolve_fbo is not None:
             ctx.copy_framebuffer(self._resolve_fbo, self._scene_fbo)
         ctx.disable(moderngl.DEPTH_TEST)
