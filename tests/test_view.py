@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from musclemotion.view.model import (
     CAMERA_PRESETS,
+    arm_of,
     body_frame,
     camera_preset,
     curves_from_scene,
@@ -53,13 +54,31 @@ def test_instances_reproduce_every_part_world_vertices():
     assert sum(len(g.parts) for g in groups) == len(scene.parts)
     for g in groups:
         assert len({id(p.mesh) for p in g.parts}) == 1
-        assert len({(p.layer, p.side) for p in g.parts}) == 1
+        assert {(p.layer, arm_of(p)) for p in g.parts} == {(g.layer, g.side)}
         for frame in (0, 7, 19):
             rot = _quat_matrix(g.wxyzs[frame].astype(float))
             for i, part in enumerate(g.parts):
                 v = part.mesh.vertices * g.scales[frame, i]
                 world = v @ rot[i].T + g.positions[frame, i]
                 np.testing.assert_allclose(world, part.world_vertices(frame), atol=2e-5)
+
+
+def test_arm_toggles_cover_arms_not_legs():
+    from musclemotion.geometry.primitives import unit_cylinder
+
+    scene, _ = synthetic_scene(n_frames=3)
+    names = {p.name: arm_of(p) for p in scene.parts}
+    assert names["stick/lhumerus"] == "left" and names["bone/rradius"] == "right"
+    assert names["muscle/left/biceps_long/0"] == "left" and names["stick/thorax"] == ""
+    base = scene.parts[0]
+    for name, joint, side, want in (("stick/lfemur", "lfemur", "left", ""),
+                                    ("stick/rhand", "rhand", "right", "right"),
+                                    ("stick/lclavicle", "lclavicle", "left", "left"),
+                                    ("bone/right/scapula", "", "right", "right"),
+                                    ("stick/lowerback", "lowerback", "", "")):
+        from dataclasses import replace
+        p = replace(base, name=name, joint=joint, side=side, mesh=unit_cylinder())
+        assert arm_of(p) == want, name
 
 
 def test_rigid_groups_send_no_scales():

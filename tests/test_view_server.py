@@ -245,3 +245,33 @@ def test_cli_serves_the_sample_until_interrupted():
             proc.wait()
         proc.stdout.close()
         proc.stderr.close()
+
+
+def test_follow_moves_each_camera_with_the_body_horizontally(monkeypatch):
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from musclemotion.view.server import Viewer
+
+    scene, curves = synthetic_scene(n_frames=30)
+    walk = np.arange(30)[:, None] * np.array([0.01, 0.02, -0.005])   # metres per frame
+    scene = replace(scene, joint_positions=scene.joint_positions + walk[:, None],
+                    joint_starts=scene.joint_starts + walk[:, None])
+    v = Viewer(scene, curves=curves, port=0)
+    try:
+        cam = SimpleNamespace(_state=SimpleNamespace(update_timestamp=1.0),
+                              position=np.array([1.0, 2.0, 3.0]))
+        unknown = SimpleNamespace(_state=SimpleNamespace(update_timestamp=0.0),
+                                  position=np.array([5.0, 5.0, 5.0]))
+        monkeypatch.setattr(v.server, "get_clients", lambda: {
+            1: SimpleNamespace(camera=cam), 2: SimpleNamespace(camera=unknown)})
+        v.set_frame(10)
+        np.testing.assert_allclose(cam.position, [1.0 + 0.1, 2.0, 3.0 - 0.05])  # no y
+        np.testing.assert_allclose(unknown.position, [5.0, 5.0, 5.0])  # camera not known yet
+        v.set_frame(4)
+        np.testing.assert_allclose(cam.position, [1.0 + 0.04, 2.0, 3.0 - 0.02])
+        v._follow.value = False
+        v.set_frame(20)
+        np.testing.assert_allclose(cam.position, [1.0 + 0.04, 2.0, 3.0 - 0.02])
+    finally:
+        v.stop()

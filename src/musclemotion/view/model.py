@@ -57,9 +57,35 @@ def matrices_to_wxyz(rotation: np.ndarray) -> np.ndarray:
     return q.reshape(*shape, 4)
 
 
+#: segment names (without the l/r or left/right prefix) that make up an arm
+ARM_SEGMENTS = ("clavicle", "scapula", "humerus", "radius", "ulna", "wrist", "hand",
+                "fingers", "thumb")
+
+
+def arm_of(part: Part) -> str:
+    """``"left"``/``"right"`` if ``part`` belongs to that arm (every muscle and tendon,
+    and skeleton/bone parts of the shoulder girdle, arm and hand), else ``""``."""
+    if not part.side:
+        return ""
+    if part.muscle or part.layer in ("muscles", "tendons"):
+        return part.side
+    for token in (part.joint, *part.name.lower().split("/")):
+        low = token.lower()
+        for prefix in ("left", "right", "l", "r"):
+            if low.startswith(prefix) and low[len(prefix):].lstrip("_") in ARM_SEGMENTS:
+                return part.side
+        if low in ARM_SEGMENTS:
+            return part.side
+    return ""
+
+
 @dataclass(frozen=True)
 class PartGroup:
-    """Parts that share one mesh, a layer and a side: drawn as one instanced mesh.
+    """Parts that share one mesh, a layer and an arm: drawn as one instanced mesh.
+
+    ``side`` is the arm the parts belong to (:func:`arm_of`: ``"left"``, ``"right"``, or
+    ``""`` for parts on no arm, such as the legs), which the "Left arm"/"Right arm"
+    toggles hide.
 
     ``positions`` ``[F, N, 3]`` metres, ``wxyzs`` ``[F, N, 4]``, ``scales`` ``[F, N, 3]``
     (float32, ready to send); ``animated_scale`` is False when no scale changes over the
@@ -87,7 +113,8 @@ def _slug(text: str) -> str:
 
 
 def group_parts(scene: Scene) -> list[PartGroup]:
-    """Group ``scene.parts`` by (layer, side, mesh object) into instanced meshes.
+    """Group ``scene.parts`` by (layer, arm (:func:`arm_of`), mesh object) into instanced
+    meshes.
 
     Parts built from the same primitive (every stick, every ellipsoid belly) share a
     :class:`Mesh` object; each group becomes one batched mesh with one instance per part,
@@ -96,7 +123,7 @@ def group_parts(scene: Scene) -> list[PartGroup]:
     order: list[tuple[str, str, int]] = []
     members: dict[tuple[str, str, int], list[Part]] = {}
     for p in scene.parts:
-        key = (p.layer, p.side, id(p.mesh))
+        key = (p.layer, arm_of(p), id(p.mesh))
         if key not in members:
             order.append(key)
             members[key] = []

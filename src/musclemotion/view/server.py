@@ -557,19 +557,22 @@ class Viewer:
             with self._lock:
                 if not self._playing:
                     continue
-                t = float(times[self._frame]) if self._time_s is None else \
-                    self._time_s - float(sc.times_s[0])
+                t = self._time_s - float(sc.times_s[0])
                 t += dt * float(self._speed.value)
+                finished = False
                 if t >= end:
                     if self._loop.value and len(times) > 1:
                         t = t % end
                     else:
                         t = float(times[-1])
-                        self._playing = False
+                        finished = True
                 frame = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0,
                                     len(times) - 1))
                 self._time_s = t + float(sc.times_s[0])
-                with contextlib.suppress(Exception):  # a client leaving mid-update
-                    self._show(frame, cursor=not self._playing)
-                if not self._playing:
+                try:
+                    self._show(frame, cursor=finished)
+                except Exception:  # keep playing; say what went wrong
+                    import traceback
+                    traceback.print_exc()
+                if finished:  # (after the last frame is shown: "not playing" = settled)
                     self.pause()
