@@ -303,3 +303,16 @@ def test_colour_by_strain_shortened_muscle_is_blue(scene):
     assert rgb[0][2] - rgb[0][0] < rgb[20][2] - rgb[20][0] - 30  # longer: less blue
     assert frames.legend is not None and frames.legend[0] == "strain"
     assert frames.legend[2] >= abs(strain[20]) * 0.5
+
+
+def test_encoder_failure_is_a_musclemotion_error(tmp_path):
+    from musclemotion.render.video import VideoWriter
+    w = VideoWriter(tmp_path / "x.notavideoformat", 64, 48, 10.0)   # ffmpeg cannot mux
+    frame = np.zeros((48, 64, 3), np.uint8)
+    with pytest.raises(MusclemotionError) as info:
+        for _ in range(200):
+            w.write(frame)
+        w.close()
+    assert "ffmpeg" in info.value.one_line() and "\n" not in info.value.one_line()
+    with pytest.raises(MusclemotionError):
+        VideoWriter(tmp_path / "odd.mp4", 63, 48, 10.0)
