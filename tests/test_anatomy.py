@@ -375,3 +375,77 @@ def test_missing_bones_is_an_error():
     with pytest.raises(MusclemotionError, match="no bone 'rclavicle'") as info:
         calibrate(sk)
     assert info.value.file == "tiny.asf"
+
+
+# ------------------------------------------------------------------ through the muscles
+def _rx(deg):
+    t = np.radians(deg)
+    return np.array([[1.0, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]])
+
+
+def _arm_posed(sk, elbow_deg, shoulder):
+    """FK with the elbows flexed by ``elbow_deg`` (rradius/lradius rx), then each arm turned
+    about its GH by the world rotation ``shoulder(side)`` [F, 3, 3] (positions too)."""
+    n = len(elbow_deg)
+    mo = Motion(np.column_stack([elbow_deg, elbow_deg]), (("rradius", "rx"), ("lradius", "rx")),
+                np.arange(n))
+    p = forward_kinematics(sk, mo, units="m")
+    rot, st, en = p.rotations.copy(), p.starts.copy(), p.ends.copy()
+    for s in "rl":
+        gh = p.starts[:, p.index(s + "humerus")]
+        g = shoulder(s)
+        for j, name in enumerate(p.joint_names):
+            if name.startswith(s) and name[1:] in ("humerus", "radius", "wrist", "hand",
+                                                   "fingers", "thumb"):
+                rot[:, j] = g @ rot[:, j]
+                st[:, j] = gh + np.einsum("fij,fj->fi", g, st[:, j] - gh)
+                en[:, j] = gh + np.einsum("fij,fj->fi", g, en[:, j] - gh)
+    return replace(p, rotations=rot, starts=st, ends=en)
+
+
+@pytest.mark.shared
+def test_cmu_sweeps_give_opensim_length_changes(cmu55):
+    """Elbow flexion 0-130 deg with the arm hanging, on the calibrated CMU subject, through
+    the muscle model: relative length changes within +-30% of the OpenSim figures of the
+    issue; shoulder abduction/flexion 0-120 deg: the signs of the reference models."""
+    muscles = pytest.importorskip("musclemotion.muscles")
+    sk, _ = cmu55
+    cal = calibrate(sk)
+    rest = anatomical_rest_pose(sk, cal)
+    n = 14
+
+    def hang(s):
+        return np.broadcast_to(_rz(90.0 if s == "r" else -90.0), (n, 3, 3))
+
+    st = muscles.compute_muscle_states(
+        pose_anatomy(sk, _arm_posed(sk, np.linspace(0, 130, n), hang), cal), rest, fps=120.0)
+    want = {"biceps_long": -0.20, "biceps_short": -0.24, "brachialis": -0.28,
+            "triceps_long": 0.17, "triceps_lateral": 0.29, "triceps_medial": 0.31}
+    for k, (side, m, _) in enumerate(st.keys):
+        if m in want:
+            change = st.length_m[-1, k] / st.length_m[0, k] - 1
+            assert change == pytest.approx(want[m], rel=0.3), (side, m, change)
+    ang = np.linspace(0, 120, n)
+
+    def abduct(s):
+        sign = -1.0 if s == "r" else 1.0
+        return np.stack([_rz(sign * a) for a in ang]) @ hang(s)
+
+    def flex(s):
+        return np.stack([_rx(-a) for a in ang]) @ hang(s)
+
+    st_a = muscles.compute_muscle_states(
+        pose_anatomy(sk, _arm_posed(sk, np.zeros(n), abduct), cal), rest, fps=120.0)
+    st_f = muscles.compute_muscle_states(
+        pose_anatomy(sk, _arm_posed(sk, np.zeros(n), flex), cal), rest, fps=120.0)
+
+    def change(states, side, m):
+        ks = [k for k, key in enumerate(states.keys) if key[:2] == (side, m)]
+        return states.length_m[-1, ks] / states.length_m[0, ks] - 1
+
+    for side in SIDES:
+        d_abd, p_abd = change(st_a, side, "deltoid"), change(st_a, side, "pectoralis_major")
+        d_flex = change(st_f, side, "deltoid")
+        assert d_abd[len(d_abd) // 2] < -0.2            # middle deltoid shortens
+        assert d_flex[0] < -0.2 and d_flex[-1] > 0.1     # anterior shortens, posterior stretches
+        assert np.all(p_abd[2:] > 0.1)                   # sternal/costal pectoralis stretch

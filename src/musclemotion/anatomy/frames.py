@@ -10,7 +10,8 @@ its mocap bone as :mod:`~musclemotion.anatomy.calibration` fixed it:
   the shoulder joint (GH); with ``scapulohumeral_rhythm=True`` the scapula also turns
   upward by one third of the humeral elevation (1 deg scapular upward rotation per
   2 deg glenohumeral), about the axis through GH along the scapula's x (anterior) axis,
-  so the glenoid stays at the mocap shoulder;
+  so the glenoid stays at the mocap shoulder (the acromion then leaves the clavicle's
+  lateral end by up to ~2 cm at full elevation: the clavicle keeps riding on the mocap);
 * humerus on ``rhumerus`` (origin at GH = the bone's start);
 * ulna on ``rradius`` (origin at the elbow = the bone's start); radius = the ulna frame
   plus the model's fixed offset (no pronation/supination).
