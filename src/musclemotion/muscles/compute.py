@@ -81,12 +81,12 @@ class _Compiled:
         self._model_rest: np.ndarray | None = None
 
     def world(self, anatomy: Any, side: str) -> np.ndarray:
-        """World positions ``[F, P, 3]`` of every banked point (global index, see
-        :meth:`index`).
+        """World positions ``[P, F, 3]`` (point-major) of every banked point (global index,
+        see :meth:`index`).
 
         ``to_world`` is affine (rotation, mirror, uniform scale, translation), so it is asked
         only for the bone origin and the three unit points; the map is then applied to all
-        points with one matrix product."""
+        of a bone's points with one 2-D matrix product."""
         out = None
         for b, pts in self.bank.items():
             if b == "thorax":   # one thorax for both sides: mirror left-side points here
@@ -98,11 +98,11 @@ class _Compiled:
             m = four[:, 1:] - o[:, None, :]         # [F, 3, 3]: row j = image of unit j
             f = m.shape[0]
             if out is None:
-                out = np.empty((f, self.n_points, 3))
-            flat = pts @ m.transpose(1, 0, 2).reshape(3, -1)          # one 2-D product
+                out = np.empty((self.n_points, f, 3))
             i0 = self.start[b]
-            np.add(flat.reshape(len(pts), f, 3).transpose(1, 0, 2), o[:, None, :],
-                   out=out[:, i0:i0 + len(pts)])
+            blk = out[i0:i0 + len(pts)].reshape(len(pts), f * 3)
+            np.matmul(pts, m.transpose(1, 0, 2).reshape(3, f * 3), out=blk)
+            out[i0:i0 + len(pts)] += o[None]
         return out
 
     def index(self, i: Id) -> int:
@@ -143,35 +143,36 @@ def _surface_world(comp: _Compiled, name: str, get) -> tuple[np.ndarray, np.ndar
     return cw, vecs / np.maximum(radii[:, None, :], 1e-12), radii
 
 
-def _rep(a: np.ndarray, s: int) -> np.ndarray:
-    """``[F, ...]`` -> ``[F * s, ...]``, each frame repeated for the s segments."""
-    return np.repeat(a, s, axis=0)
+def _tile(a: np.ndarray, s: int) -> np.ndarray:
+    """``[F, ...]`` -> ``[S * F, ...]`` (segment-major: the frames repeated for each segment)."""
+    if s == 1:
+        return a
+    return np.broadcast_to(a[None], (s, *a.shape)).reshape(s * a.shape[0], *a.shape[1:])
 
 
 def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int = 6) -> dict:
-    """World paths of one side, per muscle (``muscles``: list of dicts with ``path``
-    [F, S, P, 3], ``cum`` [F, S, P], ``length`` [F, S], ``first``/``second`` [F, S, 3]),
-    plus the GH and AC centres and each muscle's outward vector [F, 3]."""
-    w = comp.world(anatomy, side)
+    """World paths of one side, per muscle.  Batches are segment-major: ``path``
+    [S, F, P, 3], ``cum`` [S, F, P]; ``length`` [F, S], ``first``/``second`` [F, S, 3] (views);
+    plus the GH and AC centres and each muscle's outward vector, [F, 3]."""
+    w = comp.world(anatomy, side)                    # [P, F, 3]
 
     def get(i: Id) -> np.ndarray:
-        return w[:, comp.index(i)]
+        return w[comp.index(i)]
 
     muscles = []
+    f = w.shape[1]
     for m, segs in comp.groups:
         s_n = len(segs)
         idx = np.array([[comp.index(i) for i in comp.rows[r][2]] for r in segs])  # [S, n]
-        f = w.shape[0]
-        gathered = w[:, idx.T.reshape(-1)].reshape(f, idx.shape[1], s_n, 3)
-        # pts[j]: [F * S, 3], point j of every segment, frame-major then segment
-        pts = [gathered[:, j].reshape(-1, 3) for j in range(idx.shape[1])]
+        # pts[j]: [S * F, 3], point j of every segment, segment-major
+        pts = [w[idx[:, j]].reshape(-1, 3) for j in range(idx.shape[1])]
         sg0 = comp.rows[segs[0]][1]
         pieces: list[np.ndarray] = [pts[0][:, None]]
         if m.kind == "multi_attachment" and m.control_points > 0:
-            c, ax, radii = _surface_world(comp, m.control_surface, get)
-            pieces.append(multi_attachment.control_points(
-                pts[0], pts[-1], m.control_points, _rep(c, s_n), _rep(ax, s_n),
-                _rep(radii, s_n)))
+            c, ax, radii = (_tile(a, s_n) for a in _surface_world(comp, m.control_surface,
+                                                                  get))
+            pieces.append(multi_attachment.control_points(pts[0], pts[-1], m.control_points,
+                                                          c, ax, radii))
             pieces.append(pts[-1][:, None])
         else:
             wraps = {wr.leg: wr for wr in sg0.wraps}
@@ -179,25 +180,30 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                 wr = wraps.get(leg)
                 if wr is not None:
                     surf = comp.surfaces[wr.surface][0]
-                    c, ax, radii = (_rep(a, s_n) for a in _surface_world(comp, wr.surface, get))
+                    c, ax, radii = (_tile(a, s_n) for a in _surface_world(comp, wr.surface,
+                                                                          get))
+                    # legs that wrap in no frame of this take get no points between
                     if surf.type == "cylinder":
-                        pieces.append(wrap_cylinder(pts[leg], pts[leg + 1], c, ax[..., 0],
-                                                    ax[..., 1], ax[..., 2],
-                                                    0.5 * (radii[:, 0] + radii[:, 1]),
-                                                    wr.direction, wrap_samples))
+                        arc = wrap_cylinder(pts[leg], pts[leg + 1], c, ax[..., 0], ax[..., 1],
+                                            ax[..., 2], 0.5 * (radii[:, 0] + radii[:, 1]),
+                                            wr.direction, wrap_samples, lazy=True)
                     elif surf.type == "sphere":
-                        pieces.append(wrap_sphere(pts[leg], pts[leg + 1], c, radii.mean(axis=1),
-                                                  wrap_samples))
+                        arc = wrap_sphere(pts[leg], pts[leg + 1], c, radii.mean(axis=1),
+                                          max(wrap_samples - 2, 3), lazy=True)
                     else:  # an ellipsoid on a leg: push the leg's midpoint out of it
-                        pieces.append(multi_attachment.control_points(pts[leg], pts[leg + 1], 1,
-                                                                      c, ax, radii))
+                        arc = multi_attachment.control_points(pts[leg], pts[leg + 1], 1, c, ax,
+                                                              radii)
+                    if arc is not None:
+                        pieces.append(arc)
                 pieces.append(pts[leg + 1][:, None])
         path = np.concatenate(pieces, axis=1)
         cum = cumulative_length(path)
         p_n = path.shape[1]
-        muscles.append({"muscle": m, "rows": segs, "path": path.reshape(f, s_n, p_n, 3),
-                        "cum": cum.reshape(f, s_n, p_n), "length": cum[:, -1].reshape(f, s_n),
-                        "first": pts[0].reshape(f, s_n, 3), "second": pts[-1].reshape(f, s_n, 3)})
+        muscles.append({"muscle": m, "rows": segs, "path": path.reshape(s_n, f, p_n, 3),
+                        "cum": cum.reshape(s_n, f, p_n),
+                        "length": cum[:, -1].reshape(s_n, f).T,
+                        "first": pts[0].reshape(s_n, f, 3).transpose(1, 0, 2),
+                        "second": pts[-1].reshape(s_n, f, 3).transpose(1, 0, 2)})
     outward = {name: get(b) - get(a) for name, (a, b) in comp.outward.items()}
     return {"muscles": muscles, "gh": get(comp.gh), "ac": get(comp.ac), "outward": outward}
 
@@ -289,7 +295,7 @@ def _muscle(table: MuscleTable, comp: _Compiled, g: dict, r: dict, geo: dict, re
     vol = np.array([sg.volume_m3 for sg in segs]) * scale ** 3        # [S]
     ell = length[:, cols]                                             # [F, S]
     for j, k in enumerate(cols):
-        paths[keys[k]] = g["path"][:, j]
+        paths[keys[k]] = g["path"][j]
     if m.kind == "multi_attachment":
         rad = multi_attachment.cone_radius(vol[None, :], ell)
         out["belly_length_m"][:, cols] = ell
@@ -320,31 +326,32 @@ def _muscle(table: MuscleTable, comp: _Compiled, g: dict, r: dict, geo: dict, re
     out["half_length_m"][:, cols] = c
     out["volume_m3"][:, cols] = 4.0 / 3.0 * np.pi * a * b * c
     p_n = g["path"].shape[2]
-    path = g["path"].reshape(f * s_n, p_n, 3)
-    cum = g["cum"].reshape(f * s_n, p_n)
-    marks = np.stack([prox, prox + 0.5 * belly, ell - dist], axis=-1).reshape(f * s_n, 3)
-    e0, mid, e1 = np.moveaxis(points_at(path, cum, marks), 1, 0)      # [F * S, 3] each
-    centre[:, cols] = mid.reshape(f, s_n, 3)
+    path = g["path"].reshape(s_n * f, p_n, 3)                          # segment-major
+    cum = g["cum"].reshape(s_n * f, p_n)
+    marks = np.stack([prox.T, (prox + 0.5 * belly).T, (ell - dist).T], axis=-1).reshape(-1, 3)
+    e0, mid, e1 = np.moveaxis(points_at(path, cum, marks), 1, 0)      # [S * F, 3] each
+    centre[:, cols] = mid.reshape(s_n, f, 3).transpose(1, 0, 2)
+    z_dir = (e1 - e0).reshape(s_n, f, 3).transpose(1, 0, 2)
     row_keys = [keys[k] for k in cols]
 
-    prox_flat, split_flat = prox.reshape(-1), (ell - dist).reshape(-1)
+    prox_flat, split_flat = prox.T.reshape(-1), (ell - dist).T.reshape(-1)
 
     def make() -> dict[Key, tuple[np.ndarray, ...]]:
-        prox_t = _tendon_part(path, cum, prox_flat, e0, proximal=True).reshape(f, s_n, -1, 3)
-        dist_t = _tendon_part(path, cum, split_flat, e1, proximal=False).reshape(f, s_n, -1, 3)
-        return {key: (prox_t[:, j], dist_t[:, j]) for j, key in enumerate(row_keys)}
+        prox_t = _tendon_part(path, cum, prox_flat, e0, proximal=True).reshape(s_n, f, -1, 3)
+        dist_t = _tendon_part(path, cum, split_flat, e1, proximal=False).reshape(s_n, f, -1, 3)
+        return {key: (prox_t[j], dist_t[j]) for j, key in enumerate(row_keys)}
 
     for key in row_keys:
         tendons[key] = make
     if m.kind == "multi_belly":
         tp_rest = m.proximal_tendon_share * tendon
-        rest_mid = points_at(r["path"][0], r["cum"][0],
+        rest_mid = points_at(r["path"][:, 0], r["cum"][:, 0],
                              (tp_rest + 0.5 * belly_rest)[:, None])[:, 0]     # [S, 3]
         sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None], rest["gh"])
         rotation[:, cols] = multi_belly.segment_frames(g["first"], g["second"], sign)
     else:
         outward = np.broadcast_to(geo["outward"][m.name][:, None, :], (f, s_n, 3))
-        rotation[:, cols] = fusiform.belly_frame((e1 - e0).reshape(f, s_n, 3), outward)
+        rotation[:, cols] = fusiform.belly_frame(z_dir, outward)
 
 
 def _tendon_part(path: np.ndarray, cum: np.ndarray, split: np.ndarray, split_point: np.ndarray,

@@ -48,49 +48,60 @@ def _straight(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
 
 
 def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.ndarray | float,
-                n: int = 9) -> np.ndarray:
+                n: int = 9, *, lazy: bool = False) -> np.ndarray | None:
     """The shortest path from ``p`` to ``q`` [F, 3] around a sphere (``centre`` [F, 3],
     ``radius`` metres, scalar or [F]): ``[F, n, 3]`` points between p and q.
 
     The path lies in the plane through the centre, p and q: tangent line, great-circle arc
     (as a circumscribed polygon, see the module docstring), tangent line.  If an end lies
-    inside the sphere, the sphere shrinks to pass through it (so the length stays
+    the sphere, the sphere shrinks to pass through it (so the length stays
     continuous; this happens when a subject's scapula is scaled much smaller than its
-    humerus).
+    humerus).  ``lazy=True``: return ``None`` when the leg wraps in no frame (no points
+    needed between p and q).
     """
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
-    dp, dq = np.linalg.norm(rp, axis=-1), np.linalg.norm(rq, axis=-1)
+    dp = np.sqrt(np.einsum("ni,ni->n", rp, rp))
+    dq = np.sqrt(np.einsum("ni,ni->n", rq, rq))
     r = np.minimum(r, np.minimum(dp, dq))      # an end inside: shrink to pass through it
+    # quick rejection: the straight leg stays clear of the sphere in every frame
+    d = q - p
+    t = np.clip(-np.einsum("ni,ni->n", rp, d) / np.maximum(np.einsum("ni,ni->n", d, d), _EPS),
+                0.0, 1.0)
+    near = rp + t[:, None] * d
+    cand = np.flatnonzero(np.einsum("ni,ni->n", near, near) < r * r)
+    if len(cand) == 0:
+        return None if lazy else _straight(p, q, n)
+    rp, rq, dp, dq, r = rp[cand], rq[cand], dp[cand], dq[cand], r[cand]
     e1 = rp / np.maximum(dp, _EPS)[:, None]
-    perp = rq - np.sum(rq * e1, axis=-1, keepdims=True) * e1
-    pn = np.linalg.norm(perp, axis=-1)
-    # degenerate (q on the line through p and the centre): any perpendicular will do
-    alt = np.cross(e1, np.array([0.0, 0.0, 1.0]))
-    alt2 = np.cross(e1, np.array([1.0, 0.0, 0.0]))
-    alt = np.where((np.linalg.norm(alt, axis=-1) > 1e-6)[:, None], alt, alt2)
-    e2 = np.where((pn > 1e-12)[:, None], perp / np.maximum(pn, _EPS)[:, None], unit(alt))
-    theta_q = np.arctan2(pn, np.sum(rq * e1, axis=-1))
+    perp = rq - np.einsum("ni,ni->n", rq, e1)[:, None] * e1
+    pn = np.sqrt(np.einsum("ni,ni->n", perp, perp))
+    e2 = perp / np.maximum(pn, _EPS)[:, None]
+    bad = np.flatnonzero(pn <= 1e-12)
+    if len(bad):        # q on the line through p and the centre: any perpendicular will do
+        alt = np.cross(e1[bad], np.array([0.0, 0.0, 1.0]))
+        alt2 = np.cross(e1[bad], np.array([1.0, 0.0, 0.0]))
+        alt = np.where((np.linalg.norm(alt, axis=-1) > 1e-6)[:, None], alt, alt2)
+        e2[bad] = unit(alt)
+    theta_q = np.arctan2(pn, np.einsum("ni,ni->n", rq, e1))
     ap = np.arccos(np.clip(r / np.maximum(dp, _EPS), -1.0, 1.0))
     aq = np.arccos(np.clip(r / np.maximum(dq, _EPS), -1.0, 1.0))
-    phi = theta_q - ap - aq
-    wrapped = phi > 0
-    out = np.empty((p.shape[0], n, 3))
-    nw = np.flatnonzero(~wrapped)
-    out[nw] = _straight(p[nw], q[nw], n)
-    w = np.flatnonzero(wrapped)
-    if len(w):
-        frac, rad_f, _ = _polygon(phi[w], n)
-        beta = ap[w, None] + phi[w, None] * frac
-        rr = r[w, None] * rad_f
-        out[w] = centre[w, None, :] + (rr * np.cos(beta))[..., None] * e1[w, None, :] + (
-            rr * np.sin(beta))[..., None] * e2[w, None, :]
+    phi = np.maximum(theta_q - ap - aq, 0.0)
+    out = _straight(p, q, n)
+    frac, rad_f, _ = _polygon(phi, n)
+    beta = ap[:, None] + phi[:, None] * frac
+    rr = r[:, None] * rad_f
+    arc = centre[cand, None, :] + (rr * np.cos(beta))[..., None] * e1[:, None, :] + (
+        rr * np.sin(beta))[..., None] * e2[:, None, :]
+    # a candidate whose arc is empty (phi = 0) lies on the straight line anyway
+    wrap = np.flatnonzero(phi > 0)
+    out[cand[wrap]] = arc[wrap]
     return out
 
 
 def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarray,
                   ey: np.ndarray, ez: np.ndarray, radius: np.ndarray | float,
-                  direction: int = 0, n: int = 9) -> np.ndarray:
+                  direction: int = 0, n: int = 9, *, lazy: bool = False) -> np.ndarray | None:
     """The path from ``p`` to ``q`` [F, 3] around an infinite cylinder whose axis runs along
     ``ez`` through ``centre`` (``ex``, ``ey``, ``ez`` [F, 3] unit local axes in world,
     ``radius`` metres): ``[F, n, 3]`` points between p and q.
@@ -100,7 +111,8 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     ``direction`` +1 forces the way round counter-clockwise from ex towards ey, -1 clockwise,
     0 takes the shorter way.  The path wraps only when the straight leg would cut the
     cylinder (seen along the axis); if an end lies inside the cylinder, the radius shrinks
-    to pass through it (continuous length).
+    to pass through it (continuous length).  ``lazy=True``: return ``None`` when the leg
+    wraps in no frame.
     """
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
@@ -120,12 +132,12 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     phi = delta - ap - aq
     short_side = delta <= np.pi
     wrapped = np.where(short_side, phi > 0, (2 * np.pi - delta) > ap + aq)
+    w = np.flatnonzero(wrapped)
+    if len(w) == 0:
+        return None if lazy else _straight(p, q, n)
     out = np.empty((p.shape[0], n, 3))
     nw = np.flatnonzero(~wrapped)
     out[nw] = _straight(p[nw], q[nw], n)
-    w = np.flatnonzero(wrapped)
-    if len(w) == 0:
-        return out
     phi, r, s, ap = np.maximum(phi[w], 0.0), r[w], s[w], ap[w]
     tl_p = np.sqrt(np.maximum(dp[w] ** 2 - r ** 2, 0.0))
     tl_q = np.sqrt(np.maximum(dq[w] ** 2 - r ** 2, 0.0))
@@ -151,10 +163,13 @@ def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
     shape = x.shape
     xf = x.reshape(shape[0], -1, 3)
     d = xf - centre[:, None, :]
-    loc = np.sum(d[..., :, None] * axes[:, None, :, :], axis=2) / radii[:, None, :]
-    rho = np.sqrt(np.sum(loc * loc, axis=-1, keepdims=True))
-    loc = np.where(rho < 1.0, loc / np.maximum(rho, _EPS), loc) * radii[:, None, :]
-    out = centre[:, None, :] + np.sum(axes[:, None, :, :] * loc[..., None, :], axis=3)
+    loc = np.einsum("npi,nij->npj", d, axes) / radii[:, None, :]
+    rho = np.sqrt(np.einsum("npi,npi->np", loc, loc))[..., None]
+    inside = rho[..., 0] < 1.0
+    if not inside.any():
+        return x
+    loc = np.where(inside[..., None], loc / np.maximum(rho, _EPS), loc) * radii[:, None, :]
+    out = centre[:, None, :] + np.einsum("nij,npj->npi", axes, loc)
     return out.reshape(shape)
 
 
