@@ -33,10 +33,20 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   ``-`` (``"muscle-right-biceps_long-0"``: three.js strips ``/`` from names), with the
   part's name, layer, tissue, side, muscle and segment in the node's ``extras``.  Parts
   with the same mesh share one glTF mesh (unit spheres, cylinders, cones).  A rotation
-  with determinant -1 (a mirrored part) is written as a rotation and a negative x scale.
+  with determinant -1 (a mirrored part) is written as a rotation and a negative x scale;
+  a frame whose "rotation" is not orthonormal (a zero-length tendon piece) as an
+  orthonormal rotation with scale 0 on the collapsed axes (same vertices).
+* **Small files** -- a part hangs under the joint node (if any) in whose frame its
+  translation and/or rotation is constant (a tendon anchored on a bone), so those tracks
+  are dropped; a scale that changes on one or two axes only (a tendon's length) is a
+  morph-target weight (4 bytes a frame, not 12; node ``weights`` hold the first frame);
+  a part's rotations are normalized int16 (8 bytes, not 16) when that moves none of its
+  vertices by more than ``quantize_m`` (default :data:`QUANTIZE_BUDGET_M`, 5e-6 m) in
+  any frame, even for a client that uses the quaternion without renormalising; identical
+  tracks share one accessor and sampler.  Joint rotations are always float32.
 * **Materials** -- one PBR metallic-roughness material per tissue (bone ivory, muscle
   red, tendon white, stick grey).
-* Every number is float32; one buffer.
+* Everything else is float32; one buffer.
 
 Formats: ``.glb`` is binary (one file); ``.gltf`` is JSON with the buffer embedded as a
 base64 data URI (one file, about a third larger).  The file is written atomically.
