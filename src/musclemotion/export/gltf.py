@@ -411,8 +411,9 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                 NORMAL=buf.accessor(bind_n, "VEC3", target=_ARRAY_BUFFER),
                 JOINTS_0=buf.accessor(np.tile([j, 0, 0, 0], (len(verts), 1)), "VEC4",
                                       target=_ARRAY_BUFFER, component=jcomp),
-                WEIGHTS_0=buf.accessor(np.tile([1.0, 0, 0, 0], (len(verts), 1)), "VEC4",
-                                       target=_ARRAY_BUFFER))
+                WEIGHTS_0=buf.accessor(np.tile([255, 0, 0, 0], (len(verts), 1)), "VEC4",
+                                       target=_ARRAY_BUFFER, component=_UBYTE,
+                                       normalized=True))  # 1.0 exactly, 4 bytes a vertex
             gltf.meshes.append(g.Mesh(name=part.name, primitives=[g.Primitive(
                 attributes=attrs, indices=indices(faces, len(verts)),
                 material=material(part.tissue))]))
