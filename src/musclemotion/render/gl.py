@@ -302,16 +302,19 @@ class GLRenderer:
 
     Usage: ``r = GLRenderer(1280, 720); r.load_meshes(meshes); img = r.draw(frame)``
     where ``img`` is ``[height, width, 3]`` uint8, rows top first; ``r.close()`` frees
-    the context.  ``aa`` is one of :data:`AA_MODES`.
+    the context.  ``aa`` is one of :data:`AA_MODES`; ``cull`` skips back faces (half
+    the triangles a CPU rasteriser sets up; meshes are closed and counter-clockwise, open
+    tubes only lose their inside).
     """
 
-    def __init__(self, width: int, height: int, *, aa: str = "fxaa", ctx=None) -> None:
+    def __init__(self, width: int, height: int, *, aa: str = "fxaa", cull: bool = True,
+                 ctx=None) -> None:
         if aa not in AA_MODES:
             raise MusclemotionError(f"unknown anti-aliasing {aa!r}; choose from "
                                     f"{', '.join(AA_MODES)}")
         if width < 16 or height < 16 or width > 8192 or height > 8192:
             raise MusclemotionError(f"image size {width}x{height} outside 16..8192 pixels")
-        self.width, self.height, self.aa = int(width), int(height), aa
+        self.width, self.height, self.aa, self.cull = int(width), int(height), aa, cull
         self.ctx = ctx if ctx is not None else open_context()
         ctx = self.ctx
         size = (self.width, self.height)
@@ -398,6 +401,8 @@ class GLRenderer:
             self._shadow_tex.use(1)
             self._floor_vao.render(moderngl.TRIANGLE_STRIP)
         ctx.enable(moderngl.DEPTH_TEST)
+        if self.cull:
+            ctx.enable(moderngl.CULL_FACE)
         mp = self._mesh_prog
         mp["u_view"].write(view)
         mp["u_proj"].write(proj)
@@ -411,6 +416,7 @@ class GLRenderer:
                 group[2] = n
             buf.write(np.ascontiguousarray(inst, dtype=np.float32).tobytes())
             vao.render(moderngl.TRIANGLES, instances=n)
+        ctx.disable(moderngl.CULL_FACE)
         if self._resolve_fbo is not None:
             ctx.copy_framebuffer(self._resolve_fbo, self._scene_fbo)
         ctx.disable(moderngl.DEPTH_TEST)
