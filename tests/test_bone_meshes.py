@@ -380,3 +380,21 @@ def test_bone_parts_follow_their_joints(subject):
     want = hum.mesh.vertices @ anat.rotation("right", "humerus")[3].T + anat.origin(
         "right", "humerus")[3]
     np.testing.assert_allclose(w, want, atol=1e-12)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("bone", ["radius", "humerus"])
+def test_das3_table_is_what_the_fit_script_gives(anatomy_dir, bone):
+    """``das3_to_holzbaur.json`` is reproducible from the shared data by its script."""
+    import importlib.util
+    from importlib import resources
+
+    from musclemotion.anatomy.das3 import das3_affine
+    path = resources.files("musclemotion").joinpath("data/anatomy/fit_das3_to_holzbaur.py")
+    spec = importlib.util.spec_from_file_location("fit_das3", str(path))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mat, t = mod.fit_bone(anatomy_dir, bone, mod.holzbaur_points(anatomy_dir)[bone])
+    want_m, want_t = das3_affine(bone)
+    np.testing.assert_allclose(mat, want_m, atol=2e-4)
+    np.testing.assert_allclose(t, want_t, atol=2e-4)
