@@ -398,3 +398,12 @@ def test_das3_table_is_what_the_fit_script_gives(anatomy_dir, bone):
     want_m, want_t = das3_affine(bone)
     np.testing.assert_allclose(mat, want_m, atol=2e-4)
     np.testing.assert_allclose(t, want_t, atol=2e-4)
+
+
+@pytest.mark.shared
+def test_profile_table_is_what_the_measurement_gives(anatomy_dir):
+    from musclemotion.geometry.bones import bone_profiles, measure_das3_profiles
+    got = measure_das3_profiles(anatomy_dir)["bones"]
+    for bone, prof in bone_profiles()["bones"].items():
+        np.testing.assert_allclose(got[bone]["radii_m"], prof["radii_m"], atol=2e-5)
+        np.testing.assert_allclose(got[bone]["t_m"], prof["t_m"], atol=2e-5)

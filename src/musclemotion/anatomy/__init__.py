@@ -7,10 +7,12 @@ body frames of the right arm, mirrored for the left); :func:`spine_frames`.
 """
 
 from .calibration import BoneMount, Calibration, calibrate, minimal_rotation
+from .das3 import das3_to_holzbaur
 from .frames import AnatomyPoses, anatomical_rest_pose, humeral_elevation_rad, pose_anatomy
 from .model import ARM_BONES, BONES, JOINTS, SIDES
 from .spine import spine_frames
 
 __all__ = ["ARM_BONES", "BONES", "JOINTS", "SIDES", "AnatomyPoses", "BoneMount", "Calibration",
-           "anatomical_rest_pose", "calibrate", "humeral_elevation_rad", "minimal_rotation",
+           "anatomical_rest_pose", "calibrate", "das3_to_holzbaur", "humeral_elevation_rad",
+           "minimal_rotation",
            "pose_anatomy", "spine_frames"]
