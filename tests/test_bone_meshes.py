@@ -407,3 +407,20 @@ def test_profile_table_is_what_the_measurement_gives(anatomy_dir):
     for bone, prof in bone_profiles()["bones"].items():
         np.testing.assert_allclose(got[bone]["radii_m"], prof["radii_m"], atol=2e-5)
         np.testing.assert_allclose(got[bone]["t_m"], prof["t_m"], atol=2e-5)
+
+
+def test_scapula_lies_on_the_back_of_the_rib_cage():
+    """At the model's rest pose the scapula rests on the rib cage, not inside it: no
+    vertex deeper than 8 mm inside the rib-cage envelope (radius at its height and angle)."""
+    from musclemotion.geometry.bones import _envelope, bone_profiles, scapula_mesh
+    v = scapula_mesh().vertices + M.sc_in_thorax() + M.ac_in_clavicle()
+    prof = bone_profiles()["bones"]["thorax"]
+    c = np.array(prof["centres_m"])
+    cen = np.column_stack([np.interp(v[:, 1], prof["t_m"], c[:, 0]),
+                           -np.interp(v[:, 1], prof["t_m"], c[:, 1])])
+    phi = np.arctan2(-(v[:, 2] - cen[:, 1]), v[:, 0] - cen[:, 0])
+    env = _envelope(prof, v[:, 1], phi)
+    depth = (np.linalg.norm(env[:, [0, 2]] - cen, axis=1)
+             - np.linalg.norm(v[:, [0, 2]] - cen, axis=1))
+    assert depth.max() < 0.008
+    assert np.mean(v[:, 0]) < -0.03                      # on the back

@@ -307,8 +307,8 @@ def measure_das3_profiles(anatomy_dir: str | Path) -> dict[str, object]:
 #: ~7-9 cm from the spine, scapular plane ~35 deg from the frontal plane).
 SCAPULA_LANDMARKS = {
     "superior_angle": (-0.068, -0.018, -0.082),
-    "spine_root": (-0.086, -0.046, -0.090),
-    "inferior_angle": (-0.078, -0.165, -0.078),
+    "spine_root": (-0.091, -0.046, -0.086),
+    "inferior_angle": (-0.098, -0.160, -0.056),
     "lateral_border": (-0.044, -0.058, -0.020),
     "neck_top": (-0.036, -0.016, -0.036),
     "acromial_angle": (-0.040, 0.000, -0.004),
