@@ -137,13 +137,27 @@ class _Buffer:
         self.chunks: list[bytes] = []
         self.size = 0
         self.shared: dict[tuple[bytes, str, int, bool], int] = {}
+        self.pool: int | None = None
+        self.pool_start = 0
 
-    def view(self, data: bytes, target: int | None = None) -> int:
-        import pygltflib as g
+    def _pad(self) -> None:
         pad = (-self.size) % 4
         if pad:
             self.chunks.append(b"\0" * pad)
             self.size += pad
+
+    def start_pool(self) -> None:
+        """From now on, accessors without a target share one buffer view (animation data:
+        one view instead of one per accessor keeps the JSON small)."""
+        import pygltflib as g
+        self._pad()
+        self.gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=self.size,
+                                                  byteLength=0))
+        self.pool, self.pool_start = len(self.gltf.bufferViews) - 1, self.size
+
+    def view(self, data: bytes, target: int | None = None) -> int:
+        import pygltflib as g
+        self._pad()
         self.gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=self.size,
                                                   byteLength=len(data), target=target))
         self.chunks.append(data)
@@ -167,8 +181,15 @@ class _Buffer:
             return self.shared[key]
         count = a.shape[0]
         flat = a.reshape(count, -1)
-        view = self.view(data, target)
-        acc = g.Accessor(bufferView=view, byteOffset=0, componentType=component,
+        if self.pool is not None and target is None:  # inside the pooled view
+            self._pad()
+            view, offset = self.pool, self.size - self.pool_start
+            self.chunks.append(data)
+            self.size += len(data)
+            self.gltf.bufferViews[view].byteLength = self.size - self.pool_start
+        else:
+            view, offset = self.view(data, target), 0
+        acc = g.Accessor(bufferView=view, byteOffset=offset, componentType=component,
                          count=count, type=kind, normalized=True if normalized else None)
         if minmax:
             acc.min = [float(x) for x in flat.min(axis=0)]
@@ -490,6 +511,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
 
     # ---- animation ----------------------------------------------------------------------
     if tracks:
+        buf.start_pool()
         t32 = times.astype(np.float32)
         time_acc = buf.accessor(t32, "SCALAR", minmax=True)
         anim = g.Animation(name=scene.title or "motion")
