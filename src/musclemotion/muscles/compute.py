@@ -89,19 +89,13 @@ class _Compiled:
         of a bone's points with one 2-D matrix product."""
         out = None
         for b, pts in self.bank.items():
-            if b == "thorax":   # one thorax for both sides: mirror left-side points here
-                basis = _BASIS @ MIRROR if side == "left" else _BASIS
-                four = np.asarray(anatomy.to_world("", b, basis), dtype=float)
-            else:
-                four = np.asarray(anatomy.to_world(side, b, _BASIS), dtype=float)  # [F, 4, 3]
-            o = four[:, 0]
-            m = four[:, 1:] - o[:, None, :]         # [F, 3, 3]: row j = image of unit j
-            f = m.shape[0]
+            o, cols = _affine(anatomy, side, b)     # [F, 3], [3, F, 3]: image of unit j
+            f = o.shape[0]
             if out is None:
                 out = np.empty((self.n_points, f, 3))
             i0 = self.start[b]
             blk = out[i0:i0 + len(pts)].reshape(len(pts), f * 3)
-            np.matmul(pts, m.transpose(1, 0, 2).reshape(3, f * 3), out=blk)
+            np.matmul(pts, cols.reshape(3, f * 3), out=blk)
             out[i0:i0 + len(pts)] += o[None]
         return out
 
@@ -115,6 +109,30 @@ class _Compiled:
             geo = _side_geometry(self, ReferenceArm(), "right")
             self._model_rest = np.concatenate([g["length"][0] for g in geo["muscles"]])
         return self._model_rest
+
+
+def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]:
+    """Origin ``[F, 3]`` and the images of the three unit vectors ``[3, F, 3]`` of the
+    (affine) map from ``bone``'s right-side model frame to world on ``side``.  Uses the
+    frames an :class:`~musclemotion.anatomy.AnatomyPoses` carries (``origins``,
+    ``rotations``, ``scales``) when present, else four ``to_world`` points."""
+    key = ("", "thorax") if bone == "thorax" else (side, bone)
+    mirror = side == "left"
+    dicts = [getattr(anatomy, a, None) for a in ("origins", "rotations", "scales")]
+    if all(isinstance(d, dict) and key in d for d in dicts):
+        o = np.asarray(dicts[0][key], dtype=float)
+        r = np.asarray(dicts[1][key], dtype=float) * float(dicts[2][key])
+        cols = np.moveaxis(r, 2, 0)                         # [3, F, 3]: columns of s R
+        if mirror:                                          # s R diag(1, 1, -1)
+            cols = cols * np.array([1.0, 1.0, -1.0])[:, None, None]
+        return o, cols
+    if bone == "thorax":        # one thorax for both sides: mirror left-side points here
+        four = np.asarray(anatomy.to_world("", bone, _BASIS @ MIRROR if mirror else _BASIS),
+                          dtype=float)
+    else:
+        four = np.asarray(anatomy.to_world(side, bone, _BASIS), dtype=float)  # [F, 4, 3]
+    o = four[:, 0]
+    return o, np.moveaxis(four[:, 1:] - o[:, None, :], 1, 0)
 
 
 _CACHE: dict[int, _Compiled] = {}
@@ -161,6 +179,13 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
 
     muscles = []
     f = w.shape[1]
+    surf_cache: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def surface(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if name not in surf_cache:
+            surf_cache[name] = _surface_world(comp, name, get)
+        return surf_cache[name]
+
     for m, segs in comp.groups:
         s_n = len(segs)
         idx = np.array([[comp.index(i) for i in comp.rows[r][2]] for r in segs])  # [S, n]
@@ -169,10 +194,11 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
         sg0 = comp.rows[segs[0]][1]
         pieces: list[np.ndarray] = [pts[0][:, None]]
         if m.kind == "multi_attachment" and m.control_points > 0:
-            c, ax, radii = (_tile(a, s_n) for a in _surface_world(comp, m.control_surface,
-                                                                  get))
-            pieces.append(multi_attachment.control_points(pts[0], pts[-1], m.control_points,
-                                                          c, ax, radii))
+            c, ax, radii = surface(m.control_surface)       # [F, ...], shared by segments
+            ctrl = multi_attachment.control_points(pts[0].reshape(s_n, f, 3),
+                                                   pts[-1].reshape(s_n, f, 3),
+                                                   m.control_points, c, ax, radii)
+            pieces.append(ctrl.reshape(s_n * f, m.control_points, 3))
             pieces.append(pts[-1][:, None])
         else:
             wraps = {wr.leg: wr for wr in sg0.wraps}
@@ -180,8 +206,7 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                 wr = wraps.get(leg)
                 if wr is not None:
                     surf = comp.surfaces[wr.surface][0]
-                    c, ax, radii = (_tile(a, s_n) for a in _surface_world(comp, wr.surface,
-                                                                          get))
+                    c, ax, radii = (_tile(a, s_n) for a in surface(wr.surface))
                     # legs that wrap in no frame of this take get no points between
                     if surf.type == "cylinder":
                         arc = wrap_cylinder(pts[leg], pts[leg + 1], c, ax[..., 0], ax[..., 1],

@@ -33,9 +33,10 @@ def cone_frames(origin: np.ndarray, insertion: np.ndarray, joint: np.ndarray,
 
 def control_points(origin: np.ndarray, insertion: np.ndarray, n: int, centre: np.ndarray,
                    axes: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """``[F, n, 3]`` control points: the chord points at ``k/(n+1)`` from ``origin`` to
-    ``insertion`` [F, 3], pushed out of the (thorax) ellipsoid ``centre`` [F, 3], ``axes``
-    [F, 3, 3], ``radii`` [F, 3] when they fall inside it, so the cone lies on the chest."""
+    """``[..., F, n, 3]`` control points: the chord points at ``k/(n+1)`` from ``origin`` to
+    ``insertion`` [..., F, 3], pushed out of the (thorax) ellipsoid ``centre`` [F, 3],
+    ``axes`` [F, 3, 3], ``radii`` [F, 3] when they fall inside it, so the cone lies on the
+    chest."""
     t = np.arange(1, n + 1) / (n + 1)
-    chord = origin[:, None, :] + t[None, :, None] * (insertion - origin)[:, None, :]
+    chord = origin[..., None, :] + t[:, None] * (insertion - origin)[..., None, :]
     return push_out_of_ellipsoid(chord, centre, axes, radii)

@@ -54,7 +54,7 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
 
     The path lies in the plane through the centre, p and q: tangent line, great-circle arc
     (as a circumscribed polygon, see the module docstring), tangent line.  If an end lies
-    the sphere, the sphere shrinks to pass through it (so the length stays
+    inside the sphere, the sphere shrinks to pass through it (so the length stays
     continuous; this happens when a subject's scapula is scaled much smaller than its
     humerus).  ``lazy=True``: return ``None`` when the leg wraps in no frame (no points
     needed between p and q).
@@ -155,22 +155,19 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
 
 def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
                           radii: np.ndarray) -> np.ndarray:
-    """Points ``x`` [F, ..., 3] moved radially (in the ellipsoid's normalised coordinates)
+    """Points ``x`` [..., F, P, 3] moved radially (in the ellipsoid's normalised coordinates)
     onto the surface of an ellipsoid when they lie inside it; points outside stay.
 
     ``centre`` [F, 3]; ``axes`` [F, 3, 3] columns = unit local axes in world; ``radii`` [F, 3]
-    semi-axes in metres."""
-    shape = x.shape
-    xf = x.reshape(shape[0], -1, 3)
-    d = xf - centre[:, None, :]
-    loc = np.einsum("npi,nij->npj", d, axes) / radii[:, None, :]
-    rho = np.sqrt(np.einsum("npi,npi->np", loc, loc))[..., None]
+    semi-axes in metres (leading axes of ``x`` before F broadcast over them)."""
+    d = x - centre[:, None, :]
+    loc = np.einsum("...fpi,fij->...fpj", d, axes) / radii[:, None, :]
+    rho = np.sqrt(np.einsum("...i,...i->...", loc, loc))[..., None]
     inside = rho[..., 0] < 1.0
     if not inside.any():
         return x
     loc = np.where(inside[..., None], loc / np.maximum(rho, _EPS), loc) * radii[:, None, :]
-    out = centre[:, None, :] + np.einsum("nij,npj->npi", axes, loc)
-    return out.reshape(shape)
+    return centre[:, None, :] + np.einsum("fij,...fpj->...fpi", axes, loc)
 
 
 def cumulative_length(path: np.ndarray) -> np.ndarray:
@@ -186,15 +183,19 @@ def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths ``s`` [F, n] (metres from the start) on polylines ``path``
     [F, P, 3] with cumulative lengths ``cum`` [F, P]: ``[F, n, 3]`` (clamped to the ends)."""
     n_b, p = path.shape[:2]
-    idx = np.sum(cum[:, None, :] <= s[:, :, None], axis=2) - 1
-    np.clip(idx, 0, p - 2, out=idx)
+    idx = np.zeros(s.shape, dtype=np.intp)       # segment holding each s: 0 .. P - 2
+    for j in range(1, p - 1):
+        idx += cum[:, j:j + 1] <= s
+    base = idx + (np.arange(n_b) * p)[:, None]
     flat_c = cum.reshape(-1)
-    base = (np.arange(n_b) * p)[:, None] + idx
-    c0, c1 = flat_c[base], flat_c[base + 1]
+    c0, c1 = np.take(flat_c, base), np.take(flat_c, base + 1)
     t = np.clip((s - c0) / np.maximum(c1 - c0, _EPS), 0.0, 1.0)
-    flat = path.reshape(-1, 3)
-    x0, x1 = flat[base], flat[base + 1]
-    return x0 + t[..., None] * (x1 - x0)
+    out = np.empty((*s.shape, 3))
+    for k in range(3):
+        comp = np.ascontiguousarray(path[..., k]).reshape(-1)
+        a0 = np.take(comp, base)
+        out[..., k] = a0 + t * (np.take(comp, base + 1) - a0)
+    return out
 
 
 def sub_polyline(path: np.ndarray, cum: np.ndarray, s0: np.ndarray, s1: np.ndarray,
