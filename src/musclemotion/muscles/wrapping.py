@@ -161,13 +161,13 @@ def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
     ``centre`` [F, 3]; ``axes`` [F, 3, 3] columns = unit local axes in world; ``radii`` [F, 3]
     semi-axes in metres (leading axes of ``x`` before F broadcast over them)."""
     d = x - centre[:, None, :]
-    loc = np.einsum("...fpi,fij->...fpj", d, axes) / radii[:, None, :]
+    loc = np.einsum("...fpi,fij->...fpj", d, axes, optimize=True) / radii[:, None, :]
     rho = np.sqrt(np.einsum("...i,...i->...", loc, loc))[..., None]
     inside = rho[..., 0] < 1.0
     if not inside.any():
         return x
     loc = np.where(inside[..., None], loc / np.maximum(rho, _EPS), loc) * radii[:, None, :]
-    return centre[:, None, :] + np.einsum("fij,...fpj->...fpi", axes, loc)
+    return centre[:, None, :] + np.einsum("fij,...fpj->...fpi", axes, loc, optimize=True)
 
 
 def cumulative_length(path: np.ndarray) -> np.ndarray:
