@@ -10,6 +10,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from ..anatomy import AnatomyPoses
 from ..kinematics import forward_kinematics, resample
 from ..kinematics.poses import Poses
 from ..motion import Motion
@@ -116,15 +117,16 @@ def _side_of(bone: str) -> str:
 
 
 def layered_muscle_states(skeleton: Skeleton, poses: Poses, times_s: np.ndarray, *,
-                          activation: dict[str, float] | None = None) -> MuscleStates:
-    """Muscle states on already computed poses (metres): anatomy calibrated to the subject,
-    its anatomical rest pose, then the muscle model."""
-    from ..anatomy import anatomical_rest_pose, calibrate, pose_anatomy
+                          activation: dict[str, float] | None = None,
+                          anatomy: AnatomyPoses | None = None) -> MuscleStates:
+    """Muscle states on already computed poses (metres): anatomy calibrated to the subject
+    (``anatomy``, computed here when not given), its anatomical rest pose, then the muscle
+    model."""
+    from ..anatomy import anatomical_rest_pose, pose_anatomy
     from ..muscles import compute_muscle_states
 
-    calibration = calibrate(skeleton)
-    anatomy = pose_anatomy(skeleton, poses, calibration)
-    rest = anatomical_rest_pose(skeleton, calibration)
+    anatomy = anatomy if anatomy is not None else pose_anatomy(skeleton, poses)
+    rest = anatomical_rest_pose(skeleton, anatomy.calibration)
     return compute_muscle_states(anatomy, rest, activation=activation, fps=poses.fps,
                                  times_s=times_s, frame_numbers=poses.frame_numbers)
 
@@ -161,8 +163,16 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
     parts: list[Part] = []
     if "skeleton" in layers:
         parts += stick_parts(poses)
+    anatomy = None
+    if {"bones", "muscles", "tendons"} & set(layers):
+        from ..anatomy import pose_anatomy
+        anatomy = pose_anatomy(skeleton, poses)
+    if "bones" in layers:
+        from .bones import bone_parts
+        parts += bone_parts(skeleton, poses, anatomy)
     if "muscles" in layers or "tendons" in layers:
-        states = layered_muscle_states(skeleton, poses, times, activation=activation)
+        states = layered_muscle_states(skeleton, poses, times, activation=activation,
+                                       anatomy=anatomy)
         parts += muscle_parts(states, layers)
     return Scene(parts=tuple(parts), times_s=times, fps=motion.fps,
                  joint_names=poses.joint_names, joint_parents=poses.parents,
