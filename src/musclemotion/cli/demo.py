@@ -114,11 +114,28 @@ def step_gltf(ctx: DemoContext) -> None:
     ctx.wrote(out)
 
 
+def step_muscles(ctx: DemoContext) -> None:
+    """``demo_muscles.csv`` (the muscle table) and ``demo_muscles.png`` (lengths and
+    activation over time)."""
+    from ..export.tables import write_muscle_table
+    from ..muscles import muscle_states
+    from ..render.plot import plot_muscles
+
+    states = muscle_states(ctx.skeleton, ctx.motion)
+    out = ctx.path("demo_muscles.csv")
+    write_muscle_table(states, out)
+    ctx.wrote(out)
+    out = ctx.path("demo_muscles.png")
+    plot_muscles(states, out, title=f"{ctx.motion_path.name} on {ctx.skeleton_path.name}")
+    ctx.wrote(out)
+
+
 #: the demo's steps, in order: (name, function)
 STEPS: list[tuple[str, Callable[[DemoContext], None]]] = [
     ("info", step_info),
     ("bvh", step_bvh),
     ("positions", step_positions),
+    ("muscles", step_muscles),
     ("render", step_render),
     ("gltf", step_gltf),
 ]
