@@ -261,6 +261,17 @@ def test_bad_input_is_a_musclemotion_error_and_leaves_target(tmp_path):
         write_gltf(scene, tmp_path / "no" / "such.glb")
 
 
+def test_single_frame_has_no_animation_and_is_valid(tmp_path):
+    scene = make_scene(n_frames=1)
+    out = tmp_path / "one.glb"
+    write_gltf(scene, out)
+    f = GltfFile(out)
+    assert not f.doc.animations
+    worst = _check_round_trip(out, scene)
+    assert worst["verts"] < TOL_M and worst["positions"] < TOL_M
+    assert _validate(out)["issues"]["numErrors"] == 0
+
+
 # ---------------------------------------------------------------------------------------
 # the Khronos glTF validator (node + tests/js/node_modules/gltf-validator)
 

@@ -259,10 +259,11 @@ def _node_name(name: str, used: set[str]) -> str:
     return out
 
 
-def _check_finite(name: str, *arrays: np.ndarray) -> None:
+def _check_finite(name: str, *arrays: np.ndarray, path: str | None = None) -> None:
     for a in arrays:
         if not np.all(np.isfinite(a)):
-            raise MusclemotionError(f"{name}: non-finite numbers, cannot export to glTF")
+            raise MusclemotionError(f"{name}: non-finite numbers, cannot export to glTF",
+                                    file=path)
 
 
 def _unit_normals(n: np.ndarray) -> np.ndarray:
@@ -298,7 +299,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     if n_frames > 1 and not np.all(np.diff(times.astype(np.float32)) > 0):
         raise MusclemotionError("frame times must increase (in float32 seconds)", file=path)
     _check_finite("joints", scene.joint_starts, scene.joint_positions, scene.joint_rotations,
-                  times)
+                  times, path=path)
 
     gltf = g.GLTF2(asset=g.Asset(version="2.0", generator=f"musclemotion {__version__}"))
     buf = _Buffer(gltf)
@@ -313,6 +314,9 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     names = tuple(scene.joint_names)
     parents = np.asarray(scene.joint_parents, dtype=int)
     n_joints = len(names)
+    if (n_joints == 0 or parents.shape != (n_joints,) or np.any(parents >= n_joints)
+            or not np.any(parents < 0)):
+        raise MusclemotionError("the scene's joint hierarchy has no root", file=path)
     rot_g = np.asarray(scene.joint_rotations, dtype=np.float64)   # [F, J, 3, 3]
     starts = np.asarray(scene.joint_starts, dtype=np.float64)     # [F, J, 3]
     ends = np.asarray(scene.joint_positions, dtype=np.float64)    # [F, J, 3]
@@ -324,8 +328,6 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     local_t = np.einsum("fjik,fji->fjk", rot_p, starts - start_p)  # R_p^T (s_j - s_p)
     local_q = _quats(local_r)
 
-    if n_joints == 0 or np.any(parents >= n_joints) or not np.any(parents < 0):
-        raise MusclemotionError("the scene's joint hierarchy has no root", file=path)
     joint_nodes: list[int] = []
     rest_local_t: list[np.ndarray] = []
     node_parent: dict[int, int] = {}
@@ -411,7 +413,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
 
     for part in parts:
         _check_finite(part.name, part.translation, part.rotation, part.scale,
-                      part.mesh.vertices)
+                      part.mesh.vertices, path=path)
         extras = {"part": part.name, "layer": part.layer, "tissue": part.tissue,
                   "side": part.side, "muscle": part.muscle, "segment": int(part.segment)}
         if part.joint:
