@@ -500,3 +500,13 @@ def test_bad_tables_say_where(text, needle):
     assert needle in str(exc.value)
     assert exc.value.file == "bad.toml"
     assert exc.value.line is not None
+
+
+def test_activation_follows_the_time_stamps():
+    """A take resampled for video (30 fps) labelled with its source rate (120 fps): the
+    rule uses the time stamps, so it equals the rule at 30 fps."""
+    t = np.arange(90) / 30.0
+    strain = np.stack([-0.2 * np.sin(3 * t) ** 2, 0.05 * np.cos(5 * t)], axis=1)
+    got = act_mod.estimate_activation(strain, 120.0, times_s=t)
+    np.testing.assert_allclose(got, act_mod.estimate_activation(strain, 30.0), atol=1e-12)
+    assert not np.allclose(got, act_mod.estimate_activation(strain, 120.0))

@@ -31,21 +31,31 @@ SMOOTH_S = 0.05
 SIDES = ("left", "right")
 
 
-def estimate_activation(strain: np.ndarray, fps: float, *,
-                        smooth_s: float = SMOOTH_S) -> np.ndarray:
-    """``[F, K]`` activation in [0, 1] from ``strain`` [F, K] sampled at ``fps`` frames/s."""
+def estimate_activation(strain: np.ndarray, fps: float, *, smooth_s: float = SMOOTH_S,
+                        times_s: np.ndarray | None = None) -> np.ndarray:
+    """``[F, K]`` activation in [0, 1] from ``strain`` [F, K] sampled at ``fps`` frames/s,
+    or at the (increasing) times ``times_s`` [F] seconds when given (e.g. a take resampled
+    for video): the smoothing then uses their median spacing and the speed their spacing."""
     from scipy.ndimage import gaussian_filter1d
 
     strain = np.asarray(strain, dtype=float)
+    n = strain.shape[0]
+    t = None
+    if times_s is not None and n >= 2:
+        t = np.asarray(times_s, dtype=float)
+        dt = float(np.median(np.diff(t)))
+        fps = 1.0 / dt if dt > 0 else fps
+        if not np.all(np.diff(t) > 0):
+            t = None
     sigma = max(smooth_s * float(fps), 0.0)
     smooth = gaussian_filter1d(strain, sigma, axis=0, mode="nearest") if sigma > 0 else strain
-    if strain.shape[0] >= 2:
-        rate = np.gradient(smooth, 1.0 / float(fps), axis=0)
+    if n >= 2:
+        rate = np.gradient(smooth, t if t is not None else 1.0 / float(fps), axis=0)
     else:
         rate = np.zeros_like(strain)
     act = BASE + GAIN_SHORT * np.maximum(0.0, -strain) + GAIN_SPEED_S * np.maximum(0.0, -rate)
     act = np.clip(act, 0.0, 1.0)
-    if sigma > 0 and strain.shape[0] >= 2:
+    if sigma > 0 and n >= 2:
         act = np.clip(gaussian_filter1d(act, sigma, axis=0, mode="nearest"), 0.0, 1.0)
     return act
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import MusclemotionError
 from . import fusiform, multi_attachment, multi_belly
 from .activation import apply_overrides, estimate_activation
 from .reference import MIRROR, ReferenceArm
@@ -251,7 +252,8 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
             :func:`~musclemotion.muscles.activation.estimate_activation` (per row).
         sides: which arms, default both.
         fps, times_s, frame_numbers: timing, when ``anatomy`` does not carry it
-            (default 120 fps, frames numbered from 1).
+            (default 120 fps, frames numbered from 1); the activation rule uses
+            ``times_s`` when given (frames need not be evenly spaced at ``fps``).
         wrap_samples: points per wrapped leg.
     Returns:
         :class:`MuscleStates`, rows ordered side, then table muscle, then segment.
@@ -277,7 +279,12 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
             length[:, cols] = g["length"]
             rest_len[cols] = r["length"][0]
     strain = length / rest_len[None, :] - 1.0
-    act = apply_overrides(estimate_activation(strain, fps), tuple(keys), activation)
+    if times_s is None:
+        times_s = getattr(anatomy, "times_s", None)
+    if times_s is not None and len(times_s) != f:
+        raise MusclemotionError(f"times_s has {len(times_s)} values for {f} frames")
+    act = apply_overrides(estimate_activation(strain, fps, times_s=times_s), tuple(keys),
+                          activation)
 
     out = {name: np.empty((f, k_all)) for name in
            ("belly_length_m", "tendon_length_m", "radius_a_m", "radius_b_m",
@@ -293,8 +300,6 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
             _muscle(table, comp, g, r, geo, rest, cols, model_rest[g["rows"]], length,
                     rest_len, act, out, centre, rotation, tendons, paths, keys)
 
-    if times_s is None:
-        times_s = getattr(anatomy, "times_s", None)
     times = np.asarray(times_s, dtype=float) if times_s is not None else np.arange(f) / fps
     if frame_numbers is None:
         frame_numbers = getattr(anatomy, "frame_numbers", None)
