@@ -59,8 +59,21 @@ def main() -> None:
     print(f"render benchmark: {args.width}x{args.height}, {n} frames ({seconds:g} s at "
           f"{fps:g} fps) of the sample, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
 
+    def full_scene():
+        """build_scene with every layer; the bone meshes added here while build_scene
+        does not make the "bones" layer yet (so the benchmark draws the full body)."""
+        sc = build_scene(skeleton, motion, times_s=times)
+        if not any(p.layer == "bones" for p in sc.parts):
+            from dataclasses import replace
+
+            from musclemotion.geometry.bones import bone_parts
+            from musclemotion.kinematics import forward_kinematics, resample
+            poses = resample(forward_kinematics(skeleton, motion, units="m"), times)
+            sc = replace(sc, parts=tuple(bone_parts(skeleton, poses)) + sc.parts)
+        return sc
+
     t0 = _clock()
-    scene = build_scene(skeleton, motion, times_s=times)
+    scene = full_scene()
     _report("pose + meshes (build_scene, all layers)", n, t0)
     counts = {}
     for p in scene.parts:
@@ -107,7 +120,7 @@ def main() -> None:
         print("end to end (render_video: build_scene + render + encode overlapped):")
         for aa in ("fxaa", "none"):
             t0 = _clock()
-            sc = build_scene(skeleton, motion, times_s=times)
+            sc = full_scene()
             render_video(sc, os.path.join(tmp, f"e2e_{aa}.mp4"), fps,
                          RenderOptions(**{**base.__dict__, "aa": aa}), quiet=True)
             e2e = _report(f"end to end, aa={aa}", n, t0)

@@ -376,6 +376,13 @@ class GLRenderer:
 
     def draw(self, frame: FrameInput) -> np.ndarray:
         """Render ``frame``; returns ``[height, width, 3]`` uint8, rows top first."""
+        return self.collect(self.submit(frame))
+
+    def submit(self, frame: FrameInput) -> tuple[int, int, int, int] | None:
+        """Issue every GL command for ``frame`` without reading back; returns the token
+        :meth:`collect` needs (the anti-aliased rectangle).  (Two renderers on one
+        context can interleave submit/collect; measured here, under load, it gave no
+        clear gain, so :func:`~musclemotion.render.video.render_frames` does not.)"""
         import moderngl
         ctx = self.ctx
         if len(frame.instances) != len(self._groups):
@@ -420,25 +427,31 @@ class GLRenderer:
         if self._resolve_fbo is not None:
             ctx.copy_framebuffer(self._resolve_fbo, self._scene_fbo)
         ctx.disable(moderngl.DEPTH_TEST)
-        src = self._resolve_fbo if self._resolve_fbo is not None else self._scene_fbo
-        buf = bytearray(self.width * self.height * 3)
-        src.read_into(buf, components=3, alignment=1)
-        img = np.frombuffer(buf, dtype=np.uint8).reshape(self.height, self.width, 3)
+        rect = None
         if self.aa == "fxaa":
             rect = self._clip_rect(frame.aa_rect)
             if rect is not None:
                 x0, y0, x1, y1 = rect           # image rows are GL rows (drawn upside down)
-                w, h = x1 - x0, y1 - y0
                 self._out_fbo.use()
                 ctx.viewport = (0, 0, self.width, self.height)
-                ctx.scissor = (x0, y0, w, h)
+                ctx.scissor = (x0, y0, x1 - x0, y1 - y0)
                 self._colour_tex.use(0)
                 self._post_vao.render(moderngl.TRIANGLES, vertices=3)
                 ctx.scissor = None
-                part = bytearray(w * h * 3)
-                self._out_fbo.read_into(part, viewport=(x0, y0, w, h), components=3,
-                                        alignment=1)
-                img[y0:y1, x0:x1] = np.frombuffer(part, dtype=np.uint8).reshape(h, w, 3)
+        return rect
+
+    def collect(self, rect: tuple[int, int, int, int] | None) -> np.ndarray:
+        """Read back the frame :meth:`submit` issued: ``[height, width, 3]`` uint8."""
+        src = self._resolve_fbo if self._resolve_fbo is not None else self._scene_fbo
+        buf = bytearray(self.width * self.height * 3)
+        src.read_into(buf, components=3, alignment=1)
+        img = np.frombuffer(buf, dtype=np.uint8).reshape(self.height, self.width, 3)
+        if rect is not None:
+            x0, y0, x1, y1 = rect
+            w, h = x1 - x0, y1 - y0
+            part = bytearray(w * h * 3)
+            self._out_fbo.read_into(part, viewport=(x0, y0, w, h), components=3, alignment=1)
+            img[y0:y1, x0:x1] = np.frombuffer(part, dtype=np.uint8).reshape(h, w, 3)
         return img
 
     def _clip_rect(self, rect) -> tuple[int, int, int, int] | None:
