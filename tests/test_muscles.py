@@ -493,6 +493,11 @@ def test_select_keeps_rows_and_lazy_tendons():
     ('[[muscle]]\nname = "brachialis"\nkind = "fusiform"\n[[muscle.segment]]\n'
      'volume_m3 = 1e-4\npoints = [{ bone = "humerus", at = [0, 0, 0] }]\n', "at least"),
     ('[[muscle]\nname = "x"\n', "not valid TOML"),
+    ('[[muscle]]\nname = "deltoid"\nkind = "multi_belly"\n[[muscle.segment]]\n'
+     'volume_m3 = 1e-4\npoints = [{ bone = "scapula", at = [0, 0, 0] }, '
+     '{ bone = "humerus", at = [0, -0.1, 0] }]\n[[muscle.segment]]\nvolume_m3 = 1e-4\n'
+     'points = [{ bone = "scapula", at = [0, 0, 0] }, { bone = "scapula", at = [0, 0, 0.01] },'
+     ' { bone = "humerus", at = [0, -0.1, 0] }]\n', "same number of points"),
 ])
 def test_bad_tables_say_where(text, needle):
     with pytest.raises(MusclemotionError) as exc:

@@ -149,6 +149,8 @@ def _default_table() -> MuscleTable:
 def _compiled(table: MuscleTable) -> _Compiled:
     c = _CACHE.get(id(table))
     if c is None or c.table is not table:
+        if len(_CACHE) > 16:
+            _CACHE.clear()
         c = _CACHE[id(table)] = _Compiled(table)
     return c
 

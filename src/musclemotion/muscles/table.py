@@ -240,10 +240,22 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if not segs:
             raise MusclemotionError(f"muscle {name}: no [[muscle.segment]]", file=path,
                                     line=line)
+        shape0 = (len(segs[0].points), [(w.surface, w.leg) for w in segs[0].wraps])
+        for sg in segs[1:]:
+            if (len(sg.points), [(w.surface, w.leg) for w in sg.wraps]) != shape0:
+                raise MusclemotionError(f"muscle {name}: every segment must have the same "
+                                        "number of points and the same wraps (legs and "
+                                        "surfaces)", file=path, line=line)
         outward = m.get("outward", {"bone": "humerus", "vector": [1.0, 0.0, 0.0]})
+        if outward.get("bone", "humerus") not in BONES:
+            raise MusclemotionError(f"muscle {name}: outward bone must be one of "
+                                    f"{', '.join(BONES)}", file=path, line=line)
         cs = m.get("control_surface", "")
-        if cs and cs not in surfaces:
-            raise MusclemotionError(f"muscle {name}: unknown control_surface {cs!r}",
+        if cs and (cs not in surfaces or surfaces[cs].type != "ellipsoid"):
+            raise MusclemotionError(f"muscle {name}: control_surface {cs!r} must name an "
+                                    "ellipsoid [surface.*]", file=path, line=line)
+        if int(m.get("control_points", 0)) > 0 and not cs:
+            raise MusclemotionError(f"muscle {name}: control_points needs a control_surface",
                                     file=path, line=line)
         muscles.append(MuscleSpec(
             name=name, kind=kind, source=m.get("source", ""), segments=tuple(segs),
