@@ -29,7 +29,9 @@ def viewer():
     from musclemotion.view.synthetic import synthetic_scene
 
     scene, curves = synthetic_scene(n_frames=90, fps=30.0)
-    v = Viewer(scene, curves=curves, port=0)
+    # toon shading: its shaders compile in seconds on SwiftShader, the standard (PBR)
+    # ones take 10-15 s; the sample test below keeps the default
+    v = Viewer(scene, curves=curves, port=0, material="toon3")
     try:
         yield v
     finally:

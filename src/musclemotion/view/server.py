@@ -82,13 +82,17 @@ class Viewer:
             :class:`MusclemotionError` (viser itself would silently take the next one).
         title: shown at the top of the control panel (default: ``scene.title``).
         verbose: let viser print its banner.
+        material: three.js shading of the parts, ``"standard"`` (physically based) or
+            ``"toon3"``/``"toon5"`` (banded; compiles much faster on software WebGL).
     """
 
     def __init__(self, scene: Scene, *, curves: Mapping[MuscleKey, MuscleCurve] | None = None,
                  host: str = "127.0.0.1", port: int = 8080, title: str | None = None,
-                 verbose: bool = False) -> None:
+                 verbose: bool = False, material: str = "standard") -> None:
         if scene.n_frames < 1:
             raise MusclemotionError("the scene has no frames to show")
+        if material not in ("standard", "toon3", "toon5"):
+            raise MusclemotionError(f"unknown material {material!r}")
         check_port_free(host, port)
         import viser
 
@@ -104,6 +108,7 @@ class Viewer:
         self._last_cursor = 0.0
         self._stop = threading.Event()
         self._plot_idx = plot_indices(scene.n_frames)
+        self._material = material
 
         label = title if title is not None else (scene.title or "musclemotion")
         self._verbose = verbose
@@ -284,6 +289,7 @@ class Viewer:
                 g.name, vertices=g.mesh.vertices, faces=g.mesh.faces,
                 batched_wxyzs=g.wxyzs[0], batched_positions=g.positions[0],
                 batched_scales=g.scales[0], batched_colors=g.colours, lod="off",
+                material=self._material,
                 cast_shadow=False, receive_shadow=False)
             if any(k is not None for k in g.muscle_keys()):
                 h.on_click(self._make_click_handler(g))
