@@ -106,3 +106,27 @@ def test_cmu_walk_video(asfamc_dir, tmp_path):
         rows, cols = np.nonzero(body)
         assert len(rows) > 20
         assert cols.min() > 10 and cols.max() < 150
+
+
+def test_layers_choose_what_is_drawn(tmp_path):
+    """--layers skeleton: slate-blue sticks, no muscle red; --layers muscles: the reverse."""
+    from PIL import Image
+    asf, amc = sample_paths()
+
+    def still(layers: str):
+        out = tmp_path / f"{layers.replace(',', '_')}.png"
+        assert main(["render", str(asf), str(amc), "-o", str(out), "--frame", "240",
+                     "--width", "320", "--height", "180", "--layers", layers,
+                     "--no-overlay", "--camera", "front"]) == 0
+        return np.asarray(Image.open(out).convert("RGB")).astype(int)
+
+    def counts(img):
+        r, g, b = img[..., 0], img[..., 1], img[..., 2]
+        red = (r > 90) & (r > 1.8 * g) & (r > 1.8 * b)
+        blue = (b > r + 30) & (b > g + 10)           # the sticks; the sky is far greyer
+        return int(red.sum()), int(blue.sum())
+
+    red_s, blue_s = counts(still("skeleton"))
+    red_m, blue_m = counts(still("muscles"))
+    assert blue_s > 100 and red_s == 0
+    assert red_m > 100 and blue_m == 0
