@@ -164,3 +164,56 @@ def test_projection_is_a_pinhole_in_opencv_convention():
     np.testing.assert_allclose(uv[1], [0.5 + f * 0.5 / 3 / aspect, 0.5])   # right
     np.testing.assert_allclose(uv[2], [0.5, 0.5 - f * 0.5 / 2])            # up = smaller v
     assert np.isnan(uv[3]).all()                                            # behind
+
+
+def _real_scene(asfamc_dir, amc: str, asf: str, frames: slice):
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.geometry.build import build_scene
+
+    skeleton = read_asf(asfamc_dir / asf)
+    motion = read_amc(asfamc_dir / amc, skeleton).select(frames)
+    return skeleton, motion, build_scene(skeleton, motion)
+
+
+@pytest.mark.shared
+def test_instances_reproduce_a_real_take(asfamc_dir):
+    """CMU 01_01 (jumps, root moving) through the real pipeline: every instance transform
+    gives its part's world vertices, wherever the part's rotation is a rotation."""
+    _, _, scene = _real_scene(asfamc_dir, "cmu-via-fairmotion/01_01.amc",
+                              "cmu-via-fairmotion/01.asf", slice(0, 2751, 50))
+    groups = group_parts(scene)
+    assert {g.layer for g in groups} >= {"skeleton", "muscles", "tendons"}
+    checked = 0
+    for g in groups:
+        for frame in (0, scene.n_frames // 2, scene.n_frames - 1):
+            rot = _quat_matrix(g.wxyzs[frame].astype(float))
+            for i, part in enumerate(g.parts):
+                r = part.rotation[frame]
+                if abs(np.linalg.det(r) - 1.0) > 1e-6:  # (a zero-length tendon piece)
+                    continue
+                world = part.mesh.vertices * g.scales[frame, i] @ rot[i].T \
+                    + g.positions[frame, i]
+                np.testing.assert_allclose(world, part.world_vertices(frame), atol=5e-5)
+                checked += 1
+    assert checked > 0.75 * 3 * len(scene.parts)
+
+
+@pytest.mark.shared
+def test_real_take_cameras_face_the_subject(asfamc_dir):
+    """The front preset looks at the subject's front: the left hip projects to the right
+    half of the picture (a subject facing the camera), the right hip to the left, at
+    every sampled frame of a walk."""
+    _, _, scene = _real_scene(asfamc_dir, "cmu-via-Visdoom-mocapPlayer/07_01-walk.amc",
+                              "cmu-via-Visdoom-mocapPlayer/07-walk.asf", slice(0, None, 40))
+    lf, rf = scene.joint_names.index("lfemur"), scene.joint_names.index("rfemur")
+    for frame in range(scene.n_frames):
+        pos, look = camera_preset(scene, frame, "front")
+        # an OpenCV camera at pos looking at look with world +y up
+        z = (look - pos) / np.linalg.norm(look - pos)
+        x = np.cross(z, [0.0, 1.0, 0.0])  # right = forward x up
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)  # down
+        wxyz = matrices_to_wxyz(np.column_stack([x, y, z]))
+        pts = scene.joint_starts[frame, [lf, rf]]
+        uv = project_points(pts, pos, wxyz, np.deg2rad(45), 16 / 9)
+        assert uv[0, 0] > 0.5 > uv[1, 0], frame
