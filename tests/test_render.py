@@ -316,3 +316,20 @@ def test_encoder_failure_is_a_musclemotion_error(tmp_path):
     assert "ffmpeg" in info.value.one_line() and "\n" not in info.value.one_line()
     with pytest.raises(MusclemotionError):
         VideoWriter(tmp_path / "odd.mp4", 63, 48, 10.0)
+
+
+def test_fxaa_rectangle_holds_every_body_pixel(scene):
+    """FXAA runs only inside SceneFrames.aa_rects: every pixel the body covers (the image
+    minus the same view without parts) must lie inside it."""
+    from dataclasses import replace
+    for camera in ("follow", "left-arm"):
+        opts = RenderOptions(width=W, height=H, camera=camera, overlay=False, aa="none")
+        frames = SceneFrames(scene, opts)
+        empty = SceneFrames(replace(scene, parts=()), opts)
+        for k in (0, 20):
+            full = render_frames(frames, [k]).__next__().astype(int)
+            bare = render_frames(empty, [k]).__next__().astype(int)
+            rows, cols = np.nonzero(np.abs(full - bare).max(axis=-1) > 8)
+            x0, y0, x1, y1 = frames.aa_rects[k]
+            assert len(rows) > 100
+            assert x0 <= cols.min() and cols.max() < x1 and y0 <= rows.min() and rows.max() < y1

@@ -116,26 +116,42 @@ class SceneFrames:
         """Number of frames F."""
         return self.scene.n_frames
 
-    def _body_rects(self, margin_m: float = 0.06) -> np.ndarray:
-        """``[F, 4]`` pixel rectangles (x0, y0, x1, y1; rows from the top) around the body:
-        the projections of every joint, part origin and part end (origin + scaled local
-        z), grown by ``margin_m`` metres at the nearest depth.  All frames at once."""
-        s = self.scene
-        pts = [s.joint_positions, s.joint_starts]
-        if self.parts:
-            t = np.stack([p.translation for p in self.parts], axis=1)
-            z = np.stack([p.rotation[:, :, 2] * p.scale[:, 2:3] for p in self.parts], axis=1)
-            pts += [t, t + z]
-        p = np.concatenate(pts, axis=1)                                   # [F, K, 3]
-        cam = np.einsum("fij,fkj->fki", self.views[:, :3, :3], p) + self.views[:, None, :3, 3]
-        depth = np.maximum(-cam[..., 2], self.camera.near)
-        o = self.options
+    def _body_rects(self, margin_m: float = 0.02, chunk: int = 128) -> np.ndarray:
+        """``[F, 4]`` pixel rectangles (x0, y0, x1, y1; rows from the top) holding the body:
+        the 8 corners of every part's local mesh box (moved and scaled per frame) and every
+        joint, projected, grown by ``margin_m`` metres and 2 pixels.  Vectorised over
+        frames (in chunks of ``chunk`` frames to bound memory)."""
+        s, o = self.scene, self.options
+        n = s.n_frames
         focal = 0.5 * o.height / np.tan(np.radians(o.fov_y_deg) / 2)
-        x = 0.5 * o.width + focal * cam[..., 0] / depth
-        y = 0.5 * o.height - focal * cam[..., 1] / depth
-        grow = margin_m * focal / depth.min(axis=1) + 2.0
-        return np.stack([x.min(axis=1) - grow, y.min(axis=1) - grow,
-                         x.max(axis=1) + grow, y.max(axis=1) + grow], axis=1)
+        if self.parts:
+            boxes = []
+            for p in self.parts:
+                v = np.asarray(p.mesh.vertices, dtype=float)
+                lo, hi = v.min(axis=0), v.max(axis=0)
+                boxes.append(np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)]
+                                       for k in range(8)]))
+            boxes = np.stack(boxes)                                              # [P, 8, 3]
+        out = np.empty((n, 4))
+        for f0 in range(0, n, chunk):
+            sl = slice(f0, min(f0 + chunk, n))
+            pts = [s.joint_positions[sl], s.joint_starts[sl]]
+            if self.parts:
+                sc = np.stack([p.scale[sl] for p in self.parts], axis=1)         # [f, P, 3]
+                rot = np.stack([p.rotation[sl] for p in self.parts], axis=1)     # [f, P, 3, 3]
+                t = np.stack([p.translation[sl] for p in self.parts], axis=1)
+                w = np.einsum("fpij,fpkj->fpki", rot, sc[:, :, None] * boxes) + t[:, :, None]
+                pts.append(w.reshape(w.shape[0], -1, 3))
+            pts = np.concatenate(pts, axis=1)                                    # [f, K, 3]
+            v = self.views[sl]
+            cam = np.einsum("fij,fkj->fki", v[:, :3, :3], pts) + v[:, None, :3, 3]
+            depth = np.maximum(-cam[..., 2], self.camera.near)
+            x = 0.5 * o.width + focal * cam[..., 0] / depth
+            y = 0.5 * o.height - focal * cam[..., 1] / depth
+            grow = focal * margin_m / depth + 2.0
+            out[sl] = np.stack([(x - grow).min(axis=1), (y - grow).min(axis=1),
+                                (x + grow).max(axis=1), (y + grow).max(axis=1)], axis=1)
+        return out
 
     def frame(self, i: int) -> FrameInput:
         """The renderer input for frame index ``i``."""
