@@ -28,6 +28,9 @@ from musclemotion.muscles.wrapping import (
 )
 
 REST = ReferenceArm()
+#: arm26 "base" -> our scapula frame (table header): - GH in base + GH in scapula
+ARM26_BASE_SHIFT = -np.array([-0.017545, -0.007, 0.170]) + np.array([-0.00955, -0.034001,
+                                                                     0.008997])
 RNG = np.random.default_rng(7)
 
 #: OpenSim reference: relative musculotendon length change, elbow 0 -> 130 deg (issue 3)
@@ -176,19 +179,26 @@ def test_points_at_matches_a_per_frame_loop():
 
 # ------------------------------------------------------------------ the OpenSim figures
 def test_rest_lengths_match_the_opensim_default_lengths(anatomy_dir):
-    """Our paths on the Holzbaur arm at rest vs the MT lengths the models report at their
-    default pose (muscle_parameters.csv); arm26 vias, no humeral-head ellipsoid here."""
+    """Our paths on the Holzbaur arm at rest vs the MT lengths arm26 reports at its default
+    pose (muscle_parameters.csv), within 1 % plus, where the table moved the origin to
+    TSM2019's, the distance it moved (a path changes by at most its end's displacement)."""
     import csv
 
     ref = {r["muscle_key"]: float(r["mt_length_at_model_default_pose_m"])
            for r in csv.DictReader(open(anatomy_dir / "muscle_parameters.csv"))
            if r["source_model"] == "arm26"}
+    first = {}
+    for r in csv.DictReader(open(anatomy_dir / "muscle_path_points.csv")):
+        if r["source_model"] == "arm26" and r["point_index"] == "0":
+            p = np.array([float(r["x_m"]), float(r["y_m"]), float(r["z_m"])])
+            first[r["muscle_key"]] = p + ARM26_BASE_SHIFT if r["body"] == "base" else p
+    table = load_muscle_table()
     st = states_of(REST)
-    for muscle, tol in (("brachialis", 0.01), ("biceps_short", 0.01), ("triceps_long", 0.01),
-                        ("triceps_lateral", 0.01), ("triceps_medial", 0.01),
-                        ("biceps_long", 0.02)):
+    for muscle in ("brachialis", "biceps_short", "triceps_long", "triceps_lateral",
+                   "triceps_medial", "biceps_long"):
         k = st.row("right", muscle)
-        assert abs(st.length_m[0, k] / ref[muscle] - 1) < tol, muscle
+        moved = np.linalg.norm(table.muscle(muscle).segments[0].points[0].at - first[muscle])
+        assert abs(st.length_m[0, k] - ref[muscle]) <= 0.01 * ref[muscle] + moved, muscle
 
 
 def test_elbow_sweep_matches_opensim_figures():
@@ -431,7 +441,11 @@ def test_table_against_the_anatomy_data(anatomy_dir):
     pts = list(csv.DictReader(open(anatomy_dir / "muscle_path_points.csv")))
     par = {(r["source_model"], r["model_muscle"]): r
            for r in csv.DictReader(open(anatomy_dir / "muscle_parameters.csv"))}
-    shift = -np.array([-0.017545, -0.007, 0.170]) + np.array([-0.00955, -0.034001, 0.008997])
+    shift = ARM26_BASE_SHIFT
+    tsm_origin = {m: np.array([float(r["x_m"]), float(r["y_m"]), float(r["z_m"])])
+                  for r in pts for m in ("BIC_long", "BIC_brevis", "TRIlong")
+                  if r["source_model"] == "TSM2019" and r["model_muscle"] == m
+                  and r["anatomical_role"] == "origin"}
     names = {"brachialis": "BRA", "biceps_long": "BIClong", "biceps_short": "BICshort",
              "triceps_long": "TRIlong", "triceps_lateral": "TRIlat", "triceps_medial": "TRImed"}
     for muscle, model in names.items():
@@ -444,6 +458,15 @@ def test_table_against_the_anatomy_data(anatomy_dir):
         got = [p.at for p in seg.points]
         if muscle == "biceps_short":
             src = [src[0]] + src[2:]               # documented: base via point left out
+        # documented: scapular origins from TSM2019; biceps insertion on the radius frame
+        tsm = {"biceps_long": "BIC_long", "biceps_short": "BIC_brevis",
+               "triceps_long": "TRIlong"}.get(muscle)
+        if tsm:
+            src[0] = tsm_origin[tsm]
+            assert seg.points[0].bone == "scapula"
+        if muscle.startswith("biceps"):
+            src[-1] = src[-1] - np.array([0.000400, -0.011503, 0.019999])
+            assert seg.points[-1].bone == "radius"
         np.testing.assert_allclose(np.array(got), np.array(src), atol=5e-7)
         r = par[("arm26", model)]
         v = float(r["max_isometric_force_N"]) / sigma * float(r["optimal_fiber_length_m"])
@@ -515,3 +538,31 @@ def test_activation_follows_the_time_stamps():
     got = act_mod.estimate_activation(strain, 120.0, times_s=t)
     np.testing.assert_allclose(got, act_mod.estimate_activation(strain, 30.0), atol=1e-12)
     assert not np.allclose(got, act_mod.estimate_activation(strain, 120.0))
+
+
+def test_attachment_points_lie_on_the_bone_surfaces(anatomy_dir):
+    """Every origin and insertion of the table within 1 cm of its bone's surface: the DAS3
+    meshes (shared/data/anatomy/bones) brought into our frames by the anatomy module's
+    registration; the surface is sampled at vertices, edge midpoints and face centres, so
+    the distance found is an upper bound of the true one."""
+    from scipy.spatial import cKDTree
+
+    from musclemotion.anatomy.das3 import DAS3_MESHES, das3_to_holzbaur
+    from musclemotion.geometry.obj import load_obj
+
+    trees = {}
+    for bone, name in DAS3_MESHES.items():
+        mesh = load_obj(anatomy_dir / "bones" / name)
+        v = das3_to_holzbaur(bone, mesh.vertices)
+        tri = v[mesh.faces]
+        samples = np.vstack([v, tri.mean(axis=1), (tri[:, 0] + tri[:, 1]) / 2,
+                             (tri[:, 1] + tri[:, 2]) / 2, (tri[:, 2] + tri[:, 0]) / 2])
+        trees[bone] = cKDTree(samples)
+    far = []
+    for m in load_muscle_table().muscles:
+        for sg in m.segments:
+            for p in (sg.points[0], sg.points[-1]):
+                d = trees[p.bone].query(p.at)[0]
+                if d > 0.01:
+                    far.append((m.name, sg.index, p.role, p.bone, round(d * 1000, 1)))
+    assert not far, far
