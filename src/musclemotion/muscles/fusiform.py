@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import unit
+from .wrapping import cross, unit
 
 
 def rest_semi_axes(volume_m3: float, height_to_width: float,
@@ -44,5 +44,5 @@ def belly_frame(z_dir: np.ndarray, outward: np.ndarray) -> np.ndarray:
     the belly stays away from parallel to it."""
     z = unit(z_dir)
     y = unit(outward - np.sum(outward * z, axis=-1, keepdims=True) * z)
-    x = np.cross(y, z)
+    x = cross(y, z)
     return np.stack([x, y, z], axis=-1)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import push_out_of_ellipsoid, unit
+from .wrapping import cross, push_out_of_ellipsoid, unit
 
 
 def cone_radius(volume_m3: np.ndarray, length_m: np.ndarray) -> np.ndarray:
@@ -26,8 +26,8 @@ def cone_frames(origin: np.ndarray, insertion: np.ndarray, joint: np.ndarray,
     ``insertion`` [F, S, 3]; ``joint`` and ``parent`` [F, 3] (GH and AC centres)."""
     z = unit(insertion - origin)
     ref = (parent - joint)[:, None, :]
-    x = unit(np.cross(z, np.broadcast_to(ref, z.shape)))
-    y = np.cross(z, x)
+    x = unit(cross(z, np.broadcast_to(ref, z.shape)))
+    y = cross(z, x)
     return np.stack([x, y, z], axis=-1)
 
 

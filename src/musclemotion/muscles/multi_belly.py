@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import unit
+from .wrapping import cross, unit
 
 
 def seed_height_vectors(first: np.ndarray, second: np.ndarray) -> np.ndarray:
@@ -25,7 +25,7 @@ def seed_height_vectors(first: np.ndarray, second: np.ndarray) -> np.ndarray:
     own = second - first
     prev = np.concatenate([own[:, :1], second[:, 1:] - first[:, :-1]], axis=1)
     nxt = np.concatenate([second[:, :-1] - first[:, 1:], own[:, -1:]], axis=1)
-    return np.cross(prev, nxt)
+    return cross(prev, nxt)
 
 
 def segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray) -> np.ndarray:
@@ -34,7 +34,7 @@ def segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray) -> n
     z = unit(second - first)
     y = seed_height_vectors(first, second) * np.asarray(sign, dtype=float)[None, :, None]
     y = unit(y - np.sum(y * z, axis=-1, keepdims=True) * z)
-    x = np.cross(y, z)
+    x = cross(y, z)
     return np.stack([x, y, z], axis=-1)
 
 

@@ -42,6 +42,17 @@ def _polygon(phi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return np.broadcast_to(frac, (len(phi), n)), radius, along
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` along the last axis (broadcasting), faster than ``np.cross`` on batches."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
 def _straight(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
     t = np.arange(1, n + 1) / (n + 1)
     return p[:, None, :] + t[None, :, None] * (q - p)[:, None, :]
