@@ -49,8 +49,9 @@ class RenderOptions:
     fov_y_deg: float = 30.0
     #: added to ``scene.times_s`` in the caption (seconds of the take before frame 0)
     time_offset_s: float = 0.0
-    #: mesh detail: "full", "low" (the shared unit sphere drawn with fewer triangles:
-    #: triangles are what a CPU rasteriser pays for) or "auto" (low except arm close-ups)
+    #: mesh detail: "full", "low" (the shared unit sphere drawn with fewer triangles, big
+    #: bone meshes simplified: triangles are what a CPU rasteriser pays for) or "auto"
+    #: (low except arm close-ups)
     detail: str = "auto"
 
 
@@ -172,13 +173,43 @@ class SceneFrames:
 LOW_SPHERE = (10, 16)
 
 
+#: meshes with more triangles than this are simplified at ``detail="low"``
+LOW_MAX_TRIANGLES = 600
+#: cell size of that simplification, metres (about 2 pixels for a whole body at 720 rows)
+LOW_CELL_M = 0.006
+
+
 def _coarser(mesh: Mesh) -> Mesh:
     """The mesh to draw for ``mesh`` at low detail: a coarser tessellation of the shared
-    unit sphere (same surface, smooth normals), any other mesh unchanged."""
+    unit sphere (same surface, smooth normals); a big fixed-size mesh (bone meshes, in
+    metres) simplified by :func:`cluster_vertices`; any other mesh unchanged."""
     from ..geometry.primitives import unit_sphere
     if mesh is unit_sphere():
         return unit_sphere(*LOW_SPHERE)
+    if mesh.faces.shape[0] > LOW_MAX_TRIANGLES:
+        small = cluster_vertices(mesh, LOW_CELL_M)
+        if small.faces.shape[0] >= 0.2 * mesh.faces.shape[0]:   # keep it recognisable
+            return small
     return mesh
+
+
+def cluster_vertices(mesh: Mesh, cell_m: float) -> Mesh:
+    """Simplify ``mesh`` by vertex clustering: vertices in the same ``cell_m``-sized grid
+    cell (local units, metres for bone meshes) merge into their mean (normals: the
+    normalised mean), triangles that collapse are dropped.  Vectorised."""
+    v = np.asarray(mesh.vertices, dtype=float)
+    key = np.floor(v / cell_m).astype(np.int64)
+    _, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    m = int(inv.max()) + 1
+    cnt = np.bincount(inv, minlength=m).astype(float)
+    nv = np.stack([np.bincount(inv, v[:, k], m) for k in range(3)], axis=1) / cnt[:, None]
+    nn = np.stack([np.bincount(inv, np.asarray(mesh.normals, float)[:, k], m)
+                   for k in range(3)], axis=1)
+    nn /= np.maximum(np.linalg.norm(nn, axis=1, keepdims=True), 1e-12)
+    f = inv[np.asarray(mesh.faces)]
+    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    return Mesh(nv.astype(np.float32), f[keep].astype(np.int32), nn.astype(np.float32))
 
 
 def _take_name(title: str) -> str:
