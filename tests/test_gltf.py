@@ -77,7 +77,9 @@ def _check_round_trip(path: Path, scene, layers=None) -> dict[str, float]:
                 # centre and semi-axes (columns of R diag(s): direction times length)
                 worst["centres"] = max(worst["centres"],
                                        np.abs(m[:, :3, 3] - p.translation[sl]).max())
-                if not f.doc.meshes[f.doc.nodes[i].mesh].primitives[0].targets:
+                # (muscle primitives are unit sized: R diag(s) columns are metres)
+                if (p.layer == "muscles"
+                        and not f.doc.meshes[f.doc.nodes[i].mesh].primitives[0].targets):
                     axes = p.rotation[sl] * p.scale[sl][:, None, :]
                     worst["axes"] = max(worst["axes"], np.abs(m[:, :3, :3] - axes).max())
             worst["verts"] = max(worst["verts"], np.abs(got - want).max())

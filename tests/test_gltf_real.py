@@ -11,6 +11,7 @@ import pytest
 
 from musclemotion.export.gltf import write_gltf
 from test_gltf import TOL_M, _check_round_trip, _report_summary, _validate
+from test_gltf_helpers import GltfFile
 
 CMU_ASF = "cmu-via-cyrochak-CSCI-4611/05.asf"
 CMU_AMC = "cmu-via-cyrochak-CSCI-4611/05_02.amc"  # 1123 frames, dance with expressive arms
@@ -70,8 +71,13 @@ def test_cmu_thousand_frames_full_body(asfamc_dir, tmp_path):
         pytest.skip(f"geometry.build_scene makes no muscles yet ({size / 1e6:.2f} MB "
                     "without them); the 5 MB budget with muscles is not checked")
     if size >= 5e6:
+        f = GltfFile(out)
+        anim = f.doc.animations[0]
+        views = {f.doc.accessors[s.output].bufferView for s in anim.samplers}
+        anim_mb = sum(f.doc.bufferViews[v].byteLength for v in views) / 1e6
         n_tendons = sum(p.layer == "tendons" for p in scene.parts)
-        pytest.xfail(f"{size / 1e6:.2f} MB, over the 5 MB budget: {n_tendons} tendon pieces "
-                     "each need their own TRS tracks (their twist follows a world axis and "
-                     "zero-length frames have no rotation, so none can be dropped)")
+        pytest.xfail(f"{size / 1e6:.2f} MB, over the 5 MB budget ({anim_mb:.2f} MB of "
+                     f"animation, {len(anim.channels)} tracks; {n_tendons} tendon pieces "
+                     "each need their own tracks: their twist follows a world axis and "
+                     "zero-length frames have no rotation, so few can be dropped)")
     assert size < 5e6

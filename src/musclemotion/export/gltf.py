@@ -656,15 +656,22 @@ def _rotation_and_scale(part: Part, path: str | None) -> tuple[np.ndarray, np.nd
 def _morph_axes(scl: np.ndarray, normals: np.ndarray) -> tuple[int, ...]:
     """Axes along which to carry the scale as morph-target weights instead of a scale
     track: when one or two axes change (the others stay constant), the scale there is
-    never negative, and every normal is perpendicular to them (so shading under the
-    constant node scale is the same).  ``()`` when a scale track is as cheap."""
+    never negative, and every normal is perpendicular to them -- or the axis only
+    collapses to 0 now and then (a zero-length tendon piece) -- so shading under the
+    constant node scale is the same wherever the shape is not flat.  ``()`` when a scale
+    track is as cheap."""
     varying = tuple(int(a) for a in range(3)
                     if not _is_constant(scl[:, a], CONSTANT_TOLERANCE))
     if not 1 <= len(varying) <= 2:
         return ()
     n = np.asarray(normals, dtype=np.float64)
     for a in varying:
-        if np.any(scl[:, a] < 0) or scl[:, a].max() <= 0 or np.abs(n[:, a]).max() > 1e-6:
+        top = scl[:, a].max()
+        if np.any(scl[:, a] < 0) or top <= 0:
+            return ()
+        on_off = np.all((np.abs(scl[:, a] - top) <= CONSTANT_TOLERANCE * max(top, 1.0))
+                        | (scl[:, a] <= CONSTANT_TOLERANCE))
+        if np.abs(n[:, a]).max() > 1e-6 and not on_off:
             return ()
     return varying
 
