@@ -106,3 +106,14 @@ def test_layers_are_chosen_and_checked(sample):
     assert only.n_frames == 5
     with pytest.raises(MusclemotionError, match="unknown layer"):
         build_scene(sk, mo, layers=("skin",))
+
+
+def test_batched_frame_vertices_match_each_part(scene):
+    from musclemotion.geometry.scene import instance_batches
+
+    parts = scene.layer("muscles", "tendons")
+    batches = instance_batches(parts)
+    assert sum(len(b.parts) for b in batches) == len(parts)
+    for batch in batches:
+        for p, v in zip(batch.parts, batch.vertices(33), strict=True):
+            np.testing.assert_allclose(v, p.world_vertices(33), atol=1e-12)

@@ -106,3 +106,43 @@ class Scene:
     def layer(self, *layers: str) -> tuple[Part, ...]:
         """The parts on any of ``layers``."""
         return tuple(p for p in self.parts if p.layer in layers)
+
+
+
+def instances(parts: tuple[Part, ...] | list[Part]) -> list[tuple[Mesh, list[Part]]]:
+    """The parts grouped by the mesh they share (same object), in first-seen order: one
+    group is one instanced draw or one batched vertex computation."""
+    groups: dict[int, tuple[Mesh, list[Part]]] = {}
+    for p in parts:
+        groups.setdefault(id(p.mesh), (p.mesh, []))[1].append(p)
+    return list(groups.values())
+
+
+@dataclass(frozen=True)
+class InstanceBatch:
+    """Parts sharing one mesh, their transforms stacked once for all frames:
+    ``translation`` ``[F, P, 3]``, ``linear`` ``[F, P, 3, 3]`` (= R @ diag(s))."""
+
+    mesh: Mesh
+    parts: tuple[Part, ...]
+    translation: np.ndarray
+    linear: np.ndarray
+
+    @classmethod
+    def stack(cls, mesh: Mesh, parts: list[Part] | tuple[Part, ...]) -> InstanceBatch:
+        """Stack the transforms of ``parts`` (all using ``mesh``)."""
+        trans = np.stack([p.translation for p in parts], axis=1)
+        rot = np.stack([p.rotation for p in parts], axis=1)
+        scale = np.stack([p.scale for p in parts], axis=1)
+        return cls(mesh, tuple(parts), trans, rot * scale[:, :, None, :])
+
+    def vertices(self, frame: int) -> np.ndarray:
+        """``[P, V, 3]`` world vertices (metres) of every part at frame index ``frame``."""
+        local = self.mesh.vertices.T.astype(float)                   # [3, V]
+        return np.matmul(self.linear[frame], local).transpose(0, 2, 1) + \
+            self.translation[frame][:, None, :]
+
+
+def instance_batches(parts: tuple[Part, ...] | list[Part]) -> list[InstanceBatch]:
+    """One :class:`InstanceBatch` per shared mesh (stack once, then index per frame)."""
+    return [InstanceBatch.stack(mesh, group) for mesh, group in instances(parts)]
