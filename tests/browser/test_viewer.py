@@ -243,9 +243,10 @@ def test_camera_presets_move_the_camera(live_page, viewer, artifacts_dir):
         page.get_by_role("button", name=preset, exact=True).click()
         pos, look = camera_preset(viewer.scene, 0, preset)
         # the click reached the server, which moved this page's camera ...
-        _wait(lambda pos=pos: np.allclose(client.camera.position, pos, atol=1e-3),
+        # (the page reports its camera back while it moves there: wait for both to settle)
+        _wait(lambda pos=pos, look=look: np.allclose(client.camera.position, pos, atol=1e-3)
+              and np.allclose(client.camera.look_at, look, atol=1e-3),
               what=f"the {preset} camera")
-        np.testing.assert_allclose(client.camera.look_at, look, atol=1e-3)
         # ... and the page shows the body from there (a different picture)
         name = artifacts_dir / f"viewer-camera-{preset}.png"
         previous = _wait(lambda prev=previous, name=name: (lambda p: p if np.abs(

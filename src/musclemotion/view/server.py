@@ -314,21 +314,6 @@ class Viewer:
                                          initial_value=1.0)
             self._loop = gui.add_checkbox("Loop", initial_value=True)
             self._readout = gui.add_markdown(self._readout_text(0))
-        with gui.add_folder("Layers"):
-            self._layer_boxes = {}
-            for layer in LAYERS:
-                present = bool(sc.layer(layer)) or (layer == "skeleton" and self._lines)
-                box = gui.add_checkbox(layer.capitalize(), initial_value=True,
-                                       disabled=not present,
-                                       hint=None if present else "not in this scene")
-                box.on_update(lambda _e: self._update_visibility())
-                self._layer_boxes[layer] = box
-            self._side_boxes = {}
-            for side in SIDES:
-                box = gui.add_checkbox(f"{side.capitalize()} arm", initial_value=True,
-                                       hint=f"the {side} side's muscles, tendons and bones")
-                box.on_update(lambda _e: self._update_visibility())
-                self._side_boxes[side] = box
         with gui.add_folder("Muscle"):
             options = [NO_MUSCLE] + [self._label(k) for k in self.curves]
             self._muscle_dropdown = gui.add_dropdown(
@@ -344,8 +329,24 @@ class Viewer:
                         "ratio": {"auto": True}, "cursor": {"auto": False, "range": [0, 1]}},
                 axes=({"label": "time (s)"}, {"scale": "cm", "label": "length (cm)"},
                       {"scale": "ratio", "side": 1, "label": "strain, activation",
+                       "size": 44,
                        "grid": {"show": False}}),
-                title="", aspect=1.2, visible=False)
+                title="", aspect=1.4, visible=False)
+        with gui.add_folder("Layers"):
+            self._layer_boxes = {}
+            for layer in LAYERS:
+                present = bool(sc.layer(layer)) or (layer == "skeleton" and self._lines)
+                box = gui.add_checkbox(layer.capitalize(), initial_value=True,
+                                       disabled=not present,
+                                       hint=None if present else "not in this scene")
+                box.on_update(lambda _e: self._update_visibility())
+                self._layer_boxes[layer] = box
+            self._side_boxes = {}
+            for side in SIDES:
+                box = gui.add_checkbox(f"{side.capitalize()} arm", initial_value=True,
+                                       hint=f"the {side} side's muscles, tendons and bones")
+                box.on_update(lambda _e: self._update_visibility())
+                self._side_boxes[side] = box
         with gui.add_folder("Camera"):
             self._camera_buttons = gui.add_button_group("View", options=list(CAMERA_PRESETS))
             self._camera_buttons.on_click(self._on_camera)
