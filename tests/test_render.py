@@ -333,3 +333,20 @@ def test_fxaa_rectangle_holds_every_body_pixel(scene):
             x0, y0, x1, y1 = frames.aa_rects[k]
             assert len(rows) > 100
             assert x0 <= cols.min() and cols.max() < x1 and y0 <= rows.min() and rows.max() < y1
+
+
+def test_cluster_vertices_keeps_the_surface():
+    """The low-detail simplification: fewer triangles, every new vertex within a cell of
+    the original surface (closed form: the unit sphere's radius is 1)."""
+    from musclemotion.geometry.primitives import unit_sphere
+    from musclemotion.render.video import cluster_vertices
+    fine = unit_sphere(48, 96)
+    cell = 0.08
+    small = cluster_vertices(fine, cell)
+    assert small.faces.shape[0] < 0.5 * fine.faces.shape[0]
+    r = np.linalg.norm(small.vertices, axis=1)
+    assert np.all(np.abs(r - 1.0) < np.sqrt(3) * cell)
+    assert np.allclose(np.linalg.norm(small.normals, axis=1), 1.0, atol=1e-5)
+    # normals still point outward (a sphere's normal is its position direction)
+    assert np.all(np.sum(small.normals * small.vertices / r[:, None], axis=1) > 0.9)
+    assert small.faces.max() < small.vertices.shape[0]
