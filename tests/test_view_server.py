@@ -161,8 +161,7 @@ def test_stop_frees_the_port_and_threads():
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", port))
     time.sleep(0.5)
-    left = [t for t in threading.enumerate() if t.ident not in before and t.is_alive()
-            and not t.name.startswith("ThreadPoolExecutor")]
+    left = [t for t in threading.enumerate() if t.ident not in before and t.is_alive()]
     assert not left, [t.name for t in left]
 
 
