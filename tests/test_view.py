@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from musclemotion.view.model import (
     CAMERA_PRESETS,
+    STRAIN_FULL_SCALE,
     arm_of,
     body_frame,
     camera_preset,
@@ -21,6 +22,7 @@ from musclemotion.view.model import (
     muscle_curves,
     plot_indices,
     project_points,
+    value_colours,
 )
 from musclemotion.view.synthetic import synthetic_scene
 
@@ -119,6 +121,30 @@ def test_curves_from_scene_use_part_values_and_have_no_length():
         np.testing.assert_allclose(c.strain, curves[key].strain)
         np.testing.assert_allclose(c.activation, curves[key].activation)
         assert np.isnan(c.length_m).all()
+
+
+def test_value_colours_activation_and_strain_maps():
+    a = value_colours(np.linspace(0.0, 1.0, 11), "activation").astype(int)
+    # pale to deep red: every channel falls, green and blue most, red stays on top
+    assert np.all(np.diff(a, axis=0) <= 0) and np.all(a[:, 0] > a[:, 1])
+    assert a[0].min() > 180 and a[-1, 1] < 30
+    np.testing.assert_array_equal(value_colours(np.array([-1.0, 2.0]), "activation"),
+                                  a[[0, -1]])                       # clipped to 0..1
+    k = STRAIN_FULL_SCALE
+    st = value_colours(np.array([-2 * k, -k, -k / 2, 0.0, k / 2, k, 2 * k]), "strain")
+    st = st.astype(int)
+    assert np.all(st[:3, 2] > st[:3, 0])      # shortened: blue over red
+    assert np.all(st[4:, 0] > st[4:, 2])      # stretched: red over blue
+    assert abs(st[3, 0] - st[3, 2]) < 20 and st[3].min() > 200   # rest length: near white
+    np.testing.assert_array_equal(st[0], st[1])   # saturates at full scale
+    np.testing.assert_array_equal(st[5], st[6])
+    # half way is half way between rest and full colour
+    np.testing.assert_allclose(st[2], (st[1] + st[3]) / 2, atol=1)
+    np.testing.assert_allclose(st[4], (st[5] + st[3]) / 2, atol=1)
+    grey = value_colours(np.array([np.nan]), "strain")[0]
+    assert grey[0] == grey[1] == grey[2]
+    with pytest.raises(ValueError):
+        value_colours(np.zeros(2), "speed")
 
 
 def test_plot_indices_cover_the_take():

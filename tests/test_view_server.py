@@ -122,6 +122,41 @@ def test_selection_highlights_its_parts_and_plots_its_curves(viewer):
         viewer.select(("left", "no_such_muscle"))
 
 
+def test_colour_by_activation_follows_the_frame(viewer):
+    from musclemotion.view.model import value_colours
+
+    viewer._colour_by.value = "activation"
+    key = ("left", "biceps_long")
+    viewer.select(key)
+    for frame in (5, 12):
+        viewer.set_frame(frame)
+        n = 0
+        for g, h in zip(viewer.groups, viewer._handles, strict=True):
+            for i, p in enumerate(g.parts):
+                if not p.muscle:
+                    continue
+                if (p.side, p.muscle) == key:
+                    want = HIGHLIGHT_COLOUR
+                elif p.layer == "tendons":  # tendons keep the tendon colour
+                    want = g.colours[i]
+                else:
+                    want = value_colours(np.array([p.values["activation"][frame]]),
+                                         "activation")[0]
+                    n += 1
+                assert tuple(h.batched_colors[i]) == tuple(want), (p.name, frame)
+        assert n > 0
+    colours12 = [h.batched_colors.copy() for h in viewer._handles]
+    viewer._colour_by.value = "tissue"
+    viewer._send_colours(viewer.frame)
+    for g, h, before in zip(viewer.groups, viewer._handles, colours12, strict=True):
+        if any(p.muscle for p in g.parts):
+            mine = [k == key for k in g.muscle_keys()]
+            np.testing.assert_array_equal(np.asarray(h.batched_colors)[~np.array(mine)],
+                                          g.colours[~np.array(mine)])
+            if g.layer == "muscles" and not all(mine):
+                assert not np.array_equal(h.batched_colors, before)
+
+
 def test_playback_follows_the_clock_and_speed(viewer):
     viewer.set_frame(0)
     viewer._speed.value = 2.0

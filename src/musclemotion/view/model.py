@@ -26,6 +26,33 @@ HIGHLIGHT_COLOUR = (255, 205, 0)
 
 MuscleKey = tuple[str, str]
 
+#: what the muscles' colour can show
+COLOUR_BY = ("tissue", "activation", "strain")
+#: strain shown at full colour (shortening blue, stretching red), dimensionless
+STRAIN_FULL_SCALE = 0.3
+_ACT_LOW, _ACT_HIGH = np.array([236, 205, 205.0]), np.array([150, 0, 20.0])
+_STRAIN_NEG, _STRAIN_MID, _STRAIN_POS = (np.array([40, 90, 210.0]), np.array([235, 230, 225.0]),
+                                         np.array([205, 30, 30.0]))
+
+
+def value_colours(values: np.ndarray, by: str) -> np.ndarray:
+    """RGB (uint8, shape ``values.shape + (3,)``) for per-part values: ``"activation"``
+    (0..1, clipped) from pale pink to deep red; ``"strain"`` (``length / rest - 1``)
+    from blue (shortened by :data:`STRAIN_FULL_SCALE` or more) through off-white (rest
+    length) to red (stretched).  NaN values give grey."""
+    v = np.asarray(values, dtype=float)
+    if by == "activation":
+        a = np.clip(v, 0.0, 1.0)[..., None]
+        rgb = _ACT_LOW + a * (_ACT_HIGH - _ACT_LOW)
+    elif by == "strain":
+        x = np.clip(v / STRAIN_FULL_SCALE, -1.0, 1.0)[..., None]
+        rgb = np.where(x < 0, _STRAIN_MID + (-x) * (_STRAIN_NEG - _STRAIN_MID),
+                       _STRAIN_MID + x * (_STRAIN_POS - _STRAIN_MID))
+    else:
+        raise ValueError(f"cannot colour by {by!r}")
+    rgb = np.where(np.isnan(v)[..., None], 160.0, rgb)
+    return np.round(rgb).astype(np.uint8)
+
 
 def matrices_to_wxyz(rotation: np.ndarray) -> np.ndarray:
     """Unit quaternions ``[..., 4]`` (w, x, y, z), w >= 0, of rotation matrices ``[..., 3, 3]``.
@@ -89,7 +116,9 @@ class PartGroup:
 
     ``positions`` ``[F, N, 3]`` metres, ``wxyzs`` ``[F, N, 4]``, ``scales`` ``[F, N, 3]``
     (float32, ready to send); ``animated_scale`` is False when no scale changes over the
-    frames (rigid bones), so only positions and rotations need sending.
+    frames (rigid bones), so only positions and rotations need sending.  ``colours``
+    ``[N, 3]`` uint8 tissue colours; ``values`` per name (``"activation"``, ``"strain"``)
+    ``[F, N]`` from the parts' values (NaN for parts without), only names some part has.
     """
 
     name: str
@@ -102,6 +131,7 @@ class PartGroup:
     scales: np.ndarray
     colours: np.ndarray
     animated_scale: bool
+    values: dict[str, np.ndarray]
 
     def muscle_keys(self) -> tuple[MuscleKey | None, ...]:
         """Per instance, ``(side, muscle)`` for muscle/tendon parts, else ``None``."""
@@ -138,11 +168,17 @@ def group_parts(scene: Scene) -> list[PartGroup]:
         colours = np.array([TISSUE_COLOURS.get(p.tissue, (160, 160, 160)) for p in parts],
                            dtype=np.uint8)
         animated = bool(np.ptp(scl, axis=0).max(initial=0.0) > 0.0)
+        values = {}
+        for vname in ("activation", "strain"):
+            if any(vname in p.values for p in parts):
+                nan = np.full(scene.n_frames, np.nan)
+                values[vname] = np.stack([np.asarray(p.values.get(vname, nan), float)
+                                          for p in parts], axis=1)
         groups.append(PartGroup(
             name=f"/body/{layer}/{_slug(side)}/{n}", layer=layer, side=side,
             mesh=parts[0].mesh, parts=tuple(parts), positions=pos,
             wxyzs=matrices_to_wxyz(rot).astype(np.float32), scales=scl, colours=colours,
-            animated_scale=animated))
+            animated_scale=animated, values=values))
     return groups
 
 

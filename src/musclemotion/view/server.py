@@ -25,7 +25,9 @@ from ..errors import MusclemotionError
 from ..geometry.scene import LAYERS, Scene
 from .model import (
     CAMERA_PRESETS,
+    COLOUR_BY,
     HIGHLIGHT_COLOUR,
+    STRAIN_FULL_SCALE,
     MuscleCurve,
     MuscleKey,
     PartGroup,
@@ -33,6 +35,7 @@ from .model import (
     curves_from_scene,
     group_parts,
     plot_indices,
+    value_colours,
 )
 
 #: how often the playback thread advances the picture, per second
@@ -195,14 +198,7 @@ class Viewer:
             if key is not None and key not in self.curves and not self._has_muscle(key):
                 raise MusclemotionError(f"no muscle {key[0]} {key[1]} in this scene")
             self._selected = key
-            for g, h in zip(self.groups, self._handles, strict=True):
-                keys = g.muscle_keys()
-                if not any(k is not None for k in keys):
-                    continue
-                colours = g.colours.copy()
-                if key is not None:
-                    colours[[k == key for k in keys]] = HIGHLIGHT_COLOUR
-                h.batched_colors = colours
+            self._send_colours(self._frame)
             label = NO_MUSCLE if key is None else self._label(key)
             if self._muscle_dropdown.value != label:
                 self._muscle_dropdown.value = label
@@ -341,6 +337,11 @@ class Viewer:
                                        hint=None if present else "not in this scene")
                 box.on_update(lambda _e: self._update_visibility())
                 self._layer_boxes[layer] = box
+            self._colour_by = gui.add_dropdown(
+                "Colour", options=list(COLOUR_BY), initial_value="tissue",
+                hint="muscles by tissue, activation (0-1: pale to deep red) or strain "
+                     f"(blue shortened, red stretched, full at ±{STRAIN_FULL_SCALE:g})")
+            self._colour_by.on_update(lambda _e: self._send_colours(self._frame))
             self._side_boxes = {}
             for side in SIDES:
                 box = gui.add_checkbox(f"{side.capitalize()} arm", initial_value=True,
@@ -422,6 +423,8 @@ class Viewer:
                         self._send_group(g, h, frame)
                 if self._lines is not None and self._lines.visible:
                     self._lines.points = self._line_points(frame)
+            if self._colour_by.value != "tissue":
+                self._send_colours(frame, animated_only=True)
         self._frame = frame
         if self._slider.value != frame:
             self._slider.value = frame
@@ -429,6 +432,31 @@ class Viewer:
         now = time.monotonic()
         if cursor or now - self._last_cursor >= 1.0 / CURSOR_HZ:
             self._update_cursor()
+
+    def _colours(self, g: PartGroup, frame: int) -> np.ndarray:
+        """Instance colours of group ``g`` at ``frame``: tissue, or the chosen value's
+        colour map for parts that carry it, and the highlight on the selected muscle."""
+        by = self._colour_by.value
+        colours = g.colours.copy()
+        if by in g.values and g.layer == "muscles":  # (tendons keep their colour)
+            vals = g.values[by][frame]
+            has = np.isfinite(vals)
+            colours[has] = value_colours(vals[has], by)
+        if self._selected is not None:
+            colours[[k == self._selected for k in g.muscle_keys()]] = HIGHLIGHT_COLOUR
+        return colours
+
+    def _send_colours(self, frame: int, *, animated_only: bool = False) -> None:
+        """Send the colours of the groups with muscles (only those whose colour follows
+        the frame, if ``animated_only``)."""
+        by = self._colour_by.value
+        with self.server.atomic():
+            for g, h in zip(self.groups, self._handles, strict=True):
+                if not any(k is not None for k in g.muscle_keys()):
+                    continue
+                if animated_only and (by not in g.values or g.layer != "muscles"):
+                    continue
+                h.batched_colors = self._colours(g, frame)
 
     def _follow_body(self, delta: np.ndarray) -> None:
         """Move every client's camera (and its look-at point) by ``delta`` metres."""
