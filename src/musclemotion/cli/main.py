@@ -21,8 +21,10 @@ from ..errors import MusclemotionError
 COMMAND_MODULES = ("info", "convert", "render", "view", "muscles", "plot", "demo")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every sub-command registered."""
+def build_parser(only: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every sub-command registered (or only those in ``only``:
+    :func:`main` registers just the one being run, so that start-up imports nothing the
+    other sub-commands need)."""
     parser = argparse.ArgumentParser(
         prog="musclemotion",
         description="Layered anatomical animation (skeleton, bones, muscles) from ASF/AMC.")
@@ -30,14 +32,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"musclemotion {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if only is None else only:
         importlib.import_module(f"{__package__}.{name}").register(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (0 ok, 2 bad input)."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # a known sub-command first: register only it (faster start-up); otherwise all, so
+    # that --help and argparse's errors list every sub-command
+    only = (argv[0],) if argv and argv[0] in COMMAND_MODULES else None
+    parser = build_parser(only)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
