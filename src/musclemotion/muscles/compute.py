@@ -67,6 +67,9 @@ class _Compiled:
             for sg in m.segments:
                 self.rows.append((m, sg, [reg(p.bone, p.at) for p in sg.points]))
         self.bank = {b: np.array(v) for b, v in bank.items() if v}
+        #: per bone, its points with a fourth coordinate 1 (for the affine map)
+        self.homogeneous = {b: np.hstack([v, np.ones((len(v), 1))])
+                            for b, v in self.bank.items()}
         offset, start = 0, {}
         for b, v in self.bank.items():
             start[b] = offset
@@ -87,17 +90,22 @@ class _Compiled:
 
         ``to_world`` is affine (rotation, mirror, uniform scale, translation), so it is asked
         only for the bone origin and the three unit points; the map is then applied to all
-        of a bone's points with one 2-D matrix product."""
+        of a bone's points with one 2-D product of homogeneous points ``[n, 4]`` and the
+        map's rows ``[4, F * 3]``.  The product is an einsum, not ``matmul``: with a
+        3-long inner axis BLAS gains nothing, and its threads cost 2-3 times the CPU time
+        on a shared machine."""
         out = None
-        for b, pts in self.bank.items():
+        for b, pts in self.homogeneous.items():
             o, cols = _affine(anatomy, side, b)     # [F, 3], [3, F, 3]: image of unit j
             f = o.shape[0]
             if out is None:
                 out = np.empty((self.n_points, f, 3))
             i0 = self.start[b]
+            rows = np.empty((4, f, 3))
+            rows[:3] = cols
+            rows[3] = o
             blk = out[i0:i0 + len(pts)].reshape(len(pts), f * 3)
-            np.matmul(pts, cols.reshape(3, f * 3), out=blk)
-            out[i0:i0 + len(pts)] += o[None]
+            np.einsum("pj,jn->pn", pts, rows.reshape(4, f * 3), out=blk)
         return out
 
     def index(self, i: Id) -> int:
@@ -160,7 +168,7 @@ def _surface_world(comp: _Compiled, name: str, get) -> tuple[np.ndarray, np.ndar
     _, c, ends = comp.surfaces[name]
     cw = get(c)
     vecs = np.stack([get(e) - cw for e in ends], axis=-1)      # [F, 3, 3] columns
-    radii = np.sqrt(np.sum(vecs * vecs, axis=1))                 # [F, 3]
+    radii = np.sqrt(np.einsum("fij,fij->fj", vecs, vecs))       # [F, 3]
     return cw, vecs / np.maximum(radii[:, None, :], 1e-12), radii
 
 

@@ -21,10 +21,17 @@ import numpy as np
 _EPS = 1e-12
 
 
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a . b`` along the last axis (length 3, broadcasting): one einsum, several times
+    faster than ``np.sum(a * b, axis=-1)`` on ``[N, 3]`` batches (no temporary, no
+    reduction over a 3-long axis)."""
+    return np.einsum("...i,...i->...", a, b)
+
+
 def unit(v: np.ndarray) -> np.ndarray:
     """``v`` normalised along its last axis (zero vectors stay zero)."""
-    n = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
-    return v / np.maximum(n, _EPS)
+    n = np.sqrt(dot(v, v))
+    return v / np.maximum(n, _EPS)[..., None]
 
 
 def _polygon(phi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -54,8 +61,12 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _straight(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
+    """``[F, n, 3]`` points at ``k / (n + 1)``, k = 1..n, on the segments p -> q [F, 3] (a
+    view of an ``[n, F, 3]`` block: each sample is one contiguous pass)."""
     t = np.arange(1, n + 1) / (n + 1)
-    return p[:, None, :] + t[None, :, None] * (q - p)[:, None, :]
+    out = np.multiply.outer(t, q - p)
+    out += p
+    return out.transpose(1, 0, 2)
 
 
 def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.ndarray | float,
@@ -127,8 +138,8 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     """
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
-    px, py, hp = (np.sum(rp * e, axis=-1) for e in (ex, ey, ez))
-    qx, qy, hq = (np.sum(rq * e, axis=-1) for e in (ex, ey, ez))
+    px, py, hp = (dot(rp, e) for e in (ex, ey, ez))
+    qx, qy, hq = (dot(rq, e) for e in (ex, ey, ez))
     dp, dq = np.hypot(px, py), np.hypot(qx, qy)
     r = np.minimum(r, np.minimum(dp, dq))      # an end inside: shrink to pass through it
     tp_ang, tq_ang = np.arctan2(py, px), np.arctan2(qy, qx)
@@ -183,7 +194,7 @@ def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
 
 def cumulative_length(path: np.ndarray) -> np.ndarray:
     """``[F, P]`` arc length from the first point of each polyline ``path`` [F, P, 3]."""
-    d = np.diff(path, axis=1)
+    d = path[:, 1:] - path[:, :-1]
     cum = np.empty(path.shape[:2])
     cum[:, 0] = 0.0
     np.cumsum(np.sqrt(np.einsum("fpi,fpi->fp", d, d)), axis=1, out=cum[:, 1:])
@@ -201,11 +212,12 @@ def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
     flat_c = cum.reshape(-1)
     c0, c1 = np.take(flat_c, base), np.take(flat_c, base + 1)
     t = np.clip((s - c0) / np.maximum(c1 - c0, _EPS), 0.0, 1.0)
-    out = np.empty((*s.shape, 3))
-    for k in range(3):
-        comp = np.ascontiguousarray(path[..., k]).reshape(-1)
-        a0 = np.take(comp, base)
-        out[..., k] = a0 + t * (np.take(comp, base + 1) - a0)
+    rows = path.reshape(-1, 3)
+    a0 = np.take(rows, base, axis=0)                      # [F, n, 3]
+    out = np.take(rows, base + 1, axis=0)
+    out -= a0
+    out *= t[..., None]
+    out += a0
     return out
 
 
