@@ -46,10 +46,16 @@ class _Compiled:
 
     def __init__(self, table: MuscleTable) -> None:
         bank: dict[str, list[np.ndarray]] = {b: [] for b in BONES}
+        seen: dict[tuple[str, bytes], Id] = {}
 
         def reg(bone: str, p: np.ndarray | list[float]) -> Id:
-            bank[bone].append(np.asarray(p, dtype=float))
-            return bone, len(bank[bone]) - 1
+            """Bank a point (a point given twice on one bone is banked once)."""
+            p = np.asarray(p, dtype=float).reshape(3)
+            key = (bone, (p + 0.0).tobytes())          # + 0.0: -0.0 and 0.0 alike
+            if key not in seen:
+                bank[bone].append(p)
+                seen[key] = bone, len(bank[bone]) - 1
+            return seen[key]
 
         self.table = table
         self.surfaces = {}
@@ -197,6 +203,16 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
             surf_cache[name] = _surface_world(comp, name, get)
         return surf_cache[name]
 
+    tiled: dict[tuple[str, int], tuple[np.ndarray, ...]] = {}
+
+    def surface_tiled(name: str, s_n: int) -> tuple[np.ndarray, ...]:
+        if (name, s_n) not in tiled:
+            tiled[(name, s_n)] = tuple(_tile(a, s_n) for a in surface(name))
+        return tiled[(name, s_n)]
+
+    # legs between the same two banked points over the same surface (the three triceps
+    # heads share their distal leg over the elbow) are wrapped once
+    legs: dict[tuple, np.ndarray | None] = {}
     for m, segs in comp.groups:
         s_n = len(segs)
         idx = np.array([[comp.index(i) for i in comp.rows[r][2]] for r in segs])  # [S, n]
@@ -216,8 +232,16 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
             for leg in range(len(pts) - 1):
                 wr = wraps.get(leg)
                 if wr is not None:
+                    leg_key = (wr.surface, wr.direction, tuple(idx[:, leg]),
+                               tuple(idx[:, leg + 1]))
+                    if leg_key in legs:
+                        arc = legs[leg_key]
+                        if arc is not None:
+                            pieces.append(arc)
+                        pieces.append(pts[leg + 1][:, None])
+                        continue
                     surf = comp.surfaces[wr.surface][0]
-                    c, ax, radii = (_tile(a, s_n) for a in surface(wr.surface))
+                    c, ax, radii = surface_tiled(wr.surface, s_n)
                     # legs that wrap in no frame of this take get no points between
                     if surf.type == "cylinder":
                         arc = wrap_cylinder(pts[leg], pts[leg + 1], c, ax[..., 0], ax[..., 1],
@@ -229,10 +253,16 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                     else:  # an ellipsoid on a leg: push the leg's midpoint out of it
                         arc = multi_attachment.control_points(pts[leg], pts[leg + 1], 1, c, ax,
                                                               radii)
+                    legs[leg_key] = arc
                     if arc is not None:
                         pieces.append(arc)
                 pieces.append(pts[leg + 1][:, None])
-        path = np.concatenate(pieces, axis=1)
+        # one C-ordered buffer (np.concatenate would follow the pieces' memory order)
+        path = np.empty((s_n * f, sum(pc.shape[1] for pc in pieces), 3))
+        j = 0
+        for pc in pieces:
+            path[:, j:j + pc.shape[1]] = pc
+            j += pc.shape[1]
         cum = cumulative_length(path)
         p_n = path.shape[1]
         muscles.append({"muscle": m, "rows": segs, "path": path.reshape(s_n, f, p_n, 3),
