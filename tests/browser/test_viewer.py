@@ -176,8 +176,9 @@ def test_select_from_list_shows_plot_and_highlight(live_page, viewer, artifacts_
     px0 = _reset(page, viewer, 30, "before-select", artifacts_dir)
     assert _yellow(px0) == 0
     # the dropdown is a Mantine select (an input opening a list of options)
-    select = page.locator("input.mantine-Select-input:visible")
-    assert select.count() == 1 and select.input_value() == "(none)"
+    # (the muscle list comes first; the "Colour" choice is further down)
+    select = page.locator("input.mantine-Select-input:visible").first
+    assert select.input_value() == "(none)"
     select.click()
     page.get_by_role("option", name="right biceps_long").click()
     _wait(lambda: viewer.selected == ("right", "biceps_long"), what="the selection")
@@ -315,3 +316,30 @@ def test_sample_take_click_on_a_real_muscle(browser, sample_viewer, artifacts_di
         page.screenshot(path=str(artifacts_dir / "viewer-sample-selected-page.png"))
     finally:
         context.close()
+
+
+def test_colour_by_strain_recolours_the_muscles(live_page, viewer, artifacts_dir):
+    page = live_page
+    on = _reset(page, viewer, 30, "colour-tissue", artifacts_dir)
+    colour = page.locator("input.mantine-Select-input:visible").nth(1)
+    assert colour.input_value() == "tissue"
+    colour.click()
+    page.get_by_role("option", name="strain", exact=True).click()
+    _wait(lambda: viewer._colour_by.value == "strain", what="colour by strain")
+    # at frame 31 the elbows are flexed: the biceps are shortened (blue), the triceps
+    # stretched (red)
+    biceps = viewer.curves[("left", "biceps_long")].strain[30]
+    triceps = viewer.curves[("left", "triceps_long")].strain[30]
+    assert biceps < -0.05 and triceps > 0.05
+
+    def blue(px):  # bluish pixels (the sticks are blue too: compare with the tissue picture)
+        r, g, b = px[..., 0], px[..., 1], px[..., 2]
+        return int(np.count_nonzero((b > 120) & (b - r > 30) & (b - g > 15)))
+
+    px = _wait(lambda: (lambda p: p if blue(p) > blue(on) + 1000 else None)(
+        _canvas_pixels(page, artifacts_dir / "viewer-colour-strain.png")),
+        what="the shortened biceps in blue")
+    assert _red(px) < _red(on)  # the biceps are no longer muscle-red
+    colour.click()
+    page.get_by_role("option", name="tissue", exact=True).click()
+    _wait(lambda: viewer._colour_by.value == "tissue", what="colour by tissue")

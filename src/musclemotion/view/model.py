@@ -29,7 +29,7 @@ MuscleKey = tuple[str, str]
 #: what the muscles' colour can show
 COLOUR_BY = ("tissue", "activation", "strain")
 #: strain shown at full colour (shortening blue, stretching red), dimensionless
-STRAIN_FULL_SCALE = 0.3
+STRAIN_FULL_SCALE = 0.15
 _ACT_LOW, _ACT_HIGH = np.array([236, 205, 205.0]), np.array([150, 0, 20.0])
 _STRAIN_NEG, _STRAIN_MID, _STRAIN_POS = (np.array([40, 90, 210.0]), np.array([235, 230, 225.0]),
                                          np.array([205, 30, 30.0]))
