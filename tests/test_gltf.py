@@ -224,8 +224,9 @@ def test_layers_select_parts(tmp_path):
 def test_keep_constant_tracks_gives_same_geometry(tmp_path):
     scene = make_scene(n_frames=8)
     a, b = tmp_path / "a.glb", tmp_path / "b.glb"
-    write_gltf(scene, a)
-    write_gltf(scene, b, keep_constant_tracks=True)
+    # float rotations in both, so the comparison sees the dropped tracks alone
+    write_gltf(scene, a, quantize_m=None)
+    write_gltf(scene, b, keep_constant_tracks=True, quantize_m=None)
     fa, fb = GltfFile(a), GltfFile(b)
     assert len(fb.doc.animations[0].channels) > len(fa.doc.animations[0].channels)
     for t in scene.times_s:

@@ -73,5 +73,6 @@ def test_demo_gltf_step_writes_demo_glb(tmp_path):
     f = GltfFile(out)
     assert len(f.doc.skins[0].joints) >= len(sk.bones) + 1
     assert {n.extras["layer"] for n in f.doc.nodes
-            if isinstance(n.extras, dict) and "layer" in n.extras} >= {"skeleton", "muscles"}
+            if isinstance(n.extras, dict) and "layer" in n.extras} == {"bones", "muscles",
+                                                                        "tendons"}
     assert _validate(out)["issues"]["numErrors"] == 0

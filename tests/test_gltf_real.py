@@ -20,8 +20,9 @@ CMU_AMC = "cmu-via-cyrochak-CSCI-4611/05_02.amc"  # 1123 frames, dance with expr
 def _build(asf: Path, amc: Path, frames: slice | None = None):
     from musclemotion.acclaim import read_amc, read_asf
     from musclemotion.geometry.build import build_scene
+    from musclemotion.geometry.scene import DEFAULT_LAYERS
     sk = read_asf(asf)
-    return build_scene(sk, read_amc(amc, sk), frames=frames)
+    return build_scene(sk, read_amc(amc, sk), frames=frames, layers=DEFAULT_LAYERS)
 
 
 def _sample_paths() -> tuple[Path, Path]:
@@ -46,9 +47,9 @@ def test_sample_take_round_trip_every_frame(tmp_path):
 
 @pytest.mark.shared
 def test_cmu_thousand_frames_full_body(asfamc_dir, tmp_path):
-    """1000 frames of a CMU dance: every frame reproduced, validator clean, size < 5 MB
-    (the size check needs muscles in the scene: skipped, saying so, until build_scene
-    makes them)."""
+    """1000 frames of a CMU dance, the full body with muscles (bones, muscles, tendons: the
+    layers the commands export by default): every frame reproduced, validator clean,
+    size < 5 MB."""
     asf, amc = asfamc_dir / CMU_ASF, asfamc_dir / CMU_AMC
     if not (asf.is_file() and amc.is_file()):
         pytest.skip(f"{CMU_ASF} / {CMU_AMC} not in the shared data set")
@@ -66,18 +67,10 @@ def test_cmu_thousand_frames_full_body(asfamc_dir, tmp_path):
     report = _validate(out)
     print(_report_summary(report))
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
-    n_muscles = sum(p.layer == "muscles" for p in scene.parts)
-    if n_muscles == 0:
-        pytest.skip(f"geometry.build_scene makes no muscles yet ({size / 1e6:.2f} MB "
-                    "without them); the 5 MB budget with muscles is not checked")
-    if size >= 5e6:
-        f = GltfFile(out)
-        anim = f.doc.animations[0]
-        views = {f.doc.accessors[s.output].bufferView for s in anim.samplers}
-        anim_mb = sum(f.doc.bufferViews[v].byteLength for v in views) / 1e6
-        n_tendons = sum(p.layer == "tendons" for p in scene.parts)
-        pytest.xfail(f"{size / 1e6:.2f} MB, over the 5 MB budget ({anim_mb:.2f} MB of "
-                     f"animation, {len(anim.channels)} tracks; {n_tendons} tendon pieces "
-                     "each need their own tracks: their twist follows a world axis and "
-                     "zero-length frames have no rotation, so few can be dropped)")
-    assert size < 5e6
+    assert {"bones", "muscles", "tendons"} <= set(layers)
+    f = GltfFile(out)
+    anim = f.doc.animations[0]
+    views = {f.doc.accessors[s.output].bufferView for s in anim.samplers}
+    anim_mb = sum(f.doc.bufferViews[v].byteLength for v in views) / 1e6
+    assert size < 5e6, (f"{size / 1e6:.2f} MB ({anim_mb:.2f} MB of animation, "
+                        f"{len(anim.channels)} tracks)")

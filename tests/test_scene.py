@@ -117,3 +117,19 @@ def test_batched_frame_vertices_match_each_part(scene):
     for batch in batches:
         for p, v in zip(batch.parts, batch.vertices(33), strict=True):
             np.testing.assert_allclose(v, p.world_vertices(33), atol=1e-12)
+
+
+def test_tendon_pieces_are_proper_rotations_and_rigid_ones_ride_their_joint(sample, scene):
+    poses = forward_kinematics(*sample, units="m")
+    tendons = scene.layer("tendons")
+    rigid = [p for p in tendons if p.joint]
+    assert rigid, "some tendon pieces lie on one bone"
+    for p in tendons:
+        r = p.rotation
+        np.testing.assert_allclose(np.einsum("fji,fjk->fik", r, r),
+                                   np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
+        np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-9)
+    for p in rigid:
+        j = poses.joint_names.index(p.joint)
+        rel = np.einsum("fji,fjk->fik", poses.rotations[:, j], p.rotation)
+        np.testing.assert_allclose(rel, np.broadcast_to(rel[0], rel.shape), atol=1e-7)

@@ -89,11 +89,12 @@ def step_positions(ctx: DemoContext) -> None:
 def step_render(ctx: DemoContext) -> None:
     """``demo.mp4`` (the whole sample, 30 fps, 1280x720) and ``demo.png`` (one frame)."""
     from ..geometry.build import build_scene
+    from ..geometry.scene import DEFAULT_LAYERS
     from ..render.video import RenderOptions, render_still, render_video, video_times
 
     m = ctx.motion
     scene = build_scene(ctx.skeleton, m, times_s=video_times(m.n_frames / m.fps, 30.0),
-                        title=ctx.motion_path.stem)
+                        layers=DEFAULT_LAYERS, title=ctx.motion_path.stem)
     out = ctx.path("demo.mp4")
     render_video(scene, out, 30.0, RenderOptions(), quiet=True)
     ctx.wrote(out)
@@ -107,8 +108,10 @@ def step_gltf(ctx: DemoContext) -> None:
     tendons, animated; metres, Y up)."""
     from ..export.gltf import write_gltf
     from ..geometry.build import build_scene
+    from ..geometry.scene import DEFAULT_LAYERS
 
-    scene = build_scene(ctx.skeleton, ctx.motion, title=ctx.motion_path.stem)
+    scene = build_scene(ctx.skeleton, ctx.motion, layers=DEFAULT_LAYERS,
+                        title=ctx.motion_path.stem)
     out = ctx.path("demo.glb")
     write_gltf(scene, out)
     ctx.wrote(out)

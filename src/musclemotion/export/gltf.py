@@ -41,7 +41,7 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   are dropped; a scale that changes on one or two axes only (a tendon's length) is a
   morph-target weight (4 bytes a frame, not 12; node ``weights`` hold the first frame);
   a part's rotations are normalized int16 (8 bytes, not 16) when that moves none of its
-  vertices by more than ``quantize_m`` (default :data:`QUANTIZE_BUDGET_M`, 5e-6 m) in
+  vertices by more than ``quantize_m`` (default :data:`QUANTIZE_BUDGET_M`, 8e-6 m) in
   any frame, even for a client that uses the quaternion without renormalising; identical
   tracks share one accessor and sampler.  Joint rotations are always float32.
 * **Materials** -- one PBR metallic-roughness material per tissue (bone ivory, muscle
@@ -79,9 +79,10 @@ RIGID_TOLERANCE_M = 1e-6
 #: a track is dropped as constant when it varies by at most this (metres / unit quaternion)
 CONSTANT_TOLERANCE = 1e-9
 
-#: default budget (metres) for storing a part's rotations as int16: half the 1e-5 m the
-#: export promises, the rest is float32 rounding
-QUANTIZE_BUDGET_M = 5e-6
+#: default budget (metres) for storing a part's rotations as int16: 8e-6 m of the 1e-5 m
+#: the export promises; the rest (measured at most ~1e-6 m on real takes) is float32
+#: rounding of the node chain
+QUANTIZE_BUDGET_M = 8e-6
 
 _FLOAT, _UBYTE, _SHORT, _USHORT, _UINT = 5126, 5121, 5122, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963

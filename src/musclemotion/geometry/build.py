@@ -25,7 +25,9 @@ STICK_RADIUS_M = 0.012
 TENDON_RADIUS_M = 0.0035
 #: at most this many straight pieces drawn per tendon polyline (wrap arcs are subsampled,
 #: keeping both ends, so files and draw calls stay small)
-MAX_TENDON_PIECES = 6
+MAX_TENDON_PIECES = 3
+#: a tendon piece whose ends move less than this in a joint's frame rides on that joint
+RIGID_TOLERANCE_M = 1e-9
 
 
 def _constant(a: np.ndarray, n: int) -> np.ndarray:
@@ -59,12 +61,52 @@ def stick_parts(poses: Poses) -> list[Part]:
     return parts
 
 
-def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS) -> list[Part]:
+def _tendon_piece(start: np.ndarray, end: np.ndarray, poses: Poses | None
+                  ) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """Rotation ``[F, 3, 3]``, length ``[F]`` and rigid joint ("" if none) of the cylinder
+    from ``start`` to ``end`` (``[F, 3]`` metres); ``None`` if it never has any length.
+
+    The cylinder's free twist is fixed in the frame of the joint its ends move least
+    against, so a piece lying on one bone is exactly rigid on it (its glTF tracks are
+    constant) and no piece flips.  In frames where the piece has no length (a wrap that
+    is not touched) it keeps the direction of the nearest frame where it has one.
+    """
+    vec = end - start
+    length = np.linalg.norm(vec, axis=-1)
+    valid = length > 1e-12
+    if float(length.max(initial=0.0)) < 1e-6:
+        return None
+    n = len(vec)
+    idx = np.where(valid, np.arange(n), 0)
+    idx = np.maximum.accumulate(idx)
+    first = int(np.argmax(valid))
+    idx[:first] = first
+    vec = vec[idx]
+    if poses is None:
+        return frame_from_z(vec), length, ""
+    sample = np.unique(np.linspace(0, n - 1, min(n, 64)).astype(int))
+    rot = poses.rotations[sample]                                  # [S, J, 3, 3]
+    origin = poses.starts[sample]                                  # [S, J, 3]
+    local = np.einsum("sjki,spjk->spji", rot,
+                      np.stack([start[sample], end[sample]], 1)[:, :, None, :]
+                      - origin[:, None])                           # [S, 2, J, 3]
+    spread = np.abs(local - local[:1]).max(axis=(0, 1, 3))         # [J]
+    j = int(np.argmin(spread))
+    local_dir = np.einsum("sji,sj->si", rot[:, j], vec[sample]).mean(axis=0)
+    hint_local = np.eye(3)[int(np.argmin(np.abs(local_dir)))]
+    hint = poses.rotations[:, j] @ hint_local
+    rigid = float(spread[j]) < RIGID_TOLERANCE_M
+    return frame_from_z(vec, hint), length, poses.joint_names[j] if rigid else ""
+
+
+def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
+                 poses: Poses | None = None) -> list[Part]:
     """Parts for every muscle row (layer "muscles") and tendon segment (layer "tendons").
 
     Bellies and deltoid segments are the unit sphere scaled by (b, a, c) = (width, height,
     half length) in the row's frame; pectoralis cones are the unit cone scaled by
-    (r, r, l); each tendon polyline becomes one cylinder per straight piece.
+    (r, r, l); each tendon polyline becomes up to :data:`MAX_TENDON_PIECES` cylinders
+    (``poses``, the same frames in metres, let pieces lying on one bone ride on it).
     """
     parts: list[Part] = []
     f = states.n_frames
@@ -93,17 +135,17 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS) -> list
                                                       MAX_TENDON_PIECES + 1)).astype(int))
                 line = line[:, keep]
             for i in range(line.shape[1] - 1):
-                vec = line[:, i + 1] - line[:, i]
-                length = np.linalg.norm(vec, axis=-1)
-                if float(length.max(initial=0.0)) < 1e-6:
+                piece = _tendon_piece(line[:, i], line[:, i + 1], poses)
+                if piece is None:
                     continue
+                rotation, length, joint = piece
                 scale = np.column_stack([np.full(f, TENDON_RADIUS_M),
                                          np.full(f, TENDON_RADIUS_M), length])
                 parts.append(Part(name=f"tendon/{side}/{muscle}/{segment}/{t}/{i}",
                                   layer="tendons", tissue="tendon", mesh=tube,
-                                  translation=line[:, i].copy(), rotation=frame_from_z(vec),
-                                  scale=scale, side=side, muscle=muscle, segment=segment,
-                                  values=values))
+                                  translation=line[:, i].copy(), rotation=rotation,
+                                  scale=scale, side=side, joint=joint, muscle=muscle,
+                                  segment=segment, values=values))
     return parts
 
 
@@ -173,7 +215,7 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
     if "muscles" in layers or "tendons" in layers:
         states = layered_muscle_states(skeleton, poses, times, activation=activation,
                                        anatomy=anatomy)
-        parts += muscle_parts(states, layers)
+        parts += muscle_parts(states, layers, poses)
     return Scene(parts=tuple(parts), times_s=times, fps=motion.fps,
                  joint_names=poses.joint_names, joint_parents=poses.parents,
                  joint_positions=poses.ends, joint_starts=poses.starts,

@@ -15,6 +15,9 @@ import numpy as np
 
 #: layer names, as ``--layers`` takes them
 LAYERS = ("skeleton", "bones", "muscles", "tendons")
+#: what the commands draw and export unless told otherwise: the layered body (the stick
+#: skeleton is there when asked for)
+DEFAULT_LAYERS = ("bones", "muscles", "tendons")
 #: tissue names, which choose a material/colour
 TISSUES = ("stick", "bone", "muscle", "tendon")
 
