@@ -5,6 +5,8 @@
 #   make test    .venv with '.[dev]', then the whole pytest suite and ruff
 #   make bench   every benchmarks/bench_*.py (timings beside their baselines)
 #   make lint    ruff check src tests benchmarks
+#   make test-blender  a separate .venv-blender with Blender as a Python module (bpy 4.5,
+#                Python 3.11), then the tests that import our BVH and glTF into Blender
 #
 # Stamp files in .venv/ remember what was installed, so a second `make test` does not
 # reinstall; editing pyproject.toml makes them stale.  PYTEST_ARGS passes extra options
@@ -20,7 +22,9 @@ STAMP_DEV := $(VENV)/.stamp-dev
 # the folders ruff checks (benchmarks/ may not exist yet on a fresh clone)
 LINT_DIRS := $(wildcard src tests benchmarks)
 
-.PHONY: demo test bench lint venv clean distclean
+BLENDER_VENV ?= .venv-blender
+
+.PHONY: demo test bench lint venv clean distclean test-blender
 
 demo: $(STAMP_ALL)
 	$(BIN)/musclemotion demo -o $(OUT)
@@ -38,6 +42,17 @@ bench: $(STAMP_DEV)
 	  echo "== $$f"; $(BIN)/python "$$f"; \
 	done; \
 	[ $$found = 1 ] || echo "no benchmarks/bench_*.py yet"
+
+test-blender: $(BLENDER_VENV)/.stamp
+	MUSCLEMOTION_REQUIRE_BLENDER=1 $(BLENDER_VENV)/bin/python -m pytest -q -p no:cacheprovider \
+	  tests/test_bvh.py tests/test_gltf_blender.py -k blender
+
+$(BLENDER_VENV)/.stamp: pyproject.toml
+	$(PYTHON) -m venv $(BLENDER_VENV)
+	$(BLENDER_VENV)/bin/python -m pip install --disable-pip-version-check -q \
+	  "bpy==4.5.*" pytest pytest-timeout
+	$(BLENDER_VENV)/bin/python -m pip install --disable-pip-version-check -q -e '.[export]'
+	touch $@
 
 lint: $(STAMP_DEV)
 	$(BIN)/ruff check $(LINT_DIRS)
@@ -60,4 +75,4 @@ clean:
 	rm -rf $(OUT) test-artifacts .pytest_cache .ruff_cache
 
 distclean: clean
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(BLENDER_VENV)

@@ -41,3 +41,11 @@ def anatomy_dir(shared_dir: Path) -> Path:
     if not d.is_dir():
         pytest.skip(f"{d} not found")
     return d
+
+
+def skip_unless_required(reason: str, env: str) -> None:
+    """Skip with ``reason`` -- or fail, when the environment variable ``env`` is ``1``
+    (CI sets it where it installed the optional tool, so a silent skip cannot pass)."""
+    if os.environ.get(env) == "1":
+        pytest.fail(f"{reason} (and {env}=1 says it must be there)")
+    pytest.skip(reason)

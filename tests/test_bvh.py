@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from conftest import skip_unless_required
 from kin_reference import shared_pairs
 from musclemotion.errors import MusclemotionError
 from musclemotion.export.bvh import format_bvh, write_bvh
@@ -280,7 +281,8 @@ def _blender_runner():
 def test_blender_imports_bvh(tmp_path):
     runner = _blender_runner()
     if runner is None:
-        pytest.skip("Blender not available: neither `import bpy` nor a `blender` on PATH")
+        skip_unless_required("Blender not available: neither `import bpy` nor a `blender` "
+                             "on PATH (run `make test-blender`)", "MUSCLEMOTION_REQUIRE_BLENDER")
     rng = np.random.default_rng(7)
     sk = random_skeleton(rng, n_bones=10)
     mo = random_motion(rng, sk, n_frames=9)

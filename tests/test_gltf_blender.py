@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import skip_unless_required
 from musclemotion.export.gltf import write_gltf
 from test_gltf_helpers import make_scene
 
@@ -33,8 +34,12 @@ def _to_blender(p: np.ndarray) -> np.ndarray:
 
 
 def test_blender_imports_skin_muscles_and_animation(tmp_path):
-    bpy = pytest.importorskip("bpy", reason="Blender's bpy module is not installed "
-                              "(see this file's docstring for how to run the test)")
+    try:
+        import bpy
+    except ImportError:
+        skip_unless_required("Blender's bpy module is not installed (see this file's "
+                             "docstring, or run `make test-blender`)",
+                             "MUSCLEMOTION_REQUIRE_BLENDER")
     scene = make_scene(n_frames=30, fps=30.0)
     out = tmp_path / "take.glb"
     write_gltf(scene, out)
