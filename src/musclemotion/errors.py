@@ -10,6 +10,15 @@ from dataclasses import dataclass
 from os import PathLike
 
 
+def locate(message: str, file: str | None, line: int | None) -> str:
+    """``FILE:LINE: message``, leaving out the parts that are unknown."""
+    if file is None:
+        return message
+    if line is None:
+        return f"{file}: {message}"
+    return f"{file}:{line}: {message}"
+
+
 class MusclemotionError(Exception):
     """Bad input or an impossible request.
 
@@ -30,11 +39,7 @@ class MusclemotionError(Exception):
 
     def one_line(self) -> str:
         """The error as ``FILE:LINE: message`` (location parts omitted when unknown)."""
-        if self.file is None:
-            return self.message
-        if self.line is None:
-            return f"{self.file}: {self.message}"
-        return f"{self.file}:{self.line}: {self.message}"
+        return locate(self.message, self.file, self.line)
 
 
 @dataclass(frozen=True)
@@ -49,8 +54,4 @@ class InputWarning:
     line: int | None = None
 
     def __str__(self) -> str:
-        if self.file is None:
-            return self.message
-        if self.line is None:
-            return f"{self.file}: {self.message}"
-        return f"{self.file}:{self.line}: {self.message}"
+        return locate(self.message, self.file, self.line)
