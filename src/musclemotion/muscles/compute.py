@@ -326,9 +326,8 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
     act = apply_overrides(estimate_activation(strain, fps, times_s=times_s), tuple(keys),
                           activation)
 
-    out = {name: np.empty((f, k_all)) for name in
-           ("belly_length_m", "tendon_length_m", "radius_a_m", "radius_b_m",
-            "half_length_m", "volume_m3")}
+    out, tendon, belly_rest = _shapes(table, comp, sides, length, rest_len, act,
+                                      np.tile(model_rest, len(sides)))
     centre = np.empty((f, k_all, 3))
     rotation = np.empty((f, k_all, 3, 3))
     tendons: dict[Key, Any] = {}
@@ -336,9 +335,9 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
     for si, side in enumerate(sides):
         geo, rest = per_side[side]
         for g, r in zip(geo["muscles"], rest["muscles"], strict=True):
-            cols = np.array([si * n_rows + i for i in g["rows"]])
-            _muscle(table, comp, g, r, geo, rest, cols, model_rest[g["rows"]], length,
-                    rest_len, act, out, centre, rotation, tendons, paths, keys)
+            c0 = si * n_rows + g["rows"][0]
+            _muscle(g, r, geo, rest, slice(c0, c0 + len(g["rows"])), length, out, tendon,
+                    belly_rest, centre, rotation, tendons, paths, keys)
 
     times = np.asarray(times_s, dtype=float) if times_s is not None else np.arange(f) / fps
     if frame_numbers is None:
@@ -352,57 +351,76 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                         **out)
 
 
-def _muscle(table: MuscleTable, comp: _Compiled, g: dict, r: dict, geo: dict, rest: dict,
-            cols: np.ndarray, model_rest: np.ndarray, length: np.ndarray,
-            rest_len: np.ndarray, act: np.ndarray, out: dict[str, np.ndarray],
+def _shapes(table: MuscleTable, comp: _Compiled, sides: tuple[str, ...], length: np.ndarray,
+            rest_len: np.ndarray, act: np.ndarray, model_rest: np.ndarray
+            ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """The ``[F, K]`` size columns of every row at once (each a few whole-array operations,
+    not one per muscle): ``belly_length_m``, ``tendon_length_m``, ``radius_a_m``,
+    ``radius_b_m``, ``half_length_m``, ``volume_m3`` (metres, cubic metres); plus each
+    row's rest tendon length and rest belly length ``[K]`` (metres).
+
+    ``model_rest`` [K]: each row's path length on the Holzbaur model at rest; the row's size
+    factor is ``rest_len / model_rest`` (see the module docstring)."""
+    rows = [(m, sg) for _ in sides for m, sg, _ in comp.rows]
+    cone = np.flatnonzero([m.kind == "multi_attachment" for m, _ in rows])
+    scale = rest_len / model_rest                                             # [K]
+    vol = np.array([sg.volume_m3 for _, sg in rows]) * scale ** 3            # [K]
+    tendon = np.array([sg.tendon_fraction for _, sg in rows]) * rest_len     # [K]
+    tendon[cone] = 0.0
+    belly_rest = rest_len - tendon
+    # ellipsoid bellies (fusiform muscles, deltoid segments) on every column; the cone
+    # columns are overwritten below
+    belly = np.maximum(length - tendon[None, :], table.min_belly_fraction * belly_rest[None, :])
+    t_len = length - belly
+    ratio = fusiform.bulge_ratio(np.array([m.height_to_width for m, _ in rows]), act,
+                                 table.activation_bulge)
+    a, b, c = fusiform.semi_axes(vol[None, :], ratio, belly)
+    volume = 4.0 / 3.0 * np.pi * a * b * c
+    if len(cone):
+        ell = length[:, cone]
+        rad = multi_attachment.cone_radius(vol[None, cone], ell)
+        belly[:, cone] = ell
+        t_len[:, cone] = 0.0
+        a[:, cone] = rad
+        b[:, cone] = rad
+        c[:, cone] = 0.5 * ell
+        volume[:, cone] = np.pi * rad ** 2 * ell / 3.0
+    out = {"belly_length_m": belly, "tendon_length_m": t_len, "radius_a_m": a,
+           "radius_b_m": b, "half_length_m": c, "volume_m3": volume}
+    return out, tendon, belly_rest
+
+
+def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.ndarray,
+            out: dict[str, np.ndarray], tendon_rest: np.ndarray, belly_rest: np.ndarray,
             centre: np.ndarray, rotation: np.ndarray, tendons: dict, paths: dict,
             keys: list[Key]) -> None:
-    """Fill the output columns ``cols`` (its S segments) of one muscle on one side."""
+    """Fill the centre and rotation columns ``cols`` (its S segments) of one muscle on one
+    side, and its paths and (lazy) tendon polylines."""
     m: MuscleSpec = g["muscle"]
-    segs = [comp.rows[i][1] for i in g["rows"]]
     f, s_n = g["length"].shape
-    scale = rest_len[cols] / model_rest                               # [S]
-    vol = np.array([sg.volume_m3 for sg in segs]) * scale ** 3        # [S]
-    ell = length[:, cols]                                             # [F, S]
-    for j, k in enumerate(cols):
+    ks = range(cols.start, cols.stop)
+    for j, k in enumerate(ks):
         paths[keys[k]] = g["path"][j]
     if m.kind == "multi_attachment":
-        rad = multi_attachment.cone_radius(vol[None, :], ell)
-        out["belly_length_m"][:, cols] = ell
-        out["tendon_length_m"][:, cols] = 0.0
-        out["radius_a_m"][:, cols] = rad
-        out["radius_b_m"][:, cols] = rad
-        out["half_length_m"][:, cols] = 0.5 * ell
-        out["volume_m3"][:, cols] = np.pi * rad ** 2 * ell / 3.0
         centre[:, cols] = g["first"]
-        rotation[:, cols] = multi_attachment.cone_frames(g["first"], g["second"], geo["gh"],
-                                                         geo["ac"])
-        none = {keys[k]: () for k in cols}
-        for k in cols:
+        multi_attachment.cone_frames(g["first"], g["second"], geo["gh"], geo["ac"],
+                                     out=rotation[:, cols])
+        none = {keys[k]: () for k in ks}
+        for k in ks:
             tendons[keys[k]] = lambda none=none: none
         return
-    tendon = np.array([sg.tendon_fraction for sg in segs]) * rest_len[cols]   # [S]
-    belly_rest = rest_len[cols] - tendon
-    belly = np.maximum(ell - tendon[None, :], table.min_belly_fraction * belly_rest[None, :])
-    t_len = ell - belly
+    ell = length[:, cols]                                             # [F, S]
+    belly = out["belly_length_m"][:, cols]
+    t_len = out["tendon_length_m"][:, cols]
     prox = m.proximal_tendon_share * t_len
     dist = t_len - prox
-    ratio = fusiform.bulge_ratio(m.height_to_width, act[:, cols], table.activation_bulge)
-    a, b, c = fusiform.semi_axes(vol[None, :], ratio, belly)
-    out["belly_length_m"][:, cols] = belly
-    out["tendon_length_m"][:, cols] = t_len
-    out["radius_a_m"][:, cols] = a
-    out["radius_b_m"][:, cols] = b
-    out["half_length_m"][:, cols] = c
-    out["volume_m3"][:, cols] = 4.0 / 3.0 * np.pi * a * b * c
     p_n = g["path"].shape[2]
     path = g["path"].reshape(s_n * f, p_n, 3)                          # segment-major
     cum = g["cum"].reshape(s_n * f, p_n)
     marks = np.stack([prox.T, (prox + 0.5 * belly).T, (ell - dist).T], axis=-1).reshape(-1, 3)
     e0, mid, e1 = np.moveaxis(points_at(path, cum, marks), 1, 0)      # [S * F, 3] each
     centre[:, cols] = mid.reshape(s_n, f, 3).transpose(1, 0, 2)
-    z_dir = (e1 - e0).reshape(s_n, f, 3).transpose(1, 0, 2)
-    row_keys = [keys[k] for k in cols]
+    row_keys = [keys[k] for k in ks]
 
     prox_flat, split_flat = prox.T.reshape(-1), (ell - dist).T.reshape(-1)
 
@@ -414,14 +432,15 @@ def _muscle(table: MuscleTable, comp: _Compiled, g: dict, r: dict, geo: dict, re
     for key in row_keys:
         tendons[key] = make
     if m.kind == "multi_belly":
-        tp_rest = m.proximal_tendon_share * tendon
+        tp_rest = m.proximal_tendon_share * tendon_rest[cols]
         rest_mid = points_at(r["path"][:, 0], r["cum"][:, 0],
-                             (tp_rest + 0.5 * belly_rest)[:, None])[:, 0]     # [S, 3]
+                             (tp_rest + 0.5 * belly_rest[cols])[:, None])[:, 0]     # [S, 3]
         sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None], rest["gh"])
-        rotation[:, cols] = multi_belly.segment_frames(g["first"], g["second"], sign)
+        multi_belly.segment_frames(g["first"], g["second"], sign, out=rotation[:, cols])
     else:
+        z_dir = (e1 - e0).reshape(s_n, f, 3).transpose(1, 0, 2)
         outward = np.broadcast_to(geo["outward"][m.name][:, None, :], (f, s_n, 3))
-        rotation[:, cols] = fusiform.belly_frame(z_dir, outward)
+        fusiform.belly_frame(z_dir, outward, out=rotation[:, cols])
 
 
 def _tendon_part(path: np.ndarray, cum: np.ndarray, split: np.ndarray, split_point: np.ndarray,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import cross, unit
+from .wrapping import cross, dot, stack_columns, unit
 
 
 def rest_semi_axes(volume_m3: float, height_to_width: float,
@@ -37,12 +37,13 @@ def bulge_ratio(rest_ratio: float | np.ndarray, activation: np.ndarray,
     return np.asarray(rest_ratio) * (1.0 + bulge * np.asarray(activation))
 
 
-def belly_frame(z_dir: np.ndarray, outward: np.ndarray) -> np.ndarray:
+def belly_frame(z_dir: np.ndarray, outward: np.ndarray, *,
+                out: np.ndarray | None = None) -> np.ndarray:
     """``[..., 3, 3]`` rotations (columns x, y, z) of bellies along ``z_dir`` [..., 3] whose
     height axis y is the part of the bone-fixed vector ``outward`` [..., 3] perpendicular to
     z; x = y x z (right-handed).  Since ``outward`` is fixed in a bone, y never flips while
-    the belly stays away from parallel to it."""
+    the belly stays away from parallel to it.  ``out``: an array to write the frames into
+    (e.g. a view of a larger one)."""
     z = unit(z_dir)
-    y = unit(outward - np.sum(outward * z, axis=-1, keepdims=True) * z)
-    x = cross(y, z)
-    return np.stack([x, y, z], axis=-1)
+    y = unit(outward - dot(outward, z)[..., None] * z)
+    return stack_columns(cross(y, z), y, z, out)

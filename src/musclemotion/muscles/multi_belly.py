@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import cross, unit
+from .wrapping import cross, dot, stack_columns, unit
 
 
 def seed_height_vectors(first: np.ndarray, second: np.ndarray) -> np.ndarray:
@@ -28,14 +28,15 @@ def seed_height_vectors(first: np.ndarray, second: np.ndarray) -> np.ndarray:
     return cross(prev, nxt)
 
 
-def segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray) -> np.ndarray:
+def segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray, *,
+                   out: np.ndarray | None = None) -> np.ndarray:
     """``[F, S, 3, 3]`` rotations (columns x, y, z) of S segments; ``sign`` [S] (+1/-1)
-    orients each seed y vector (chosen in the rest pose, see :func:`outward_signs`)."""
+    orients each seed y vector (chosen in the rest pose, see :func:`outward_signs`).
+    ``out``: an array to write the frames into (e.g. a view of a larger one)."""
     z = unit(second - first)
     y = seed_height_vectors(first, second) * np.asarray(sign, dtype=float)[None, :, None]
-    y = unit(y - np.sum(y * z, axis=-1, keepdims=True) * z)
-    x = cross(y, z)
-    return np.stack([x, y, z], axis=-1)
+    y = unit(y - dot(y, z)[..., None] * z)
+    return stack_columns(cross(y, z), y, z, out)
 
 
 def outward_signs(first: np.ndarray, second: np.ndarray, centres: np.ndarray,

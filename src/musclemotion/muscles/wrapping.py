@@ -60,13 +60,30 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def stack_columns(x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                  out: np.ndarray | None = None) -> np.ndarray:
+    """``[..., 3, 3]`` matrices with columns ``x``, ``y``, ``z`` [..., 3] (as
+    ``np.stack([x, y, z], axis=-1)``), written into ``out`` when given."""
+    if out is None:
+        out = np.empty((*np.broadcast_shapes(x.shape, y.shape, z.shape), 3))
+    out[..., 0] = x
+    out[..., 1] = y
+    out[..., 2] = z
+    return out
+
+
 def _straight(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
     """``[F, n, 3]`` points at ``k / (n + 1)``, k = 1..n, on the segments p -> q [F, 3] (a
     view of an ``[n, F, 3]`` block: each sample is one contiguous pass)."""
+    return _straight_block(p, q, n).transpose(1, 0, 2)
+
+
+def _straight_block(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
+    """The points of :func:`_straight` sample-major, ``[n, F, 3]`` (C order)."""
     t = np.arange(1, n + 1) / (n + 1)
     out = np.multiply.outer(t, q - p)
     out += p
-    return out.transpose(1, 0, 2)
+    return out
 
 
 def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.ndarray | float,
@@ -109,16 +126,20 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     ap = np.arccos(np.clip(r / np.maximum(dp, _EPS), -1.0, 1.0))
     aq = np.arccos(np.clip(r / np.maximum(dq, _EPS), -1.0, 1.0))
     phi = np.maximum(theta_q - ap - aq, 0.0)
-    out = _straight(p, q, n)
-    frac, rad_f, _ = _polygon(phi, n)
-    beta = ap[:, None] + phi[:, None] * frac
-    rr = r[:, None] * rad_f
-    arc = centre[cand, None, :] + (rr * np.cos(beta))[..., None] * e1[:, None, :] + (
-        rr * np.sin(beta))[..., None] * e2[:, None, :]
+    out = _straight_block(p, q, n)                        # [n, F, 3]
     # a candidate whose arc is empty (phi = 0) lies on the straight line anyway
     wrap = np.flatnonzero(phi > 0)
-    out[cand[wrap]] = arc[wrap]
-    return out
+    if len(wrap):
+        rows = cand[wrap]
+        phi, ap, r, e1, e2 = phi[wrap], ap[wrap], r[wrap], e1[wrap], e2[wrap]
+        frac, rad_f, _ = _polygon(phi, n)
+        beta = ap[:, None] + phi[:, None] * frac
+        rr = r[:, None] * rad_f
+        a, b = rr * np.cos(beta), rr * np.sin(beta)       # [W, n] along e1, e2
+        c = centre[rows]
+        for k in range(n):                                # the n samples (not frames)
+            out[k, rows] = c + a[:, k, None] * e1 + b[:, k, None] * e2
+    return out.transpose(1, 0, 2)
 
 
 def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarray,
@@ -157,9 +178,7 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     w = np.flatnonzero(wrapped)
     if len(w) == 0:
         return None if lazy else _straight(p, q, n)
-    out = np.empty((p.shape[0], n, 3))
-    nw = np.flatnonzero(~wrapped)
-    out[nw] = _straight(p[nw], q[nw], n)
+    out = _straight_block(p, q, n)                        # [n, F, 3]; w rows replaced
     phi, r, s, ap = np.maximum(phi[w], 0.0), r[w], s[w], ap[w]
     tl_p = np.sqrt(np.maximum(dp[w] ** 2 - r ** 2, 0.0))
     tl_q = np.sqrt(np.maximum(dq[w] ** 2 - r ** 2, 0.0))
@@ -169,10 +188,11 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     along = (tl_p[:, None] + r[:, None] * poly) / total[:, None]
     h = hp[w, None] + (hq - hp)[w, None] * along
     rr = r[:, None] * rad_f
-    out[w] = (centre[w, None, :] + (rr * np.cos(beta))[..., None] * ex[w, None, :]
-              + (rr * np.sin(beta))[..., None] * ey[w, None, :]
-              + h[..., None] * ez[w, None, :])
-    return out
+    a, b = rr * np.cos(beta), rr * np.sin(beta)           # [W, n] along ex, ey
+    c, exw, eyw, ezw = centre[w], ex[w], ey[w], ez[w]
+    for k in range(n):                                    # the n samples (not frames)
+        out[k, w] = c + a[:, k, None] * exw + b[:, k, None] * eyw + h[:, k, None] * ezw
+    return out.transpose(1, 0, 2)
 
 
 def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
