@@ -47,14 +47,15 @@ def run(args: argparse.Namespace) -> int:
     title = Path(inputs.motion_path or inputs.skeleton_path).stem
 
     from ..geometry.build import build_scene
-    from ..muscles import muscle_states
+    from ..geometry.scene import DEFAULT_LAYERS, LAYERS
     from ..view.model import muscle_curves
     from ..view.server import Viewer
 
     print(f"building {motion.n_frames} frames of {title} ...", file=sys.stderr, flush=True)
-    scene = build_scene(inputs.skeleton, motion, title=title)
-    curves = muscle_curves(muscle_states(inputs.skeleton, motion))
-    viewer = Viewer(scene, curves=curves, host=args.host, port=args.port, title=title)
+    scene = build_scene(inputs.skeleton, motion, layers=LAYERS, title=title)
+    curves = muscle_curves(scene.muscle_states)
+    viewer = Viewer(scene, curves=curves, host=args.host, port=args.port, title=title,
+                    visible_layers=DEFAULT_LAYERS)
     print(f"musclemotion view: {title}, {scene.n_frames} frames, at {viewer.url} "
           "(Ctrl-C to stop)", flush=True)
     viewer.wait()

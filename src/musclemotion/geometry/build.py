@@ -206,6 +206,7 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
     if "skeleton" in layers:
         parts += stick_parts(poses)
     anatomy = None
+    states = None
     if {"bones", "muscles", "tendons"} & set(layers):
         from ..anatomy import pose_anatomy
         anatomy = pose_anatomy(skeleton, poses)
@@ -220,4 +221,4 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
                  joint_names=poses.joint_names, joint_parents=poses.parents,
                  joint_positions=poses.ends, joint_starts=poses.starts,
                  joint_rotations=poses.rotations, frame_numbers=poses.frame_numbers,
-                 title=title or (motion.source or ""))
+                 title=title or (motion.source or ""), muscle_states=states)

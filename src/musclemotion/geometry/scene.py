@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..muscles.states import MuscleStates
+
 #: layer names, as ``--layers`` takes them
 LAYERS = ("skeleton", "bones", "muscles", "tendons")
 #: what the commands draw and export unless told otherwise: the layered body (the stick
@@ -87,7 +89,8 @@ class Scene:
     ``[F, J, 3, 3]`` global rotations (as :class:`~musclemotion.kinematics.poses.Poses`)
     and ``joint_parents`` ``[J]`` for a stick figure or a glTF skin;
     ``frame_numbers`` ``[F]`` mocap frame numbers (float when resampled);
-    ``title`` names the take (for overlays).
+    ``title`` names the take (for overlays); ``muscle_states`` are the
+    :class:`~musclemotion.muscles.states.MuscleStates` behind the muscle parts (for plots).
     """
 
     parts: tuple[Part, ...]
@@ -100,6 +103,8 @@ class Scene:
     joint_rotations: np.ndarray
     frame_numbers: np.ndarray
     title: str = ""
+    #: the muscle states the muscle and tendon parts were made from (``None`` without them)
+    muscle_states: MuscleStates | None = None
 
     @property
     def n_frames(self) -> int:

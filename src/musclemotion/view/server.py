@@ -87,11 +87,13 @@ class Viewer:
         verbose: let viser print its banner.
         material: three.js shading of the parts, ``"standard"`` (physically based) or
             ``"toon3"``/``"toon5"`` (banded; compiles much faster on software WebGL).
+        visible_layers: the layers shown at start (the others can be switched on).
     """
 
     def __init__(self, scene: Scene, *, curves: Mapping[MuscleKey, MuscleCurve] | None = None,
                  host: str = "127.0.0.1", port: int = 8080, title: str | None = None,
-                 verbose: bool = False, material: str = "standard") -> None:
+                 verbose: bool = False, material: str = "standard",
+                 visible_layers: tuple[str, ...] = LAYERS) -> None:
         if scene.n_frames < 1:
             raise MusclemotionError("the scene has no frames to show")
         if material not in ("standard", "toon3", "toon5"):
@@ -100,6 +102,7 @@ class Viewer:
         import viser
 
         self.scene = scene
+        self._initially_visible = tuple(visible_layers)
         self.groups: list[PartGroup] = group_parts(scene)
         self.curves: dict[MuscleKey, MuscleCurve] = dict(
             curves if curves is not None else curves_from_scene(scene))
@@ -332,7 +335,8 @@ class Viewer:
             self._layer_boxes = {}
             for layer in LAYERS:
                 present = bool(sc.layer(layer)) or (layer == "skeleton" and self._lines)
-                box = gui.add_checkbox(layer.capitalize(), initial_value=True,
+                box = gui.add_checkbox(layer.capitalize(),
+                                       initial_value=layer in self._initially_visible,
                                        disabled=not present,
                                        hint=None if present else "not in this scene")
                 box.on_update(lambda _e: self._update_visibility())
