@@ -65,3 +65,123 @@ def fmt(x: float) -> str:
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
     return repr(x)
+
+
+
+#: exact powers of ten as doubles (10**k is exact in float64 up to k = 22)
+_POW10 = 10.0 ** np.arange(23)
+_SIGN = np.array([1.0, -1.0])
+_SIGN_INT = np.array([1, -1], dtype=np.int32)
+
+
+def token_columns(data: bytes, starts: np.ndarray, width: int) -> np.ndarray:
+    """``[width, len(starts)]`` uint8: column ``j`` holds the ``width`` bytes of ``data``
+    from offset ``starts[j]`` on (``\\0`` past the end), gathered 8 bytes at a time.
+
+    ``width`` is rounded up to a multiple of 8.  The bytes after a token's end (the next
+    tokens) are left in: mask them with the first byte <= 32.
+    """
+    n_words = max(1, -(-width // 8))
+    padded = data + b"\0" * (8 * n_words + 8)
+    # every byte offset as the start of an (unaligned) 8-byte word: one 1-D gather per word
+    words = np.ndarray(shape=(len(data) + 8 * n_words,), dtype=np.uint64, buffer=padded,
+                       strides=(1,))
+    starts = np.asarray(starts, dtype=np.intp)
+    gathered = np.empty((n_words, len(starts)), dtype=np.uint64)
+    for w in range(n_words):
+        gathered[w] = words[starts + 8 * w if w else starts]
+    # [words, tokens, 8 bytes] -> [words, 8 bytes, tokens] = [width, tokens]
+    cols = gathered.view(np.uint8).reshape(n_words, len(starts), 8).transpose(0, 2, 1)
+    return np.ascontiguousarray(cols).reshape(8 * n_words, len(starts))
+
+
+def decimal_tokens(data: bytes, starts: np.ndarray, width: int = 16
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Convert the plain decimal tokens starting at byte offsets ``starts`` of ``data``,
+    all at once, exactly as ``float()`` would.
+
+    A token (ended by a byte <= 32 or the end of ``data``) is handled when it reads
+    ``[+-]digits[.digits][(e|E)[+-]digits]`` (the digits on one side of the point may be
+    missing, not both), is shorter than ``width`` bytes (rounded up to a multiple of 8), has
+    at most 15 mantissa digits and at most 3 exponent digits, and its decimal exponent
+    ``E`` (the exponent minus the digits after the point) is within +-22.  Then the mantissa
+    digits form an integer ``m < 2**53`` and ``m * 10**E`` (``E >= 0``) or ``m / 10**-E``
+    is one correctly rounded IEEE operation on two exact doubles, i.e. the double nearest
+    to the decimal, which is what ``float()`` returns (Clinger's fast path); ``-`` negates
+    (``-0`` gives ``-0.0``).
+
+    Returns ``(values, ok)``: float64 values (0.0 where not handled) and the bool mask of
+    handled tokens; the caller converts the others (``inf``/``nan``, long numbers, bad
+    tokens) another way.  Vectorised over tokens; the only loop is over the ``width`` byte
+    positions.
+    """
+    mat = token_columns(data, starts, width)  # [W, N]
+    n = mat.shape[1]
+    first = mat[0]
+    neg = first == 45  # '-'
+    past = np.zeros(n, dtype=bool)  # at or after the token's end
+    illegal = np.zeros(n, dtype=bool)
+    seen_dot = np.zeros(n, dtype=bool)
+    seen_e = np.zeros(n, dtype=bool)
+    prev_e = np.zeros(n, dtype=bool)  # the previous byte was the 'e'
+    exp_neg = np.zeros(n, dtype=bool)
+    n_dot = np.zeros(n, dtype=np.uint8)
+    n_e = np.zeros(n, dtype=np.uint8)
+    n_dig = np.zeros(n, dtype=np.uint8)  # mantissa digits
+    n_frac = np.zeros(n, dtype=np.uint8)  # mantissa digits after the point
+    n_edig = np.zeros(n, dtype=np.uint8)  # exponent digits
+    expo = np.zeros(n, dtype=np.int32)
+    mant = np.zeros(n, dtype=np.int64)
+    # one pass over the W byte rows (not over tokens); digits by Horner's rule.  Only
+    # plain (unmasked) ufuncs: a digit multiplies by 10 and adds itself, any other byte
+    # multiplies by 1 and adds 0
+    for c in range(mat.shape[0]):
+        b = mat[c]
+        past |= b <= 32
+        if past.all():
+            break
+        inside = ~past
+        val = b - 48  # uint8 wrap-around: '0'..'9' -> 0..9, all else >= 10
+        digit = (val < 10) & inside
+        dot = (b == 46) & inside
+        is_e = ((b | 32) == 101) & inside  # 'e' or 'E'
+        signed = ((b == 45) | (b == 43)) & inside
+        illegal |= inside & ~(digit | dot | is_e | signed)
+        illegal |= dot & seen_e
+        if c:
+            illegal |= signed & ~prev_e
+            exp_neg |= prev_e & (b == 45)
+        n_dot += dot.view(np.uint8)
+        n_e += is_e.view(np.uint8)
+        seen_dot |= dot
+        m_dig = (digit & ~seen_e).view(np.uint8)
+        e_dig = (digit & seen_e).view(np.uint8)
+        n_dig += m_dig
+        n_frac += m_dig & seen_dot.view(np.uint8)
+        n_edig += e_dig
+        if m_dig.any():
+            mant *= 1 + 9 * m_dig
+            mant += val * m_dig
+        if e_dig.any():
+            expo *= 1 + 9 * e_dig
+            expo += val * e_dig
+        seen_e |= is_e
+        prev_e = is_e
+    # complete, legal, one point at most, one 'e' at most with digits on both sides
+    ok = (past & ~illegal & (n_dig > 0) & (n_dig <= 15) & (n_dot <= 1) & (n_e <= 1)
+          & (seen_e == (n_edig > 0)) & (n_edig <= 3))
+    expo *= _SIGN_INT[exp_neg.view(np.uint8)]
+    e10 = expo - n_frac  # value = mant * 10**e10
+    ok &= (e10 >= -22) & (e10 <= 22)
+    all_ok = bool(ok.all())
+    if not all_ok:
+        e10[~ok] = 0
+    m = mant.astype(np.float64)
+    up = e10 > 0
+    values = m / _POW10[-np.minimum(e10, 0)]
+    if up.any():
+        values[up] = m[up] * _POW10[e10[up]]
+    values *= _SIGN[neg.view(np.uint8)]
+    if not all_ok:
+        values[~ok] = 0.0
+    return values, ok

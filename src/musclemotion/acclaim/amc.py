@@ -15,10 +15,13 @@ those, so a consumer applying channels in order gets the same rotation.  The roo
 ``order`` channels.
 
 Parsing is vectorised: the body is scanned as one byte array (token starts, line
-boundaries), all tokens are split once, bone names are mapped through a dict of the few
-distinct names, values are converted in one pass and scattered into ``values[F, C]``;
-counts are checked with ``bincount``.  There is no Python loop over frames, lines or
-tokens on the success path; error paths locate the exact offending line.
+boundaries), bone names are read as a byte matrix and mapped through a dict of the few
+distinct names, the value tokens are converted in bulk from the bytes
+(:func:`~._text.decimal_tokens`, exactly ``float()``'s result; the few tokens it does not
+take, e.g. ``inf``, go through ``float()``) and scattered into ``values[F, C]``; counts
+are checked with ``bincount``.  There is no Python loop over frames, lines or tokens on the
+success path (the text is split into Python tokens only on error paths, which locate the
+exact offending line).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from ..atomic import atomic_open
 from ..errors import InputWarning, MusclemotionError
 from ..motion import Motion
 from ..skeleton import Skeleton
-from ._text import as_bytes, check_text, decode, normalise_newlines
+from ._text import as_bytes, check_text, decimal_tokens, decode, normalise_newlines
 
 _COMMENT_LINE = re.compile(rb"(?m)^[ \t\x0b\x0c]*#[^\n]*")
 _ROT = ("rx", "ry", "rz")
@@ -165,16 +168,22 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
     n_lines = len(line_start)
     first_tok = np.searchsorted(tok_start, line_start)  # index of each line's first token
     counts = np.diff(np.append(first_tok, len(tok_start)))  # tokens per line
-    tokens = body.split()  # the same tokens (split() whitespace = bytes <= 32 here)
-    if len(tokens) != len(tok_start):  # pragma: no cover - guards the invariant above
-        raise AssertionError("token scan disagrees with bytes.split()")
+    split_cache: list[list[bytes]] = []
+
+    def all_tokens() -> list[bytes]:
+        """Every token as bytes (only error paths and unusual numbers need them)."""
+        if not split_cache:
+            split_cache.append(body.split())  # split() whitespace = bytes <= 32 here
+            if len(split_cache[0]) != len(tok_start):  # pragma: no cover - invariant
+                raise AssertionError("token scan disagrees with bytes.split()")
+        return split_cache[0]
 
     def lineno(li: np.ndarray | int) -> int:
         return int(line0 + li + 1)
 
     # frame lines: one token, all digits
     single = np.flatnonzero(counts == 1)
-    single_tok = _pick(tokens, first_tok[single])
+    single_tok = _token_list(body, tok_start[first_tok[single]])
     is_digit = np.fromiter(map(bytes.isdigit, single_tok), dtype=bool, count=len(single))
     frame_lines = single[is_digit]
     frame_toks = list(itertools.compress(single_tok, is_digit.tolist()))
@@ -287,7 +296,7 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
                                 file=source, line=lineno(frame_lines[f]))
 
     # --- values: one conversion pass over the value tokens, one scatter ---------------
-    is_val = np.ones(len(tokens), dtype=bool)
+    is_val = np.ones(len(tok_start), dtype=bool)
     is_val[first_tok[counts > 0]] = False  # frame numbers and bone names
     if not all_kept:  # tokens of skipped lines
         dropped = np.zeros(n_lines, dtype=bool)
@@ -295,22 +304,20 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
         dropped = ~dropped & (counts > 0) & ~is_frame
         is_val &= ~np.repeat(dropped, counts)
     total = int(n_vals.sum())
-    val_tok_index = None
-    n_underscore = body.count(b"_")
-    if n_underscore:  # float() accepts "1_0"; the bone names may hold all of them
-        in_names = np.bincount(uid, minlength=len(distinct)) @ np.array(
-            [nm.count(b"_") for nm in distinct], dtype=np.int64) if len(distinct) else 0
-        if n_underscore != in_names:
-            val_tok_index = np.flatnonzero(is_val)
+    val_tok_index = np.flatnonzero(is_val)
+    # plain decimals (nearly all) converted in bulk, exactly as float() would; the rest
+    # (inf, nan, long numbers, bad tokens) through float() itself
+    vals, done = decimal_tokens(body, tok_start[val_tok_index])
     try:
-        if val_tok_index is not None:
-            under = [k for k, t in enumerate(_pick(tokens, val_tok_index)) if b"_" in t]
-            if under:
+        if not done.all():
+            rest = np.flatnonzero(~done)
+            rest_tok = _token_list(body, tok_start[val_tok_index[rest]])
+            if any(b"_" in t for t in rest_tok):  # float() accepts "1_0"; we do not
                 raise ValueError
-        vals = np.fromiter(map(float, itertools.compress(tokens, is_val.tolist())),
-                           dtype=np.float64, count=total)
+            vals[rest] = np.fromiter(map(float, rest_tok), dtype=np.float64,
+                                     count=len(rest))
     except ValueError:
-        val_tok_index = np.flatnonzero(is_val)
+        tokens = all_tokens()
         k = next(k for k, t in enumerate(_pick(tokens, val_tok_index)) if not _is_float(t))
         _raise_value(val_tok_index[k], "is not a number", first_tok, bone_lines, bone_id,
                      names, tokens, source, lineno)
@@ -324,8 +331,8 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
                 k - (np.cumsum(n_vals) - n_vals)[line_of_val[k]])
             kind = ("is NaN (allow_nan / --allow-nan lets NaN through)" if np.isnan(vals[k])
                     else "is infinite or overflows a double")
-            _raise_value(tok, kind, first_tok, bone_lines, bone_id, names, tokens, source,
-                         lineno)
+            _raise_value(tok, kind, first_tok, bone_lines, bone_id, names, all_tokens(),
+                         source, lineno)
     values = np.empty((n_frames, n_chan), dtype=np.float64)
     if periodic and all_kept:  # the same column layout in every frame: one column gather
         b0 = bone_id[:per]
@@ -369,6 +376,14 @@ def _name_matrix(body: bytes, starts: np.ndarray) -> np.ndarray:
             mat *= np.arange(width) < length[:, None]
             return mat
         width *= 4
+
+
+def _token_list(body: bytes, starts: np.ndarray) -> list[bytes]:
+    """The whole tokens starting at byte offsets ``starts`` of ``body``, as bytes."""
+    if len(starts) == 0:
+        return []
+    mat = np.ascontiguousarray(_name_matrix(body, starts))
+    return mat.view(f"S{mat.shape[1]}").ravel().tolist()  # 'S' items drop the zero padding
 
 
 def _pick(tokens: list[bytes], idx: np.ndarray) -> list[bytes]:
