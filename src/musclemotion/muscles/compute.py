@@ -241,16 +241,19 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                         pieces.append(pts[leg + 1][:, None])
                         continue
                     surf = comp.surfaces[wr.surface][0]
-                    c, ax, radii = surface_tiled(wr.surface, s_n)
                     # legs that wrap in no frame of this take get no points between
                     if surf.type == "cylinder":
+                        c, ax, radii = surface_tiled(wr.surface, s_n)
                         arc = wrap_cylinder(pts[leg], pts[leg + 1], c, ax[..., 0], ax[..., 1],
                                             ax[..., 2], 0.5 * (radii[:, 0] + radii[:, 1]),
                                             wr.direction, wrap_samples, lazy=True)
-                    elif surf.type == "sphere":
-                        arc = wrap_sphere(pts[leg], pts[leg + 1], c, radii.mean(axis=1),
+                    elif surf.type == "sphere":     # needs only the centre and mean radius
+                        c, radii = surface(wr.surface)[::2]
+                        arc = wrap_sphere(pts[leg], pts[leg + 1], _tile(c, s_n),
+                                          _tile(radii.mean(axis=1), s_n),
                                           max(wrap_samples - 2, 3), lazy=True)
                     else:  # an ellipsoid on a leg: push the leg's midpoint out of it
+                        c, ax, radii = surface_tiled(wr.surface, s_n)
                         arc = multi_attachment.control_points(pts[leg], pts[leg + 1], 1, c, ax,
                                                               radii)
                     legs[leg_key] = arc

@@ -28,10 +28,16 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("...i,...i->...", a, b)
 
 
+def _norm(v: np.ndarray) -> np.ndarray:
+    """Euclidean norm along the last axis (a new array)."""
+    n = dot(v, v)
+    return np.sqrt(n, out=n)
+
+
 def unit(v: np.ndarray) -> np.ndarray:
     """``v`` normalised along its last axis (zero vectors stay zero)."""
-    n = np.sqrt(dot(v, v))
-    return v / np.maximum(n, _EPS)[..., None]
+    n = _norm(v)
+    return v / np.maximum(n, _EPS, out=n)[..., None]
 
 
 def _polygon(phi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -100,15 +106,17 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     """
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
-    dp = np.sqrt(np.einsum("ni,ni->n", rp, rp))
-    dq = np.sqrt(np.einsum("ni,ni->n", rq, rq))
+    dp = _norm(rp)
+    dq = _norm(rq)
     r = np.minimum(r, np.minimum(dp, dq))      # an end inside: shrink to pass through it
     # quick rejection: the straight leg stays clear of the sphere in every frame
     d = q - p
-    t = np.clip(-np.einsum("ni,ni->n", rp, d) / np.maximum(np.einsum("ni,ni->n", d, d), _EPS),
-                0.0, 1.0)
-    near = rp + t[:, None] * d
-    cand = np.flatnonzero(np.einsum("ni,ni->n", near, near) < r * r)
+    t = np.negative(dot(rp, d))                 # in place from here: fewer temporaries
+    t /= np.maximum(dot(d, d), _EPS)
+    np.clip(t, 0.0, 1.0, out=t)
+    near = d * t[:, None]
+    near += rp
+    cand = np.flatnonzero(dot(near, near) < r * r)
     if len(cand) == 0:
         return None if lazy else _straight(p, q, n)
     rp, rq, dp, dq, r = rp[cand], rq[cand], dp[cand], dq[cand], r[cand]
@@ -217,7 +225,8 @@ def cumulative_length(path: np.ndarray) -> np.ndarray:
     d = path[:, 1:] - path[:, :-1]
     cum = np.empty(path.shape[:2])
     cum[:, 0] = 0.0
-    np.cumsum(np.sqrt(np.einsum("fpi,fpi->fp", d, d)), axis=1, out=cum[:, 1:])
+    seg = np.einsum("fpi,fpi->fp", d, d)
+    np.cumsum(np.sqrt(seg, out=seg), axis=1, out=cum[:, 1:])
     return cum
 
 
@@ -225,16 +234,24 @@ def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths ``s`` [F, n] (metres from the start) on polylines ``path``
     [F, P, 3] with cumulative lengths ``cum`` [F, P]: ``[F, n, 3]`` (clamped to the ends)."""
     n_b, p = path.shape[:2]
-    idx = np.zeros(s.shape, dtype=np.intp)       # segment holding each s: 0 .. P - 2
+    base = np.zeros(s.shape, dtype=np.intp)      # segment holding each s: 0 .. P - 2
     for j in range(1, p - 1):
-        idx += cum[:, j:j + 1] <= s
-    base = idx + (np.arange(n_b) * p)[:, None]
+        base += cum[:, j:j + 1] <= s
+    base += (np.arange(n_b) * p)[:, None]        # flat index of the segment's first point
     flat_c = cum.reshape(-1)
-    c0, c1 = np.take(flat_c, base), np.take(flat_c, base + 1)
-    t = np.clip((s - c0) / np.maximum(c1 - c0, _EPS), 0.0, 1.0)
+    c0 = np.take(flat_c, base)
+    base += 1
+    c1 = np.take(flat_c, base)
+    c1 -= c0
+    np.maximum(c1, _EPS, out=c1)
+    t = s - c0
+    t /= c1
+    np.clip(t, 0.0, 1.0, out=t)
     rows = path.reshape(-1, 3)
+    base -= 1
     a0 = np.take(rows, base, axis=0)                      # [F, n, 3]
-    out = np.take(rows, base + 1, axis=0)
+    base += 1
+    out = np.take(rows, base, axis=0)
     out -= a0
     out *= t[..., None]
     out += a0
