@@ -19,6 +19,8 @@ from ..errors import MusclemotionError
 
 #: sub-command modules, in the order ``--help`` lists them
 COMMAND_MODULES = ("info", "convert", "render", "view", "muscles", "plot", "demo")
+#: sub-commands run with one OpenBLAS thread unless OPENBLAS_NUM_THREADS is set
+_ONE_BLAS_THREAD = ("info", "convert")
 
 
 def build_parser(only: Sequence[str] | None = None) -> argparse.ArgumentParser:
@@ -43,6 +45,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     # a known sub-command first: register only it (faster start-up); otherwise all, so
     # that --help and argparse's errors list every sub-command
     only = (argv[0],) if argv and argv[0] in COMMAND_MODULES else None
+    if only is not None and only[0] in _ONE_BLAS_THREAD and "numpy" not in sys.modules:
+        # these do no large matrix products: OpenBLAS's worker threads would only cost
+        # start-up time (~0.07 s of `import numpy` here); the user's setting wins
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = build_parser(only)
     args = parser.parse_args(argv)
     try:
