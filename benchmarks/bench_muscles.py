@@ -12,6 +12,11 @@ machine may be shared) and frames/s, beside baselines run here on the same take:
 * the muscle states themselves, and the extra cost of building every tendon polyline
   (they are built lazily, on first access, for drawing).
 
+The machine load (1-minute load average, before and after) and the BLAS/OpenMP thread
+variables in force are printed with the figures: CPU seconds of a process grow when the
+2 cores are shared, and a threaded BLAS call would count every thread's time (the muscle
+code uses einsum, not BLAS, for its products with a 3-long inner axis).
+
 Run: ``python benchmarks/bench_muscles.py``.
 """
 
@@ -58,6 +63,7 @@ def main() -> int:
     if not (d / "55_27.amc").is_file():
         print(f"skipped: {d / '55_27.amc'} not found (set MUSCLEMOTION_SHARED)")
         return 0
+    load0 = os.getloadavg()[0]
     sk = read_asf(d / "55.asf")
     mo = read_amc(d / "55_27.amc", sk)
     f = mo.n_frames
@@ -67,7 +73,7 @@ def main() -> int:
     rest = anatomical_rest_pose(sk, cal)
     table = load_muscle_table()
     compute_muscle_states(anat, rest, table)                      # warm-up (table compiled)
-    t_mu, st = best_time(lambda: compute_muscle_states(anat, rest, table), 7)
+    t_mu, st = best_time(lambda: compute_muscle_states(anat, rest, table), 11)
 
     def tendons() -> int:
         s = compute_muscle_states(anat, rest, table)
@@ -117,6 +123,11 @@ def main() -> int:
                     ("compute_muscle_states (tendon polylines lazy)", t_mu),
                     ("compute_muscle_states + every tendon polyline", t_mt)):
         print(f"{name:58s} {t:9.3f} {f / t:10.0f}")
+    threads = {k: os.environ[k] for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                          "OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")
+               if k in os.environ}
+    print(f"machine: {os.cpu_count()} cores, load average (1 min) {load0:.2f} before, "
+          f"{os.getloadavg()[0]:.2f} after; thread variables: {threads or 'none set'}")
     verdict = "meets" if t_mu < TARGET_S else "MISSES"
     print(f"target: under {TARGET_S} s -> {verdict} ({t_mu:.3f} s; with tendons {t_mt:.3f} s)")
     return 0
