@@ -453,10 +453,14 @@ def _tendon_part(path: np.ndarray, cum: np.ndarray, split: np.ndarray, split_poi
     collapsed onto the split point; vertices never on that side are dropped."""
     inside = cum < split[:, None] if proximal else cum > split[:, None]
     keep = np.flatnonzero(inside.any(axis=0))
-    pts = np.empty((path.shape[0], len(keep) + 1, 3))
+    if len(keep) and keep[-1] - keep[0] + 1 == len(keep):    # a run of vertices: a view
+        keep = slice(int(keep[0]), int(keep[-1]) + 1)
+    pts = np.empty((path.shape[0], len(range(path.shape[1])[keep]) + 1, 3))
     body = pts[:, :-1] if proximal else pts[:, 1:]
     body[...] = path[:, keep]
-    np.copyto(body, split_point[:, None, :], where=~inside[:, keep, None])
+    outside = inside[:, keep]                         # a view or a copy: inside unused after
+    np.logical_not(outside, out=outside)
+    np.copyto(body, split_point[:, None, :], where=outside[:, :, None])
     if proximal:
         pts[:, -1] = split_point
     else:
