@@ -77,14 +77,18 @@ _SIGN_INT = np.array([1, -1], dtype=np.int32)
 def token_columns(data: bytes, starts: np.ndarray, width: int) -> np.ndarray:
     """``[width, len(starts)]`` uint8: column ``j`` holds the ``width`` bytes of ``data``
     from offset ``starts[j]`` on (``\\0`` past the end), gathered 8 bytes at a time.
+    ``data`` may already end with ``8 * ceil(width / 8) + 8`` zero bytes (then it is not
+    copied).
 
     ``width`` is rounded up to a multiple of 8.  The bytes after a token's end (the next
     tokens) are left in: mask them with the first byte <= 32.
     """
     n_words = max(1, -(-width // 8))
-    padded = data + b"\0" * (8 * n_words + 8)
+    pad = bytes(8 * n_words + 8)
+    # a caller gathering often pads once (the padding zeros end every token)
+    padded = data if data.endswith(pad) else data + pad
     # every byte offset as the start of an (unaligned) 8-byte word: one 1-D gather per word
-    words = np.ndarray(shape=(len(data) + 8 * n_words,), dtype=np.uint64, buffer=padded,
+    words = np.ndarray(shape=(len(padded) - 7,), dtype=np.uint64, buffer=padded,
                        strides=(1,))
     starts = np.asarray(starts, dtype=np.intp)
     gathered = np.empty((n_words, len(starts)), dtype=np.uint64)
@@ -117,10 +121,9 @@ def decimal_tokens(data: bytes, starts: np.ndarray, width: int = 16
     """
     mat = token_columns(data, starts, width)  # [W, N]
     n = mat.shape[1]
-    first = mat[0]
-    neg = first == 45  # '-'
+    neg = mat[0] == 45  # '-'
     past = np.zeros(n, dtype=bool)  # at or after the token's end
-    illegal = np.zeros(n, dtype=bool)
+    legal = np.ones(n, dtype=bool)
     seen_dot = np.zeros(n, dtype=bool)
     seen_e = np.zeros(n, dtype=bool)
     prev_e = np.zeros(n, dtype=bool)  # the previous byte was the 'e'
@@ -132,41 +135,46 @@ def decimal_tokens(data: bytes, starts: np.ndarray, width: int = 16
     n_edig = np.zeros(n, dtype=np.uint8)  # exponent digits
     expo = np.zeros(n, dtype=np.int32)
     mant = np.zeros(n, dtype=np.int64)
+    any_e = False
     # one pass over the W byte rows (not over tokens); digits by Horner's rule.  Only
     # plain (unmasked) ufuncs: a digit multiplies by 10 and adds itself, any other byte
-    # multiplies by 1 and adds 0
+    # multiplies by 1 and adds 0.  Bytes from a token's end on are zeroed first.
     for c in range(mat.shape[0]):
         b = mat[c]
         past |= b <= 32
         if past.all():
             break
-        inside = ~past
+        b *= ~past
         val = b - 48  # uint8 wrap-around: '0'..'9' -> 0..9, all else >= 10
-        digit = (val < 10) & inside
-        dot = (b == 46) & inside
-        is_e = ((b | 32) == 101) & inside  # 'e' or 'E'
-        signed = ((b == 45) | (b == 43)) & inside
-        illegal |= inside & ~(digit | dot | is_e | signed)
-        illegal |= dot & seen_e
-        if c:
-            illegal |= signed & ~prev_e
-            exp_neg |= prev_e & (b == 45)
+        digit = val < 10
+        dot = b == 46
+        is_e = (b | 32) == 101  # 'e' or 'E'
+        signed = (b == 45) | (b == 43)
+        legal &= digit | dot | is_e | signed | (b == 0)
+        if c:  # a sign only first or right after the 'e'
+            legal &= ~signed | prev_e
         n_dot += dot.view(np.uint8)
-        n_e += is_e.view(np.uint8)
         seen_dot |= dot
-        m_dig = (digit & ~seen_e).view(np.uint8)
-        e_dig = (digit & seen_e).view(np.uint8)
-        n_dig += m_dig
-        n_frac += m_dig & seen_dot.view(np.uint8)
-        n_edig += e_dig
-        if m_dig.any():
-            mant *= 1 + 9 * m_dig
-            mant += val * m_dig
-        if e_dig.any():
+        if any_e:
+            legal &= ~(dot & seen_e)
+            exp_neg |= prev_e & (b == 45)
+            m_dig = (digit & ~seen_e).view(np.uint8)
+            e_dig = (digit & seen_e).view(np.uint8)
+            n_edig += e_dig
             expo *= 1 + 9 * e_dig
             expo += val * e_dig
-        seen_e |= is_e
+        else:
+            m_dig = digit.view(np.uint8)
+        n_dig += m_dig
+        n_frac += m_dig & seen_dot.view(np.uint8)
+        mant *= 1 + 9 * m_dig
+        mant += val * m_dig
+        if is_e.any():
+            any_e = True
+            n_e += is_e.view(np.uint8)
+            seen_e |= is_e
         prev_e = is_e
+    illegal = ~legal
     # complete, legal, one point at most, one 'e' at most with digits on both sides
     ok = (past & ~illegal & (n_dig > 0) & (n_dig <= 15) & (n_dot <= 1) & (n_e <= 1)
           & (seen_e == (n_edig > 0)) & (n_edig <= 3))

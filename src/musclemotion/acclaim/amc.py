@@ -34,13 +34,12 @@ from collections.abc import Callable
 from typing import NoReturn
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 
 from ..atomic import atomic_open
 from ..errors import InputWarning, MusclemotionError
 from ..motion import Motion
 from ..skeleton import Skeleton
-from ._text import as_bytes, check_text, decimal_tokens, decode, normalise_newlines
+from ._text import as_bytes, check_text, decimal_tokens, decode, normalise_newlines, token_columns
 
 _COMMENT_LINE = re.compile(rb"(?m)^[ \t\x0b\x0c]*#[^\n]*")
 _ROT = ("rx", "ry", "rz")
@@ -160,6 +159,7 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
 
     # --- structure from the bytes: token starts and line boundaries -------------------
     arr = np.frombuffer(body, dtype=np.uint8)
+    padded = body + bytes(24)  # zeros for the 8-byte gathers of names and numbers
     nonws = arr > 32  # check_text left no control bytes but TAB LF VT FF CR
     tok_start = np.flatnonzero(nonws[1:] & ~nonws[:-1]) + 1
     if len(arr) and nonws[0]:
@@ -183,7 +183,7 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
 
     # frame lines: one token, all digits
     single = np.flatnonzero(counts == 1)
-    single_tok = _token_list(body, tok_start[first_tok[single]])
+    single_tok = _token_list(padded, tok_start[first_tok[single]])
     is_digit = np.fromiter(map(bytes.isdigit, single_tok), dtype=bool, count=len(single))
     frame_lines = single[is_digit]
     frame_toks = list(itertools.compress(single_tok, is_digit.tolist()))
@@ -206,7 +206,7 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
     # --- bone lines: name -> bone index via a dict of the few distinct names ----------
     bone_lines = np.flatnonzero((counts > 0) & ~is_frame)
     n_bl = len(bone_lines)
-    name_mat = _name_matrix(body, tok_start[first_tok[bone_lines]])  # [n_bl, W] bytes
+    name_mat = _name_matrix(padded, tok_start[first_tok[bone_lines]])  # [n_bl, W] bytes
 
     def line_name(k: int) -> bytes:
         return name_mat[k].tobytes().rstrip(b"\0")
@@ -307,11 +307,11 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
     val_tok_index = np.flatnonzero(is_val)
     # plain decimals (nearly all) converted in bulk, exactly as float() would; the rest
     # (inf, nan, long numbers, bad tokens) through float() itself
-    vals, done = decimal_tokens(body, tok_start[val_tok_index])
+    vals, done = decimal_tokens(padded, tok_start[val_tok_index])
     try:
         if not done.all():
             rest = np.flatnonzero(~done)
-            rest_tok = _token_list(body, tok_start[val_tok_index[rest]])
+            rest_tok = _token_list(padded, tok_start[val_tok_index[rest]])
             if any(b"_" in t for t in rest_tok):  # float() accepts "1_0"; we do not
                 raise ValueError
             vals[rest] = np.fromiter(map(float, rest_tok), dtype=np.float64,
@@ -367,14 +367,13 @@ def _name_matrix(body: bytes, starts: np.ndarray) -> np.ndarray:
     grown until no token fills it, so every name is complete)."""
     width = 16
     while True:
-        padded = np.frombuffer(body + b"\0" * width, dtype=np.uint8)
-        rows = as_strided(padded, shape=(len(body), width), strides=(1, 1), writeable=False)
-        mat = rows[starts]  # one row gather, no [n, W] index array
-        ends = mat <= 32
-        length = np.argmax(ends, axis=1)  # first whitespace/padding byte = token length
-        if len(starts) == 0 or ends[np.arange(len(starts)), length].all():
-            mat *= np.arange(width) < length[:, None]
-            return mat
+        cols = token_columns(body, starts, width)  # [W, N], 8-byte gathers
+        past = np.zeros(len(starts), dtype=bool)
+        for row in cols:  # a loop over the W byte positions
+            past |= row <= 32
+            np.multiply(row, ~past, out=row)
+        if past.all():
+            return np.ascontiguousarray(cols.T)
         width *= 4
 
 
