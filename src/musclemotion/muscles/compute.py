@@ -178,6 +178,15 @@ def _surface_world(comp: _Compiled, name: str, get) -> tuple[np.ndarray, np.ndar
     return cw, vecs / np.maximum(radii[:, None, :], 1e-12), radii
 
 
+def _rows(w: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Banked points ``idx`` [S] of ``w`` [P, F, 3] as ``[S * F, 3]``: a view when the
+    indices run consecutively (e.g. one segment), else a copy."""
+    i0 = int(idx[0])
+    if np.array_equal(idx, np.arange(i0, i0 + len(idx))):
+        return w[i0:i0 + len(idx)].reshape(-1, 3)
+    return w[idx].reshape(-1, 3)
+
+
 def _tile(a: np.ndarray, s: int) -> np.ndarray:
     """``[F, ...]`` -> ``[S * F, ...]`` (segment-major: the frames repeated for each segment)."""
     if s == 1:
@@ -217,7 +226,7 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
         s_n = len(segs)
         idx = np.array([[comp.index(i) for i in comp.rows[r][2]] for r in segs])  # [S, n]
         # pts[j]: [S * F, 3], point j of every segment, segment-major
-        pts = [w[idx[:, j]].reshape(-1, 3) for j in range(idx.shape[1])]
+        pts = [_rows(w, idx[:, j]) for j in range(idx.shape[1])]
         sg0 = comp.rows[segs[0]][1]
         pieces: list[np.ndarray] = [pts[0][:, None]]
         if m.kind == "multi_attachment" and m.control_points > 0:
