@@ -26,7 +26,7 @@ def check_text(data: bytes, source: str) -> None:
 
     Binary = any byte outside :data:`_TEXT_BYTE`; the error names the line of the first one.
     """
-    if not data.strip():
+    if not data or data.isspace():  # (no stripped copy of the whole file)
         raise MusclemotionError("empty file", file=source, line=1 if data else None)
     if len(data.translate(None, _BINARY_BYTES)) != len(data):  # C speed, no copy kept
         arr = np.frombuffer(data, dtype=np.uint8)

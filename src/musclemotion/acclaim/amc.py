@@ -39,7 +39,15 @@ from ..atomic import atomic_open
 from ..errors import InputWarning, MusclemotionError
 from ..motion import Motion
 from ..skeleton import Skeleton
-from ._text import as_bytes, check_text, decimal_tokens, decode, normalise_newlines, token_columns
+from ._text import (
+    as_bytes,
+    check_text,
+    decimal_tokens,
+    decode,
+    has_lone_cr,
+    normalise_newlines,
+    token_columns,
+)
 
 _COMMENT_LINE = re.compile(rb"(?m)^[ \t\x0b\x0c]*#[^\n]*")
 _ROT = ("rx", "ry", "rz")
@@ -137,12 +145,7 @@ def parse_amc(data: bytes | str, skeleton: Skeleton, source: str = "<string>", *
     check_text(raw, source)
     # CR before LF is whitespace to the tokenizer below, so CRLF needs no copy; only
     # lone CRs (old Mac files) are turned into LFs
-    text = raw
-    if b"\r" in raw:
-        raw_arr = np.frombuffer(raw, dtype=np.uint8)
-        after_cr = np.flatnonzero(raw_arr == 13) + 1
-        if after_cr[-1] == len(raw) or (raw_arr[after_cr[after_cr < len(raw)]] != 10).any():
-            text = normalise_newlines(raw)
+    text = normalise_newlines(raw) if has_lone_cr(raw) else raw
     start, line0, info = _parse_header(text, source)
     body = text[start:]
     if b"#" in body:  # blank comment lines, keeping their newline so line numbers stay
