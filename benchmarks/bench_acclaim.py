@@ -104,9 +104,10 @@ def best_processes(commands: dict[str, tuple[list[str], dict[str, str] | None]],
     got: dict[str, list[tuple[float, float, float, int]]] = {k: [] for k in commands}
     for args, env in commands.values():
         run_process(args, env)
-    for _ in range(runs):
+    for i in range(runs):
         for name, (args, env) in commands.items():
-            got[name].append(run_process(args, env))
+            # "{i}" in an argument: a new output file each run (no old file to replace)
+            got[name].append(run_process([a.replace("{i}", str(i)) for a in args], env))
     return {k: (min(r[0] for r in v), min(r[1] for r in v), max(r[2] for r in v), v[-1][3])
             for k, v in got.items()}
 
@@ -182,7 +183,7 @@ def main(argv: list[str]) -> int:
     procs = None
     if exe.is_file():
         with tempfile.TemporaryDirectory() as tmp:
-            out_npz = Path(tmp) / "55_27.npz"
+            out_npz = Path(tmp) / "55_27_{i}.npz"
             convert = [str(exe), "convert", str(asf), str(amc), "-o", str(out_npz)]
             # as an installed package runs: bytecode cached (here in a temporary folder,
             # outside the repository), also when the shell sets PYTHONDONTWRITEBYTECODE
