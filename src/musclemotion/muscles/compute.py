@@ -88,6 +88,17 @@ class _Compiled:
             if not self.groups or self.groups[-1][0] is not m:
                 self.groups.append((m, []))
             self.groups[-1][1].append(i)
+        #: per group, the global bank index of each segment's points, [S, n], and per
+        #: point column a slice (indices running consecutively: a view) or the indices
+        self.group_index: list[tuple[np.ndarray, list[slice | np.ndarray]]] = []
+        for _, segs in self.groups:
+            idx = np.array([[self.index(i) for i in self.rows[r][2]] for r in segs])
+            takes: list[slice | np.ndarray] = []
+            for col in idx.T:
+                i0 = int(col[0])
+                run = np.array_equal(col, np.arange(i0, i0 + len(col)))
+                takes.append(slice(i0, i0 + len(col)) if run else col)
+            self.group_index.append((idx, takes))
         self._model_rest: np.ndarray | None = None
 
     def world(self, anatomy: Any, side: str) -> np.ndarray:
@@ -178,15 +189,6 @@ def _surface_world(comp: _Compiled, name: str, get) -> tuple[np.ndarray, np.ndar
     return cw, vecs / np.maximum(radii[:, None, :], 1e-12), radii
 
 
-def _rows(w: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Banked points ``idx`` [S] of ``w`` [P, F, 3] as ``[S * F, 3]``: a view when the
-    indices run consecutively (e.g. one segment), else a copy."""
-    i0 = int(idx[0])
-    if np.array_equal(idx, np.arange(i0, i0 + len(idx))):
-        return w[i0:i0 + len(idx)].reshape(-1, 3)
-    return w[idx].reshape(-1, 3)
-
-
 def _tile(a: np.ndarray, s: int) -> np.ndarray:
     """``[F, ...]`` -> ``[S * F, ...]`` (segment-major: the frames repeated for each segment)."""
     if s == 1:
@@ -222,11 +224,11 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
     # legs between the same two banked points over the same surface (the three triceps
     # heads share their distal leg over the elbow) are wrapped once
     legs: dict[tuple, np.ndarray | None] = {}
-    for m, segs in comp.groups:
+    for (m, segs), (idx, takes) in zip(comp.groups, comp.group_index, strict=True):
         s_n = len(segs)
-        idx = np.array([[comp.index(i) for i in comp.rows[r][2]] for r in segs])  # [S, n]
-        # pts[j]: [S * F, 3], point j of every segment, segment-major
-        pts = [_rows(w, idx[:, j]) for j in range(idx.shape[1])]
+        # pts[j]: [S * F, 3], point j of every segment, segment-major (a view of w when
+        # the segments' points are banked consecutively)
+        pts = [w[t].reshape(-1, 3) for t in takes]
         sg0 = comp.rows[segs[0]][1]
         pieces: list[np.ndarray] = [pts[0][:, None]]
         if m.kind == "multi_attachment" and m.control_points > 0:
