@@ -100,6 +100,7 @@ class _Compiled:
                 takes.append(slice(i0, i0 + len(col)) if run else col)
             self.group_index.append((idx, takes))
         self._model_rest: np.ndarray | None = None
+        self._rest: dict[tuple, dict] = {}
 
     def world(self, anatomy: Any, side: str) -> np.ndarray:
         """World positions ``[P, F, 3]`` (point-major) of every banked point (global index,
@@ -128,6 +129,22 @@ class _Compiled:
     def index(self, i: Id) -> int:
         """Global index of a banked point."""
         return self.start[i[0]] + i[1]
+
+    def rest_geometry(self, anatomy: Any, side: str, wrap_samples: int) -> dict:
+        """:func:`_side_geometry` of a rest pose (a few frames), remembered by the bytes of
+        its bone maps: they alone decide the geometry, and the same subject's rest pose
+        is asked for with every take.  The result is shared: read it, never write it."""
+        maps = [_affine(anatomy, side, b) for b in self.bank]
+        if maps[0][0].shape[0] > 4:                   # not a rest pose: no memory
+            return _side_geometry(self, anatomy, side, wrap_samples)
+        key = (side, wrap_samples, b"".join(np.ascontiguousarray(a, dtype=float).tobytes()
+                                            for m in maps for a in m))
+        geo = self._rest.get(key)
+        if geo is None:
+            if len(self._rest) > 16:
+                self._rest.clear()
+            geo = self._rest[key] = _side_geometry(self, anatomy, side, wrap_samples)
+        return geo
 
     def model_rest_lengths(self) -> np.ndarray:
         """``[R]`` each row's path length on the Holzbaur model at rest (metres)."""
@@ -320,7 +337,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
     keys: list[Key] = [(side, m.name, sg.index) for side in sides for m, sg, _ in comp.rows]
     kinds = [m.kind for _ in sides for m, _, _ in comp.rows]
     per_side = {side: (_side_geometry(comp, anatomy, side, wrap_samples),
-                       _side_geometry(comp, rest_anatomy, side, wrap_samples))
+                       comp.rest_geometry(rest_anatomy, side, wrap_samples))
                 for side in sides}
     f = per_side[sides[0]][0]["muscles"][0]["length"].shape[0]
     k_all = len(keys)
