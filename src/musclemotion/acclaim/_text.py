@@ -99,6 +99,21 @@ def token_columns(data: bytes, starts: np.ndarray, width: int) -> np.ndarray:
     return np.ascontiguousarray(cols).reshape(8 * n_words, len(starts))
 
 
+def _mantissa64(mat: np.ndarray) -> np.ndarray:
+    """The mantissa digits (those before any ``e``) of the tokens in the columns of
+    ``mat`` (as :func:`token_columns` gives) as int64, by Horner's rule."""
+    n = mat.shape[1]
+    past = np.zeros(n, dtype=bool)
+    seen_e = np.zeros(n, dtype=bool)
+    mant = np.zeros(n, dtype=np.int64)
+    for b in mat:
+        past |= b <= 32
+        digit = ((b - 48) < 10) & ~past & ~seen_e
+        mant = np.where(digit, mant * 10 + (b - 48), mant)
+        seen_e |= (b | 32) == 101
+    return mant
+
+
 def decimal_tokens(data: bytes, starts: np.ndarray, width: int = 16
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Convert the plain decimal tokens starting at byte offsets ``starts`` of ``data``,
@@ -134,7 +149,7 @@ def decimal_tokens(data: bytes, starts: np.ndarray, width: int = 16
     n_frac = np.zeros(n, dtype=np.uint8)  # mantissa digits after the point
     n_edig = np.zeros(n, dtype=np.uint8)  # exponent digits
     expo = np.zeros(n, dtype=np.int32)
-    mant = np.zeros(n, dtype=np.int64)
+    mant = np.zeros(n, dtype=np.int32)  # exact up to 9 digits; longer ones redone below
     any_e = False
     # one pass over the W byte rows (not over tokens); digits by Horner's rule.  Only
     # plain (unmasked) ufuncs: a digit multiplies by 10 and adds itself, any other byte
@@ -175,6 +190,10 @@ def decimal_tokens(data: bytes, starts: np.ndarray, width: int = 16
             seen_e |= is_e
         prev_e = is_e
     illegal = ~legal
+    mant = mant.astype(np.int64)
+    long = np.flatnonzero(legal & (n_dig > 9) & (n_dig <= 15))
+    if len(long):
+        mant[long] = _mantissa64(mat[:, long])
     # complete, legal, one point at most, one 'e' at most with digits on both sides
     ok = (past & ~illegal & (n_dig > 0) & (n_dig <= 15) & (n_dot <= 1) & (n_e <= 1)
           & (seen_e == (n_edig > 0)) & (n_edig <= 3))
