@@ -109,14 +109,25 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     dp = _norm(rp)
     dq = _norm(rq)
     r = np.minimum(r, np.minimum(dp, dq))      # an end inside: shrink to pass through it
-    # quick rejection: the straight leg stays clear of the sphere in every frame
+    # quick rejection: the straight leg stays clear of the sphere in every frame.  First a
+    # cheap bound: every point x of the leg has |x - p| + |x - q| = |q - p|, so its distance
+    # from the centre is at least (dp + dq - |q - p|) / 2; legs whose bound clears r by a
+    # margin far above rounding (1e-9 r) cannot pass the exact test below.
     d = q - p
-    t = np.negative(dot(rp, d))                 # in place from here: fewer temporaries
-    t /= np.maximum(dot(d, d), _EPS)
+    bound = dp + dq
+    bound -= _norm(d)
+    maybe = np.flatnonzero(bound < 2.0 * (1.0 + 1e-9) * r)
+    if len(maybe) > 0.75 * len(bound):          # the bound rejects too few to gather
+        maybe = np.arange(len(bound))
+        rp_m, d_m, r_m = rp, d, r
+    else:
+        rp_m, d_m, r_m = rp[maybe], d[maybe], r[maybe]
+    t = np.negative(dot(rp_m, d_m))             # in place from here: fewer temporaries
+    t /= np.maximum(dot(d_m, d_m), _EPS)
     np.clip(t, 0.0, 1.0, out=t)
-    near = d * t[:, None]
-    near += rp
-    cand = np.flatnonzero(dot(near, near) < r * r)
+    near = d_m * t[:, None]
+    near += rp_m
+    cand = maybe[dot(near, near) < r_m * r_m]
     if len(cand) == 0:
         return None if lazy else _straight(p, q, n)
     rp, rq, dp, dq, r = rp[cand], rq[cand], dp[cand], dq[cand], r[cand]
