@@ -112,11 +112,11 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     # quick rejection: the straight leg stays clear of the sphere in every frame.  First a
     # cheap bound: every point x of the leg has |x - p| + |x - q| = |q - p|, so its distance
     # from the centre is at least (dp + dq - |q - p|) / 2; legs whose bound clears r by a
-    # margin far above rounding (1e-9 r) cannot pass the exact test below.
+    # margin far above rounding (1e-9 r + 1e-12 m) cannot pass the exact test below.
     d = q - p
     bound = dp + dq
     bound -= _norm(d)
-    maybe = np.flatnonzero(bound < 2.0 * (1.0 + 1e-9) * r)
+    maybe = np.flatnonzero(bound < 2.0 * (1.0 + 1e-9) * r + 2e-12)
     if len(maybe) > 0.75 * len(bound):          # the bound rejects too few to gather
         maybe = np.arange(len(bound))
         rp_m, d_m, r_m = rp, d, r
