@@ -224,11 +224,16 @@ def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
     d = x - centre[:, None, :]
     loc = np.einsum("...fpi,fij->...fpj", d, axes, optimize=True) / radii[:, None, :]
     rho = np.sqrt(np.einsum("...i,...i->...", loc, loc))[..., None]
-    inside = rho[..., 0] < 1.0
-    if not inside.any():
+    inside = np.nonzero(rho[..., 0] < 1.0)
+    if len(inside[0]) == 0:
         return x
-    loc = np.where(inside[..., None], loc / np.maximum(rho, _EPS), loc) * radii[:, None, :]
-    return centre[:, None, :] + np.einsum("fij,...fpj->...fpi", axes, loc, optimize=True)
+    # only the points inside move (the others are returned as given, not round-tripped
+    # through the ellipsoid's frame)
+    fr = inside[-2]                                           # frame of each inside point
+    on = loc[inside] / np.maximum(rho[inside], _EPS) * radii[fr]        # [M, 3]
+    out = x.copy()
+    out[inside] = centre[fr] + np.einsum("mij,mj->mi", axes[fr], on)
+    return out
 
 
 def cumulative_length(path: np.ndarray) -> np.ndarray:
