@@ -238,10 +238,18 @@ def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
 
 def cumulative_length(path: np.ndarray) -> np.ndarray:
     """``[F, P]`` arc length from the first point of each polyline ``path`` [F, P, 3]."""
-    d = path[:, 1:] - path[:, :-1]
-    cum = np.empty(path.shape[:2])
+    n_b, p = path.shape[:2]
+    cum = np.empty((n_b, p))
+    if n_b * p == 0:
+        return cum
+    # differences of consecutive points of the whole (flat) buffer in one 1-D pass; those
+    # that straddle two polylines land in column P - 1 and are dropped
+    flat = path.reshape(-1)
+    d = (flat[3:] - flat[:-3]).reshape(-1, 3)
+    seg = np.empty(n_b * p)
+    np.einsum("ni,ni->n", d, d, out=seg[:-1])
+    seg = seg.reshape(n_b, p)[:, :-1]
     cum[:, 0] = 0.0
-    seg = np.einsum("fpi,fpi->fp", d, d)
     np.cumsum(np.sqrt(seg, out=seg), axis=1, out=cum[:, 1:])
     return cum
 
