@@ -231,7 +231,7 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
             surf_cache[name] = _surface_world(comp, name, get)
         return surf_cache[name]
 
-    tiled: dict[tuple[str, int], tuple[np.ndarray, ...]] = {}
+    tiled: dict[tuple, tuple[np.ndarray, ...]] = {}
 
     def surface_tiled(name: str, s_n: int) -> tuple[np.ndarray, ...]:
         if (name, s_n) not in tiled:
@@ -276,9 +276,12 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                                             ax[..., 2], 0.5 * (radii[:, 0] + radii[:, 1]),
                                             wr.direction, wrap_samples, lazy=True)
                     elif surf.type == "sphere":     # needs only the centre and mean radius
-                        c, radii = surface(wr.surface)[::2]
-                        arc = wrap_sphere(pts[leg], pts[leg + 1], _tile(c, s_n),
-                                          _tile(radii.mean(axis=1), s_n),
+                        if (wr.surface, s_n, "sphere") not in tiled:
+                            c, radii = surface(wr.surface)[::2]
+                            tiled[(wr.surface, s_n, "sphere")] = (
+                                _tile(c, s_n), _tile(radii.mean(axis=1), s_n))
+                        c, rad = tiled[(wr.surface, s_n, "sphere")]
+                        arc = wrap_sphere(pts[leg], pts[leg + 1], c, rad,
                                           max(wrap_samples - 2, 3), lazy=True)
                     else:  # an ellipsoid on a leg: push the leg's midpoint out of it
                         c, ax, radii = surface_tiled(wr.surface, s_n)

@@ -38,5 +38,6 @@ def control_points(origin: np.ndarray, insertion: np.ndarray, n: int, centre: np
     ``axes`` [F, 3, 3], ``radii`` [F, 3] when they fall inside it, so the cone lies on the
     chest."""
     t = np.arange(1, n + 1) / (n + 1)
-    chord = origin[..., None, :] + t[:, None] * (insertion - origin)[..., None, :]
-    return push_out_of_ellipsoid(chord, centre, axes, radii)
+    chord = np.multiply.outer(t, insertion - origin)          # [n, ..., F, 3]: one pass each
+    chord += origin
+    return push_out_of_ellipsoid(np.moveaxis(chord, 0, -2), centre, axes, radii)

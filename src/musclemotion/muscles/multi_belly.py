@@ -19,10 +19,12 @@ import numpy as np
 from .wrapping import cross, dot, stack_columns, unit
 
 
-def seed_height_vectors(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+def seed_height_vectors(first: np.ndarray, second: np.ndarray,
+                        own: np.ndarray | None = None) -> np.ndarray:
     """Unnormalised seed y vectors ``[F, S, 3]`` of S segments from their first and second
-    attachment points ``[F, S, 3]`` (segments ordered side by side)."""
-    own = second - first
+    attachment points ``[F, S, 3]`` (segments ordered side by side); ``own``: ``second -
+    first`` when the caller has it already."""
+    own = second - first if own is None else own
     prev = np.concatenate([own[:, :1], second[:, 1:] - first[:, :-1]], axis=1)
     nxt = np.concatenate([second[:, :-1] - first[:, 1:], own[:, -1:]], axis=1)
     return cross(prev, nxt)
@@ -33,8 +35,10 @@ def segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray, *,
     """``[F, S, 3, 3]`` rotations (columns x, y, z) of S segments; ``sign`` [S] (+1/-1)
     orients each seed y vector (chosen in the rest pose, see :func:`outward_signs`).
     ``out``: an array to write the frames into (e.g. a view of a larger one)."""
-    z = unit(second - first)
-    y = seed_height_vectors(first, second) * np.asarray(sign, dtype=float)[None, :, None]
+    own = second - first
+    z = unit(own)
+    y = seed_height_vectors(first, second, own)
+    y *= np.asarray(sign, dtype=float)[None, :, None]
     y = unit(y - dot(y, z)[..., None] * z)
     return stack_columns(cross(y, z), y, z, out)
 
