@@ -4,6 +4,8 @@ tokens, AMC texts with unusual numbers, and every shared AMC file."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -70,6 +72,44 @@ def test_random_tokens():
         toks.append(s)
     ok = _check(toks, width=24)
     assert ok.mean() > 0.5
+
+
+_PLAIN = re.compile(r"([+-]?)(\d*)\.?(\d*)(?:[eE]([+-]?\d{1,3}))?")
+
+
+def _should_take(tok: str, width: int) -> bool:
+    """The documented fast-path rule, written independently: plain decimal, shorter than
+    the (8-rounded) width, <= 15 mantissa digits, decimal exponent within +-22."""
+    m = _PLAIN.fullmatch(tok)
+    if not m or len(tok) >= -(-width // 8) * 8:
+        return False
+    whole, frac, exp = m.group(2), m.group(3), m.group(4)
+    digits = whole + frac
+    if not digits or len(digits) > 15 or tok.count(".") > 1:
+        return False
+    e10 = (int(exp) if exp else 0) - len(frac)
+    return -22 <= e10 <= 22
+
+
+def test_which_tokens_take_the_fast_path():
+    """Tokens of all lengths, shuffled (so the short ones end early and the long ones are
+    read on alone): handled exactly when the documented rule says."""
+    rng = np.random.default_rng(11)
+    toks = []
+    for _ in range(30000):
+        nd = int(rng.integers(1, 20))
+        s = "".join(rng.choice(list("0123456789"), nd))
+        p = int(rng.integers(0, nd + 1))
+        s = s[:p] + "." + s[p:] if rng.random() < 0.8 else s
+        s = str(rng.choice(["", "-", "+"])) + s
+        if rng.random() < 0.2:
+            s += "e" + str(rng.choice(["", "-", "+"])) + str(int(rng.integers(0, 40)))
+        toks.append(s)
+    for width in (8, 16, 24):
+        ok = _check(toks, width)
+        expect = np.array([_should_take(t, width) for t in toks])
+        bad = np.flatnonzero(ok != expect)
+        assert len(bad) == 0, [(toks[i], bool(ok[i])) for i in bad[:5]]
 
 
 def test_end_of_data_and_no_whitespace_after():

@@ -137,28 +137,44 @@ def decimal_tokens(data: bytes, starts: np.ndarray, width: int = 16
     mat = token_columns(data, starts, width)  # [W, N]
     n = mat.shape[1]
     neg = mat[0] == 45  # '-'
-    past = np.zeros(n, dtype=bool)  # at or after the token's end
-    legal = np.ones(n, dtype=bool)
-    seen_dot = np.zeros(n, dtype=bool)
-    seen_e = np.zeros(n, dtype=bool)
-    prev_e = np.zeros(n, dtype=bool)  # the previous byte was the 'e'
-    exp_neg = np.zeros(n, dtype=bool)
-    n_dot = np.zeros(n, dtype=np.uint8)
-    n_e = np.zeros(n, dtype=np.uint8)
-    n_dig = np.zeros(n, dtype=np.uint8)  # mantissa digits
-    n_frac = np.zeros(n, dtype=np.uint8)  # mantissa digits after the point
-    n_edig = np.zeros(n, dtype=np.uint8)  # exponent digits
-    expo = np.zeros(n, dtype=np.int32)
-    mant = np.zeros(n, dtype=np.int32)  # exact up to 9 digits; longer ones redone below
+    full = [np.zeros(n, dtype=bool),  # past: at or after the token's end
+            np.ones(n, dtype=bool),  # legal
+            np.zeros(n, dtype=bool),  # seen_dot
+            np.zeros(n, dtype=bool),  # seen_e
+            np.zeros(n, dtype=bool),  # prev_e: the previous byte was the 'e'
+            np.zeros(n, dtype=bool),  # exp_neg
+            np.zeros(n, dtype=np.uint8),  # n_dot
+            np.zeros(n, dtype=np.uint8),  # n_e
+            np.zeros(n, dtype=np.uint8),  # n_dig: mantissa digits
+            np.zeros(n, dtype=np.uint8),  # n_frac: mantissa digits after the point
+            np.zeros(n, dtype=np.uint8),  # n_edig: exponent digits
+            np.zeros(n, dtype=np.int32),  # expo
+            np.zeros(n, dtype=np.int32)]  # mant: exact up to 9 digits; longer redone below
+    state = full
+    cols = None  # the columns still being read, once the finished ones are dropped
     any_e = False
     # one pass over the W byte rows (not over tokens); digits by Horner's rule.  Only
     # plain (unmasked) ufuncs: a digit multiplies by 10 and adds itself, any other byte
-    # multiplies by 1 and adds 0.  Bytes from a token's end on are zeroed first.
+    # multiplies by 1 and adds 0, so a finished token (its bytes zeroed) no longer
+    # changes; when few tokens are left, the rest of the loop runs on those alone.
     for c in range(mat.shape[0]):
-        b = mat[c]
+        (past, legal, seen_dot, seen_e, prev_e, exp_neg, n_dot, n_e, n_dig, n_frac, n_edig,
+         expo, mant) = state
+        b = mat[c] if cols is None else mat[c, cols]
         past |= b <= 32
-        if past.all():
+        alive = len(past) - np.count_nonzero(past)
+        if alive == 0:
             break
+        if 8 * alive < len(past):  # drop the finished tokens from the state
+            if cols is not None:  # (their last state back into the full arrays)
+                for a_full, a in zip(full, state, strict=True):
+                    a_full[cols] = a
+            keep = np.flatnonzero(~past)
+            cols = keep if cols is None else cols[keep]
+            state = [a[keep] for a in state]
+            (past, legal, seen_dot, seen_e, prev_e, exp_neg, n_dot, n_e, n_dig, n_frac,
+             n_edig, expo, mant) = state
+            b = b[keep]
         b *= ~past
         val = b - 48  # uint8 wrap-around: '0'..'9' -> 0..9, all else >= 10
         digit = val < 10
@@ -188,7 +204,12 @@ def decimal_tokens(data: bytes, starts: np.ndarray, width: int = 16
             any_e = True
             n_e += is_e.view(np.uint8)
             seen_e |= is_e
-        prev_e = is_e
+        prev_e[...] = is_e
+    if cols is not None:  # the last state of the tokens read to the end
+        for a_full, a in zip(full, state, strict=True):
+            a_full[cols] = a
+    (past, legal, seen_dot, seen_e, prev_e, exp_neg, n_dot, n_e, n_dig, n_frac, n_edig,
+     expo, mant) = full
     illegal = ~legal
     mant = mant.astype(np.int64)
     long = np.flatnonzero(legal & (n_dig > 9) & (n_dig <= 15))
