@@ -114,6 +114,52 @@ def add_input_args(parser: argparse.ArgumentParser, *, motion: str = "required",
                             help="0-based, half-open frame range, e.g. 0:120 or 240:")
 
 
+def parse_layers(text: str) -> tuple[str, ...]:
+    """``"bones,muscles"`` -> ``("bones", "muscles")``; each must be one of the scene's
+    layers (``skeleton, bones, muscles, tendons``)."""
+    from ..geometry.scene import LAYERS
+
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [n for n in names if n not in LAYERS]
+    if bad or not names:
+        raise ValueError(f"unknown layer in {text!r}: --layers takes a comma-separated "
+                         f"list of {', '.join(LAYERS)}")
+    return names
+
+
+def parse_bone_mesh(text: str) -> tuple[str, str]:
+    """``"humerus=my_humerus.obj"`` -> ``("humerus", "my_humerus.obj")``."""
+    bone, sep, path = text.partition("=")
+    if not sep or not bone.strip() or not path.strip():
+        raise ValueError(f"expected BONE=FILE.obj, got {text!r}")
+    return bone.strip(), path.strip()
+
+
+def add_scene_args(parser: argparse.ArgumentParser, *, what: str = "draw") -> None:
+    """Add ``--layers LIST`` (default: bones, muscles, tendons; the stick ``skeleton`` when
+    asked) and ``--bone-mesh BONE=FILE.obj`` (repeatable) for commands that build the
+    layered body."""
+    from ..geometry.scene import DEFAULT_LAYERS, LAYERS
+
+    parser.add_argument("--layers", type=_argtype(parse_layers, "layer list"),
+                        default=DEFAULT_LAYERS, metavar="LIST",
+                        help=f"comma-separated layers to {what}, of {','.join(LAYERS)} "
+                             f"(default {','.join(DEFAULT_LAYERS)})")
+    parser.add_argument("--bone-mesh", type=_argtype(parse_bone_mesh, "BONE=FILE.obj"),
+                        action="append", default=[], metavar="BONE=FILE.obj",
+                        help="use an OBJ mesh for an anatomical bone (thorax, clavicle, "
+                             "scapula, humerus, ulna, radius): the right bone at model "
+                             "size in its anatomical frame, metres; sized and mirrored "
+                             "per side (repeatable)")
+
+
+def load_bone_meshes(args: argparse.Namespace) -> dict[str, object]:
+    """The ``--bone-mesh`` files read as meshes, by bone name (errors name the file)."""
+    from ..geometry.obj import load_obj
+
+    return {bone: load_obj(path) for bone, path in getattr(args, "bone_mesh", None) or ()}
+
+
 def add_frame_arg(parser: argparse.ArgumentParser, *, default: int | None = None) -> None:
     """Add ``--frame N`` (a 0-based frame index)."""
     parser.add_argument("--frame", type=frame_type, default=default, metavar="N",

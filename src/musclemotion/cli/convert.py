@@ -29,7 +29,15 @@ from pathlib import Path
 from ..errors import MusclemotionError
 from ..motion import Motion
 from ..skeleton import Skeleton
-from .common import add_input_args, add_output_arg, load_inputs, prepare_output, wrote
+from .common import (
+    add_input_args,
+    add_output_arg,
+    add_scene_args,
+    load_bone_meshes,
+    load_inputs,
+    prepare_output,
+    wrote,
+)
 
 
 @dataclass(frozen=True)
@@ -86,14 +94,13 @@ def _gltf(job: ConvertJob) -> None:
     muscles and tendons animated (metres; ``--layers`` picks the layers)."""
     from ..export.gltf import write_gltf
     from ..geometry.build import build_scene
-    from ..geometry.scene import LAYERS
 
     if job.units != "m":
         raise MusclemotionError("glTF is always in metres: --units asf does not apply",
                                 file=job.output)
-    text = getattr(job.args, "layers", None) or ",".join(LAYERS)
-    layers = tuple(t.strip() for t in text.split(",") if t.strip())
+    layers = tuple(job.args.layers)
     scene = build_scene(job.skeleton, job.motion, layers=layers,
+                        bone_meshes=load_bone_meshes(job.args),
                         title=Path(job.args.motion).stem)
     write_gltf(scene, job.output, layers=layers)
 
@@ -120,9 +127,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_output_arg(p, help="output file; its suffix chooses the format")
     p.add_argument("--units", choices=("m", "asf"), default="m",
                    help="lengths in metres (default) or in the ASF file's unit")
-    p.add_argument("--layers", default=None, metavar="LIST",
-                   help="glTF only: comma-separated layers to export "
-                        "(default skeleton,bones,muscles,tendons)")
+    add_scene_args(p, what="export (glTF only)")
     p.set_defaults(func=run)
 
 

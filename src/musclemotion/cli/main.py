@@ -14,6 +14,7 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from ..errors import MusclemotionError
 
@@ -23,11 +24,19 @@ COMMAND_MODULES = ("info", "convert", "render", "view", "muscles", "plot", "demo
 _ONE_BLAS_THREAD = ("info", "convert")
 
 
+class OneLineErrorParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr (``musclemotion
+    COMMAND: message (see --help)``) with exit status 2, like every other bad input."""
+
+    def error(self, message: str) -> NoReturn:  # noqa: D102
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(only: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The argument parser with every sub-command registered (or only those in ``only``:
     :func:`main` registers just the one being run, so that start-up imports nothing the
     other sub-commands need)."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="musclemotion",
         description="Layered anatomical animation (skeleton, bones, muscles) from ASF/AMC.")
     from .. import __version__
@@ -50,7 +59,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         # start-up time (~0.07 s of `import numpy` here); the user's setting wins
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = build_parser(only)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # usage error (one line, see OneLineErrorParser) or --help
+        return exc.code if isinstance(exc.code, int) else 2
     try:
         return int(args.func(args) or 0)
     except MusclemotionError as exc:

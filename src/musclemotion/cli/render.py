@@ -11,11 +11,12 @@ import argparse
 from pathlib import Path
 
 from ..errors import MusclemotionError
-from ..geometry.scene import LAYERS
 from .common import (
     add_frame_arg,
     add_output_arg,
+    add_scene_args,
     frames_type,
+    load_bone_meshes,
     load_inputs,
     positive_type,
     prepare_output,
@@ -24,15 +25,6 @@ from .common import (
 
 VIDEO_SUFFIXES = (".mp4",)
 STILL_SUFFIXES = (".png",)
-
-
-def _layers(text: str) -> tuple[str, ...]:
-    names = tuple(t.strip() for t in text.split(",") if t.strip())
-    bad = [n for n in names if n not in LAYERS]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(
-            f"--layers takes a comma-separated list of {', '.join(LAYERS)}, got {text!r}")
-    return names
 
 
 def _size(text: str) -> int:
@@ -69,8 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--height", type=_size, default=720, help="pixels (default 720)")
     p.add_argument("--camera", choices=CAMERAS, default="follow",
                    help="camera preset (default follow)")
-    p.add_argument("--layers", type=_layers, default=LAYERS, metavar="LIST",
-                   help=f"comma-separated layers to draw (default {','.join(LAYERS)})")
+    add_scene_args(p, what="draw")
     p.add_argument("--color-by", choices=COLOR_BY, default="anatomy",
                    help="colour muscles by tissue, activation or strain (default anatomy)")
     p.add_argument("--overlay", action=argparse.BooleanOptionalAction, default=True,
@@ -106,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     options = RenderOptions(width=args.width, height=args.height, camera=args.camera,
                             layers=tuple(args.layers), color_by=args.color_by,
                             overlay=args.overlay, aa=args.aa)
+    bone_meshes = load_bone_meshes(args)
     renderer = GLRenderer(args.width, args.height, aa=args.aa)   # fails early without EGL
     try:
         title = Path(inputs.motion_path or "").stem
@@ -113,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
             frame = inputs.frame_index(0 if args.frame is None else args.frame)
             motion = inputs.motion
             scene = build_scene(inputs.skeleton, motion, layers=options.layers,
-                                frames=slice(frame, frame + 1), title=title)
+                                frames=slice(frame, frame + 1), title=title,
+                                bone_meshes=bone_meshes)
             options = _with_offset(options, frame / motion.fps)
             img = next(iter(render_frames(SceneFrames(scene, options), [0], renderer)))
             from PIL import Image
@@ -126,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
             start = inputs.frames.start or 0
             times = video_times(motion.n_frames / motion.fps, args.fps)
             scene = build_scene(inputs.skeleton, motion, layers=options.layers,
-                                times_s=times, title=title)
+                                times_s=times, title=title, bone_meshes=bone_meshes)
             options = _with_offset(options, start / motion.fps)
             from ..render.video import render_video
             render_video(scene, out, args.fps, options, quiet=args.quiet, renderer=renderer)

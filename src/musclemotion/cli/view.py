@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .common import add_input_args, load_inputs
+from .common import add_input_args, add_scene_args, load_bone_meshes, load_inputs
 
 
 def _port(text: str) -> int:
@@ -29,6 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "toggles, click a muscle for its length, strain and activation over "
                     "the take, camera presets.  Prints the URL; Ctrl-C stops.")
     add_input_args(p)  # SKELETON MOTION --fps --scale --skip-unknown-bones --frames
+    add_scene_args(p, what="show at start (all can be switched on in the page)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only; "
                         "0.0.0.0 for every interface)")
@@ -47,15 +48,16 @@ def run(args: argparse.Namespace) -> int:
     title = Path(inputs.motion_path or inputs.skeleton_path).stem
 
     from ..geometry.build import build_scene
-    from ..geometry.scene import DEFAULT_LAYERS, LAYERS
+    from ..geometry.scene import LAYERS
     from ..view.model import muscle_curves
     from ..view.server import Viewer
 
     print(f"building {motion.n_frames} frames of {title} ...", file=sys.stderr, flush=True)
-    scene = build_scene(inputs.skeleton, motion, layers=LAYERS, title=title)
+    scene = build_scene(inputs.skeleton, motion, layers=LAYERS, title=title,
+                        bone_meshes=load_bone_meshes(args))
     curves = muscle_curves(scene.muscle_states)
     viewer = Viewer(scene, curves=curves, host=args.host, port=args.port, title=title,
-                    visible_layers=DEFAULT_LAYERS)
+                    visible_layers=tuple(args.layers))
     print(f"musclemotion view: {title}, {scene.n_frames} frames, at {viewer.url} "
           "(Ctrl-C to stop)", flush=True)
     viewer.wait()

@@ -25,6 +25,7 @@ smooth (area-weighted) vertex normals.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -462,13 +463,25 @@ def model_bone_mesh(bone: str) -> Mesh:
     return profile_mesh(bone_profiles()["bones"][bone])
 
 
-def bone_meshes(calibration: Calibration) -> dict[tuple[str, str], Mesh]:
+def bone_meshes(calibration: Calibration, model_meshes: Mapping[str, Mesh] | None = None
+                ) -> dict[tuple[str, str], Mesh]:
     """Anatomical bone meshes sized to the subject, keyed ``(side, bone)`` (thorax:
     ``("", "thorax")``), each in its anatomical frame: world vertices are
     ``anat.origin(side, bone)[f] + anat.rotation(side, bone)[f] @ v`` (metres).  Left
-    meshes are the mirrored right ones (winding kept outward)."""
+    meshes are the mirrored right ones (winding kept outward).
+
+    ``model_meshes``: external meshes to use instead of the procedural ones, by anatomical
+    bone name (``"humerus"``, ...), each given like :func:`model_bone_mesh` -- the RIGHT
+    bone at model size in its anatomical (Holzbaur) frame, metres, e.g. from
+    :func:`~musclemotion.geometry.obj.load_obj`; they are sized and mirrored the same way.
+    """
     out: dict[tuple[str, str], Mesh] = {}
-    cache = {b: model_bone_mesh(b) for b in anat_model.BONES}
+    given = dict(model_meshes or {})
+    unknown = set(given) - set(anat_model.BONES)
+    if unknown:
+        raise MusclemotionError(f"no anatomical bone called {', '.join(sorted(unknown))}; "
+                                f"choose from {', '.join(anat_model.BONES)}")
+    cache = {b: given[b] if b in given else model_bone_mesh(b) for b in anat_model.BONES}
     for key, mount in calibration.mounts.items():
         side, bone = key
         m = cache[bone]
@@ -686,7 +699,8 @@ def mocap_bone_meshes(skeleton: Skeleton) -> dict[str, Mesh]:
 
 # ------------------------------------------------------------------ scene parts
 def bone_parts(skeleton: Skeleton, poses: object, anatomy: object | None = None, *,
-               n_vertebrae: int = 17) -> list[object]:
+               n_vertebrae: int = 17, model_meshes: Mapping[str, Mesh] | None = None
+               ) -> list[object]:
     """The ``"bones"`` layer as :class:`~musclemotion.geometry.scene.Part` objects, all frames.
 
     ``poses``: forward kinematics of ``skeleton`` (any unit); ``anatomy``: its
@@ -694,7 +708,8 @@ def bone_parts(skeleton: Skeleton, poses: object, anatomy: object | None = None,
     ``None``).  Parts: ``bone/thorax``, ``bone/<side>/<bone>`` for the anatomical bones
     (rigid on their mocap joint, except a scapula moved by the scapulohumeral rhythm),
     ``bone/<asf bone>`` for the mocap bones (rigid on that joint) and ``bone/spine/<i>`` for
-    the vertebrae (on the smooth spine, not rigid to one joint).  Metres."""
+    the vertebrae (on the smooth spine, not rigid to one joint).  Metres.
+    ``model_meshes``: external anatomical bone meshes, see :func:`bone_meshes`."""
     from ..anatomy import pose_anatomy, spine_frames
     from .scene import Part
 
@@ -703,7 +718,7 @@ def bone_parts(skeleton: Skeleton, poses: object, anatomy: object | None = None,
     n = poses.n_frames
     ones = np.ones((n, 3))
     parts: list[Part] = []
-    meshes = bone_meshes(anat.calibration)
+    meshes = bone_meshes(anat.calibration, model_meshes)
     names = tuple(poses.joint_names)
     for key, mesh in meshes.items():
         side, bone = key

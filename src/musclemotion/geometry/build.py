@@ -6,7 +6,7 @@ Every output (render, export, view) starts from :func:`build_scene`.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 
@@ -17,7 +17,7 @@ from ..motion import Motion
 from ..muscles.states import MuscleStates
 from ..skeleton import Skeleton
 from .primitives import frame_from_z, unit_cone, unit_cylinder, unit_sphere
-from .scene import LAYERS, Part, Scene
+from .scene import LAYERS, Mesh, Part, Scene
 
 #: radius of the stick-figure bones, metres
 STICK_RADIUS_M = 0.012
@@ -175,7 +175,8 @@ def layered_muscle_states(skeleton: Skeleton, poses: Poses, times_s: np.ndarray,
 
 def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = LAYERS,
                 frames: slice | None = None, times_s: np.ndarray | None = None,
-                activation: dict[str, float] | None = None, title: str = "") -> Scene:
+                activation: dict[str, float] | None = None, title: str = "",
+                bone_meshes: Mapping[str, Mesh] | None = None) -> Scene:
     """The layered body for ``motion`` on ``skeleton``.
 
     Args:
@@ -185,6 +186,10 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
             frame, by interpolating poses (e.g. a 30 fps video of a 120 fps take).
         activation: per-muscle activation overrides in [0, 1] (muscle name -> value).
         title: name of the take, for overlays.
+        bone_meshes: external anatomical bone meshes (e.g. OBJ files read with
+            :func:`~musclemotion.geometry.obj.load_obj`) by bone name, each the RIGHT bone at
+            model size in its anatomical frame (see
+            :func:`~musclemotion.geometry.bones.bone_meshes`); sized and mirrored per side.
     Returns:
         A :class:`Scene` in metres, Y up.
     """
@@ -212,7 +217,7 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
         anatomy = pose_anatomy(skeleton, poses)
     if "bones" in layers:
         from .bones import bone_parts
-        parts += bone_parts(skeleton, poses, anatomy)
+        parts += bone_parts(skeleton, poses, anatomy, model_meshes=bone_meshes)
     if "muscles" in layers or "tendons" in layers:
         states = layered_muscle_states(skeleton, poses, times, activation=activation,
                                        anatomy=anatomy)
