@@ -67,6 +67,7 @@ def main() -> None:
 
     from musclemotion.acclaim import read_amc, read_asf
     from musclemotion.geometry.build import build_scene
+    from musclemotion.geometry.scene import DEFAULT_LAYERS
     from musclemotion.render.gl import GLRenderer
     from musclemotion.render.video import (
         RenderOptions,
@@ -89,22 +90,16 @@ def main() -> None:
           f"load average {os.getloadavg()[0]:.1f}")
 
     def full_scene():
-        """build_scene with every layer (the bone meshes added here if build_scene does
-        not make the "bones" layer, so the benchmark always draws the full body)."""
-        sc = build_scene(skeleton, motion, times_s=times)
-        if not any(p.layer == "bones" for p in sc.parts):
-            from musclemotion.geometry.bones import bone_parts
-            from musclemotion.kinematics import forward_kinematics, resample
-            poses = resample(forward_kinematics(skeleton, motion, units="m"), times)
-            sc = replace(sc, parts=tuple(bone_parts(skeleton, poses)) + sc.parts)
-        return sc
+        """build_scene with the layers `musclemotion render` draws by default: the full
+        body with every muscle (bones, muscles, tendons; the stick skeleton is extra)."""
+        return build_scene(skeleton, motion, times_s=times, layers=DEFAULT_LAYERS)
 
     def run_build():
         c = Clock()
         full_scene()
         return c.stop(n)
 
-    line("pose + meshes (build_scene, all layers)", best(run_build, args.repeat))
+    line("pose + meshes (build_scene, default layers)", best(run_build, args.repeat))
     scene = full_scene()
     counts: dict[str, int] = {}
     for p in scene.parts:
