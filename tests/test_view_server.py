@@ -235,10 +235,9 @@ def test_cli_bad_frames_and_port_are_usage_errors(capsys):
     from musclemotion.cli.main import main
 
     for args in (["--frames", "5:2"], ["--port", "http"], ["--port", "70000"]):
-        with pytest.raises(SystemExit) as exc:
-            main(["view", *_sample(), *args])
-        assert exc.value.code == 2
-    assert "Traceback" not in capsys.readouterr().err
+        assert main(["view", *_sample(), *args]) == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_cli_frames_outside_the_take_exit_2(capsys):
