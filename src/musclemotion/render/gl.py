@@ -198,8 +198,7 @@ uniform sampler2D u_shadow;
 uniform vec4 u_shadow_rect;     // x0, z0, 1/width, 1/depth of the shadow texture, metres
 in vec3 v_world;
 out vec4 f_col;
-float grid(vec2 q) {
-    vec2 w = fwidth(q);
+float grid(vec2 q, vec2 w) {     // w = fwidth(q), passed in: derivatives cost most here
     vec2 g = abs(fract(q - 0.5) - 0.5) / max(w, vec2(1e-6));
     float line = 1.0 - min(min(g.x, g.y), 1.0);
     return line * (1.0 - smoothstep(0.15, 0.5, max(w.x, w.y)));   // no moire far away
@@ -212,8 +211,9 @@ void main() {
     if (fog >= 1.0) { f_col = vec4(u_bg_col, 1.0); return; }
     vec3 col = u_floor_col * u_floor_col;
     vec2 q = 2.0 * p;                                 // lines every 0.5 m, stronger every 1 m
-    float major = grid(0.5 * q);
-    col *= 1.0 - 0.35 * max(0.35 * grid(q), 0.6 * major);
+    vec2 w = fwidth(q);                               // fwidth(q / 2) = w / 2 exactly
+    float major = grid(0.5 * q, 0.5 * w);
+    col *= 1.0 - 0.35 * max(0.35 * grid(q, w), 0.6 * major);
     vec2 st = (p - u_shadow_rect.xy) * u_shadow_rect.zw;
     if (all(greaterThan(st, vec2(0.0))) && all(lessThan(st, vec2(1.0)))) {
         col *= 1.0 - 0.6 * min(texture(u_shadow, st).r, 1.0);
