@@ -103,6 +103,15 @@ def shared_pairs(asfamc_dir) -> list[tuple[object, object]]:
     return [(p.asf, p.amc) for p in amc_pairs(Path(asfamc_dir))]
 
 
+def shared_pairs_if_present() -> list[tuple[object, object]]:
+    """:func:`shared_pairs` of the shared data set (``conftest.shared_root()``), or ``[]``
+    when it is absent (for parametrising at import time)."""
+    from conftest import shared_root
+
+    d = shared_root() / "data" / "asfamc"
+    return shared_pairs(d) if (d / "MANIFEST.tsv").is_file() else []
+
+
 def manifest_pairs(asfamc_dir) -> list[tuple[object, object]]:
     """(ASF path, AMC path) for every AMC in the shared set, paired via MANIFEST.tsv.
 

@@ -91,3 +91,13 @@ def amc_pairs(asfamc_dir: Path) -> list[Pair]:
 def asf_files(asfamc_dir: Path) -> list[Path]:
     """Every shared ASF, in MANIFEST order."""
     return [asfamc_dir / r["file"] for r in manifest(asfamc_dir) if r["file"].endswith(".asf")]
+
+
+def amc_pairs_if_present() -> list[Pair]:
+    """:func:`amc_pairs` of the shared data set (``conftest.shared_root()``), or ``[]``
+    when it is absent -- for parametrising tests at import time (they then have no cases
+    and the suite says the data set was missing through the fixtures' skips)."""
+    from conftest import shared_root
+
+    d = shared_root() / "data" / "asfamc"
+    return amc_pairs(d) if (d / "MANIFEST.tsv").is_file() else []

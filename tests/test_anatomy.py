@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from kin_reference import shared_pairs
+from kin_reference import shared_pairs_if_present
 from musclemotion.anatomy import (
     ARM_BONES,
     BONES,
@@ -34,16 +34,7 @@ S = np.diag([-1.0, 1.0, 1.0])          # world mirror: CMU x = subject's left
 D = np.diag([1.0, 1.0, -1.0])          # local mirror of the anatomical frames
 
 
-def _pairs():
-    from conftest import shared_root
-
-    d = shared_root() / "data" / "asfamc"
-    if not (d / "MANIFEST.tsv").is_file():
-        return []
-    return shared_pairs(d)
-
-
-PAIRS = _pairs()
+PAIRS = shared_pairs_if_present()
 
 
 def _read(asf, amc=None):

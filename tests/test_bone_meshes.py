@@ -171,16 +171,7 @@ def _holzbaur_points(anatomy_dir):
             continue
         if not r["muscle_key"].startswith(keep):
             continue
-        p, body = _xyz(r), r["body"]
-        if body == "base":
-            body, p = "scapula", M.arm26_base_to_scapula(p)
-        elif body == "r_humerus":
-            body = "humerus"
-        elif body == "r_ulna_radius_hand":
-            if r["muscle_key"].startswith("biceps"):
-                body, p = "radius", p - M.radius_in_ulna()
-            else:
-                body = "ulna"
+        body, p = M.holzbaur_point(r["body"], r["muscle_key"], _xyz(r))
         out[body].append((f"{r['source_model']}:{r['muscle_key']}:{r['anatomical_role']}", p))
     return out
 

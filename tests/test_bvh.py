@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from conftest import skip_unless_required
-from kin_reference import shared_pairs
+from kin_reference import shared_pairs_if_present
 from musclemotion.errors import MusclemotionError
 from musclemotion.export.bvh import format_bvh, write_bvh
 from musclemotion.kinematics import forward_kinematics
@@ -200,14 +200,7 @@ def test_bvhio_reads_hand_made(tmp_path):
 
 
 # ------------------------------------------------ shared files
-def _pairs():
-    from conftest import shared_root
-
-    d = shared_root() / "data" / "asfamc"
-    return shared_pairs(d) if (d / "MANIFEST.tsv").is_file() else []
-
-
-PAIRS = _pairs()
+PAIRS = shared_pairs_if_present()
 #: a spread of skeleton kinds for the (slow, pure-Python) bvhio check
 BVHIO_PICK = ("55_27", "02_01_walk", "HDM_bd_throwBasketball_001_120", "walking", "test",
               "135_06-martialArts", "01_01")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kin_reference import compose, reference_fk, shared_pairs
+from kin_reference import compose, reference_fk, shared_pairs_if_present
 from musclemotion.errors import MusclemotionError
 from musclemotion.kinematics import euler_matrices, forward_kinematics, rest_pose
 from musclemotion.motion import Motion
@@ -248,16 +248,7 @@ def test_unknown_bone_in_motion_is_an_error():
 
 
 # ---------------------------------------------------------------- every shared pair
-def _pairs():
-    from conftest import shared_root
-
-    d = shared_root() / "data" / "asfamc"
-    if not (d / "MANIFEST.tsv").is_file():
-        return []
-    return shared_pairs(d)
-
-
-PAIRS = _pairs()
+PAIRS = shared_pairs_if_present()
 
 
 def _read_pair(asf, amc):

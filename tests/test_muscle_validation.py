@@ -24,7 +24,7 @@ from musclemotion.kinematics import forward_kinematics
 from musclemotion.muscles import compute_muscle_states, load_muscle_table, muscle_states
 from musclemotion.muscles.reference import MIRROR
 from musclemotion.sample import ArmAngles, arm_motion, sample_paths
-from shared_pairs import amc_pairs
+from shared_pairs import amc_pairs_if_present
 
 ELBOW_FIGURES = {"biceps_long": -0.20, "biceps_short": -0.24, "brachialis": -0.28,
                  "triceps_long": 0.17, "triceps_lateral": 0.29, "triceps_medial": 0.31}
@@ -32,16 +32,7 @@ S = np.diag([-1.0, 1.0, 1.0])          # world mirror: CMU x = the subject's lef
 ARM_BONES = {"thorax", "lclavicle", "rclavicle", "lhumerus", "rhumerus", "lradius", "rradius"}
 
 
-def _pairs():
-    from conftest import shared_root
-
-    d = shared_root() / "data" / "asfamc"
-    if not (d / "MANIFEST.tsv").is_file():
-        return []
-    return amc_pairs(d)
-
-
-PAIRS = _pairs()
+PAIRS = amc_pairs_if_present()
 
 
 # ------------------------------------------------------------------ real trials

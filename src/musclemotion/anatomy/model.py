@@ -95,6 +95,23 @@ def arm26_base_to_scapula(points_base: np.ndarray) -> np.ndarray:
     return p - _vec("arm26_shoulder_in_base") + gh_in_scapula()
 
 
+def holzbaur_point(body: str, muscle_key: str, point: np.ndarray) -> tuple[str, np.ndarray]:
+    """A path point of arm26 or TSM2019 (``body`` as the source model names it) as
+    ``(our bone, point in its frame)``, metres: arm26's ``base`` goes to the scapula
+    frame, ``r_humerus`` is our humerus, ``r_ulna_radius_hand`` our ulna -- or our radius
+    for the biceps, which inserts on the radial tuberosity.  TSM2019 bodies are ours."""
+    p = np.asarray(point, dtype=float)
+    if body == "base":
+        return "scapula", arm26_base_to_scapula(p)
+    if body == "r_humerus":
+        return "humerus", p
+    if body == "r_ulna_radius_hand":
+        if muscle_key.startswith("biceps"):
+            return "radius", p - radius_in_ulna()
+        return "ulna", p
+    return body, p
+
+
 def humerus_length_m() -> float:
     """The model's humerus length |GH -> elbow|, metres (0.2907)."""
     return float(np.linalg.norm(elbow_in_humerus()))

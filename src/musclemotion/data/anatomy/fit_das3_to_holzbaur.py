@@ -56,16 +56,7 @@ def holzbaur_points(anatomy_dir: Path) -> dict[str, np.ndarray]:
             if not r["muscle_key"].startswith(keep):
                 continue
             p = np.array([float(r["x_m"]), float(r["y_m"]), float(r["z_m"])])
-            body = r["body"]
-            if body == "base":
-                body, p = "scapula", M.arm26_base_to_scapula(p)
-            elif body == "r_humerus":
-                body = "humerus"
-            elif body == "r_ulna_radius_hand":
-                if r["muscle_key"].startswith("biceps"):
-                    body, p = "radius", p - M.radius_in_ulna()
-                else:
-                    body = "ulna"
+            body, p = M.holzbaur_point(r["body"], r["muscle_key"], p)
             out[body].append(p)
     return {b: np.array(v) for b, v in out.items()}
 
