@@ -27,25 +27,7 @@ import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-SUBDIR = "data/asfamc/cmu-via-cyrochak-CSCI-4611"
-
-
-def shared_dir() -> Path:
-    """$MUSCLEMOTION_SHARED or ../shared beside the repository (as tests/conftest.py)."""
-    env = os.environ.get("MUSCLEMOTION_SHARED")
-    return Path(env) if env else REPO.parent / "shared"
-
-
-def best_time(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    """Smallest CPU time of this process over ``repeat`` calls (seconds; CPU rather than
-    wall time, so that other jobs on a shared machine disturb it less), and the result."""
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.process_time()
-        out = fn()
-        best = min(best, time.process_time() - t0)
-    return best, out
+from common import SUBDIR, best_time, shared_dir
 
 
 def peak_mb(fn: Callable[[], object]) -> float:

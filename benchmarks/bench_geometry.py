@@ -7,10 +7,10 @@ Goal (issue 3): all muscle meshes of one frame in under 2 ms.
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
+from common import SUBDIR, shared_dir
 from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.geometry.build import build_scene
 from musclemotion.geometry.scene import instance_batches
@@ -18,9 +18,7 @@ from musclemotion.sample import sample_paths
 
 
 def _inputs() -> tuple[Path, Path]:
-    shared = Path(os.environ.get("MUSCLEMOTION_SHARED",
-                                 Path(__file__).resolve().parents[1].parent / "shared"))
-    d = shared / "data" / "asfamc" / "cmu-via-cyrochak-CSCI-4611"
+    d = shared_dir() / SUBDIR
     if (d / "55_27.amc").exists():
         return d / "55.asf", d / "55_27.amc"
     return sample_paths()

@@ -24,31 +24,14 @@ from __future__ import annotations
 
 import os
 import sys
-import time
-from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-SUBDIR = "data/asfamc/cmu-via-cyrochak-CSCI-4611"
+from common import SUBDIR, best_time, shared_dir
+
 TARGET_S = 0.2
 
 
-def shared_dir() -> Path:
-    """$MUSCLEMOTION_SHARED or ../shared beside the repository (as tests/conftest.py)."""
-    env = os.environ.get("MUSCLEMOTION_SHARED")
-    return Path(env) if env else REPO.parent / "shared"
-
-
-def best_time(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    """Smallest CPU time of this process over ``repeat`` calls (seconds), and the result."""
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.process_time()
-        out = fn()
-        best = min(best, time.process_time() - t0)
-    return best, out
 
 
 def main() -> int:
