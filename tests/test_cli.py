@@ -364,3 +364,22 @@ def test_info_warns_about_frame_gaps_and_skipped_bones(tmp_path: Path) -> None:
     proc = run("info", SAMPLE_ASF, unknown, "--json", "--skip-unknown-bones")
     assert proc.returncode == 0, proc.stderr
     assert any("extrabone" in w for w in json.loads(proc.stdout)["warnings"])
+
+
+def test_allow_nan_lets_the_nan_take_through(asfamc_dir, tmp_path):
+    """The shared take with `nan` is refused by default (one line naming the line) and
+    converts with --allow-nan, its NaN kept in the positions of the frames it touches."""
+    import numpy as np
+
+    asf = asfamc_dir / "cmu-via-Visdoom-mocapPlayer" / "131-dance.asf"
+    amc = asfamc_dir / "cmu-via-shreyabhaumik-CSCI520" / "131_04-dance-bq-N20.amc"
+    out = tmp_path / "nan.npz"
+    refused = run("convert", asf, amc, "-o", out)
+    assert refused.returncode == 2 and ONE_LINE_ERROR.match(refused.stderr)
+    assert refused.stderr.startswith(f"{amc}:55:") and "NaN" in refused.stderr
+    assert not out.exists()
+    ok = run("convert", asf, amc, "-o", out, "--allow-nan")
+    assert ok.returncode == 0, ok.stderr
+    pos = np.load(out)["positions"]
+    bad = np.isnan(pos).any(axis=(1, 2))
+    assert bad.any() and not bad.all()

@@ -109,6 +109,9 @@ def add_input_args(parser: argparse.ArgumentParser, *, motion: str = "required",
                         help="metres per ASF length unit (default: from :units, see README)")
     parser.add_argument("--skip-unknown-bones", action="store_true",
                         help="skip AMC lines of bones the skeleton lacks (with a warning)")
+    parser.add_argument("--allow-nan", action="store_true",
+                        help="let NaN values in the AMC through (rejected by default); "
+                             "the frames they touch get NaN positions")
     if frames:
         parser.add_argument("--frames", type=frames_type, default=None, metavar="A:B",
                             help="0-based, half-open frame range, e.g. 0:120 or 240:")
@@ -244,6 +247,7 @@ def load_inputs(args: argparse.Namespace) -> Inputs:
         fps = getattr(args, "fps", None)
         motion = read_amc(mo_path, skeleton,
                           skip_unknown_bones=bool(getattr(args, "skip_unknown_bones", False)),
+                          allow_nan=bool(getattr(args, "allow_nan", False)),
                           fps=120.0 if fps is None else float(fps))
     frames = getattr(args, "frames", None) or slice(None)
     return Inputs(skeleton, motion, frames, sk_path, mo_path)
