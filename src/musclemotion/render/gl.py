@@ -42,6 +42,12 @@ MAX_CASTERS = 256
 SHADOW_TEXELS = 128
 #: half the side of the floor square drawn around the subject, metres
 FLOOR_HALF_M = 12.0
+#: floor grid: minor lines every GRID_STEP_M, major every 2 steps; also the tessellation
+GRID_STEP_M = 0.5
+#: size of the floor's triangles and of the grid lines' pieces (the fog is per vertex)
+FLOOR_CELL_M = 2.0
+#: how much grid lines darken the floor (minor, major)
+GRID_DARKEN = (0.35 * 0.35, 0.35 * 0.6)
 #: anti-aliasing modes
 AA_MODES = ("fxaa", "msaa", "none")
 #: system packages that provide EGL and Mesa's software OpenGL (Debian/Ubuntu names)
@@ -172,54 +178,67 @@ void main() {
 }
 """
 
+# The floor is geometry, not a per-pixel procedure: on Mesa's software rasteriser a
+# full-screen grid shader (derivatives, smoothsteps) and a shadow-texture fetch for every
+# floor pixel cost more than the whole body.  So the floor patch is a tessellated grid whose
+# fog is computed per vertex (cells of GRID_STEP_M, fine for a smooth fade), the grid lines
+# are line segments darkening it, and the contact shadow is a small quad over the shadow
+# texture's square that multiplies what is beneath it.
 _FLOOR_VS = """
 #version 330
 uniform mat4 u_view;
 uniform mat4 u_proj;
-uniform vec2 u_centre;
+uniform vec2 u_origin;          // the patch's origin on the floor, snapped to the grid
+uniform vec2 u_centre;          // the subject: fog grows with the distance from it
 uniform float u_floor_y;
-uniform float u_half;
-in vec2 in_xz;
-out vec3 v_world;
-void main() {
-    vec3 w = vec3(u_centre.x + u_half * in_xz.x, u_floor_y, u_centre.y + u_half * in_xz.y);
-    v_world = w;
-    gl_Position = u_proj * (u_view * vec4(w, 1.0));
-}
-"""
-
-_FLOOR_FS = """
-#version 330
-uniform vec2 u_centre;
 uniform float u_half;
 uniform vec3 u_floor_col;
 uniform vec3 u_bg_col;
-uniform sampler2D u_shadow;
-uniform vec4 u_shadow_rect;     // x0, z0, 1/width, 1/depth of the shadow texture, metres
-in vec3 v_world;
-out vec4 f_col;
-float grid(vec2 q, vec2 w) {     // w = fwidth(q), passed in: derivatives cost most here
-    vec2 g = abs(fract(q - 0.5) - 0.5) / max(w, vec2(1e-6));
-    float line = 1.0 - min(min(g.x, g.y), 1.0);
-    return line * (1.0 - smoothstep(0.15, 0.5, max(w.x, w.y)));   // no moire far away
-}
+uniform float u_darken;         // 0 for the floor, > 0 for grid lines
+in vec2 in_xz;
+out vec3 v_col;
 void main() {
-    vec2 p = v_world.xz;
-    float dist = length(p - u_centre);
-    float fog = smoothstep(0.35 * u_half, 0.95 * u_half, dist);
-    vec3 bg = u_bg_col * u_bg_col;
-    if (fog >= 1.0) { f_col = vec4(u_bg_col, 1.0); return; }
-    vec3 col = u_floor_col * u_floor_col;
-    vec2 q = 2.0 * p;                                 // lines every 0.5 m, stronger every 1 m
-    vec2 w = fwidth(q);                               // fwidth(q / 2) = w / 2 exactly
-    float major = grid(0.5 * q, 0.5 * w);
-    col *= 1.0 - 0.35 * max(0.35 * grid(q, w), 0.6 * major);
-    vec2 st = (p - u_shadow_rect.xy) * u_shadow_rect.zw;
-    if (all(greaterThan(st, vec2(0.0))) && all(lessThan(st, vec2(1.0)))) {
-        col *= 1.0 - 0.6 * min(texture(u_shadow, st).r, 1.0);
-    }
-    col = mix(col, bg, fog);
-    f_col = vec4(sqrt(col), 1.0);
+    vec2 p = u_origin + in_xz;
+    float fog = smoothstep(0.35 * u_half, 0.95 * u_half, length(p - u_centre));
+    vec3 col = u_floor_col * u_floor_col * (1.0 - u_darken);
+    v_col = sqrt(mix(col, u_bg_col * u_bg_col, fog));
+    gl_Position = u_proj * (u_view * vec4(p.x, u_floor_y, p.y, 1.0));
+}
+"""
+_FLOOR_FS = """
+#version 330
+in vec3 v_col;
+out vec4 f_col;
+void main() { f_col = vec4(v_col, 1.0); }
+"""
+_FLOOR_SHADOW_VS = """
+#version 330
+uniform mat4 u_view;
+uniform mat4 u_proj;
+uniform vec4 u_shadow_rect;     // x0, z0, 1/width, 1/depth of the shadow texture, metres
+uniform float u_floor_y;
+in vec2 in_xz;                  // the unit quad, -1..1
+out vec2 v_st;
+out vec2 v_p;
+void main() {
+    v_st = 0.5 * (in_xz + 1.0);
+    v_p = u_shadow_rect.xy + v_st / u_shadow_rect.zw;
+    gl_Position = u_proj * (u_view * vec4(v_p.x, u_floor_y, v_p.y, 1.0));
+}
+"""
+_FLOOR_SHADOW_FS = """
+#version 330
+uniform sampler2D u_shadow;
+uniform vec2 u_centre;
+uniform float u_half;
+in vec2 v_st;
+in vec2 v_p;
+out vec4 f_col;
+void main() {
+    float s = min(texture(u_shadow, v_st).r, 1.0);
+    float fog = smoothstep(0.35 * u_half, 0.95 * u_half, length(v_p - u_centre));
+    // multiplies the (gamma-encoded) floor: sqrt(c k) = sqrt(c) sqrt(k)
+    f_col = vec4(vec3(mix(sqrt(1.0 - 0.6 * s), 1.0, fog)), 1.0);
 }
 """
 
@@ -340,7 +359,14 @@ class GLRenderer:
         self._post_prog["u_tex"].value = 0
         quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype=np.float32)
         self._floor_vbo = ctx.buffer(quad.tobytes())
-        self._floor_vao = ctx.vertex_array(self._floor_prog, [(self._floor_vbo, "2f", "in_xz")])
+        tris, minor, major = _floor_geometry()
+        self._floor_buffers = [ctx.buffer(a.tobytes()) for a in (tris, minor, major)]
+        self._floor_vaos = [ctx.vertex_array(self._floor_prog, [(b, "2f", "in_xz")])
+                            for b in self._floor_buffers]
+        self._floor_shadow_prog = ctx.program(vertex_shader=_FLOOR_SHADOW_VS,
+                                              fragment_shader=_FLOOR_SHADOW_FS)
+        self._floor_shadow_vao = ctx.vertex_array(self._floor_shadow_prog,
+                                                  [(self._floor_vbo, "2f", "in_xz")])
         self._shadow_prog = ctx.program(vertex_shader=_SHADOW_VS, fragment_shader=_SHADOW_FS)
         self._shadow_tex = ctx.texture((SHADOW_TEXELS, SHADOW_TEXELS), 1, dtype="f2")
         self._shadow_tex.filter = (_linear(), _linear())
@@ -350,7 +376,7 @@ class GLRenderer:
         self._shadow_vao = ctx.vertex_array(
             self._shadow_prog, [(self._floor_vbo, "2f", "in_xz"),
                                 (self._caster_buf, "4f/i", "i_caster")])
-        self._floor_prog["u_shadow"].value = 1
+        self._floor_shadow_prog["u_shadow"].value = 1
         self._floor_prog["u_floor_col"].value = tuple(FLOOR)
         self._floor_prog["u_bg_col"].value = tuple(BACKGROUND)
         self._groups: list[list] = []   # (vao, instance buffer, capacity)
@@ -398,15 +424,33 @@ class GLRenderer:
         proj = np.ascontiguousarray(flipped.T, dtype=np.float32).tobytes()
         if rect is not None:   # the floor is background: drawn first, no depth test/write
             ctx.disable(moderngl.DEPTH_TEST)
+            centre = tuple(float(c) for c in frame.floor_centre)
+            cell = 2.0 * GRID_STEP_M                   # snapped to major lines: they stay put
+            origin = tuple(cell * round(c / cell) for c in centre)
             fp = self._floor_prog
             fp["u_view"].write(view)
             fp["u_proj"].write(proj)
-            fp["u_centre"].value = tuple(float(c) for c in frame.floor_centre)
+            fp["u_centre"].value = centre
+            fp["u_origin"].value = origin
             fp["u_floor_y"].value = float(frame.floor_y)
             fp["u_half"].value = FLOOR_HALF_M
-            fp["u_shadow_rect"].value = rect
+            for vao, darken, mode in zip(self._floor_vaos, (0.0, *GRID_DARKEN),
+                                         (moderngl.TRIANGLES, moderngl.LINES, moderngl.LINES),
+                                         strict=True):
+                fp["u_darken"].value = darken
+                vao.render(mode)
+            sp = self._floor_shadow_prog               # the contact shadow multiplies it
+            sp["u_view"].write(view)
+            sp["u_proj"].write(proj)
+            sp["u_shadow_rect"].value = rect
+            sp["u_floor_y"].value = float(frame.floor_y)
+            sp["u_centre"].value = centre
+            sp["u_half"].value = FLOOR_HALF_M
             self._shadow_tex.use(1)
-            self._floor_vao.render(moderngl.TRIANGLE_STRIP)
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = moderngl.ZERO, moderngl.SRC_COLOR
+            self._floor_shadow_vao.render(moderngl.TRIANGLE_STRIP)
+            ctx.disable(moderngl.BLEND)
         ctx.enable(moderngl.DEPTH_TEST)
         if self.cull:
             ctx.enable(moderngl.CULL_FACE)
@@ -513,6 +557,32 @@ class GLRenderer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _floor_geometry() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The floor patch around its (grid-snapped) origin, metres in (x, z): triangles of a
+    grid of FLOOR_CELL_M cells over +-FLOOR_HALF_M, and the minor and major grid lines
+    (every GRID_STEP_M, majors every second one) as segments one cell long, so that the
+    per-vertex fog follows the distance closely enough."""
+    n = int(round(2 * FLOOR_HALF_M / FLOOR_CELL_M))
+    t = np.linspace(-FLOOR_HALF_M, FLOOR_HALF_M, n + 1)
+    xx, zz = np.meshgrid(t, t, indexing="ij")
+    grid = np.stack([xx, zz], -1)                                    # [n+1, n+1, 2]
+    a, b = grid[:-1, :-1], grid[1:, :-1]
+    c, d = grid[:-1, 1:], grid[1:, 1:]
+    tris = np.stack([a, c, b, b, c, d], axis=2).reshape(-1, 2)
+    k = int(round(2 * FLOOR_HALF_M / GRID_STEP_M))
+    lines = np.linspace(-FLOOR_HALF_M, FLOOR_HALF_M, k + 1)           # line positions
+    major = np.arange(k + 1) % 2 == 0                                 # origin on a major
+    out = []
+    for sel in (~major, major):
+        pos = lines[sel]
+        p0, p1 = np.meshgrid(pos, t[:-1], indexing="ij"), np.meshgrid(pos, t[1:],
+                                                                       indexing="ij")
+        along_z = np.stack([np.stack(p0, -1), np.stack(p1, -1)], axis=2)  # x fixed
+        along_x = along_z[..., ::-1]                                      # z fixed
+        out.append(np.concatenate([along_z.reshape(-1, 2), along_x.reshape(-1, 2)]))
+    return tris.astype(np.float32), out[0].astype(np.float32), out[1].astype(np.float32)
 
 
 def _linear() -> int:
