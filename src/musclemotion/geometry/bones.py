@@ -25,6 +25,7 @@ smooth (area-weighted) vertex normals.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from functools import lru_cache
 from importlib import resources
@@ -88,13 +89,21 @@ def _closed_rings(rings: np.ndarray, bottom: np.ndarray, top: np.ndarray) -> Mes
 
 
 def _frame(axis: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    r = np.array([1.0, 0.0, 0.0]) if ref is None else np.asarray(ref, dtype=float)
-    r = r - np.dot(r, a) * a
-    if np.linalg.norm(r) < 1e-6:
-        r = np.array([0.0, 1.0, 0.0]) - a[1] * a
-    e1 = r / np.linalg.norm(r)
-    return e1, np.cross(a, e1)
+    """Unit vectors (e1, e2) perpendicular to ``axis``: e1 the part of ``ref`` (default x)
+    across it, e2 = axis x e1.  Plain float arithmetic: it is called once per ring of
+    every procedural bone, where numpy's per-call overhead on 3-vectors dominated."""
+    ax, ay, az = (float(c) for c in axis)
+    n = math.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / n, ay / n, az / n
+    rx, ry, rz = (1.0, 0.0, 0.0) if ref is None else (float(c) for c in ref)
+    d = rx * ax + ry * ay + rz * az
+    rx, ry, rz = rx - d * ax, ry - d * ay, rz - d * az
+    if math.sqrt(rx * rx + ry * ry + rz * rz) < 1e-6:
+        rx, ry, rz = -ay * ax, 1.0 - ay * ay, -ay * az
+    m = math.sqrt(rx * rx + ry * ry + rz * rz)
+    rx, ry, rz = rx / m, ry / m, rz / m
+    return (np.array([rx, ry, rz]),
+            np.array([ay * rz - az * ry, az * rx - ax * rz, ax * ry - ay * rx]))
 
 
 def ellipsoid_mesh(centre: np.ndarray, axes: np.ndarray, rings: int = 10,
