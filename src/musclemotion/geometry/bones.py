@@ -228,14 +228,19 @@ def measure_profile(points: np.ndarray, axis: np.ndarray, ref: np.ndarray,
             "t_ends_m": [lo, hi], "centres_m": centres.tolist(), "radii_m": radii.tolist()}
 
 
-def profile_mesh(profile: dict[str, object]) -> Mesh:
-    """The closed generalised cylinder a :func:`measure_profile` dict describes."""
+def _profile_arrays(profile: dict[str, object]) -> tuple[np.ndarray, ...]:
+    """A :func:`measure_profile` dict as arrays: axis, ref (e1), axis x ref (e2), heights
+    ``t_m`` [N], centre offsets ``[N, 2]`` and radii ``[N, K]`` (metres)."""
     a = np.array(profile["axis"], dtype=float)
     e1 = np.array(profile["ref"], dtype=float)
-    e2 = np.cross(a, e1)
-    t = np.array(profile["t_m"], dtype=float)
-    c = np.array(profile["centres_m"], dtype=float)
-    r = np.array(profile["radii_m"], dtype=float)
+    return (a, e1, np.cross(a, e1), np.array(profile["t_m"], dtype=float),
+            np.array(profile["centres_m"], dtype=float),
+            np.array(profile["radii_m"], dtype=float))
+
+
+def profile_mesh(profile: dict[str, object]) -> Mesh:
+    """The closed generalised cylinder a :func:`measure_profile` dict describes."""
+    a, e1, e2, t, c, r = _profile_arrays(profile)
     k = r.shape[1]
     ph = (np.arange(k) + 0.5) * 2 * np.pi / k
     dirs = np.cos(ph)[:, None] * e1 + np.sin(ph)[:, None] * e2          # [K, 3]
@@ -405,12 +410,7 @@ def sternum_mesh() -> Mesh:
 def _envelope(profile: dict[str, object], t: np.ndarray, phi: np.ndarray) -> np.ndarray:
     """Points ``[N, 3]`` on a profile's surface at heights ``t`` and angles ``phi`` (rad,
     from the profile's ``ref`` towards ``axis x ref``), bilinear in the table."""
-    a = np.array(profile["axis"], dtype=float)
-    e1 = np.array(profile["ref"], dtype=float)
-    e2 = np.cross(a, e1)
-    ts = np.array(profile["t_m"], dtype=float)
-    c = np.array(profile["centres_m"], dtype=float)
-    r = np.array(profile["radii_m"], dtype=float)
+    a, e1, e2, ts, c, r = _profile_arrays(profile)
     k = r.shape[1]
     tt = np.clip(t, ts[0], ts[-1])
     i = np.clip(np.searchsorted(ts, tt) - 1, 0, len(ts) - 2)

@@ -111,6 +111,15 @@ class Scene:
         """Number of frames F."""
         return int(self.times_s.shape[0])
 
+    def joint_index(self, *names: str) -> int | None:
+        """Index in :attr:`joint_names` of the first of ``names`` present (matched
+        case-insensitively), or ``None`` if none is."""
+        lowered = [n.lower() for n in self.joint_names]
+        for n in names:
+            if n.lower() in lowered:
+                return lowered.index(n.lower())
+        return None
+
     def layer(self, *layers: str) -> tuple[Part, ...]:
         """The parts on any of ``layers``."""
         return tuple(p for p in self.parts if p.layer in layers)

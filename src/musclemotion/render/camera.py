@@ -134,13 +134,6 @@ def sample_rate(scene: Scene) -> float:
     return 1.0 / dt if dt > 0 else float(scene.fps)
 
 
-def _joint(scene: Scene, *names: str) -> int | None:
-    low = [n.lower() for n in scene.joint_names]
-    for n in names:
-        if n in low:
-            return low.index(n)
-    return None
-
 
 def facing(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     """The subject's mean horizontal (forward, left) unit vectors over the take.
@@ -152,7 +145,7 @@ def facing(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     """
     lat = np.zeros(3)
     for a, b in (("lfemur", "rfemur"), ("lhumerus", "rhumerus"), ("lhipjoint", "rhipjoint")):
-        i, j = _joint(scene, a), _joint(scene, b)
+        i, j = scene.joint_index(a), scene.joint_index(b)
         if i is not None and j is not None:
             lat += (scene.joint_starts[:, i] - scene.joint_starts[:, j]).mean(axis=0)
     lat[1] = 0.0
@@ -170,8 +163,8 @@ def _arm_points(scene: Scene, side: str) -> np.ndarray:
     """``[F, K, 3]`` points of one arm: shoulder, elbow, wrist joints when named as in CMU
     (``lhumerus`` start/end, ``lradius`` end), else that side's muscle/bone part origins."""
     p = side[0]
-    idx_h = _joint(scene, f"{p}humerus")
-    idx_r = _joint(scene, f"{p}radius")
+    idx_h = scene.joint_index(f"{p}humerus")
+    idx_r = scene.joint_index(f"{p}radius")
     if idx_h is not None and idx_r is not None:
         return np.stack([scene.joint_starts[:, idx_h], scene.joint_positions[:, idx_h],
                          scene.joint_positions[:, idx_r]], axis=1)

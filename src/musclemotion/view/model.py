@@ -252,13 +252,6 @@ def plot_indices(n_frames: int, max_points: int = 600) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n_frames - 1, max_points)).astype(int))
 
 
-def _joint(scene: Scene, *names: str) -> int | None:
-    lowered = [n.lower() for n in scene.joint_names]
-    for n in names:
-        if n in lowered:
-            return lowered.index(n)
-    return None
-
 
 def body_frame(scene: Scene, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """The body's centre, forward and left unit vectors (horizontal) and height at
@@ -271,7 +264,7 @@ def body_frame(scene: Scene, frame: int) -> tuple[np.ndarray, np.ndarray, np.nda
     left = np.zeros(3)
     for ln, rn in (("lhumerus", "rhumerus"), ("lclavicle", "rclavicle"), ("lfemur", "rfemur"),
                    ("lhipjoint", "rhipjoint")):
-        li, ri = _joint(scene, ln), _joint(scene, rn)
+        li, ri = scene.joint_index(ln), scene.joint_index(rn)
         if li is not None and ri is not None:
             left += scene.joint_starts[frame, li] - scene.joint_starts[frame, ri]
     left[1] = 0.0
@@ -300,7 +293,7 @@ def camera_preset(scene: Scene, frame: int, preset: str) -> tuple[np.ndarray, np
     if preset in ("left arm", "right arm"):
         sign = 1.0 if preset.startswith("left") else -1.0
         prefix = "l" if sign > 0 else "r"
-        j = _joint(scene, f"{prefix}humerus", f"{prefix}radius")
+        j = scene.joint_index(f"{prefix}humerus", f"{prefix}radius")
         target = scene.joint_positions[frame, j] if j is not None else centre + sign * left * 0.3
         offset = (forward * 0.7 + sign * left * 0.7) * 0.6 * height
         return target + offset + np.array([0.0, 0.1 * height, 0.0]), target
