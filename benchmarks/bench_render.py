@@ -119,19 +119,20 @@ def main() -> None:
 
         def run_render(aa=aa, r=r):
             c = Clock()
-            for _ in render_frames(frames[aa], range(n), r):
+            for _ in render_frames(frames[aa], range(n), r, channels=4):
                 pass
             return c.stop(n)
         result[aa] = line(f"render, aa={aa}", best(run_render, args.repeat))
         r.close()
 
-    imgs = list(render_frames(frames["fxaa"], range(min(n, 30))))
+    imgs = list(render_frames(frames["fxaa"], range(min(n, 30)), channels=4))
     with tempfile.TemporaryDirectory() as tmp:
-        print("encoder alone (ffmpeg libx264 veryfast, yuv420p, frames from memory):")
+        print("encoder alone (ffmpeg libx264 veryfast, RGBA in, yuv420p, frames from memory):")
 
         def run_encode():
             c = Clock()
-            w = VideoWriter(os.path.join(tmp, "enc.mp4"), args.width, args.height, fps)
+            w = VideoWriter(os.path.join(tmp, "enc.mp4"), args.width, args.height, fps,
+                            channels=4)
             for k in range(n):
                 w.write(imgs[k % len(imgs)])
             w.close()

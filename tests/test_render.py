@@ -318,9 +318,10 @@ def test_encoder_failure_is_a_musclemotion_error(tmp_path):
         VideoWriter(tmp_path / "odd.mp4", 63, 48, 10.0)
 
 
-def test_fxaa_rectangle_holds_every_body_pixel(scene):
-    """FXAA runs only inside SceneFrames.aa_rects: every pixel the body covers (the image
-    minus the same view without parts) must lie inside it."""
+def test_fxaa_tiles_hold_every_body_pixel(scene):
+    """FXAA runs only over SceneFrames.aa_tiles: every pixel the body covers (the image
+    minus the same view without parts) must lie inside one of them, and they cover much
+    less than the image."""
     from dataclasses import replace
     for camera in ("follow", "left-arm"):
         opts = RenderOptions(width=W, height=H, camera=camera, overlay=False, aa="none")
@@ -329,10 +330,13 @@ def test_fxaa_rectangle_holds_every_body_pixel(scene):
         for k in (0, 20):
             full = render_frames(frames, [k]).__next__().astype(int)
             bare = render_frames(empty, [k]).__next__().astype(int)
-            rows, cols = np.nonzero(np.abs(full - bare).max(axis=-1) > 8)
-            x0, y0, x1, y1 = frames.aa_rects[k]
-            assert len(rows) > 100
-            assert x0 <= cols.min() and cols.max() < x1 and y0 <= rows.min() and rows.max() < y1
+            body = np.abs(full - bare).max(axis=-1) > 8
+            assert body.sum() > 100
+            covered = np.zeros_like(body)
+            for x0, y0, x1, y1 in frames.aa_tiles[k].astype(int):
+                covered[y0:y1, x0:x1] = True
+            assert not (body & ~covered).any()
+            assert covered.mean() < 0.6
 
 
 def test_cluster_vertices_keeps_the_surface():

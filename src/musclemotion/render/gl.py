@@ -13,8 +13,8 @@ turns a :class:`~musclemotion.geometry.scene.Scene` into :class:`FrameInput` obj
   a floor with an anti-aliased grid and soft contact shadows: Gaussian blobs under
   points such as the joints, fainter and wider with height, splatted additively into a
   small texture each frame and sampled by the floor.
-* Anti-aliasing: ``"fxaa"`` (a post pass, cheap, run only over the rectangle holding
-  the body: texture fetches are what costs on a CPU), ``"msaa"`` (4 samples), ``"none"``.
+* Anti-aliasing: ``"fxaa"`` (a post pass, cheap, run only over the tiles that hold the
+  body's edges: texture fetches are what costs on a CPU), ``"msaa"`` (4 samples), ``"none"``.
   The scene is drawn upside down (projection y negated, front faces clockwise) so that
   the rows read back come top first, without a flip pass; ``"none"`` reads the scene
   framebuffer directly.
@@ -40,6 +40,10 @@ INSTANCE_FLOATS = 19
 MAX_CASTERS = 256
 #: texels along each side of the contact-shadow texture (it covers the casters' reach)
 SHADOW_TEXELS = 128
+#: a blob ends where its shadow strength falls below this (about a third of a grey level
+#: of darkening), so the texture and the quad drawn over the floor cover no more floor
+#: than the shadow visibly does: blending pixels is what the shadow costs on a CPU
+SHADOW_MIN = 1.0 / 256.0
 #: half the side of the floor square drawn around the subject, metres
 FLOOR_HALF_M = 12.0
 #: floor grid: minor lines every GRID_STEP_M, major every 2 steps; also the tessellation
@@ -106,9 +110,9 @@ class FrameInput:
         floor_y: floor height, metres (``None``: no floor).
         floor_centre: ``(x, z)`` of the floor patch centre, metres.
         casters: ``[K, 4]`` shadow casters: x, y, z (metres) and blob radius (metres).
-        aa_rect: pixel rectangle (x0, y0, x1, y1), rows from the top, that holds every
-            mesh edge; FXAA runs only there (the floor grid is anti-aliased in its own
-            shader).  ``None``: the whole image.
+        aa_tiles: ``[K, 4]`` pixel rectangles (x0, y0, x1, y1; rows from the top, x1 and
+            y1 exclusive) that together hold every mesh edge; FXAA runs only there (it
+            is the most expensive pass on a CPU).  ``None``: the whole image.
     """
 
     view: np.ndarray
@@ -117,7 +121,7 @@ class FrameInput:
     floor_y: float | None = None
     floor_centre: tuple[float, float] = (0.0, 0.0)
     casters: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
-    aa_rect: tuple[float, float, float, float] | None = None
+    aa_tiles: np.ndarray | None = None
 
 
 _MESH_VS = """
@@ -247,16 +251,19 @@ _SHADOW_VS = """
 #version 330
 uniform vec4 u_shadow_rect;
 uniform float u_floor_y;
+uniform float u_min;    // SHADOW_MIN
 in vec2 in_xz;          // corner of the unit quad, -1..1
 in vec4 i_caster;       // x, y, z, radius
 out vec2 v_d;           // offset from the blob centre in units of its radius
 out float v_k;          // strength
 void main() {
+    // keep in step with shadow_reach()
     float h = max(i_caster.y - u_floor_y, 0.0);
     float r = i_caster.w + 0.25 * h;
-    vec2 p = i_caster.xz + 3.0 * r * in_xz;
-    v_d = 3.0 * in_xz;
     v_k = 0.3 * exp(-1.8 * h);
+    float d = sqrt(max(log(v_k / u_min), 0.0));   // where k exp(-d^2) = SHADOW_MIN
+    vec2 p = i_caster.xz + d * r * in_xz;
+    v_d = d * in_xz;
     vec2 st = (p - u_shadow_rect.xy) * u_shadow_rect.zw;
     gl_Position = vec4(st * 2.0 - 1.0, 0.0, 1.0);
 }
@@ -272,11 +279,15 @@ void main() {
 }
 """
 
+#: one quad per instance over a pixel rectangle (FXAA's tiles), a 4-vertex strip
 _POST_VS = """
 #version 330
+uniform vec2 u_px;      // 1 / image size in pixels
+in vec4 i_rect;         // x0, y0, x1, y1 in pixels (image rows are GL rows: upside down)
 out vec2 v_uv;
 void main() {
-    vec2 p = vec2((gl_VertexID << 1) & 2, gl_VertexID & 2);
+    vec2 corner = vec2(gl_VertexID & 1, gl_VertexID >> 1);
+    vec2 p = mix(i_rect.xy, i_rect.zw, corner) * u_px;
     v_uv = p;
     gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
 }
@@ -354,7 +365,10 @@ class GLRenderer:
                                               depth_attachment=ctx.depth_renderbuffer(size))
             self._resolve_fbo = None
         self._out_fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)])
-        self._post_vao = ctx.vertex_array(self._post_prog, [])
+        self._tile_cap = 256
+        self._tile_buf = ctx.buffer(reserve=16 * self._tile_cap, dynamic=True)
+        self._post_vao = ctx.vertex_array(self._post_prog,
+                                          [(self._tile_buf, "4f/i", "i_rect")])
         self._post_prog["u_px"].value = (1.0 / self.width, 1.0 / self.height)
         self._post_prog["u_tex"].value = 0
         quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype=np.float32)
@@ -368,6 +382,7 @@ class GLRenderer:
         self._floor_shadow_vao = ctx.vertex_array(self._floor_shadow_prog,
                                                   [(self._floor_vbo, "2f", "in_xz")])
         self._shadow_prog = ctx.program(vertex_shader=_SHADOW_VS, fragment_shader=_SHADOW_FS)
+        self._shadow_prog["u_min"].value = SHADOW_MIN
         self._shadow_tex = ctx.texture((SHADOW_TEXELS, SHADOW_TEXELS), 1, dtype="f2")
         self._shadow_tex.filter = (_linear(), _linear())
         self._shadow_tex.repeat_x = self._shadow_tex.repeat_y = False
@@ -400,13 +415,15 @@ class GLRenderer:
             self._groups.append([vao, inst, 16])
             self._mesh_res += [vbo, ibo]
 
-    def draw(self, frame: FrameInput) -> np.ndarray:
-        """Render ``frame``; returns ``[height, width, 3]`` uint8, rows top first."""
-        return self.collect(self.submit(frame))
+    def draw(self, frame: FrameInput, channels: int = 3) -> np.ndarray:
+        """Render ``frame``; returns ``[height, width, channels]`` uint8, rows top first:
+        RGB (``channels=3``) or RGBA with alpha 255 (``channels=4``: read back four times
+        faster by Mesa, which stores RGBA, so videos use it)."""
+        return self.collect(self.submit(frame), channels)
 
     def submit(self, frame: FrameInput) -> tuple[int, int, int, int] | None:
         """Issue every GL command for ``frame`` without reading back; returns the token
-        :meth:`collect` needs (the anti-aliased rectangle).  (Two renderers on one
+        :meth:`collect` needs (whether FXAA ran).  (Two renderers on one
         context can interleave submit/collect; measured here, under load, it gave no
         clear gain, so :func:`~musclemotion.render.video.render_frames` does not.)"""
         import moderngl
@@ -471,59 +488,61 @@ class GLRenderer:
         if self._resolve_fbo is not None:
             ctx.copy_framebuffer(self._resolve_fbo, self._scene_fbo)
         ctx.disable(moderngl.DEPTH_TEST)
-        rect = None
-        if self.aa == "fxaa":
-            rect = self._clip_rect(frame.aa_rect)
-            if rect is not None:
-                x0, y0, x1, y1 = rect           # image rows are GL rows (drawn upside down)
-                self._out_fbo.use()
-                ctx.viewport = (0, 0, self.width, self.height)
-                ctx.scissor = (x0, y0, x1 - x0, y1 - y0)
-                self._colour_tex.use(0)
-                self._post_vao.render(moderngl.TRIANGLES, vertices=3)
-                ctx.scissor = None
-        return rect
+        tiles = self._clip_tiles(frame.aa_tiles) if self.aa == "fxaa" else None
+        if tiles is None or not len(tiles):
+            return False
+        # FXAA: the frame is copied (a memory copy in Mesa), then anti-aliased tile by tile
+        ctx.copy_framebuffer(self._out_fbo, self._scene_fbo)
+        if len(tiles) > self._tile_cap:
+            self._tile_cap = len(tiles)
+            self._tile_buf.orphan(16 * self._tile_cap)
+        self._tile_buf.write(tiles.tobytes())
+        self._out_fbo.use()
+        ctx.viewport = (0, 0, self.width, self.height)
+        self._colour_tex.use(0)
+        self._post_vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=len(tiles))
+        return True
 
-    def collect(self, rect: tuple[int, int, int, int] | None) -> np.ndarray:
-        """Read back the frame :meth:`submit` issued: ``[height, width, 3]`` uint8."""
-        src = self._resolve_fbo if self._resolve_fbo is not None else self._scene_fbo
-        buf = bytearray(self.width * self.height * 3)
-        src.read_into(buf, components=3, alignment=1)
-        img = np.frombuffer(buf, dtype=np.uint8).reshape(self.height, self.width, 3)
-        if rect is not None:
-            x0, y0, x1, y1 = rect
-            w, h = x1 - x0, y1 - y0
-            part = bytearray(w * h * 3)
-            self._out_fbo.read_into(part, viewport=(x0, y0, w, h), components=3, alignment=1)
-            img[y0:y1, x0:x1] = np.frombuffer(part, dtype=np.uint8).reshape(h, w, 3)
-        return img
+    def collect(self, anti_aliased: bool, channels: int = 3) -> np.ndarray:
+        """Read back the frame :meth:`submit` issued (``anti_aliased``: what it returned):
+        ``[height, width, channels]`` uint8 (``channels`` 3: RGB, 4: RGBA)."""
+        if channels not in (3, 4):
+            raise ValueError("channels must be 3 (RGB) or 4 (RGBA)")
+        src = (self._out_fbo if anti_aliased else
+               self._resolve_fbo if self._resolve_fbo is not None else self._scene_fbo)
+        buf = bytearray(self.width * self.height * channels)
+        src.read_into(buf, components=channels, alignment=1)
+        return np.frombuffer(buf, dtype=np.uint8).reshape(self.height, self.width, channels)
 
-    def _clip_rect(self, rect) -> tuple[int, int, int, int] | None:
-        """The anti-aliased rectangle (x0, y0, x1, y1) clipped to the image; the whole
-        image when ``rect`` is None; None when empty."""
-        if rect is None:
-            return 0, 0, self.width, self.height
-        x0, y0 = max(int(rect[0]), 0), max(int(rect[1]), 0)
-        x1, y1 = min(int(np.ceil(rect[2])), self.width), min(int(np.ceil(rect[3])), self.height)
-        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+    def _clip_tiles(self, tiles) -> np.ndarray:
+        """``[K, 4]`` float32 pixel rectangles (x0, y0, x1, y1) clipped to the image, empty
+        ones dropped; the whole image when ``tiles`` is None."""
+        if tiles is None:
+            return np.array([[0, 0, self.width, self.height]], np.float32)
+        t = np.asarray(tiles, dtype=np.float32).reshape(-1, 4)
+        t = np.clip(t, 0.0, np.array([self.width, self.height] * 2, np.float32))
+        t[:, :2], t[:, 2:] = np.floor(t[:, :2]), np.ceil(t[:, 2:])
+        return np.ascontiguousarray(t[(t[:, 2] > t[:, 0]) & (t[:, 3] > t[:, 1])])
 
     def _draw_shadows(self, frame: FrameInput) -> tuple[float, float, float, float]:
         """Splat the casters' blobs into the shadow texture; returns the rectangle it
         covers on the floor as (x0, z0, 1/width, 1/depth), metres."""
         import moderngl
         ctx = self.ctx
-        k = min(len(frame.casters), MAX_CASTERS)
-        c = np.asarray(frame.casters[:k], dtype=np.float32)
+        c = np.asarray(frame.casters, dtype=np.float32).reshape(-1, 4)
+        reach = shadow_reach(c, float(frame.floor_y))
+        seen = reach > 0
+        c, reach = c[seen][:MAX_CASTERS], reach[seen][:MAX_CASTERS]
+        k = len(c)
         if k:
-            reach = 3.0 * (c[:, 3] + 0.25 * np.maximum(c[:, 1] - frame.floor_y, 0.0))
             lo = (c[:, [0, 2]] - reach[:, None]).min(axis=0)
             hi = (c[:, [0, 2]] + reach[:, None]).max(axis=0)
         else:
             lo = hi = np.zeros(2)
-        size = max(float((hi - lo).max()), 0.5)
+        size = np.maximum(hi - lo, 0.25)                # a rectangle: no floor wasted
         mid = 0.5 * (lo + hi)
-        x0, z0 = float(mid[0] - size / 2), float(mid[1] - size / 2)
-        rect = (x0, z0, 1.0 / size, 1.0 / size)
+        x0, z0 = float(mid[0] - size[0] / 2), float(mid[1] - size[1] / 2)
+        rect = (x0, z0, 1.0 / float(size[0]), 1.0 / float(size[1]))
         self._shadow_fbo.use()
         ctx.viewport = (0, 0, SHADOW_TEXELS, SHADOW_TEXELS)
         self._shadow_fbo.clear(0.0, 0.0, 0.0, 1.0)
@@ -557,6 +576,21 @@ class GLRenderer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def shadow_reach(casters: np.ndarray, floor_y: float) -> np.ndarray:
+    """``[K]`` radius (metres, on the floor) of each caster's shadow blob, 0 where it is
+    too faint to see.  ``casters`` ``[K, 4]``: x, y, z (metres) and blob radius (metres).
+
+    A caster at height ``h`` above the floor casts ``k exp(-|d|^2)``, ``d`` the distance
+    in units of ``r = radius + h / 4`` and ``k = 0.3 exp(-1.8 h)``; it is cut where that
+    falls to :data:`SHADOW_MIN`.  (The splatting vertex shader computes the same.)"""
+    c = np.asarray(casters, dtype=np.float64).reshape(-1, 4)
+    h = np.maximum(c[:, 1] - floor_y, 0.0)
+    r = c[:, 3] + 0.25 * h
+    k = 0.3 * np.exp(-1.8 * h)
+    d = np.sqrt(np.maximum(np.log(np.maximum(k, 1e-30) / SHADOW_MIN), 0.0))
+    return np.where(r > 0, d * r, 0.0)
 
 
 def _floor_geometry() -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -82,8 +82,10 @@ class Overlay:
         return out, alpha
 
     def apply(self, img: np.ndarray, time_s: float, frame_number: float) -> np.ndarray:
-        """Draw into ``img`` (in place) and return it: caption with ``time_s`` seconds and
+        """Draw into ``img`` (``[H, W, 3]`` RGB or ``[H, W, 4]`` RGBA uint8, in place; an
+        alpha channel is left alone) and return it: caption with ``time_s`` seconds and
         mocap ``frame_number``, and the legend."""
+        out, img = img, img[..., :3]
         if self.caption:
             fn = float(frame_number)
             ftxt = f"{fn:.0f}" if abs(fn - round(fn)) < 1e-6 else f"{fn:.1f}"
@@ -100,4 +102,4 @@ class Overlay:
                 a = alpha[..., None]
                 region = region * (1.0 - a) + rgb * a
                 img[y:y + h, x:x + w] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
-        return img
+        return out

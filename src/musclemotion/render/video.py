@@ -31,6 +31,10 @@ from .overlay import Overlay
 
 #: radius of the soft shadow blob under each joint, metres
 SHADOW_RADIUS_M = 0.07
+#: side of the square tiles FXAA is run over (where the body is), pixels
+AA_TILE_PX = 16
+#: how much lower ffmpeg's scheduling priority is than the renderer's (``nice -n``)
+ENCODER_NICENESS = 19
 
 
 @dataclass(frozen=True)
@@ -105,7 +109,7 @@ class SceneFrames:
         casters[..., :3] = scene.joint_positions
         casters[..., 3] = SHADOW_RADIUS_M
         self.casters = casters
-        self.aa_rects = self._body_rects()
+        self.aa_tiles = self._aa_tiles()
         self.legend: tuple[str, float, float] | None = None
         if options.color_by == "activation":
             self.legend = ("activation", 0.0, 1.0)
@@ -117,42 +121,57 @@ class SceneFrames:
         """Number of frames F."""
         return self.scene.n_frames
 
-    def _body_rects(self, margin_m: float = 0.02, chunk: int = 128) -> np.ndarray:
-        """``[F, 4]`` pixel rectangles (x0, y0, x1, y1; rows from the top) holding the body:
-        the 8 corners of every part's local mesh box (moved and scaled per frame) and every
-        joint, projected, grown by ``margin_m`` metres and 2 pixels.  Vectorised over
-        frames (in chunks of ``chunk`` frames to bound memory)."""
+    def _aa_tiles(self, margin_m: float = 0.02, chunk: int = 64) -> list[np.ndarray]:
+        """Per frame, ``[K, 4]`` float32 pixel rectangles (x0, y0, x1, y1; rows from the
+        top) where FXAA runs: runs along a row of the :data:`AA_TILE_PX` square tiles that
+        any part's box (the 8 corners of its local mesh box, moved and scaled per frame)
+        or joint touches once projected, grown by ``margin_m`` metres and 2 pixels.
+        Vectorised over frames (in chunks of ``chunk`` frames to bound memory)."""
         s, o = self.scene, self.options
-        n = s.n_frames
+        n, tile = s.n_frames, AA_TILE_PX
         focal = 0.5 * o.height / np.tan(np.radians(o.fov_y_deg) / 2)
-        if self.parts:
-            boxes = []
-            for p in self.parts:
-                v = np.asarray(p.mesh.vertices, dtype=float)
-                lo, hi = v.min(axis=0), v.max(axis=0)
-                boxes.append(np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)]
-                                       for k in range(8)]))
-            boxes = np.stack(boxes)                                              # [P, 8, 3]
-        out = np.empty((n, 4))
+        boxes = []
+        for p in self.parts:
+            v = np.asarray(p.mesh.vertices, dtype=float)
+            lo, hi = v.min(axis=0), v.max(axis=0)
+            boxes.append(np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)]
+                                   for k in range(8)]))
+        nx, ny = -(-o.width // tile), -(-o.height // tile)
+        edges_x, edges_y = np.arange(nx) * tile, np.arange(ny) * tile   # tile corners
+        found = []                                      # (frame, row, first, end) of runs
         for f0 in range(0, n, chunk):
             sl = slice(f0, min(f0 + chunk, n))
-            pts = [s.joint_positions[sl], s.joint_starts[sl]]
-            if self.parts:
-                sc = np.stack([p.scale[sl] for p in self.parts], axis=1)         # [f, P, 3]
-                rot = np.stack([p.rotation[sl] for p in self.parts], axis=1)     # [f, P, 3, 3]
+            joints = np.concatenate([s.joint_positions[sl], s.joint_starts[sl]], axis=1)
+            pts = [joints[:, :, None]]                                       # [f, J, 1, 3]
+            if boxes:
+                sc = np.stack([p.scale[sl] for p in self.parts], axis=1)     # [f, P, 3]
+                rot = np.stack([p.rotation[sl] for p in self.parts], axis=1)
                 t = np.stack([p.translation[sl] for p in self.parts], axis=1)
-                w = np.einsum("fpij,fpkj->fpki", rot, sc[:, :, None] * boxes) + t[:, :, None]
-                pts.append(w.reshape(w.shape[0], -1, 3))
-            pts = np.concatenate(pts, axis=1)                                    # [f, K, 3]
+                w = np.einsum("fpij,fpkj->fpki", rot, sc[:, :, None] * np.stack(boxes))
+                pts.append(w + t[:, :, None])                                # [f, P, 8, 3]
             v = self.views[sl]
-            cam = np.einsum("fij,fkj->fki", v[:, :3, :3], pts) + v[:, None, :3, 3]
-            depth = np.maximum(-cam[..., 2], self.camera.near)
-            x = 0.5 * o.width + focal * cam[..., 0] / depth
-            y = 0.5 * o.height - focal * cam[..., 1] / depth
-            grow = focal * margin_m / depth + 2.0
-            out[sl] = np.stack([(x - grow).min(axis=1), (y - grow).min(axis=1),
-                                (x + grow).max(axis=1), (y + grow).max(axis=1)], axis=1)
-        return out
+            rects = []
+            for q in pts:
+                cam = np.einsum("fij,fqkj->fqki", v[:, :3, :3], q) + v[:, None, None, :3, 3]
+                depth = np.maximum(-cam[..., 2], self.camera.near)
+                x = 0.5 * o.width + focal * cam[..., 0] / depth
+                y = 0.5 * o.height - focal * cam[..., 1] / depth
+                grow = (focal * margin_m / depth + 2.0).max(axis=-1)
+                rects.append(np.stack([x.min(-1) - grow, y.min(-1) - grow,
+                                       x.max(-1) + grow, y.max(-1) + grow], axis=-1))
+            r = np.concatenate(rects, axis=1)                                # [f, Q, 4]
+            in_x = ((edges_x + tile > r[..., :1]) & (edges_x < r[..., 2:3])).astype(np.float32)
+            in_y = ((edges_y + tile > r[..., 1:2]) & (edges_y < r[..., 3:4])).astype(np.float32)
+            hit = np.matmul(np.swapaxes(in_y, 1, 2), in_x) > 0               # [f, ny, nx]
+            pad = np.zeros((*hit.shape[:2], 1), bool)
+            step = np.diff(np.concatenate([pad, hit, pad], axis=2).astype(np.int8), axis=2)
+            ff, yy, x0 = np.nonzero(step == 1)
+            x1 = np.nonzero(step == -1)[2]                   # same order: one end per start
+            found.append((ff + f0, yy, x0, x1))
+        ff, yy, x0, x1 = (np.concatenate(c) for c in zip(*found, strict=True))
+        out = np.stack([x0 * tile, yy * tile, x1 * tile, (yy + 1) * tile], axis=1)
+        out = np.minimum(out, [o.width, o.height, o.width, o.height]).astype(np.float32)
+        return np.split(out, np.cumsum(np.bincount(ff, minlength=n))[:-1])
 
     def frame(self, i: int) -> FrameInput:
         """The renderer input for frame index ``i``."""
@@ -160,7 +179,7 @@ class SceneFrames:
         return FrameInput(view=self.views[i], proj=self.proj,
                           instances=[g[i] for g in self.packed],
                           floor_y=self.camera.floor_y, floor_centre=(float(t[0]), float(t[2])),
-                          casters=self.casters[i], aa_rect=tuple(self.aa_rects[i]))
+                          casters=self.casters[i], aa_tiles=self.aa_tiles[i])
 
     def overlay(self) -> Overlay:
         """The :class:`Overlay` for these options (caption only if ``options.overlay``)."""
@@ -260,30 +279,44 @@ class Progress:
 
 class VideoWriter:
     """H.264 (libx264, yuv420p, ``+faststart``) encoder: an ffmpeg process (the binary in
-    imageio-ffmpeg's wheel) fed raw RGB frames through a pipe.
+    imageio-ffmpeg's wheel) fed raw RGB (``channels=3``) or RGBA (``channels=4``, alpha
+    ignored: Mesa reads RGBA back four times faster than RGB) frames through a pipe.
 
     Encoding overlaps rendering because ffmpeg runs in its own process: its demuxer
     thread drains the pipe (enlarged to 1 MiB where Linux allows) into a bounded packet
     queue while its encoder threads work, so ``write`` returns after a memory copy unless
     ffmpeg falls behind (then it blocks: the queue is bounded).  Frames are written from
     the calling thread on purpose: moderngl keeps the GIL while it renders, so a Python
-    writer thread would only run between frames.  Errors from ffmpeg are raised as
+    writer thread would only run between frames.  ffmpeg runs at a lower priority
+    (``niceness``, through the ``nice`` command where there is one; 0 turns it off): the
+    renderer, whose frames wait on its slowest rasteriser thread, keeps the cores and the
+    encoder fills the time it leaves idle (which the bounded queue guarantees: a renderer
+    that gets ahead blocks in ``write``).  Errors from ffmpeg are raised as
     :class:`MusclemotionError` by ``write`` or ``close``.
     """
 
     def __init__(self, path: str | os.PathLike[str], width: int, height: int, fps: float, *,
-                 crf: int = 20, preset: str = "veryfast") -> None:
+                 crf: int = 20, preset: str = "veryfast", channels: int = 3,
+                 niceness: int = ENCODER_NICENESS) -> None:
         if width % 2 or height % 2:
             raise MusclemotionError(f"video size must be even for yuv420p, got {width}x{height}")
+        if channels not in (3, 4):
+            raise ValueError("channels must be 3 (RGB frames) or 4 (RGBA, alpha ignored)")
+        self.channels = channels
+        import shutil
         import subprocess
         import tempfile
 
         import imageio_ffmpeg
         self.width, self.height, self.path = int(width), int(height), str(path)
         cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-f", "rawvideo",
-               "-pix_fmt", "rgb24", "-s", f"{self.width}x{self.height}", "-r", f"{fps:.6g}",
-               "-i", "-", "-an", "-c:v", "libx264", "-preset", preset, "-crf", str(crf),
-               "-pix_fmt", "yuv420p", "-movflags", "+faststart", self.path]
+               "-pix_fmt", ("rgb24", "rgba")[channels - 3], "-s",
+               f"{self.width}x{self.height}", "-r", f"{fps:.6g}", "-i", "-", "-an",
+               "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
+               "-movflags", "+faststart", self.path]
+        nice = shutil.which("nice") if niceness else None
+        if nice:      # every ffmpeg thread starts at the lower priority
+            cmd = [nice, "-n", str(int(niceness)), *cmd]
         self._log = tempfile.TemporaryFile()
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                       stderr=self._log)
@@ -299,9 +332,10 @@ class VideoWriter:
                                  file=self.path)
 
     def write(self, frame: np.ndarray) -> None:
-        """Send one ``[H, W, 3]`` uint8 frame (RGB, rows top first)."""
-        if frame.shape != (self.height, self.width, 3) or frame.dtype != np.uint8:
-            raise ValueError(f"frame must be uint8 [{self.height}, {self.width}, 3]")
+        """Send one ``[H, W, channels]`` uint8 frame (RGB or RGBA, rows top first)."""
+        shape = (self.height, self.width, self.channels)
+        if frame.shape != shape or frame.dtype != np.uint8:
+            raise ValueError(f"frame must be uint8 {list(shape)}")
         try:
             self._proc.stdin.write(memoryview(np.ascontiguousarray(frame)).cast("B"))
         except (BrokenPipeError, OSError):
@@ -332,8 +366,10 @@ class VideoWriter:
 
 
 def render_frames(frames: SceneFrames, indices: Iterable[int] | None = None,
-                  renderer: GLRenderer | None = None) -> Iterable[np.ndarray]:
-    """Yield ``[H, W, 3]`` uint8 images of ``frames`` (all, or ``indices``), overlay drawn.
+                  renderer: GLRenderer | None = None, *,
+                  channels: int = 3) -> Iterable[np.ndarray]:
+    """Yield ``[H, W, channels]`` uint8 images of ``frames`` (all, or ``indices``), overlay
+    drawn: RGB, or RGBA (alpha 255) with ``channels=4``.
 
     ``renderer``: an open renderer of the right size (one is made and closed otherwise).
     """
@@ -345,7 +381,7 @@ def render_frames(frames: SceneFrames, indices: Iterable[int] | None = None,
         ov = frames.overlay()
         scene = frames.scene
         for i in (range(frames.n_frames) if indices is None else indices):
-            img = r.draw(frames.frame(i))
+            img = r.draw(frames.frame(i), channels)
             yield ov.apply(img, float(scene.times_s[i]) + o.time_offset_s,
                            float(scene.frame_numbers[i]))
     finally:
@@ -389,9 +425,10 @@ def render_video(scene: Scene, path: str | os.PathLike[str], fps: float,
     n = frames.n_frames
     progress = Progress(n, quiet=quiet)
     with atomic_path(path) as tmp:
-        writer = VideoWriter(tmp, options.width, options.height, fps, crf=crf, preset=preset)
+        writer = VideoWriter(tmp, options.width, options.height, fps, crf=crf, preset=preset,
+                             channels=4)
         try:
-            for k, img in enumerate(render_frames(frames, renderer=renderer)):
+            for k, img in enumerate(render_frames(frames, renderer=renderer, channels=4)):
                 writer.write(img)
                 progress.update(k + 1)
                 if on_frame is not None:
