@@ -183,6 +183,41 @@ def test_overlay_caption_drawn_top_left(scene):
     assert d[30:].max() == 0                  # nothing else changes
 
 
+@pytest.mark.parametrize("size", [10, 20, 31])
+def test_caption_glyphs_match_pillows_own_text(size):
+    """The caption's per-character glyph cache lays text out as Pillow does."""
+    from musclemotion.render.overlay import GlyphCache, _font, _text_mask
+    font = _font(size)
+    glyphs = GlyphCache(font)
+    for text in ("arm_curls     0.03 s   AMC frame 4", "55_27   41.68 s   AMC frame 5003.5",
+                 "Wj|g_Q(  -0.25 .. +0.25"):
+        ref, ours = _text_mask(text, font, 4), glyphs.mask(text, 4)
+        assert ref.shape == ours.shape
+        assert np.abs(ref - ours).max() < 0.1          # Pillow's rounding aside
+        assert ref.sum() > 20 * len(text.replace(" ", "")) * size / 20 * 0.5
+
+
+def test_fxaa_brings_edges_closer_to_a_supersampled_render(scene):
+    """Anti-aliasing, measured: against the same frame rendered at twice the size and
+    averaged over 2x2 pixels (4 samples a pixel), FXAA's pixels along the body's edges
+    are much closer than those of the image without anti-aliasing (4x MSAA closer still),
+    and the rest of the image stays as it was."""
+    base = RenderOptions(width=W, height=H, camera="left-arm", overlay=False, aa="none")
+    from dataclasses import replace
+    big = render_image(scene, 20, replace(base, width=2 * W, height=2 * H)).astype(float)
+    ref = big.reshape(H, 2, W, 2, 3).mean(axis=(1, 3))
+    plain = render_image(scene, 20, base).astype(float)
+    fxaa = render_image(scene, 20, replace(base, aa="fxaa")).astype(float)
+    err_plain = np.abs(plain - ref).max(axis=-1)
+    err_fxaa = np.abs(fxaa - ref).max(axis=-1)
+    edges = err_plain > 24
+    assert edges.sum() > 100
+    assert err_fxaa[edges].mean() < 0.75 * err_plain[edges].mean()
+    msaa = render_image(scene, 20, replace(base, aa="msaa")).astype(float)
+    assert np.abs(msaa - ref).max(axis=-1)[edges].mean() < err_fxaa[edges].mean()
+    assert np.median(np.abs(fxaa - plain).max(axis=-1)[~edges]) == 0
+
+
 def test_video_decodes_to_frames_size_and_fps(scene, tmp_path):
     import imageio.v2 as iio
     opts = RenderOptions(width=W, height=H, camera="side", overlay=False)
@@ -337,6 +372,27 @@ def test_fxaa_tiles_hold_every_body_pixel(scene):
                 covered[y0:y1, x0:x1] = True
             assert not (body & ~covered).any()
             assert covered.mean() < 0.6
+
+
+def test_fxaa_over_tiles_equals_fxaa_over_the_whole_image_inside_them(scene, renderer):
+    from dataclasses import replace
+    frames = SceneFrames(scene, RenderOptions(width=W, height=H, camera="follow",
+                                              overlay=False))
+    renderer.load_meshes(frames.meshes)
+    tiled = renderer.draw(frames.frame(20)).astype(int)
+    whole = renderer.draw(replace(frames.frame(20), aa_tiles=None)).astype(int)
+    plain = GLRenderer(W, H, aa="none")
+    try:
+        plain.load_meshes(frames.meshes)
+        bare = plain.draw(frames.frame(20)).astype(int)
+    finally:
+        plain.close()
+    inside = np.zeros((H, W), bool)
+    for x0, y0, x1, y1 in frames.aa_tiles[20].astype(int):
+        inside[y0:y1, x0:x1] = True
+    assert np.array_equal(tiled[inside], whole[inside])
+    assert np.array_equal(tiled[~inside], bare[~inside])     # untouched outside
+    assert (tiled[inside] != bare[inside]).any()              # and FXAA did work inside
 
 
 def test_cluster_vertices_keeps_the_surface():

@@ -284,11 +284,9 @@ _POST_VS = """
 #version 330
 uniform vec2 u_px;      // 1 / image size in pixels
 in vec4 i_rect;         // x0, y0, x1, y1 in pixels (image rows are GL rows: upside down)
-out vec2 v_uv;
 void main() {
     vec2 corner = vec2(gl_VertexID & 1, gl_VertexID >> 1);
     vec2 p = mix(i_rect.xy, i_rect.zw, corner) * u_px;
-    v_uv = p;
     gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
 }
 """
@@ -297,10 +295,10 @@ _POST_FS = """
 #version 330
 uniform sampler2D u_tex;
 uniform vec2 u_px;
-in vec2 v_uv;
 out vec4 f_col;
 const vec3 LUMA = vec3(0.299, 0.587, 0.114);
 void main() {
+    vec2 v_uv = gl_FragCoord.xy * u_px;   // the same in every tile's quad
     ivec2 ij = ivec2(gl_FragCoord.xy);
     ivec2 top = textureSize(u_tex, 0) - 1;
     vec3 m = texelFetch(u_tex, ij, 0).rgb;

@@ -30,6 +30,57 @@ def _text_mask(text: str, font, pad: int) -> np.ndarray:
     return np.asarray(im, dtype=np.float32) / 255.0
 
 
+class GlyphCache:
+    """Coverage masks of single characters, rendered once by Pillow and laid side by side
+    by their advances: a caption changes every frame, and rasterising its text with
+    FreeType each time cost about 1 ms a frame.  The same as Pillow's own rendering of
+    the line where the font has no kerning (Pillow's basic layout, its default font;
+    checked in the tests)."""
+
+    def __init__(self, font) -> None:
+        self.font = font
+        ascent, descent = font.getmetrics()
+        self.height = ascent + descent
+        self._glyphs: dict[str, tuple[np.ndarray, int, float, int, int]] = {}
+
+    def _glyph(self, ch: str) -> tuple[np.ndarray, int, float, int, int]:
+        """(mask ``[height, w]`` from the ascender down, x offset of the mask from the pen,
+        advance in pixels, top and bottom of the ink from the ascender) of ``ch``."""
+        g = self._glyphs.get(ch)
+        if g is None:
+            from PIL import Image, ImageDraw
+            x0, y0, x1, y1 = self.font.getbbox(ch)
+            left = min(int(np.floor(x0)), 0)
+            w = max(int(np.ceil(x1)) - left, 1)
+            im = Image.new("L", (w, self.height), 0)
+            ImageDraw.Draw(im).text((-left, 0), ch, fill=255, font=self.font)
+            g = (np.asarray(im, dtype=np.float32) / 255.0, left,
+                 float(self.font.getlength(ch)), int(y0), int(y1))
+            self._glyphs[ch] = g
+        return g
+
+    def mask(self, text: str, pad: int) -> np.ndarray:
+        """``[h, w]`` float32 coverage (0..1) of ``text`` with ``pad`` pixels around: the
+        same box and placement as :func:`_text_mask`."""
+        placed, pen, top, bottom = [], 0.0, 0, 1
+        for m, left, adv, y0, y1 in (self._glyph(c) for c in text):
+            placed.append((int(round(pen)) + left, m))
+            pen += adv
+            if y1 > y0:                             # blanks have no ink
+                top, bottom = min(top, y0), max(bottom, y1)
+        if bottom == 1 and top == 0 and text:       # no ink at all: Pillow's own box
+            return _text_mask(text, self.font, pad)
+        x_lo = min([0] + [x for x, _ in placed])
+        x_hi = max([1] + [x + m.shape[1] for x, m in placed])
+        out = np.zeros((bottom - top + 2 * pad, x_hi - x_lo + 2 * pad), np.float32)
+        rows = min(self.height, bottom)             # glyph rows (from the ascender) kept
+        for x, m in placed:
+            c = pad + x - x_lo
+            dst = out[pad - top:pad - top + rows, c:c + m.shape[1]]
+            np.maximum(dst, m[:rows], out=dst)
+        return out
+
+
 def _paste_box(img: np.ndarray, mask: np.ndarray, x: int, y: int,
                text_rgb: tuple[int, int, int] = (255, 255, 255), box_dim: float = 0.45) -> None:
     """Darken a box at (x, y) by ``box_dim`` and draw ``mask`` into it, in place."""
@@ -57,6 +108,7 @@ class Overlay:
         self.size = max(10, round(height / 36))
         self.pad = max(3, self.size // 3)
         self._font = _font(self.size) if (caption or legend) else None
+        self._glyphs = GlyphCache(self._font) if caption else None
         self._legend = self._make_legend(*legend) if legend else None
 
     def _make_legend(self, name: str, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
@@ -91,7 +143,7 @@ class Overlay:
             ftxt = f"{fn:.0f}" if abs(fn - round(fn)) < 1e-6 else f"{fn:.1f}"
             parts = [self.title] if self.title else []
             parts += [f"{time_s:7.2f} s", f"AMC frame {ftxt}"]
-            mask = _text_mask("   ".join(parts), self._font, self.pad)
+            mask = self._glyphs.mask("   ".join(parts), self.pad)
             _paste_box(img, mask, self.pad, self.pad)
         if self._legend is not None:
             rgb, alpha = self._legend
