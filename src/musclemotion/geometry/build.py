@@ -61,10 +61,11 @@ def stick_parts(poses: Poses) -> list[Part]:
     return parts
 
 
-def _tendon_piece(start: np.ndarray, end: np.ndarray, poses: Poses | None
-                  ) -> tuple[np.ndarray, np.ndarray, str] | None:
-    """Rotation ``[F, 3, 3]``, length ``[F]`` and rigid joint ("" if none) of the cylinder
-    from ``start`` to ``end`` (``[F, 3]`` metres); ``None`` if it never has any length.
+def _tendon_pieces(start: np.ndarray, end: np.ndarray, poses: Poses | None
+                   ) -> list[tuple[np.ndarray, np.ndarray, str] | None]:
+    """For each of K cylinders from ``start`` to ``end`` (``[F, K, 3]`` metres): rotation
+    ``[F, 3, 3]``, length ``[F]`` and rigid joint ("" if none), or ``None`` if it never
+    has any length.  Vectorised over frames and pieces.
 
     The cylinder's free twist is fixed in the frame of the joint its ends move least
     against, so a piece lying on one bone is exactly rigid on it (its glTF tracks are
@@ -72,31 +73,41 @@ def _tendon_piece(start: np.ndarray, end: np.ndarray, poses: Poses | None
     is not touched) it keeps the direction of the nearest frame where it has one.
     """
     vec = end - start
-    length = np.linalg.norm(vec, axis=-1)
+    length = np.linalg.norm(vec, axis=-1)                          # [F, K]
+    n, k = length.shape
+    if k == 0:
+        return []
     valid = length > 1e-12
-    if float(length.max(initial=0.0)) < 1e-6:
-        return None
-    n = len(vec)
-    idx = np.where(valid, np.arange(n), 0)
-    idx = np.maximum.accumulate(idx)
-    first = int(np.argmax(valid))
-    idx[:first] = first
-    vec = vec[idx]
+    idx = np.maximum.accumulate(np.where(valid, np.arange(n)[:, None], 0), axis=0)
+    idx = np.maximum(idx, np.argmax(valid, axis=0))                # before the first: it
+    vec = np.take_along_axis(vec, idx[..., None], axis=0)
+    alive = length.max(axis=0) >= 1e-6
     if poses is None:
-        return frame_from_z(vec), length, ""
+        return [(frame_from_z(vec[:, q]), length[:, q], "") if alive[q] else None
+                for q in range(k)]
     sample = np.unique(np.linspace(0, n - 1, min(n, 64)).astype(int))
     rot = poses.rotations[sample]                                  # [S, J, 3, 3]
     origin = poses.starts[sample]                                  # [S, J, 3]
-    local = np.einsum("sjki,spjk->spji", rot,
-                      np.stack([start[sample], end[sample]], 1)[:, :, None, :]
-                      - origin[:, None])                           # [S, 2, J, 3]
-    spread = np.abs(local - local[:1]).max(axis=(0, 1, 3))         # [J]
-    j = int(np.argmin(spread))
-    local_dir = np.einsum("sji,sj->si", rot[:, j], vec[sample]).mean(axis=0)
-    hint_local = np.eye(3)[int(np.argmin(np.abs(local_dir)))]
-    hint = poses.rotations[:, j] @ hint_local
-    rigid = float(spread[j]) < RIGID_TOLERANCE_M
-    return frame_from_z(vec, hint), length, poses.joint_names[j] if rigid else ""
+    ends = np.concatenate([start[sample], end[sample]], axis=1)    # [S, 2K, 3]
+    local = ends[:, None] @ rot                                    # [S, J, 2K, 3]: R^T p
+    local -= origin[:, :, None] @ rot                              # R^T (p - o)
+    local -= local[:1].copy()
+    np.abs(local, out=local)
+    spread = local.max(axis=(0, 3)).reshape(-1, 2, k).max(axis=1).T   # [K, J]
+    joint = np.argmin(spread, axis=1)                              # [K]
+    local_dir = np.einsum("sqji,sqj->qi", rot[:, joint], vec[sample]) / len(sample)
+    hint_local = np.eye(3)[np.argmin(np.abs(local_dir), axis=1)]   # [K, 3]
+    out: list[tuple[np.ndarray, np.ndarray, str] | None] = []
+    for q in range(k):
+        if not alive[q]:
+            out.append(None)
+            continue
+        j = int(joint[q])
+        hint = poses.rotations[:, j] @ hint_local[q]
+        rigid = float(spread[q, j]) < RIGID_TOLERANCE_M
+        out.append((frame_from_z(vec[:, q], hint), length[:, q],
+                    poses.joint_names[j] if rigid else ""))
+    return out
 
 
 def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
@@ -108,7 +119,8 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
     (r, r, l); each tendon polyline becomes up to :data:`MAX_TENDON_PIECES` cylinders
     (``poses``, the same frames in metres, let pieces lying on one bone ride on it).
     """
-    parts: list[Part] = []
+    rows: list[list[Part]] = [[] for _ in states.keys]   # each row's belly, then tendons
+    pieces: list[tuple] = []         # (row, tendon, piece, polyline, the row's values)
     f = states.n_frames
     sphere, cone, tube = unit_sphere(), unit_cone(), unit_cylinder()
     for k, (side, muscle, segment) in enumerate(states.keys):
@@ -122,11 +134,11 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
                 mesh = sphere
                 scale = np.column_stack([states.radius_b_m[:, k], states.radius_a_m[:, k],
                                          states.half_length_m[:, k]])
-            parts.append(Part(name=f"muscle/{side}/{muscle}/{segment}", layer="muscles",
-                              tissue="muscle", mesh=mesh,
-                              translation=states.centre[:, k].copy(),
-                              rotation=states.rotation[:, k].copy(), scale=scale, side=side,
-                              muscle=muscle, segment=segment, values=values))
+            rows[k].append(Part(name=f"muscle/{side}/{muscle}/{segment}", layer="muscles",
+                                tissue="muscle", mesh=mesh,
+                                translation=states.centre[:, k].copy(),
+                                rotation=states.rotation[:, k].copy(), scale=scale,
+                                side=side, muscle=muscle, segment=segment, values=values))
         if "tendons" not in layers:
             continue
         for t, line in enumerate(states.tendons.get((side, muscle, segment), ())):
@@ -134,19 +146,24 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
                 keep = np.unique(np.round(np.linspace(0, line.shape[1] - 1,
                                                       MAX_TENDON_PIECES + 1)).astype(int))
                 line = line[:, keep]
-            for i in range(line.shape[1] - 1):
-                piece = _tendon_piece(line[:, i], line[:, i + 1], poses)
-                if piece is None:
-                    continue
-                rotation, length, joint = piece
-                scale = np.column_stack([np.full(f, TENDON_RADIUS_M),
-                                         np.full(f, TENDON_RADIUS_M), length])
-                parts.append(Part(name=f"tendon/{side}/{muscle}/{segment}/{t}/{i}",
-                                  layer="tendons", tissue="tendon", mesh=tube,
-                                  translation=line[:, i].copy(), rotation=rotation,
-                                  scale=scale, side=side, joint=joint, muscle=muscle,
-                                  segment=segment, values=values))
-    return parts
+            pieces += [(k, t, i, line, values) for i in range(line.shape[1] - 1)]
+    ends = np.zeros((f, 0, 2, 3))                          # [F, K, 2, 3]: every piece
+    if pieces:
+        ends = np.stack([line[:, i:i + 2] for _, _, i, line, _ in pieces], axis=1)
+    found = _tendon_pieces(ends[:, :, 0], ends[:, :, 1], poses)
+    for (k, t, i, line, values), piece in zip(pieces, found, strict=True):
+        if piece is None:
+            continue
+        side, muscle, segment = states.keys[k]
+        rotation, length, joint = piece
+        scale = np.column_stack([np.full(f, TENDON_RADIUS_M), np.full(f, TENDON_RADIUS_M),
+                                 length])
+        rows[k].append(Part(name=f"tendon/{side}/{muscle}/{segment}/{t}/{i}",
+                            layer="tendons", tissue="tendon", mesh=tube,
+                            translation=line[:, i].copy(), rotation=rotation, scale=scale,
+                            side=side, joint=joint, muscle=muscle, segment=segment,
+                            values=values))
+    return [p for row in rows for p in row]
 
 
 def _side_of(bone: str) -> str:

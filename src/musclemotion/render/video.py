@@ -130,12 +130,13 @@ class SceneFrames:
         s, o = self.scene, self.options
         n, tile = s.n_frames, AA_TILE_PX
         focal = 0.5 * o.height / np.tan(np.radians(o.fov_y_deg) / 2)
-        boxes = []
-        for p in self.parts:
-            v = np.asarray(p.mesh.vertices, dtype=float)
-            lo, hi = v.min(axis=0), v.max(axis=0)
-            boxes.append(np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)]
-                                   for k in range(8)]))
+        bits = (np.arange(8)[:, None] >> np.arange(3)) & 1                  # [8, 3]
+        boxes = {}
+        for p in self.parts:                      # the corners of each mesh's local box
+            if id(p.mesh) not in boxes:
+                v = np.asarray(p.mesh.vertices, dtype=float)
+                boxes[id(p.mesh)] = np.where(bits, v.max(axis=0), v.min(axis=0))
+        corners = np.stack([boxes[id(p.mesh)] for p in self.parts]) if self.parts else None
         nx, ny = -(-o.width // tile), -(-o.height // tile)
         edges_x, edges_y = np.arange(nx) * tile, np.arange(ny) * tile   # tile corners
         found = []                                      # (frame, row, first, end) of runs
@@ -143,16 +144,16 @@ class SceneFrames:
             sl = slice(f0, min(f0 + chunk, n))
             joints = np.concatenate([s.joint_positions[sl], s.joint_starts[sl]], axis=1)
             pts = [joints[:, :, None]]                                       # [f, J, 1, 3]
-            if boxes:
+            if corners is not None:
                 sc = np.stack([p.scale[sl] for p in self.parts], axis=1)     # [f, P, 3]
                 rot = np.stack([p.rotation[sl] for p in self.parts], axis=1)
                 t = np.stack([p.translation[sl] for p in self.parts], axis=1)
-                w = np.einsum("fpij,fpkj->fpki", rot, sc[:, :, None] * np.stack(boxes))
+                w = (sc[:, :, None] * corners) @ np.swapaxes(rot, -1, -2)   # R (s * c)
                 pts.append(w + t[:, :, None])                                # [f, P, 8, 3]
             v = self.views[sl]
             rects = []
             for q in pts:
-                cam = np.einsum("fij,fqkj->fqki", v[:, :3, :3], q) + v[:, None, None, :3, 3]
+                cam = q @ np.swapaxes(v[:, None, :3, :3], -1, -2) + v[:, None, None, :3, 3]
                 depth = np.maximum(-cam[..., 2], self.camera.near)
                 x = 0.5 * o.width + focal * cam[..., 0] / depth
                 y = 0.5 * o.height - focal * cam[..., 1] / depth
