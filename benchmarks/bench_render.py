@@ -1,14 +1,17 @@
 """Rendering speed at 1280x720: end to end (pose, meshes, render, encode) beside the
 renderer alone and the encoder alone, for the full body with every muscle.
 
-Run: ``.venv/bin/python benchmarks/bench_render.py [--seconds 2] [--repeat 3]``.
+Run: ``.venv/bin/python benchmarks/bench_render.py [--seconds 8] [--repeat 3]``
+(default: the whole 8 s sample take; a 2 s clip, where set-up weighs more, and a cold
+``musclemotion render`` process, start-up and imports included, are measured too).
 Each figure is the best of ``--repeat`` runs (other processes on the 2 cores only ever
 slow a run down).  Printed per line: frames per second (wall clock), and CPU
 milliseconds per frame of this process (all its threads, e.g. Mesa's rasteriser
 threads) plus, where ffmpeg runs, ffmpeg's own CPU.  The last column turns the total CPU
 per frame into the frame rate 2 otherwise idle cores could reach if the work overlapped
 perfectly (an estimate, independent of the machine's load).  The baseline is the same
-rendering and encoding done one after the other: 1 / (1/render fps + 1/encode fps).
+work done one step after the other: building the scene, rendering, encoding
+(1 / (1/build fps + 1/render fps + 1/encode fps)).
 Goal: end to end >= 30 fps on 2 cores.
 """
 
@@ -46,10 +49,10 @@ def best(fn, repeat: int) -> tuple[float, float, float]:
     return max((fn() for _ in range(repeat)), key=lambda r: r[0])
 
 
-def line(label: str, r: tuple[float, float, float]) -> float:
+def line(label: str, r: tuple[float, float, float], kids_name: str = "ffmpeg") -> float:
     fps, cpu, kids = r
     total = cpu + kids
-    extra = f" + ffmpeg {kids:5.1f}" if kids > 0.05 else " " * 15
+    extra = f" + {kids_name} {kids:5.1f}" if kids > 0.05 else " " * 15
     print(f"  {label:<40} {fps:6.1f} fps  {cpu:5.1f} ms CPU{extra}"
           f"   -> {2000.0 / total:5.1f} fps on 2 idle cores")
     return fps
@@ -57,7 +60,8 @@ def line(label: str, r: tuple[float, float, float]) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=2.0, help="seconds of the take (30 fps)")
+    ap.add_argument("--seconds", type=float, default=8.0,
+                    help="seconds of the sample take (30 fps; it lasts 8 s)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per figure (best is kept)")
     ap.add_argument("--width", type=int, default=1280)
     ap.add_argument("--height", type=int, default=720)
@@ -99,7 +103,7 @@ def main() -> None:
         full_scene()
         return c.stop(n)
 
-    line("pose + meshes (build_scene, default layers)", best(run_build, args.repeat))
+    build_fps = line("pose + meshes (build_scene, default layers)", best(run_build, args.repeat))
     scene = full_scene()
     counts: dict[str, int] = {}
     for p in scene.parts:
@@ -138,20 +142,45 @@ def main() -> None:
             w.close()
             return c.stop(n)
         enc = line("encode", best(run_encode, args.repeat))
-        seq = {aa: 1.0 / (1.0 / result[aa] + 1.0 / enc) for aa in ("none", "fxaa")}
-        print(f"baseline, render then encode one after the other: {seq['none']:.1f} fps "
+        seq = {aa: 1.0 / (1.0 / build_fps + 1.0 / result[aa] + 1.0 / enc)
+               for aa in ("none", "fxaa")}
+        print(f"baseline, build, render, encode one after the other: {seq['none']:.1f} fps "
               f"(aa=none), {seq['fxaa']:.1f} fps (aa=fxaa)")
 
-        print("end to end (render_video: build_scene + render + encode, overlapped):")
+        print(f"end to end (render_video: build_scene + render + encode, overlapped), "
+              f"{n} frames:")
         for aa in ("fxaa", "none"):
-            def run_e2e(aa=aa):
+            def run_e2e(aa=aa, clip=times):
                 c = Clock()
-                render_video(full_scene(), os.path.join(tmp, f"e2e_{aa}.mp4"), fps,
+                scene = build_scene(skeleton, motion, times_s=clip, layers=DEFAULT_LAYERS)
+                render_video(scene, os.path.join(tmp, f"e2e_{aa}.mp4"), fps,
                              replace(base, aa=aa), quiet=True)
-                return c.stop(n)
+                return c.stop(len(clip))
             e2e = line(f"end to end, aa={aa}", best(run_e2e, args.repeat))
             print(f"    = {e2e / seq[aa]:4.2f}x its one-after-the-other baseline; goal 30 fps "
                   f"here: {'met' if e2e >= 30 else 'not met'}")
+        short = times[:60]
+        e2e = line(f"end to end, aa=fxaa, a {len(short) / fps:g} s clip",
+                   best(lambda: run_e2e("fxaa", short), args.repeat))
+        print(f"    (set-up weighs more in a short clip); goal 30 fps here: "
+              f"{'met' if e2e >= 30 else 'not met'}")
+
+        import subprocess
+        import sys
+        exe = os.path.join(os.path.dirname(sys.executable), "musclemotion")  # the venv's
+        cmd = [exe, "render", str(asf), str(amc), "-o",
+               os.path.join(tmp, "cli.mp4"), "--quiet", "--width", str(args.width),
+               "--height", str(args.height), "--fps", f"{fps:g}"]
+        frames_cli = len(video_times(motion.duration_s, fps))
+
+        def run_cli():
+            c = Clock()
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+            return c.stop(frames_cli)
+        e2e = line(f"musclemotion render ({frames_cli} frames)", best(run_cli, args.repeat),
+                   kids_name="process")
+        print(f"    (a new process: start-up, imports and reading included); goal 30 fps "
+              f"here: {'met' if e2e >= 30 else 'not met'}")
 
 
 if __name__ == "__main__":
