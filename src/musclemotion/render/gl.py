@@ -419,7 +419,7 @@ class GLRenderer:
         faster by Mesa, which stores RGBA, so videos use it)."""
         return self.collect(self.submit(frame), channels)
 
-    def submit(self, frame: FrameInput) -> tuple[int, int, int, int] | None:
+    def submit(self, frame: FrameInput) -> bool:
         """Issue every GL command for ``frame`` without reading back; returns the token
         :meth:`collect` needs (whether FXAA ran).  (Two renderers on one
         context can interleave submit/collect; measured here, under load, it gave no
