@@ -56,6 +56,10 @@ def test_grid_lines_and_fog(frames):
     dark = row < np.median(row) - 10
     crossings = np.count_nonzero(dark[1:] & ~dark[:-1]) + int(dark[0])
     assert crossings >= 3
+    # anti-aliased: a line's edge pixels are partly covered, so the darkening takes many
+    # levels (aliased one-pixel lines would give two: the minor and the major lines')
+    levels = np.unique((np.median(row) - row)[dark])
+    assert len(levels) >= 6
     # fog: the floor fades into the background towards the horizon
     bg = empty[2, W // 2].sum()
     near = np.median(empty[int(H * 0.9), :, :].sum(-1))

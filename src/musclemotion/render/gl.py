@@ -10,9 +10,10 @@ turns a :class:`~musclemotion.geometry.scene.Scene` into :class:`FrameInput` obj
 * Smooth vertex normals, transformed by ``R diag(1/s)`` (correct under per-axis scale).
 * Three-point lighting fixed to the camera (key upper left, fill right, rim behind), a
   sky/ground ambient term (shading in linear light, gamma 2 encoding: cheap on a CPU),
-  a floor with an anti-aliased grid and soft contact shadows: Gaussian blobs under
+  a floor with an anti-aliased grid (one-pixel lines drawn as two-pixel quads whose
+  coverage falls off across them) and soft contact shadows: Gaussian blobs under
   points such as the joints, fainter and wider with height, splatted additively into a
-  small texture each frame and sampled by the floor.
+  small texture each frame and multiplied onto the floor.
 * Anti-aliasing: ``"fxaa"`` (a post pass, cheap, run only over the tiles that hold the
   body's edges: texture fetches are what costs on a CPU), ``"msaa"`` (4 samples), ``"none"``.
   The scene is drawn upside down (projection y negated, front faces clockwise) so that
@@ -186,8 +187,8 @@ void main() {
 # full-screen grid shader (derivatives, smoothsteps) and a shadow-texture fetch for every
 # floor pixel cost more than the whole body.  So the floor patch is a tessellated grid whose
 # fog is computed per vertex (cells of GRID_STEP_M, fine for a smooth fade), the grid lines
-# are line segments darkening it, and the contact shadow is a small quad over the shadow
-# texture's square that multiplies what is beneath it.
+# are thin anti-aliased quads blended over it (_GRID_VS), and the contact shadow is a small
+# quad over the shadow texture's rectangle that multiplies what is beneath it.
 _FLOOR_VS = """
 #version 330
 uniform mat4 u_view;
@@ -215,6 +216,66 @@ in vec3 v_col;
 out vec4 f_col;
 void main() { f_col = vec4(v_col, 1.0); }
 """
+#: grid lines: each segment a thin screen-space quad (two pixels across) whose coverage
+#: falls off linearly from its centre line, blended over the floor: a one-pixel line
+#: anti-aliased by a box filter (GL lines are aliased, and FXAA runs only near the body)
+_GRID_VS = """
+#version 330
+uniform mat4 u_view;
+uniform mat4 u_proj;
+uniform vec2 u_origin;
+uniform vec2 u_centre;
+uniform float u_floor_y;
+uniform float u_half;
+uniform vec3 u_floor_col;
+uniform vec3 u_bg_col;
+uniform float u_darken;
+uniform vec2 u_size;            // image size, pixels
+in vec4 i_seg;                  // x0, z0, x1, z1 from u_origin, metres
+out vec3 v_col;
+noperspective out float v_across;   // pixels from the line's centre
+vec4 clip_of(vec2 p) { return u_proj * (u_view * vec4(p.x, u_floor_y, p.y, 1.0)); }
+void main() {
+    vec2 a = u_origin + i_seg.xy, b = u_origin + i_seg.zw;
+    vec4 ca = clip_of(a), cb = clip_of(b);
+    const float W_MIN = 1e-3;   // keep both ends in front of the camera: cut the segment
+    if (ca.w < W_MIN && cb.w < W_MIN) {
+        gl_Position = vec4(0.0, 0.0, 2.0, 1.0);         // beyond the far plane: dropped
+        v_col = vec3(0.0); v_across = 0.0;
+        return;
+    }
+    if (ca.w < W_MIN) {
+        float t = (W_MIN - ca.w) / (cb.w - ca.w);
+        a = mix(a, b, t); ca = mix(ca, cb, t);
+    }
+    if (cb.w < W_MIN) {
+        float t = (W_MIN - cb.w) / (ca.w - cb.w);
+        b = mix(b, a, t); cb = mix(cb, ca, t);
+    }
+    vec2 half_size = 0.5 * u_size;
+    vec2 d = (cb.xy / cb.w - ca.xy / ca.w) * half_size;              // pixels
+    float len = length(d);
+    vec2 n = len > 1e-6 ? vec2(-d.y, d.x) / len : vec2(0.0, 1.0);
+    bool at_b = (gl_VertexID >> 1) == 1;
+    float side = (gl_VertexID & 1) == 0 ? -1.0 : 1.0;
+    vec4 c = at_b ? cb : ca;
+    vec2 p = at_b ? b : a;
+    c.xy += side * n / half_size * c.w;                             // one pixel out
+    v_across = side;
+    float fog = smoothstep(0.35 * u_half, 0.95 * u_half, length(p - u_centre));
+    vec3 col = u_floor_col * u_floor_col * (1.0 - u_darken);
+    v_col = sqrt(mix(col, u_bg_col * u_bg_col, fog));
+    gl_Position = c;
+}
+"""
+_GRID_FS = """
+#version 330
+in vec3 v_col;
+noperspective in float v_across;
+out vec4 f_col;
+void main() { f_col = vec4(v_col, clamp(1.0 - abs(v_across), 0.0, 1.0)); }
+"""
+
 _FLOOR_SHADOW_VS = """
 #version 330
 uniform mat4 u_view;
@@ -372,9 +433,14 @@ class GLRenderer:
         quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype=np.float32)
         self._floor_vbo = ctx.buffer(quad.tobytes())
         tris, minor, major = _floor_geometry()
+        self._grid_prog = ctx.program(vertex_shader=_GRID_VS, fragment_shader=_GRID_FS)
+        self._grid_prog["u_size"].value = (float(self.width), float(self.height))
         self._floor_buffers = [ctx.buffer(a.tobytes()) for a in (tris, minor, major)]
-        self._floor_vaos = [ctx.vertex_array(self._floor_prog, [(b, "2f", "in_xz")])
-                            for b in self._floor_buffers]
+        self._floor_vao = ctx.vertex_array(self._floor_prog,
+                                           [(self._floor_buffers[0], "2f", "in_xz")])
+        self._grid_vaos = [ctx.vertex_array(self._grid_prog, [(b, "4f/i", "i_seg")])
+                           for b in self._floor_buffers[1:]]
+        self._grid_counts = [len(minor), len(major)]
         self._floor_shadow_prog = ctx.program(vertex_shader=_FLOOR_SHADOW_VS,
                                               fragment_shader=_FLOOR_SHADOW_FS)
         self._floor_shadow_vao = ctx.vertex_array(self._floor_shadow_prog,
@@ -390,8 +456,9 @@ class GLRenderer:
             self._shadow_prog, [(self._floor_vbo, "2f", "in_xz"),
                                 (self._caster_buf, "4f/i", "i_caster")])
         self._floor_shadow_prog["u_shadow"].value = 1
-        self._floor_prog["u_floor_col"].value = tuple(FLOOR)
-        self._floor_prog["u_bg_col"].value = tuple(BACKGROUND)
+        for prog in (self._floor_prog, self._grid_prog):
+            prog["u_floor_col"].value = tuple(FLOOR)
+            prog["u_bg_col"].value = tuple(BACKGROUND)
         self._groups: list[list] = []   # (vao, instance buffer, capacity)
         self._mesh_res: list[object] = []
 
@@ -442,18 +509,21 @@ class GLRenderer:
             centre = tuple(float(c) for c in frame.floor_centre)
             cell = 2.0 * GRID_STEP_M                   # snapped to major lines: they stay put
             origin = tuple(cell * round(c / cell) for c in centre)
-            fp = self._floor_prog
-            fp["u_view"].write(view)
-            fp["u_proj"].write(proj)
-            fp["u_centre"].value = centre
-            fp["u_origin"].value = origin
-            fp["u_floor_y"].value = float(frame.floor_y)
-            fp["u_half"].value = FLOOR_HALF_M
-            for vao, darken, mode in zip(self._floor_vaos, (0.0, *GRID_DARKEN),
-                                         (moderngl.TRIANGLES, moderngl.LINES, moderngl.LINES),
-                                         strict=True):
-                fp["u_darken"].value = darken
-                vao.render(mode)
+            for prog in (self._floor_prog, self._grid_prog):
+                prog["u_view"].write(view)
+                prog["u_proj"].write(proj)
+                prog["u_centre"].value = centre
+                prog["u_origin"].value = origin
+                prog["u_floor_y"].value = float(frame.floor_y)
+                prog["u_half"].value = FLOOR_HALF_M
+            self._floor_prog["u_darken"].value = 0.0
+            self._floor_vao.render(moderngl.TRIANGLES)
+            ctx.enable(moderngl.BLEND)                 # grid lines over it, anti-aliased
+            ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+            for vao, darken, count in zip(self._grid_vaos, GRID_DARKEN, self._grid_counts,
+                                          strict=True):
+                self._grid_prog["u_darken"].value = darken
+                vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=count)
             sp = self._floor_shadow_prog               # the contact shadow multiplies it
             sp["u_view"].write(view)
             sp["u_proj"].write(proj)
@@ -462,7 +532,6 @@ class GLRenderer:
             sp["u_centre"].value = centre
             sp["u_half"].value = FLOOR_HALF_M
             self._shadow_tex.use(1)
-            ctx.enable(moderngl.BLEND)
             ctx.blend_func = moderngl.ZERO, moderngl.SRC_COLOR
             self._floor_shadow_vao.render(moderngl.TRIANGLE_STRIP)
             ctx.disable(moderngl.BLEND)
@@ -593,9 +662,10 @@ def shadow_reach(casters: np.ndarray, floor_y: float) -> np.ndarray:
 
 def _floor_geometry() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The floor patch around its (grid-snapped) origin, metres in (x, z): triangles of a
-    grid of FLOOR_CELL_M cells over +-FLOOR_HALF_M, and the minor and major grid lines
-    (every GRID_STEP_M, majors every second one) as segments one cell long, so that the
-    per-vertex fog follows the distance closely enough."""
+    grid of FLOOR_CELL_M cells over +-FLOOR_HALF_M (``[6 n, 2]``), and the minor and
+    major grid lines (every GRID_STEP_M, majors every second one) as segments one cell
+    long (``[m, 4]``: x0, z0, x1, z1), so that the per-vertex fog follows the distance
+    closely enough."""
     n = int(round(2 * FLOOR_HALF_M / FLOOR_CELL_M))
     t = np.linspace(-FLOOR_HALF_M, FLOOR_HALF_M, n + 1)
     xx, zz = np.meshgrid(t, t, indexing="ij")
@@ -613,7 +683,7 @@ def _floor_geometry() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                                                                        indexing="ij")
         along_z = np.stack([np.stack(p0, -1), np.stack(p1, -1)], axis=2)  # x fixed
         along_x = along_z[..., ::-1]                                      # z fixed
-        out.append(np.concatenate([along_z.reshape(-1, 2), along_x.reshape(-1, 2)]))
+        out.append(np.concatenate([along_z.reshape(-1, 4), along_x.reshape(-1, 4)]))
     return tris.astype(np.float32), out[0].astype(np.float32), out[1].astype(np.float32)
 
 
