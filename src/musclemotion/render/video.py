@@ -68,6 +68,9 @@ class SceneFrames:
         packed: per mesh, ``[F, N_g, 19]`` float32 instance data for all frames.
         camera: the :class:`~musclemotion.render.camera.CameraPath`.
         views: ``[F, 4, 4]`` view matrices; ``proj``: ``[4, 4]`` projection.
+        casters: ``[F, J, 4]`` contact-shadow casters (joint positions, metres, and blob
+            radius).
+        aa_tiles: per frame, ``[K, 4]`` float32 pixel rectangles FXAA runs over.
         legend: ``None`` or (value name, low, high) of the colour scale.
     """
 
