@@ -231,15 +231,20 @@ uniform vec3 u_floor_col;
 uniform vec3 u_bg_col;
 uniform float u_darken;
 uniform vec2 u_size;            // image size, pixels
-in vec4 i_seg;                  // x0, z0, x1, z1 from u_origin, metres
+in vec4 in_seg;                 // x0, z0, x1, z1 from u_origin, metres
+in vec2 in_corner;              // (end 0|1, side -1|1) of this vertex of the quad
 out vec3 v_col;
 noperspective out float v_across;   // pixels from the line's centre
 vec4 clip_of(vec2 p) { return u_proj * (u_view * vec4(p.x, u_floor_y, p.y, 1.0)); }
 void main() {
-    vec2 a = u_origin + i_seg.xy, b = u_origin + i_seg.zw;
+    vec2 a = u_origin + in_seg.xy, b = u_origin + in_seg.zw;
     vec4 ca = clip_of(a), cb = clip_of(b);
     const float W_MIN = 1e-3;   // keep both ends in front of the camera: cut the segment
-    if (ca.w < W_MIN && cb.w < W_MIN) {
+    // the segment's point nearest the subject: beyond 0.9 u_half the fog (> 0.97) leaves
+    // the line less than a grey level of contrast, so it is not drawn
+    vec2 ab = b - a;
+    vec2 near_p = a + clamp(dot(u_centre - a, ab) / max(dot(ab, ab), 1e-12), 0.0, 1.0) * ab;
+    if ((ca.w < W_MIN && cb.w < W_MIN) || length(near_p - u_centre) > 0.9 * u_half) {
         gl_Position = vec4(0.0, 0.0, 2.0, 1.0);         // beyond the far plane: dropped
         v_col = vec3(0.0); v_across = 0.0;
         return;
@@ -256,8 +261,8 @@ void main() {
     vec2 d = (cb.xy / cb.w - ca.xy / ca.w) * half_size;              // pixels
     float len = length(d);
     vec2 n = len > 1e-6 ? vec2(-d.y, d.x) / len : vec2(0.0, 1.0);
-    bool at_b = (gl_VertexID >> 1) == 1;
-    float side = (gl_VertexID & 1) == 0 ? -1.0 : 1.0;
+    bool at_b = in_corner.x > 0.5;
+    float side = in_corner.y;
     vec4 c = at_b ? cb : ca;
     vec2 p = at_b ? b : a;
     c.xy += side * n / half_size * c.w;                             // one pixel out
@@ -435,12 +440,20 @@ class GLRenderer:
         tris, minor, major = _floor_geometry()
         self._grid_prog = ctx.program(vertex_shader=_GRID_VS, fragment_shader=_GRID_FS)
         self._grid_prog["u_size"].value = (float(self.width), float(self.height))
-        self._floor_buffers = [ctx.buffer(a.tobytes()) for a in (tris, minor, major)]
+        self._floor_buffers = [ctx.buffer(tris.tobytes())]
         self._floor_vao = ctx.vertex_array(self._floor_prog,
                                            [(self._floor_buffers[0], "2f", "in_xz")])
-        self._grid_vaos = [ctx.vertex_array(self._grid_prog, [(b, "4f/i", "i_seg")])
-                           for b in self._floor_buffers[1:]]
-        self._grid_counts = [len(minor), len(major)]
+        self._grid_vaos = []                   # one plain draw (no instancing: Mesa's
+        for seg in (minor, major):             # vertex stage pays per instance)
+            corner = np.array([[0, -1], [0, 1], [1, -1], [1, 1]], np.float32)
+            verts = np.concatenate([np.repeat(seg, 4, axis=0),
+                                    np.tile(corner, (len(seg), 1))], axis=1)
+            quads = (np.arange(len(seg))[:, None] * 4 + [0, 1, 2, 2, 1, 3]).astype(np.int32)
+            vbo, ibo = ctx.buffer(verts.tobytes()), ctx.buffer(quads.tobytes())
+            self._floor_buffers += [vbo, ibo]
+            self._grid_vaos.append(ctx.vertex_array(
+                self._grid_prog, [(vbo, "4f 2f", "in_seg", "in_corner")], index_buffer=ibo,
+                index_element_size=4))
         self._floor_shadow_prog = ctx.program(vertex_shader=_FLOOR_SHADOW_VS,
                                               fragment_shader=_FLOOR_SHADOW_FS)
         self._floor_shadow_vao = ctx.vertex_array(self._floor_shadow_prog,
@@ -520,10 +533,9 @@ class GLRenderer:
             self._floor_vao.render(moderngl.TRIANGLES)
             ctx.enable(moderngl.BLEND)                 # grid lines over it, anti-aliased
             ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
-            for vao, darken, count in zip(self._grid_vaos, GRID_DARKEN, self._grid_counts,
-                                          strict=True):
+            for vao, darken in zip(self._grid_vaos, GRID_DARKEN, strict=True):
                 self._grid_prog["u_darken"].value = darken
-                vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=count)
+                vao.render(moderngl.TRIANGLES)
             sp = self._floor_shadow_prog               # the contact shadow multiplies it
             sp["u_view"].write(view)
             sp["u_proj"].write(proj)
