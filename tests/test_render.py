@@ -351,6 +351,12 @@ def test_encoder_failure_is_a_musclemotion_error(tmp_path):
     assert "ffmpeg" in info.value.one_line() and "\n" not in info.value.one_line()
     with pytest.raises(MusclemotionError):
         VideoWriter(tmp_path / "odd.mp4", 63, 48, 10.0)
+    with pytest.raises(MusclemotionError):
+        VideoWriter(tmp_path / "x.mp4", 64, 48, 10.0, channels=2)
+    w = VideoWriter(tmp_path / "rgba.mp4", 64, 48, 10.0, channels=4)
+    with pytest.raises(MusclemotionError, match=r"\[48, 64, 4\]"):
+        w.write(np.zeros((48, 64, 3), np.uint8))      # RGB into an RGBA writer
+    w.abort()
 
 
 def test_fxaa_tiles_hold_every_body_pixel(scene):

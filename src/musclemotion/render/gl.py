@@ -507,7 +507,7 @@ class GLRenderer:
         import moderngl
         ctx = self.ctx
         if len(frame.instances) != len(self._groups):
-            raise ValueError("one instance array per loaded mesh is needed")
+            raise MusclemotionError("one instance array per loaded mesh is needed")
         rect = self._draw_shadows(frame) if frame.floor_y is not None else None
         self._scene_fbo.use()
         ctx.viewport = (0, 0, self.width, self.height)
@@ -586,7 +586,7 @@ class GLRenderer:
         """Read back the frame :meth:`submit` issued (``anti_aliased``: what it returned):
         ``[height, width, channels]`` uint8 (``channels`` 3: RGB, 4: RGBA)."""
         if channels not in (3, 4):
-            raise ValueError("channels must be 3 (RGB) or 4 (RGBA)")
+            raise MusclemotionError("channels must be 3 (RGB) or 4 (RGBA)")
         src = (self._out_fbo if anti_aliased else
                self._resolve_fbo if self._resolve_fbo is not None else self._scene_fbo)
         buf = bytearray(self.width * self.height * channels)

@@ -305,7 +305,7 @@ class VideoWriter:
         if width % 2 or height % 2:
             raise MusclemotionError(f"video size must be even for yuv420p, got {width}x{height}")
         if channels not in (3, 4):
-            raise ValueError("channels must be 3 (RGB frames) or 4 (RGBA, alpha ignored)")
+            raise MusclemotionError("channels must be 3 (RGB frames) or 4 (RGBA, alpha ignored)")
         self.channels = channels
         import shutil
         import subprocess
@@ -339,7 +339,7 @@ class VideoWriter:
         """Send one ``[H, W, channels]`` uint8 frame (RGB or RGBA, rows top first)."""
         shape = (self.height, self.width, self.channels)
         if frame.shape != shape or frame.dtype != np.uint8:
-            raise ValueError(f"frame must be uint8 {list(shape)}")
+            raise MusclemotionError(f"frame must be uint8 {list(shape)}", file=self.path)
         try:
             self._proc.stdin.write(memoryview(np.ascontiguousarray(frame)).cast("B"))
         except (BrokenPipeError, OSError):
