@@ -132,6 +132,15 @@ def test_arm_curl_frames_differ_where_the_forearm_is(scene, renderer):
     assert 0.002 * W * H < changed.sum() < 0.2 * W * H
 
 
+def test_rgba_frames_are_the_rgb_frames_with_opaque_alpha(scene, renderer):
+    frames = SceneFrames(scene, RenderOptions(width=W, height=H, camera="follow"))
+    rgb = next(iter(render_frames(frames, [20], renderer)))
+    rgba = next(iter(render_frames(frames, [20], renderer, channels=4)))
+    assert rgba.shape == (H, W, 4)
+    assert np.array_equal(rgba[..., :3], rgb)
+    assert (rgba[..., 3] == 255).all()
+
+
 def test_same_input_same_image(scene):
     opts = RenderOptions(width=W, height=H, camera="follow", color_by="activation")
     one = render_image(scene, 13, opts)

@@ -532,7 +532,8 @@ class GLRenderer:
             self._floor_prog["u_darken"].value = 0.0
             self._floor_vao.render(moderngl.TRIANGLES)
             ctx.enable(moderngl.BLEND)                 # grid lines over it, anti-aliased
-            ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+            ctx.blend_func = (moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA,
+                              moderngl.ZERO, moderngl.ONE)     # the image's alpha stays 1
             for vao, darken in zip(self._grid_vaos, GRID_DARKEN, strict=True):
                 self._grid_prog["u_darken"].value = darken
                 vao.render(moderngl.TRIANGLES)
