@@ -79,7 +79,7 @@ def _tendon_pieces(start: np.ndarray, end: np.ndarray, poses: Poses | None
         return []
     valid = length > 1e-12
     idx = np.maximum.accumulate(np.where(valid, np.arange(n)[:, None], 0), axis=0)
-    idx = np.maximum(idx, np.argmax(valid, axis=0))                # before the first: it
+    idx = np.maximum(idx, np.argmax(valid, axis=0))   # frames before the first valid take it
     vec = np.take_along_axis(vec, idx[..., None], axis=0)
     alive = length.max(axis=0) >= 1e-6
     if poses is None:

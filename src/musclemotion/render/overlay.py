@@ -33,9 +33,9 @@ def _text_mask(text: str, font, pad: int) -> np.ndarray:
 class GlyphCache:
     """Coverage masks of single characters, rendered once by Pillow and laid side by side
     by their advances: a caption changes every frame, and rasterising its text with
-    FreeType each time cost about 1 ms a frame.  The same as Pillow's own rendering of
-    the line where the font has no kerning (Pillow's basic layout, its default font;
-    checked in the tests)."""
+    FreeType each time cost about 1 ms a frame (0.2 ms from here).  Matches Pillow's own
+    rendering of the line (its basic layout, no kerning, as for its default font) to
+    within 0.1 of coverage, exactly at most sizes (checked in the tests)."""
 
     def __init__(self, font) -> None:
         self.font = font
