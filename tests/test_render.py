@@ -203,7 +203,7 @@ def test_caption_glyphs_match_pillows_own_text(size):
         ref, ours = _text_mask(text, font, 4), glyphs.mask(text, 4)
         assert ref.shape == ours.shape
         assert np.abs(ref - ours).max() < 0.1          # Pillow's rounding aside
-        assert ref.sum() > 20 * len(text.replace(" ", "")) * size / 20 * 0.5
+        assert ref.sum() > 0.5 * size * len(text.replace(" ", ""))   # there is ink
 
 
 def test_fxaa_brings_edges_closer_to_a_supersampled_render(scene):
