@@ -2,7 +2,10 @@
 
 Plain Python loops over frames and bones, its own elementary rotation matrices, and a
 breadth-first traversal of the hierarchy built from ``skeleton.parents``.  It shares no
-code with :mod:`musclemotion.kinematics`; tests compare the fast code against it.
+code with :mod:`musclemotion.kinematics`; tests compare the fast code against it.  A bone's
+rotation channels are composed in their listed order, except under
+``:FORCE-ALL-JOINTS-BE-3DOF`` (``motion.force_all_3dof``), where, as in mocapPlayer's
+drawing code, it is ``Rz @ Ry @ Rx`` of the values named rx, ry, rz.
 """
 
 from __future__ import annotations
@@ -75,7 +78,13 @@ def reference_fk(skeleton, motion, frames=None):
                     stretch += v
                 else:
                     t["xyz".index(dof[1])] += v
-            m = compose(rot_pairs)
+            if getattr(motion, "force_all_3dof", False):
+                # mocapPlayer: the values go to rx, ry, rz by name, then Rz Ry Rx
+                by_axis = dict(rot_pairs)
+                m = (rot("z", by_axis.get("z", 0.0)) @ rot("y", by_axis.get("y", 0.0))
+                     @ rot("x", by_axis.get("x", 0.0)))
+            else:
+                m = compose(rot_pairs)
             r = R[p] @ cm @ m @ cm.T
             d = np.asarray(b.direction, dtype=float)
             S[i + 1] = E[p]

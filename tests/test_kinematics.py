@@ -247,6 +247,123 @@ def test_unknown_bone_in_motion_is_an_error():
         forward_kinematics(sk, mo)
 
 
+
+# ---------------------------------------------------------------- :FORCE-ALL-JOINTS-BE-3DOF
+FORCED_ASF = """\
+:version 1.10
+:name forced
+:units
+  mass 1.0
+  length 1.0
+  angle deg
+:root
+  order TX TY TZ RX RY RZ
+  axis XYZ
+  position 0 0 0
+  orientation 0 0 0
+:bonedata
+  begin
+    name femur
+    direction 0 -1 0
+    length 4
+    axis 0 0 20 XYZ
+    dof rx ry rz
+  end
+  begin
+    name foot
+    direction 0.3 -0.2 0.9
+    length 2
+    axis -10 25 5 XYZ
+    dof rx rz
+  end
+  begin
+    name toes
+    direction 0 0 1
+    length 1
+    axis 0 0 0 XYZ
+    dof rx
+  end
+  begin
+    name clavicle
+    direction 1 0 0
+    length 2
+    axis 0 0 -30 XYZ
+    dof ry rz
+  end
+  begin
+    name hand
+    direction 1 0.5 0
+    length 1
+    axis 15 0 0 XYZ
+    dof rz rx
+  end
+:hierarchy
+  begin
+    root femur clavicle
+    femur foot
+    foot toes
+    clavicle hand
+  end
+"""
+
+
+def test_force_all_3dof_file_poses_as_mocapplayer():
+    """A file written with :FORCE-ALL-JOINTS-BE-3DOF (as mocapPlayer writes it: each bone's
+    dof tokens, then its missing rotations) is posed as mocapPlayer poses it: the values
+    named rx, ry, rz composed Rz Ry Rx, whatever their order in the file.  Checked per
+    frame and bone against scipy and the slow reference; the rotations are large enough
+    that composing in the file's order (``rx rz ry`` -> Ry Rz Rx) is far off."""
+    from musclemotion.acclaim import parse_amc, parse_asf
+
+    sk = parse_asf(FORCED_ASF, source="forced.asf")
+    rng = np.random.default_rng(31)
+    layout = {"femur": "rx ry rz", "foot": "rx rz ry", "toes": "rx ry rz",
+              "clavicle": "ry rz rx", "hand": "rz rx ry"}
+    n_frames = 6
+    vals = {b: rng.uniform(-70, 70, size=(n_frames, 3)) for b in layout}
+    root = rng.uniform(-40, 40, size=(n_frames, 6))
+    lines = [":FULLY-SPECIFIED", ":FORCE-ALL-JOINTS-BE-3DOF", ":DEGREES"]
+    for f in range(n_frames):
+        lines.append(str(f + 1))
+        lines.append("root " + " ".join(map(repr, root[f].tolist())))
+        lines += [f"{b} " + " ".join(map(repr, vals[b][f].tolist())) for b in layout]
+    mo = parse_amc("\n".join(lines) + "\n", sk, source="forced.amc")
+    assert mo.force_all_3dof
+    assert mo.dofs("foot") == ("rx", "rz", "ry") and mo.dofs("hand") == ("rz", "rx", "ry")
+    p = forward_kinematics(sk, mo)
+    ref_r, ref_s, ref_e = reference_fk(sk, mo)
+    np.testing.assert_allclose(p.rotations, ref_r, atol=1e-12)
+    np.testing.assert_allclose(p.ends, ref_e, atol=1e-9)
+    np.testing.assert_allclose(p.starts, ref_s, atol=1e-9)
+    # each bone's own rotation M = C^T R_parent^T R C is scipy's extrinsic x, y, z rotation
+    # of the values the file gives for rx, ry, rz (mocapPlayer: p[0], p[1], p[2])
+    names = list(sk.bone_names)
+    cmat = {b.name: compose([(a.lower(), np.deg2rad(b.axis["XYZ".index(a)]))
+                             for a in b.axis_order]) for b in sk.bones}
+    worst_listed = 0.0
+    for b, dofs in layout.items():
+        j = names.index(b) + 1
+        pj = int(sk.parents[j - 1]) + 1
+        order = dofs.split()
+        xyz = vals[b][:, [order.index(r) for r in ("rx", "ry", "rz")]]
+        want = Rotation.from_euler("xyz", xyz, degrees=True).as_matrix()
+        c = cmat[b]
+        got = c.T @ np.swapaxes(p.rotations[:, pj], -1, -2) @ p.rotations[:, j] @ c
+        np.testing.assert_allclose(got, want, atol=1e-12, err_msg=b)
+        listed = Rotation.from_euler("".join(r[1] for r in order), vals[b],
+                                     degrees=True).as_matrix()
+        worst_listed = max(worst_listed, float(np.abs(listed - want).max()))
+    assert worst_listed > 0.3  # the two readings differ: the test can tell them apart
+    # the same numbers without the keyword keep the listed order (first listed first)
+    plain = Motion(mo.values, mo.channels, mo.frame_numbers)
+    r_plain = forward_kinematics(sk, plain).rotations
+    j = names.index("foot") + 1
+    pj = names.index("femur") + 1
+    got = cmat["foot"].T @ np.swapaxes(r_plain[:, pj], -1, -2) @ r_plain[:, j] @ cmat["foot"]
+    np.testing.assert_allclose(got, Rotation.from_euler("xzy", vals["foot"], degrees=True)
+                               .as_matrix(), atol=1e-12)
+
+
 # ---------------------------------------------------------------- every shared pair
 PAIRS = shared_pairs_if_present()
 

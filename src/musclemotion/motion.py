@@ -24,7 +24,9 @@ class Motion:
         channels: ``C`` pairs ``(bone_name, dof)``; the root's dofs are its ``order``
             tokens, lower-case (``"tx"``, ..., ``"rz"``); other bones use their ``dof``
             tokens (under ``:FORCE-ALL-JOINTS-BE-3DOF``, the ``dof`` tokens followed by the
-            rotations among ``rx ry rz`` they lack, as mocapPlayer reads them).
+            rotations among ``rx ry rz`` they lack, as mocapPlayer reads them; such a
+            bone's rotation is ``Rz @ Ry @ Rx`` whatever the channels' order, see
+            :mod:`musclemotion.acclaim.amc`).
         frame_numbers: ``[F]`` int64 frame numbers as written in the file.
         angle_unit: ``"deg"`` or ``"rad"``.
         fps: frames per second (CMU: 120).

@@ -11,8 +11,12 @@ comment lines anywhere.
 are its ``dof`` tokens in ASF order followed by the missing ones of ``rx ry rz`` in that
 order (``dof rx rz`` -> ``rx rz ry``; ``dof rx`` -> ``rx ry rz``), which is what
 ``mocapPlayer``'s ``enableAllRotationalDOFs`` does.  :attr:`Motion.channels` lists exactly
-those, so a consumer applying channels in order gets the same rotation.  The root keeps its
-``order`` channels.
+those, in that (file) order, so the file writes back as it was read.  Their order is not
+the order of rotation: ``mocapPlayer`` composes every bone's rotation in fixed x, y, z
+order (``Rz @ Ry @ Rx``), so that is what such a file's numbers mean, and
+:func:`~musclemotion.kinematics.forward_kinematics` composes them so when
+:attr:`Motion.force_all_3dof` is set (``dof rx rz`` read as ``rx rz ry`` is
+``Rz @ Ry @ Rx``, not ``Ry @ Rz @ Rx``).  The root keeps its ``order`` channels.
 
 Parsing is vectorised: the body is scanned as one byte array (token starts, line
 boundaries), bone names are read as a byte matrix and mapped through a dict of the few

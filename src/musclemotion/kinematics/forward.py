@@ -10,7 +10,11 @@ Order of operations (Acclaim ASF/AMC v1.10, as the CMU/USC ``mocapPlayer`` does 
 * **Bone** i with parent P (the root or a bone), breadth-first from the root:
   ``C`` = rotation of its ``axis`` angles composed in its axis order;
   ``M`` = rotation of the frame's rotation channels composed in the order the motion
-  lists them (the ``dof`` line's order; first listed applied first);
+  lists them (the ``dof`` line's order; first listed applied first), except in a motion
+  read from a ``:FORCE-ALL-JOINTS-BE-3DOF`` file (:attr:`Motion.force_all_3dof`): there
+  every bone's ``rx``, ``ry``, ``rz`` are composed in fixed x, y, z order
+  (``M = Rz @ Ry @ Rx``) whatever their order in the channels, as ``mocapPlayer``, the
+  writer of such files, composes them;
   global rotation ``R = R_P @ C @ M @ C^-1``;
   start = P's end; end = start + ``R @ (direction * (length + l))`` + ``R_P @ C @ t``,
   where ``l`` is the bone's ``l`` channel (movement along the bone, ASF length units,
@@ -196,6 +200,8 @@ def forward_kinematics(skeleton: Skeleton, motion: Motion, *, units: str = "asf"
                 # columns of A_p D_i: column k = sum_m D[m, k] * column m of A_p
                 np.matmul(d_i.T, axes_s[p].reshape(3, -1), out=a2)
             chans = per.get(b.name, [])
+            if motion.force_all_3dof:                       # x, y, z order: M = Rz Ry Rx
+                chans = sorted(chans, key=lambda cd: _ROT.index(cd[1]) if cd[1] in _ROT else -1)
             t = None
             stretch = None
             if any(d in _TRANS for _, d in chans):
