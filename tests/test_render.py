@@ -177,19 +177,34 @@ def test_colour_by_activation_and_legend(scene):
     # relaxed: pale pink (blue well above zero); fully active: orange-yellow (green high)
     assert relaxed[2] > 0.5 * relaxed[0]
     assert active[1] > 0.55 * active[0] and active[2] < 0.45 * active[0]
-    # the legend (bottom right) is only there when colouring by a value
+    # the legend (bottom right) is only there when colouring by a value; where it lies is
+    # found from the overlay itself (its size follows the font Pillow ships)
     from dataclasses import replace
     plain = render_image(scene, 20, replace(opts, color_by="anatomy"))
-    corner = np.s_[H - 25:H - 5, W - 60:W - 5]
+    rows, cols = np.nonzero(_overlay_footprint(frames))
+    assert rows.min() > H // 2 and cols.min() > W // 2          # bottom right
+    corner = np.s_[rows.min():rows.max() + 1, cols.min():cols.max() + 1]
     assert np.abs(peak[corner].astype(int) - plain[corner].astype(int)).max() > 60
+
+
+def _overlay_footprint(frames: SceneFrames) -> np.ndarray:
+    """``[H, W]`` where the renderer's overlay draws (applied to a mid-grey frame)."""
+    grey = np.full((frames.options.height, frames.options.width, 3), 128, np.uint8)
+    return (frames.overlay().apply(grey.copy(), 0.0, 1) != grey).any(axis=-1)
 
 
 def test_overlay_caption_drawn_top_left(scene):
     on = render_image(scene, 5, RenderOptions(width=W, height=H, overlay=True))
     off = render_image(scene, 5, RenderOptions(width=W, height=H, overlay=False))
     d = np.abs(on.astype(int) - off.astype(int)).max(axis=-1)
-    assert d[:20, :120].max() > 100           # white text on a dark box
-    assert d[30:].max() == 0                  # nothing else changes
+    # the caption's rows as the overlay lays them out (the font's size, whatever Pillow
+    # ships): a top-left box, one line high
+    rows, cols = np.nonzero(_overlay_footprint(
+        SceneFrames(scene, RenderOptions(width=W, height=H, overlay=True))))
+    top, bottom, left = rows.min(), rows.max() + 1, cols.min()
+    assert top < 10 and left < 10 and bottom - top < H // 6
+    assert d[top:bottom, left:W // 2].max() > 100      # white text on a dark box
+    assert d[bottom:].max() == 0 and d[:top].max() == 0 and d[:, :left].max() == 0
 
 
 @pytest.mark.parametrize("size", [10, 20, 31])

@@ -195,8 +195,13 @@ def test_stop_frees_the_port_and_threads():
     with socket.socket() as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", port))
-    time.sleep(0.5)
-    left = [t for t in threading.enumerate() if t.ident not in before and t.is_alive()]
+    # the server's threads end (soon; a busy machine may take a while to schedule them)
+    end = time.monotonic() + 30.0
+    while True:
+        left = [t for t in threading.enumerate() if t.ident not in before and t.is_alive()]
+        if not left or time.monotonic() > end:
+            break
+        time.sleep(0.05)
     assert not left, [t.name for t in left]
 
 
