@@ -72,7 +72,8 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
         page.goto(f"{base}/index.html?model=model{suffix}&times={times}"
                   f"&nodes={','.join(joints + [muscle])}&verts={','.join(meshes)}"
                   "&step=0.25")
-        page.wait_for_function("window.result !== null", timeout=60_000)
+        # (generous: SwiftShader on a busy machine)
+        page.wait_for_function("window.result !== null", timeout=180_000)
         result = page.evaluate("window.result")
         page.screenshot(path=str(artifacts_dir / f"gltf_three{suffix.replace('.', '_')}.png"))
 

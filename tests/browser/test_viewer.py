@@ -300,7 +300,9 @@ def test_click_on_a_muscle_selects_it(live_page, viewer, artifacts_dir):
     assert 0 < uv[0] < 1 and 0 < uv[1] < 1
     assert _on_scene(page, x, y), f"({x:.0f}, {y:.0f}) is under an overlay"
     page.mouse.click(x, y)
-    _wait(lambda: viewer.selected == key, what=f"a click at ({x:.0f}, {y:.0f}) to select {key}")
+    # (the page picks what was clicked by drawing: as slow as a frame)
+    _wait(lambda: viewer.selected == key, DRAW_S,
+          f"a click at ({x:.0f}, {y:.0f}) to select {key}")
     page.get_by_text("Selected: left biceps_long").wait_for(timeout=PAGE_MS)
     page.locator(".uplot").first.wait_for(state="visible", timeout=PAGE_MS)
     px = _scene_when(page, lambda p: _yellow(p) > 200, "the highlight",
@@ -403,7 +405,7 @@ def test_sample_take_click_on_a_real_muscle(browser, sample_viewer, artifacts_di
         assert best is not None, "no muscle in view"
         _, key, x, y = best
         page.mouse.click(x, y)
-        _wait(lambda: v.selected is not None, what=f"a click on {key} to select a muscle")
+        _wait(lambda: v.selected is not None, DRAW_S, f"a click on {key} to select a muscle")
         assert v.selected == key
         page.get_by_text(f"Selected: {key[0]} {key[1]}").wait_for(timeout=PAGE_MS)
         page.locator(".uplot").first.wait_for(state="visible", timeout=PAGE_MS)
