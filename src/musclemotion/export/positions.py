@@ -86,3 +86,28 @@ def write_csv(poses: Poses, path: str | os.PathLike[str], *, units: str = "m") -
     text = format_csv(poses, units=units)
     with atomic_open(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write(text)
+
+
+#: columns of :func:`joint_columns`, in order
+JOINT_COLUMNS = ("frame", "time_s", "joint", "x_m", "y_m", "z_m")
+
+
+def joint_columns(poses: Poses, times_s: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The joint positions as a long table: one row per frame x joint, frame-major
+    (every joint of frame 0, then frame 1, ...; joints in ``poses.joint_names`` order).
+
+    Columns (:data:`JOINT_COLUMNS`): ``frame`` (AMC frame number), ``time_s`` (``times_s``,
+    default seconds from the first frame of ``poses``), ``joint``, and ``x_m``, ``y_m``,
+    ``z_m``: each joint's position (its bone's end point; the root's position) in metres,
+    the same numbers as ``positions`` of :func:`write_npz`.
+    """
+    p = poses_in_units(poses, "m")
+    n_f, n_j = p.n_frames, len(p.joint_names)
+    t = np.arange(n_f) / p.fps if times_s is None else np.asarray(times_s, dtype=float)
+    pos = np.asarray(p.ends, dtype=np.float64).reshape(n_f * n_j, 3)
+    return {
+        "frame": np.repeat(np.asarray(p.frame_numbers, dtype=np.int64), n_j),
+        "time_s": np.repeat(t, n_j),
+        "joint": np.tile(np.array(p.joint_names, dtype=object), n_f),
+        "x_m": pos[:, 0], "y_m": pos[:, 1], "z_m": pos[:, 2],
+    }

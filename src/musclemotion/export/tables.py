@@ -67,12 +67,12 @@ def write_csv(cols: dict[str, np.ndarray], path: str | os.PathLike[str]) -> None
             fh.write("\n")
 
 
-def write_parquet(cols: dict[str, np.ndarray], path: str | os.PathLike[str]) -> None:
-    """Columns (:data:`TABLE_COLUMNS`) to Parquet (needs ``pyarrow``: ``pip install
-    musclemotion[parquet]``); ints as int64, text as string, numbers as float64."""
+def muscle_arrow_table(cols: dict[str, np.ndarray], path: str | os.PathLike[str] | None = None):
+    """Columns (:data:`TABLE_COLUMNS`) as a ``pyarrow.Table``: ints as int64, text as
+    string, numbers as float64 (the schema of :func:`write_parquet`; ``path`` only names
+    the file in the error when pyarrow is missing)."""
     try:
         import pyarrow as pa
-        import pyarrow.parquet as pq
     except ImportError:
         raise MusclemotionError("writing Parquet needs pyarrow (pip install "
                                 "'musclemotion[parquet]')", file=path) from None
@@ -85,6 +85,14 @@ def write_parquet(cols: dict[str, np.ndarray], path: str | os.PathLike[str]) -> 
             arrays.append(pa.array(np.asarray(v, dtype=str).tolist(), type=pa.string()))
         else:
             arrays.append(pa.array(np.asarray(v, dtype=float)))
-    table = pa.Table.from_arrays(arrays, names=list(TABLE_COLUMNS))
+    return pa.Table.from_arrays(arrays, names=list(TABLE_COLUMNS))
+
+
+def write_parquet(cols: dict[str, np.ndarray], path: str | os.PathLike[str]) -> None:
+    """Columns (:data:`TABLE_COLUMNS`) to Parquet (needs ``pyarrow``: ``pip install
+    musclemotion[parquet]``); the schema of :func:`muscle_arrow_table`."""
+    table = muscle_arrow_table(cols, path)
+    import pyarrow.parquet as pq
+
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
