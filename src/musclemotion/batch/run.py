@@ -90,8 +90,11 @@ def start_client(workers: int | None = None, scheduler: str | None = None,
                     else os.cpu_count() or 1)
     import logging
 
+    # without the dashboard the scheduler still serves a few HTTP routes (health,
+    # metrics): on a free port, not on the dashboard's 8787
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":8787" if dashboard else None,
+                           dashboard_address=":8787" if dashboard else ":0",
+                           scheduler_kwargs={"dashboard": dashboard},
                            silence_logs=logging.ERROR)
     return Client(cluster)
 
