@@ -7,7 +7,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import os
 import shutil
 import socket
 import subprocess
@@ -22,34 +21,16 @@ pd = pytest.importorskip("pandas")
 duckdb = pytest.importorskip("duckdb")
 distributed = pytest.importorskip("distributed")
 
+from cmu_tree import CMU_TREE, VIS, build_cmu_tree  # noqa: E402
 from musclemotion.batch import BatchOptions, collect_takes, run_batch  # noqa: E402
 from musclemotion.cli.main import main  # noqa: E402
 
-VIS = "cmu-via-Visdoom-mocapPlayer"
-#: the shorter shared CMU takes (141..597 frames), in the site's layout
-TREE = {
-    "subjects/02/02.asf": "cmu-via-FZzzz-AMCParser/walk.asf",
-    "subjects/02/02_01.amc": f"{VIS}/02_01_walk.amc",
-    "subjects/07/07.asf": f"{VIS}/07-walk.asf",
-    "subjects/07/07_01.amc": f"{VIS}/07_01-walk.amc",
-    "subjects/07/07_05.amc": f"{VIS}/07_05-walk.amc",
-    "subjects/08/08.asf": "cmu-via-Wuhao1627003-15464-Mini2/08.asf",
-    "subjects/08/08_04.amc": "cmu-via-Wuhao1627003-15464-Mini2/08_04.amc",
-    "subjects/09/09.asf": f"{VIS}/09-run.asf",
-    "subjects/09/09_06.amc": f"{VIS}/09_06-run.amc",
-    "subjects/11/11.asf": "cmu-via-fairmotion/11.asf",
-    "subjects/11/11_01.amc": "cmu-via-fairmotion/11_01.amc",
-}
-TAKES = sorted(Path(r).stem for r in TREE if r.endswith(".amc"))
+TAKES = sorted(Path(r).stem for r in CMU_TREE if r.endswith(".amc"))
 
 
 @pytest.fixture(scope="module")
 def tree(asfamc_dir: Path, tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("cmu")
-    for rel, src in TREE.items():
-        (root / rel).parent.mkdir(parents=True, exist_ok=True)
-        os.symlink(asfamc_dir / src, root / rel)
-    return root
+    return build_cmu_tree(asfamc_dir, tmp_path_factory.mktemp("cmu"))
 
 
 @pytest.fixture(scope="module")

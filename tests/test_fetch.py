@@ -6,7 +6,6 @@ from __future__ import annotations
 import hashlib
 import http.server
 import json
-import shutil
 import socket
 import threading
 import zipfile
@@ -14,28 +13,18 @@ from pathlib import Path
 
 import pytest
 
+from cmu_tree import CMU_TREE, build_cmu_tree
 from musclemotion.cli.main import main
 from musclemotion.fetch import CMU_ACKNOWLEDGEMENT, parse_id, user_cache_root
 from musclemotion.fetch.ids import FetchId
 
-VIS = "cmu-via-Visdoom-mocapPlayer"
-#: mirror path -> shared file (renamed into the site's layout)
-MIRROR = {
-    "subjects/02/02.asf": "cmu-via-FZzzz-AMCParser/walk.asf",
-    "subjects/02/02_01.amc": f"{VIS}/02_01_walk.amc",
-    "subjects/07/07.asf": f"{VIS}/07-walk.asf",
-    "subjects/07/07_01.amc": f"{VIS}/07_01-walk.amc",
-    "subjects/07/07_02.amc": f"{VIS}/07_05-walk.amc",
-}
+SUBJECTS = ("02", "07")
+MIRROR = [rel for rel in CMU_TREE if rel.split("/")[1] in SUBJECTS]
 
 
 @pytest.fixture()
 def mirror(asfamc_dir: Path, tmp_path: Path) -> Path:
-    root = tmp_path / "mirror"
-    for rel, src in MIRROR.items():
-        (root / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(asfamc_dir / src, root / rel)
-    return root
+    return build_cmu_tree(asfamc_dir, tmp_path / "mirror", link=False, only=SUBJECTS)
 
 
 class Handler(http.server.SimpleHTTPRequestHandler):
@@ -122,7 +111,7 @@ def test_subject_from_the_index_page(server, mirror, tmp_path, capsys):
     cache = tmp_path / "cache"
     assert run_fetch(server, cache, "07") == 0
     got = sorted(p.relative_to(cache).as_posix() for p in cache.rglob("*.a*"))
-    assert got == ["subjects/07/07.asf", "subjects/07/07_01.amc", "subjects/07/07_02.amc"]
+    assert got == ["subjects/07/07.asf", "subjects/07/07_01.amc", "subjects/07/07_05.amc"]
     assert ("/subjects/07/", server.log[1][1]) in server.log   # the listing was asked
     assert "2 takes, 3 files" in capsys.readouterr().out
     server.log.clear()
@@ -132,10 +121,12 @@ def test_subject_from_the_index_page(server, mirror, tmp_path, capsys):
 def test_subject_without_listing_tries_takes_in_turn(server, tmp_path):
     server.no_listing = True
     cache = tmp_path / "cache"
-    assert run_fetch(server, cache, "07") == 0
-    assert (cache / "subjects/07/07_02.amc").is_file()
+    assert run_fetch(server, cache, "02") == 0
+    assert (cache / "subjects/02/02_01.amc").is_file()
     asked = [p for p, _ in server.log]
-    assert asked[-1] == "/subjects/07/07_03.amc"             # stopped at the first 404
+    assert asked == ["/subjects/02/02.asf", "/subjects/02/", "/subjects/02/02_01.amc",
+                     "/subjects/02/02_02.amc"]               # stopped at the first 404
+    assert not (cache / "subjects/02/02_02.amc").exists()
 
 
 def test_dropped_connection_is_retried(server, mirror, tmp_path):
