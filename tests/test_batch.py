@@ -35,14 +35,12 @@ def tree(asfamc_dir: Path, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def client():
-    from distributed import Client, LocalCluster
+    from musclemotion.batch import start_client
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                           dashboard_address=None)
-    c = Client(cluster)
+    c = start_client(2)
     yield c
     c.close()
-    cluster.close()
+    c.cluster.close()
 
 
 @pytest.fixture(scope="module")
@@ -178,6 +176,10 @@ def test_inputs_pairing_and_list_files(tree, asfamc_dir, tmp_path, capsys):
     assert vis["07_01-walk"].subject == 7
     assert vis["02_01_walk"].asf is None and "4 .asf files" in vis["02_01_walk"].error
     hdm = "hdm05-via-zhangchi8620-JointLearning-HDM05"
+    by_name = {t.take: t for t in collect_takes([asfamc_dir / hdm])}
+    assert len(by_name) == 8 and all(t.error is None for t in by_name.values())
+    for name, t in by_name.items():                          # HDM_bd_... -> HDM_bd.asf
+        assert Path(t.asf).stem == name[:6] and t.subject == name[:6]
     lst = tmp_path / "takes.txt"
     lst.write_text(f"# a list\n\n{asfamc_dir / hdm / 'HDM_bd.asf'} "
                    f"{asfamc_dir / hdm / 'HDM_bd_hopBothLegs1hops_001_120.amc'}\n"
@@ -185,6 +187,9 @@ def test_inputs_pairing_and_list_files(tree, asfamc_dir, tmp_path, capsys):
     got = collect_takes([lst])
     assert [(t.subject, t.take) for t in got] == [
         ("HDM_bd", "HDM_bd_hopBothLegs1hops_001_120"), (9, "09_06")]
+    (tmp_path / "empty").mkdir()
+    assert main(["batch", str(tmp_path / "empty"), "-o", str(tmp_path / "ds")]) == 2
+    assert "no .amc files" in capsys.readouterr().err
     lst.write_text("one two three\n")
     assert main(["batch", str(lst), "-o", str(tmp_path / "ds")]) == 2
     assert capsys.readouterr().err.strip() == \

@@ -3,7 +3,9 @@
 * A folder is searched recursively for ``.amc`` files.
 * An ``.amc`` file pairs with a skeleton in its folder: its subject's ``SS.asf`` when the
   name is CMU's ``SS_TT.amc`` (or starts so, like ``07_01-walk.amc``: then also an ASF
-  named ``SS-...``), else the only ``.asf`` beside it.  A take with no such skeleton is
+  named ``SS-...``), else the ASF whose name begins the motion's followed by ``_``, ``-``
+  or ``.`` (HDM05: ``HDM_bd.asf`` for ``HDM_bd_throwBasketball_001_120.amc``), else the
+  only ``.asf`` beside it.  A take with no such skeleton is
   kept as a failed take (its error says why), not dropped.
 * Any other file is a list file: one take a line, either ``MOTION.amc`` (paired as above)
   or ``SKELETON.asf MOTION.amc``; relative paths are from the list's folder; blank lines
@@ -61,6 +63,12 @@ def skeleton_for(amc: Path) -> tuple[Path | None, str | None]:
         named = [p for p in asfs if re.match(rf"^0*{int(ss)}(?!\d)", p.stem)]
         if len(named) == 1:
             return named[0], None
+    # HDM05 and the like: the ASF whose name starts the motion's (HDM_bd.asf for
+    # HDM_bd_throwBasketball_001_120.amc), the longest if several
+    prefixed = [p for p in asfs if amc.stem.startswith(p.stem)
+                and amc.stem[len(p.stem):len(p.stem) + 1] in ("_", "-", ".")]
+    if prefixed:
+        return max(prefixed, key=lambda p: len(p.stem)), None
     if len(asfs) == 1:
         return asfs[0], None
     if not asfs:

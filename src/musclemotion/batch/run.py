@@ -28,6 +28,8 @@ from .inputs import TakeInput
 from .take import KINDS, BatchOptions, process_take
 
 MANIFEST_VERSION = 1
+#: the user's own setting, if any, of what Dask sets for its workers (see start_client)
+_USER_MALLOC_TRIM = os.environ.get("MALLOC_TRIM_THRESHOLD_")
 TAKES_COLUMNS = ("subject", "take", "asf", "amc", "asf_sha256", "amc_sha256", "frames",
                  "fps", "duration_s", "status", "error", "seconds", "skipped", "options")
 
@@ -90,12 +92,24 @@ def start_client(workers: int | None = None, scheduler: str | None = None,
                     else os.cpu_count() or 1)
     import logging
 
+    import dask
+
+    # Dask starts workers with glibc's MALLOC_TRIM_THRESHOLD_=65536, which keeps malloc
+    # mapping and unmapping every large array afresh: ~1.7x the CPU per take here
+    # (benchmarks/bench_batch.py); unset unless the user's environment sets it
+    # (Dask also leaves it in this process's environment: undone here too, unless it
+    # was there when this module was imported)
+    spawn_env = {}
+    if _USER_MALLOC_TRIM is None:
+        os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+        spawn_env = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
     # without the dashboard the scheduler still serves a few HTTP routes (health,
     # metrics): on a free port, not on the dashboard's 8787
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":8787" if dashboard else ":0",
-                           scheduler_kwargs={"dashboard": dashboard},
-                           silence_logs=logging.ERROR)
+    with dask.config.set(spawn_env):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":8787" if dashboard else ":0",
+                               scheduler_kwargs={"dashboard": dashboard},
+                               silence_logs=logging.ERROR)
     return Client(cluster)
 
 

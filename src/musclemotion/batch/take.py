@@ -142,7 +142,8 @@ def process_take(take: TakeInput, options: BatchOptions, dataset: str,
         stored = [_stored(p) if p.exists() else None for p in finals.values()]
         if all(s is not None and s.get("inputs") == sha and s.get("options") == opts
                for s in stored):
-            return {**stored[0]["row"], "skipped": True, "seconds": 0.0}
+            return {**stored[0]["row"], "asf": take.asf, "amc": take.amc, "skipped": True,
+                    "seconds": 0.0}
         tables, n_frames, fps = _tables(take, options)
         row = _row(take, **sha, frames=n_frames, fps=fps, duration_s=n_frames / fps,
                    status="ok", options=json.dumps(opts, sort_keys=True))

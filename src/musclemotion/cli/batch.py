@@ -68,8 +68,11 @@ def run(args: argparse.Namespace) -> int:
 
     from ..atomic import check_not_input
     from ..batch import BatchOptions, collect_takes, run_batch
+    from ..errors import MusclemotionError
 
     takes = collect_takes(args.inputs)
+    if not takes:
+        raise MusclemotionError(f"no .amc files in {' '.join(args.inputs)}")
     out = Path(args.output)
     for t in takes:
         check_not_input(out, t.amc, *(p for p in (t.asf,) if p))
