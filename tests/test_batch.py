@@ -116,6 +116,9 @@ def test_dataset_equals_single_takes_then_resumes(tree, client, single, tmp_path
         assert tk.loc[t, "duration_s"] == pytest.approx(tk.loc[t, "frames"] / 120.0)
     manifest = json.loads((ds / "manifest.json").read_text())
     assert manifest["version"] == 1 and manifest["options"]["what"] == ["muscles", "joints"]
+    for kind in ("muscles", "joints"):
+        assert set(manifest["schema"][kind]) == set(pd.read_parquet(ds / kind).columns)
+    assert set(manifest["schema"]["takes"]) == set(tk.columns) | {"take"}
     # a second run skips every take and touches no output
     before = files_in(ds)
     again = run_batch(collect_takes([tree]), ds, client=client, progress=False)

@@ -142,7 +142,9 @@ def run_batch(takes: Sequence[TakeInput], dataset: str | os.PathLike[str],
         from distributed import as_completed
 
         futures = {}
-        for i, t in enumerate(takes):
+        # the longest takes first, so that the last ones to finish are short ones
+        for i in sorted(range(len(takes)), key=lambda i: -_size(takes[i].amc)):
+            t = takes[i]
             key = f"musclemotion-take-{run_id}-{i}-{t.subject}-{t.take}"
             futures[client.submit(task, t, options, str(root), str(tmp_dir), key=key,
                                   pure=False)] = i
@@ -177,6 +179,13 @@ def run_batch(takes: Sequence[TakeInput], dataset: str | os.PathLike[str],
     _write_takes(root, done)
     _write_manifest(root, options, run_id)
     return BatchResult(done, run_id, time.perf_counter() - t0)
+
+
+def _size(path: str) -> int:
+    try:
+        return os.stat(path).st_size
+    except OSError:
+        return 0
 
 
 def _bar(total: int, progress: bool):  # noqa: ANN202
@@ -230,7 +239,7 @@ def _write_manifest(root: Path, options: BatchOptions, run_id: str) -> None:
         "run_id": run_id,
         "options": options.as_dict(),
         "partitioning": "hive: KIND/subject=S/TAKE.parquet (S not zero-padded)",
-        "tables": {
+        "schema": {
             "muscles": ["subject", "take", *TABLE_COLUMNS],
             "joints": ["subject", "take", *JOINT_COLUMNS],
             "takes": list(TAKES_COLUMNS),
