@@ -8,9 +8,11 @@ import http.server
 import json
 import socket
 import threading
+import time
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cmu_tree import CMU_TREE, build_cmu_tree
@@ -40,6 +42,7 @@ class Handler(http.server.SimpleHTTPRequestHandler):
     def do_GET(self) -> None:  # noqa: N802
         srv = self.server
         srv.log.append((self.path, self.headers.get("User-Agent", "")))
+        srv.peers.append((self.client_address[1], time.monotonic()))
         fault = srv.faults.get(self.path, [None]).pop(0) if srv.faults.get(self.path) else None
         if fault == "404" or (srv.no_listing and self.path.endswith("/")):
             self.send_error(404)
@@ -69,6 +72,7 @@ def server(mirror: Path):
 
     srv = Server(("127.0.0.1", 0), handler)
     srv.root, srv.faults, srv.log, srv.no_listing = str(mirror), {}, [], False
+    srv.peers = []
     t = threading.Thread(target=srv.serve_forever, daemon=True)
     t.start()
     srv.url = f"http://127.0.0.1:{srv.server_address[1]}/"
@@ -116,6 +120,16 @@ def test_subject_from_the_index_page(server, mirror, tmp_path, capsys):
     assert "2 takes, 3 files" in capsys.readouterr().out
     server.log.clear()
     assert run_fetch(server, cache, "7") == 0 and server.log == []
+
+
+def test_one_connection_and_a_pause_between_requests(server, tmp_path):
+    cache = tmp_path / "cache"
+    assert main(["fetch", "07", "--to", str(cache), "--base-url", server.url, "--pause",
+                 "0.2", "--no-progress"]) == 0
+    ports = {port for port, _ in server.peers}
+    assert len(server.peers) == 4 and len(ports) == 1           # asf, listing, 2 takes
+    times = [t for _, t in server.peers]
+    assert min(np.diff(times)) >= 0.19
 
 
 def test_subject_without_listing_tries_takes_in_turn(server, tmp_path):
