@@ -105,6 +105,13 @@ def test_dataset_equals_single_takes_then_resumes(tree, client, single, tmp_path
                      f"hive_partitioning=true) where subject = 7").fetchone()[0]
     assert jn == sum(single[t][1]["positions"].shape[0] * single[t][1]["positions"].shape[1]
                      for t in TAKES if t.startswith("07"))
+    # polars (a dev dependency) too: the same rows per take and subject as DuckDB counts
+    import polars as pl
+
+    lf = pl.scan_parquet(f"{ds}/muscles/**/*.parquet", hive_partitioning=True)
+    counts = lf.group_by("take").agg(pl.len(), pl.col("subject").first()).collect()
+    assert {(r["take"], r["subject"], r["len"]) for r in counts.iter_rows(named=True)} \
+        == {(t, s, n) for s, t, n in rows}
     # takes.parquet: one row per take, checksums of the real files
     tk = pd.read_parquet(ds / "takes.parquet").set_index("take")
     for t in TAKES:
