@@ -7,6 +7,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import os
 import shutil
 import socket
 import subprocess
@@ -248,3 +249,14 @@ def test_separately_started_scheduler(tree, single, tmp_path, capsys):
             except subprocess.TimeoutExpired:
                 p.kill()
         log.close()
+
+
+def test_local_cluster_defaults(client):
+    """`start_client(2)`: two worker processes of one thread each, without Dask's
+    MALLOC_TRIM_THRESHOLD_ (see start_client)."""
+    workers = client.scheduler_info()["workers"].values()
+    assert [w["nthreads"] for w in workers] == [1, 1]
+    pids = client.run(os.getpid)
+    assert len(set(pids.values())) == 2 and os.getpid() not in pids.values()
+    env = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    assert set(env.values()) == {None}
