@@ -78,6 +78,16 @@ def _argtype(fn, what: str):
     return conv
 
 
+def _opacity(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"expected an opacity in (0, 1], got {text!r}") from None
+    if not (math.isfinite(v) and 0.0 < v <= 1.0):
+        raise ValueError(f"expected an opacity in (0, 1], got {text!r}")
+    return v
+
+
 def _positive(text: str) -> float:
     try:
         v = float(text)
@@ -91,6 +101,7 @@ def _positive(text: str) -> float:
 frames_type = _argtype(parse_frames, "frames")
 frame_type = _argtype(parse_frame, "frame")
 positive_type = _argtype(_positive, "positive number")
+opacity_type = _argtype(_opacity, "opacity")
 
 
 def add_input_args(parser: argparse.ArgumentParser, *, motion: str = "required",
@@ -119,7 +130,7 @@ def add_input_args(parser: argparse.ArgumentParser, *, motion: str = "required",
 
 def parse_layers(text: str) -> tuple[str, ...]:
     """``"bones,muscles"`` -> ``("bones", "muscles")``; each must be one of the scene's
-    layers (``skeleton, bones, muscles, tendons``)."""
+    layers (``skeleton, bones, muscles, tendons, skin``)."""
     from ..geometry.scene import LAYERS
 
     names = tuple(t.strip() for t in text.split(",") if t.strip())
@@ -154,6 +165,10 @@ def add_scene_args(parser: argparse.ArgumentParser, *, what: str = "draw") -> No
                              "scapula, humerus, ulna, radius): the right bone at model "
                              "size in its anatomical frame, metres; sized and mirrored "
                              "per side (repeatable)")
+    parser.add_argument("--skin-quality", choices=("fast", "high"), default="fast",
+                        help="the skin layer: linear blend skinning and the muscle bulge "
+                             "(fast, default), or with the joint and contact correction "
+                             "too (high, slower)")
 
 
 def load_bone_meshes(args: argparse.Namespace) -> dict[str, object]:

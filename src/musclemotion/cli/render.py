@@ -18,6 +18,7 @@ from .common import (
     frames_type,
     load_bone_meshes,
     load_inputs,
+    opacity_type,
     positive_type,
     prepare_output,
     wrote,
@@ -63,7 +64,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="camera preset (default follow)")
     add_scene_args(p, what="draw")
     p.add_argument("--color-by", choices=COLOR_BY, default="anatomy",
-                   help="colour muscles by tissue, activation or strain (default anatomy)")
+                   help="colour muscles by tissue, activation or strain, or the skin by "
+                        "its correction over plain skinning, mm (default anatomy)")
+    p.add_argument("--skin-opacity", type=opacity_type, default=1.0, metavar="ALPHA",
+                   help="opacity of the skin layer in (0, 1]: 1 opaque (default), less "
+                        "see-through over the muscles, e.g. 0.35")
     p.add_argument("--overlay", action=argparse.BooleanOptionalAction, default=True,
                    help="draw the take name, time and frame (default on)")
     p.add_argument("--aa", choices=AA_MODES, default="fxaa",
@@ -96,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
 
     options = RenderOptions(width=args.width, height=args.height, camera=args.camera,
                             layers=tuple(args.layers), color_by=args.color_by,
-                            overlay=args.overlay, aa=args.aa)
+                            overlay=args.overlay, aa=args.aa,
+                            skin_opacity=args.skin_opacity)
     bone_meshes = load_bone_meshes(args)
     renderer = GLRenderer(args.width, args.height, aa=args.aa)   # fails early without EGL
     try:
@@ -106,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
             motion = inputs.motion
             scene = build_scene(inputs.skeleton, motion, layers=options.layers,
                                 frames=slice(frame, frame + 1), title=title,
-                                bone_meshes=bone_meshes)
+                                bone_meshes=bone_meshes, skin_quality=args.skin_quality)
             options = _with_offset(options, frame / motion.fps)
             img = next(iter(render_frames(SceneFrames(scene, options), [0], renderer)))
             from PIL import Image
@@ -119,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
             start = inputs.frames.start or 0
             times = video_times(motion.n_frames / motion.fps, args.fps)
             scene = build_scene(inputs.skeleton, motion, layers=options.layers,
-                                times_s=times, title=title, bone_meshes=bone_meshes)
+                                times_s=times, title=title, bone_meshes=bone_meshes,
+                                skin_quality=args.skin_quality)
             options = _with_offset(options, start / motion.fps)
             from ..render.video import render_video
             render_video(scene, out, args.fps, options, quiet=args.quiet, renderer=renderer)

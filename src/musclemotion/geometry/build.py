@@ -17,7 +17,7 @@ from ..motion import Motion
 from ..muscles.states import MuscleStates
 from ..skeleton import Skeleton
 from .primitives import frame_from_z, unit_cone, unit_cylinder, unit_sphere
-from .scene import LAYERS, Mesh, Part, Scene
+from .scene import LAYERS, PART_LAYERS, Mesh, Part, Scene
 
 #: radius of the stick-figure bones, metres
 STICK_RADIUS_M = 0.012
@@ -190,14 +190,17 @@ def layered_muscle_states(skeleton: Skeleton, poses: Poses, times_s: np.ndarray,
                                  times_s=times_s, frame_numbers=poses.frame_numbers)
 
 
-def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = LAYERS,
+def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = PART_LAYERS,
                 frames: slice | None = None, times_s: np.ndarray | None = None,
                 activation: dict[str, float] | None = None, title: str = "",
-                bone_meshes: Mapping[str, Mesh] | None = None) -> Scene:
+                bone_meshes: Mapping[str, Mesh] | None = None,
+                skin_quality: str = "fast") -> Scene:
     """The layered body for ``motion`` on ``skeleton``.
 
     Args:
-        layers: which of :data:`~musclemotion.geometry.scene.LAYERS` to build.
+        layers: which of :data:`~musclemotion.geometry.scene.LAYERS` to build (default:
+            every part layer; the ``skin`` only when asked, it costs a bind and a
+            deformation per frame).
         frames: 0-based half-open slice of mocap frames to keep (before resampling).
         times_s: if given, sample the (selected) take at these times, seconds from its first
             frame, by interpolating poses (e.g. a 30 fps video of a 120 fps take).
@@ -207,6 +210,8 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
             :func:`~musclemotion.geometry.obj.load_obj`) by bone name, each the RIGHT bone at
             model size in its anatomical frame (see
             :func:`~musclemotion.geometry.bones.bone_meshes`); sized and mirrored per side.
+        skin_quality: ``"fast"`` or ``"high"`` (joint and contact correction), for the
+            ``skin`` layer (:func:`musclemotion.skin.deform_skin`).
     Returns:
         A :class:`Scene` in metres, Y up.
     """
@@ -229,18 +234,25 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
         parts += stick_parts(poses)
     anatomy = None
     states = None
-    if {"bones", "muscles", "tendons"} & set(layers):
+    if {"bones", "muscles", "tendons", "skin"} & set(layers):
         from ..anatomy import pose_anatomy
         anatomy = pose_anatomy(skeleton, poses)
     if "bones" in layers:
         from .bones import bone_parts
         parts += bone_parts(skeleton, poses, anatomy, model_meshes=bone_meshes)
-    if "muscles" in layers or "tendons" in layers:
+    if {"muscles", "tendons", "skin"} & set(layers):   # the skin bulges with the muscles
         states = layered_muscle_states(skeleton, poses, times, activation=activation,
                                        anatomy=anatomy)
         parts += muscle_parts(states, layers, poses)
+    skin = binding = None
+    if "skin" in layers:
+        from ..skin import bind_skin, deform_skin
+        binding = bind_skin(skeleton, calibration=anatomy.calibration)
+        skin = deform_skin(binding, poses, anatomy=anatomy, states=states,
+                           quality=skin_quality)
     return Scene(parts=tuple(parts), times_s=times, fps=motion.fps,
                  joint_names=poses.joint_names, joint_parents=poses.parents,
                  joint_positions=poses.ends, joint_starts=poses.starts,
                  joint_rotations=poses.rotations, frame_numbers=poses.frame_numbers,
-                 title=title or (motion.source or ""), muscle_states=states)
+                 title=title or (motion.source or ""), muscle_states=states,
+                 skin=skin, skin_binding=binding)

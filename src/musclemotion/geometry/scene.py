@@ -10,18 +10,25 @@ World frame: metres, Y up (as CMU ASF data), right-handed.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..muscles.states import MuscleStates
 
-#: layer names, as ``--layers`` takes them
-LAYERS = ("skeleton", "bones", "muscles", "tendons")
+if TYPE_CHECKING:
+    from ..skin import SkinBinding, SkinFrames
+
+#: the layers made of rigid/TRS parts (:class:`Part`)
+PART_LAYERS = ("skeleton", "bones", "muscles", "tendons")
+#: layer names, as ``--layers`` takes them: the part layers and the deforming ``skin``
+#: (:attr:`Scene.skin`, a surface over bones and muscles, not parts)
+LAYERS = (*PART_LAYERS, "skin")
 #: what the commands draw and export unless told otherwise: the layered body (the stick
 #: skeleton is there when asked for)
 DEFAULT_LAYERS = ("bones", "muscles", "tendons")
 #: tissue names, which choose a material/colour
-TISSUES = ("stick", "bone", "muscle", "tendon")
+TISSUES = ("stick", "bone", "muscle", "tendon", "skin")
 
 
 @dataclass(frozen=True)
@@ -90,7 +97,11 @@ class Scene:
     and ``joint_parents`` ``[J]`` for a stick figure or a glTF skin;
     ``frame_numbers`` ``[F]`` mocap frame numbers (float when resampled);
     ``title`` names the take (for overlays); ``muscle_states`` are the
-    :class:`~musclemotion.muscles.states.MuscleStates` behind the muscle parts (for plots).
+    :class:`~musclemotion.muscles.states.MuscleStates` behind the muscle parts (for plots);
+    ``skin`` is the deformed body surface over all frames (``vertices_m`` ``[F, V, 3]``
+    metres, ``normals``, ``lbs_vertices_m``, ``faces``, ``correction_mm``; see
+    :mod:`musclemotion.skin`) and ``skin_binding`` its bind data (joints, weights,
+    inverse bind matrices, bind vertices), both ``None`` without the skin layer.
     """
 
     parts: tuple[Part, ...]
@@ -105,6 +116,10 @@ class Scene:
     title: str = ""
     #: the muscle states the muscle and tendon parts were made from (``None`` without them)
     muscle_states: MuscleStates | None = None
+    #: the deformed skin over all frames (``None`` without the ``skin`` layer)
+    skin: SkinFrames | None = None
+    #: the skin's bind data (``None`` without the ``skin`` layer)
+    skin_binding: SkinBinding | None = None
 
     @property
     def n_frames(self) -> int:

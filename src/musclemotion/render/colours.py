@@ -15,8 +15,9 @@ import numpy as np
 from ..errors import MusclemotionError
 from ..geometry.scene import Part
 
-#: ``--color-by`` choices
-COLOR_BY = ("anatomy", "activation", "strain")
+#: ``--color-by`` choices (``skin-correction`` colours the skin by its muscle- and
+#: joint-driven correction over plain linear blend skinning, mm along the normal)
+COLOR_BY = ("anatomy", "activation", "strain", "skin-correction")
 
 #: base colour of each tissue, sRGB
 TISSUE_COLOURS: dict[str, tuple[float, float, float]] = {
@@ -24,9 +25,11 @@ TISSUE_COLOURS: dict[str, tuple[float, float, float]] = {
     "muscle": (0.70, 0.17, 0.15),   # muscle red
     "tendon": (0.95, 0.94, 0.90),   # white
     "stick": (0.33, 0.42, 0.56),    # slate blue
+    "skin": (0.87, 0.72, 0.62),     # a light skin tone
 }
 #: specular strength of each tissue (0 = matte): wet muscle and tendon shine, bone less
-TISSUE_SPECULAR: dict[str, float] = {"bone": 0.18, "muscle": 0.35, "tendon": 0.45, "stick": 0.25}
+TISSUE_SPECULAR: dict[str, float] = {"bone": 0.18, "muscle": 0.35, "tendon": 0.45, "stick": 0.25,
+                                     "skin": 0.15}
 #: background (sky) and floor colours, sRGB
 BACKGROUND = (0.86, 0.88, 0.91)
 FLOOR = (0.74, 0.74, 0.72)
@@ -44,6 +47,15 @@ STRAIN_MAP = (
     (-1.0, (0.17, 0.35, 0.80)),
     (0.0, (0.94, 0.92, 0.90)),
     (1.0, (0.80, 0.12, 0.10)),
+)
+
+#: skin correction colour map on [-1, 1] (scaled by its range, mm): moved in (below plain
+#: LBS) teal blue, none pale grey, moved out (a bulge) orange red; exactly three points
+#: (the renderer's shader interpolates the same way)
+SKIN_CORRECTION_MAP = (
+    (-1.0, (0.10, 0.45, 0.75)),
+    (0.0, (0.90, 0.88, 0.85)),
+    (1.0, (0.90, 0.30, 0.08)),
 )
 
 
@@ -69,6 +81,14 @@ def strain_range(parts: Sequence[Part]) -> float:
     return max(0.05, float(np.ceil(hi / 0.05 - 1e-9) * 0.05))
 
 
+def correction_range_mm(correction_mm: np.ndarray) -> float:
+    """Half-width of the skin-correction colour scale, mm: the 99th percentile of
+    |correction| over every vertex and frame, at least 1 mm, rounded up to 1 mm."""
+    c = np.abs(np.asarray(correction_mm, dtype=np.float32)).ravel()
+    hi = float(np.percentile(c, 99)) if c.size else 0.0
+    return max(1.0, float(np.ceil(hi - 1e-6)))
+
+
 def part_colours(parts: Sequence[Part], n_frames: int, color_by: str = "anatomy",
                  strain_half_range: float | None = None) -> np.ndarray:
     """``[F, P, 4]`` float32 per-frame colours of ``parts``: sRGB in 0..2, specular in 3.
@@ -79,7 +99,7 @@ def part_colours(parts: Sequence[Part], n_frames: int, color_by: str = "anatomy"
     :func:`strain_range`); other parts keep their tissue colour.  Tendons stay white
     under ``activation`` (tendons are passive).
     """
-    if color_by not in COLOR_BY:
+    if color_by not in COLOR_BY:  # skin-correction leaves the parts their tissue colour
         raise MusclemotionError(f"unknown --color-by {color_by!r}; choose from "
                                 f"{', '.join(COLOR_BY)}")
     out = np.empty((n_frames, len(parts), 4), dtype=np.float32)

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import MusclemotionError
 from ..geometry.scene import Mesh
-from .colours import BACKGROUND, FLOOR
+from .colours import BACKGROUND, FLOOR, SKIN_CORRECTION_MAP
 
 #: float32 numbers per instance: rotation columns (9), translation (3), scale (3), rgba (4)
 INSTANCE_FLOATS = 19
@@ -114,6 +114,8 @@ class FrameInput:
         aa_tiles: ``[K, 4]`` pixel rectangles (x0, y0, x1, y1; rows from the top, x1 and
             y1 exclusive) that together hold every mesh edge; FXAA runs only there (it
             is the most expensive pass on a CPU).  ``None``: the whole image.
+        skin: the deforming skin this frame (after :meth:`GLRenderer.load_skin`), or
+            ``None``.
     """
 
     view: np.ndarray
@@ -123,6 +125,23 @@ class FrameInput:
     floor_centre: tuple[float, float] = (0.0, 0.0)
     casters: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
     aa_tiles: np.ndarray | None = None
+    skin: SkinInput | None = None
+
+
+@dataclass
+class SkinInput:
+    """The skin in one frame: ``positions`` and ``normals`` ``[V, 3]`` float32 (world,
+    metres; unit normals), ``correction`` ``[V]`` float32 (mm, for the colour map, or
+    ``None``: one colour), ``colour`` sRGB + specular strength, ``opacity`` in (0, 1]
+    (1: opaque; less: blended over what is behind, only the nearest skin surface shows),
+    ``correction_half_mm``: the colour map's half range."""
+
+    positions: np.ndarray
+    normals: np.ndarray
+    correction: np.ndarray | None = None
+    colour: tuple[float, float, float, float] = (0.87, 0.72, 0.62, 0.15)
+    opacity: float = 1.0
+    correction_half_mm: float = 1.0
 
 
 _MESH_VS = """
@@ -182,6 +201,40 @@ void main() {
     f_col = vec4(sqrt(clamp(lin, 0.0, 1.0)), 1.0);
 }
 """
+
+#: the skin: per-vertex world positions and normals (a dynamic buffer each frame), one
+#: colour, or a diverging colour map of the per-vertex correction (mm); same shading as
+#: the meshes (_MESH_FS with the skin's opacity as alpha)
+_SKIN_VS = """
+#version 330
+uniform mat4 u_view;
+uniform mat4 u_proj;
+uniform vec4 u_col;             // sRGB + specular
+uniform float u_half_mm;        // > 0: colour by the correction over -u_half_mm..u_half_mm
+uniform vec3 u_map_lo; uniform vec3 u_map_mid; uniform vec3 u_map_hi;   // sRGB
+in vec3 in_pos;
+in vec3 in_normal;
+in float in_corr;
+out vec3 v_pos;
+out vec3 v_normal;
+out vec3 v_wnormal;
+out vec4 v_col;
+void main() {
+    vec4 pv = u_view * vec4(in_pos, 1.0);
+    v_pos = pv.xyz;
+    v_normal = mat3(u_view) * in_normal;
+    v_wnormal = in_normal;
+    vec3 c = u_col.rgb;
+    if (u_half_mm > 0.0) {
+        float x = clamp(in_corr / u_half_mm, -1.0, 1.0);
+        c = x < 0.0 ? mix(u_map_mid, u_map_lo, -x) : mix(u_map_mid, u_map_hi, x);
+    }
+    v_col = vec4(c * c, u_col.a);
+    gl_Position = u_proj * pv;
+}
+"""
+_SKIN_FS = (_MESH_FS.replace("out vec4 f_col;", "out vec4 f_col;\nuniform float u_alpha;")
+            .replace("clamp(lin, 0.0, 1.0)), 1.0)", "clamp(lin, 0.0, 1.0)), u_alpha)"))
 
 # The floor is geometry, not a per-pixel procedure: on Mesa's software rasteriser a
 # full-screen grid shader (derivatives, smoothsteps) and a shadow-texture fetch for every
@@ -474,6 +527,78 @@ class GLRenderer:
             prog["u_bg_col"].value = tuple(BACKGROUND)
         self._groups: list[list] = []   # (vao, instance buffer, capacity)
         self._mesh_res: list[object] = []
+        self._skin_prog = ctx.program(vertex_shader=_SKIN_VS, fragment_shader=_SKIN_FS)
+        for name, (_, colour) in zip(("u_map_lo", "u_map_mid", "u_map_hi"),
+                                     SKIN_CORRECTION_MAP, strict=True):
+            self._skin_prog[name].value = tuple(colour)
+        self._skin: tuple | None = None     # (vao, position, normal, correction buffers)
+
+    def load_skin(self, faces: np.ndarray, n_vertices: int) -> None:
+        """Prepare the skin: ``faces`` ``[T, 3]`` (counter-clockwise seen from outside)
+        over ``n_vertices`` vertices whose positions, normals and corrections every
+        :attr:`FrameInput.skin` then uploads (dynamic buffers, written each frame)."""
+        self._release_skin()
+        ctx = self.ctx
+        faces = np.ascontiguousarray(faces, dtype=np.int32)
+        if faces.ndim != 2 or faces.shape[1] != 3 or (faces.size and (
+                faces.min() < 0 or faces.max() >= n_vertices)):
+            raise MusclemotionError("skin faces must be [T, 3] indices of its vertices")
+        n = int(n_vertices)
+        pos = ctx.buffer(reserve=12 * n, dynamic=True)
+        nrm = ctx.buffer(reserve=12 * n, dynamic=True)
+        corr = ctx.buffer(np.zeros(n, np.float32).tobytes(), dynamic=True)
+        ibo = ctx.buffer(faces.tobytes())
+        vao = ctx.vertex_array(self._skin_prog, [(pos, "3f", "in_pos"),
+                                                 (nrm, "3f", "in_normal"),
+                                                 (corr, "1f", "in_corr")],
+                               index_buffer=ibo, index_element_size=4)
+        self._skin = (vao, pos, nrm, corr, ibo, n)
+
+    def _draw_skin(self, skin: SkinInput, view: bytes, proj: bytes) -> None:
+        """Draw the skin: opaque, or blended over what is drawn (a depth-only pass first,
+        so only its nearest surface is blended: no sorting, no order artefacts)."""
+        import moderngl
+        if self._skin is None:
+            raise MusclemotionError("FrameInput.skin needs GLRenderer.load_skin first")
+        vao, pos, nrm, corr, _, n = self._skin
+        p = np.asarray(skin.positions)
+        if p.shape != (n, 3):
+            raise MusclemotionError(f"skin positions must be [{n}, 3], got {list(p.shape)}")
+        pos.write(np.ascontiguousarray(p, dtype=np.float32))
+        nrm.write(np.ascontiguousarray(skin.normals, dtype=np.float32))
+        sp = self._skin_prog
+        sp["u_view"].write(view)
+        sp["u_proj"].write(proj)
+        sp["u_col"].value = tuple(float(c) for c in skin.colour)
+        half = 0.0
+        if skin.correction is not None:
+            corr.write(np.ascontiguousarray(skin.correction, dtype=np.float32))
+            half = max(float(skin.correction_half_mm), 1e-6)
+        sp["u_half_mm"].value = half
+        alpha = float(min(max(skin.opacity, 0.0), 1.0))
+        sp["u_alpha"].value = alpha
+        ctx = self.ctx
+        if alpha >= 1.0:
+            vao.render(moderngl.TRIANGLES)
+            return
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.ZERO, moderngl.ONE        # depth of the nearest surface
+        vao.render(moderngl.TRIANGLES)                      # only (colour left as it is)
+        fbo = self._scene_fbo
+        fbo.depth_mask = False
+        ctx.depth_func = "<="
+        ctx.blend_func = (moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA,
+                          moderngl.ZERO, moderngl.ONE)       # the image's alpha stays 1
+        vao.render(moderngl.TRIANGLES)
+        ctx.disable(moderngl.BLEND)
+        ctx.depth_func = "<"
+        fbo.depth_mask = True
+
+    def _release_skin(self) -> None:
+        if self._skin is not None:
+            for r in self._skin[:5]:
+                r.release()
+            self._skin = None
 
     def load_meshes(self, meshes: Sequence[Mesh]) -> None:
         """Upload the meshes; :attr:`FrameInput.instances` then follows this order."""
@@ -551,6 +676,9 @@ class GLRenderer:
         ctx.enable(moderngl.DEPTH_TEST)
         if self.cull:
             ctx.enable(moderngl.CULL_FACE)
+        skin = frame.skin
+        if skin is not None and skin.opacity >= 1.0:   # opaque: first, it hides the rest
+            self._draw_skin(skin, view, proj)
         mp = self._mesh_prog
         mp["u_view"].write(view)
         mp["u_proj"].write(proj)
@@ -564,6 +692,8 @@ class GLRenderer:
                 group[2] = n
             buf.write(np.ascontiguousarray(inst, dtype=np.float32).tobytes())
             vao.render(moderngl.TRIANGLES, instances=n)
+        if skin is not None and skin.opacity < 1.0:    # see-through: over everything
+            self._draw_skin(skin, view, proj)
         ctx.disable(moderngl.CULL_FACE)
         if self._resolve_fbo is not None:
             ctx.copy_framebuffer(self._resolve_fbo, self._scene_fbo)
@@ -649,6 +779,7 @@ class GLRenderer:
     def close(self) -> None:
         """Free the GL objects and the context."""
         self._release_meshes()
+        self._release_skin()
         self.ctx.release()
 
     def __enter__(self) -> GLRenderer:

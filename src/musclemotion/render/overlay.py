@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .colours import ACTIVATION_MAP, STRAIN_MAP, colour_map
+from .colours import ACTIVATION_MAP, SKIN_CORRECTION_MAP, STRAIN_MAP, colour_map
 
 
 def _font(size: int):
@@ -97,8 +97,9 @@ def _paste_box(img: np.ndarray, mask: np.ndarray, x: int, y: int,
 class Overlay:
     """Draws the caption and legend into ``[H, W, 3]`` uint8 frames.
 
-    ``title`` is the take name; ``legend`` is ``None``, ``("activation", 0, 1)`` or
-    ``("strain", -r, r)`` (dimensionless); ``caption`` turns the take/time/frame text on.
+    ``title`` is the take name; ``legend`` is ``None``, ``("activation", 0, 1)``,
+    ``("strain", -r, r)`` (dimensionless) or ``("skin-correction", -r, r)`` (mm);
+    ``caption`` turns the take/time/frame text on.
     """
 
     def __init__(self, width: int, height: int, title: str = "", *,
@@ -118,6 +119,9 @@ class Overlay:
         if name == "activation":
             rgb = colour_map(ACTIVATION_MAP, vals)
             label = f"activation  {lo:g} .. {hi:g}"
+        elif name == "skin-correction":
+            rgb = colour_map(SKIN_CORRECTION_MAP, 2.0 * vals - 1.0)
+            label = f"skin correction  {lo:+.0f} mm (in) .. {hi:+.0f} mm (out)"
         else:
             rgb = colour_map(STRAIN_MAP, 2.0 * vals - 1.0)
             label = f"strain  {lo:+.2f} (short) .. {hi:+.2f} (long)"

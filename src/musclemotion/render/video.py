@@ -25,8 +25,14 @@ from ..atomic import atomic_path
 from ..errors import MusclemotionError
 from ..geometry.scene import LAYERS, Mesh, Part, Scene
 from .camera import camera_path, look_at, perspective
-from .colours import part_colours, strain_range
-from .gl import FrameInput, GLRenderer, pack_instances
+from .colours import (
+    TISSUE_COLOURS,
+    TISSUE_SPECULAR,
+    correction_range_mm,
+    part_colours,
+    strain_range,
+)
+from .gl import FrameInput, GLRenderer, SkinInput, pack_instances
 from .overlay import Overlay
 
 #: radius of the soft shadow blob under each joint, metres
@@ -57,6 +63,8 @@ class RenderOptions:
     #: bone meshes simplified: triangles are what a CPU rasteriser pays for) or "auto"
     #: (low except arm close-ups)
     detail: str = "auto"
+    #: the skin's opacity in (0, 1]: 1 opaque, less see-through over the muscles
+    skin_opacity: float = 1.0
 
 
 class SceneFrames:
@@ -72,6 +80,9 @@ class SceneFrames:
             radius).
         aa_tiles: per frame, ``[K, 4]`` float32 pixel rectangles FXAA runs over.
         legend: ``None`` or (value name, low, high) of the colour scale.
+        skin: the scene's skin when it is drawn (``"skin"`` in ``options.layers`` and
+            the scene has one), else ``None``; ``skin_correction``: its ``[F, V]``
+            float32 correction (mm) when colouring by it.
     """
 
     def __init__(self, scene: Scene, options: RenderOptions = RenderOptions()) -> None:
@@ -80,6 +91,16 @@ class SceneFrames:
         f = scene.n_frames
         if f == 0:
             raise MusclemotionError("nothing to render: the scene has no frames")
+        if not 0.0 < options.skin_opacity <= 1.0:
+            raise MusclemotionError(f"skin opacity must be in (0, 1], got "
+                                    f"{options.skin_opacity:g}")
+        self.skin = scene.skin if "skin" in options.layers else None
+        self.skin_correction: np.ndarray | None = None
+        if self.skin is not None and self.skin.vertices_m.shape[0] != f:
+            raise MusclemotionError("the scene's skin has a different number of frames")
+        if options.color_by == "skin-correction" and self.skin is not None:
+            self.skin_correction = np.ascontiguousarray(self.skin.correction_mm,
+                                                        dtype=np.float32)
         half = None
         if options.color_by == "strain":
             half = strain_range(self.parts)
@@ -118,6 +139,11 @@ class SceneFrames:
             self.legend = ("activation", 0.0, 1.0)
         elif options.color_by == "strain":
             self.legend = ("strain", -float(half), float(half))
+        self.correction_half_mm = 1.0
+        if self.skin_correction is not None:
+            self.correction_half_mm = correction_range_mm(self.skin_correction)
+            self.legend = ("skin-correction", -self.correction_half_mm,
+                           self.correction_half_mm)
 
     @property
     def n_frames(self) -> int:
@@ -140,6 +166,7 @@ class SceneFrames:
                 v = np.asarray(p.mesh.vertices, dtype=float)
                 boxes[id(p.mesh)] = np.where(bits, v.max(axis=0), v.min(axis=0))
         corners = np.stack([boxes[id(p.mesh)] for p in self.parts]) if self.parts else None
+        skin_corners, skin_joints = self._skin_boxes(bits)
         nx, ny = -(-o.width // tile), -(-o.height // tile)
         edges_x, edges_y = np.arange(nx) * tile, np.arange(ny) * tile   # tile corners
         found = []                                      # (frame, row, first, end) of runs
@@ -153,6 +180,10 @@ class SceneFrames:
                 t = np.stack([p.translation[sl] for p in self.parts], axis=1)
                 w = (sc[:, :, None] * corners) @ np.swapaxes(rot, -1, -2)   # R (s * c)
                 pts.append(w + t[:, :, None])                                # [f, P, 8, 3]
+            if skin_corners is not None:                       # each joint's skin box
+                rot = s.joint_rotations[sl][:, skin_joints]                  # [f, K, 3, 3]
+                w = skin_corners @ np.swapaxes(rot, -1, -2)
+                pts.append(w + s.joint_starts[sl][:, skin_joints, None])
             v = self.views[sl]
             rects = []
             for q in pts:
@@ -177,13 +208,41 @@ class SceneFrames:
         out = np.minimum(out, [o.width, o.height, o.width, o.height]).astype(np.float32)
         return np.split(out, np.cumsum(np.bincount(ff, minlength=n))[:-1])
 
+    def _skin_boxes(self, bits: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+        """The skin's vertices grouped by their heaviest joint, each group's box in that
+        joint's frame over all frames (``[K, 8, 3]`` corners, metres) and the joints'
+        indices in the scene (``[K]``), so FXAA's tiles follow the skin per joint, not
+        one box around the body.  ``(None, [])`` without a drawn skin."""
+        s, skin, b = self.scene, self.skin, self.scene.skin_binding
+        if skin is None or b is None:
+            return None, np.zeros(0, int)
+        x = skin.vertices_m
+        heavy = np.asarray(b.joints)[np.arange(x.shape[1]), np.argmax(b.weights, axis=1)]
+        joint_of = np.asarray(b.joint_index)[heavy.astype(int)]        # scene joint [V]
+        out, used = [], []
+        for j in np.unique(joint_of):
+            sel = np.flatnonzero(joint_of == j)
+            rot = s.joint_rotations[:, j]                                 # [F, 3, 3]
+            local = (x[:, sel] - s.joint_starts[:, j, None]) @ rot        # R^T (x - o)
+            lo, hi = local.min(axis=(0, 1)), local.max(axis=(0, 1))
+            out.append(np.where(bits, hi, lo))
+            used.append(j)
+        return np.stack(out), np.asarray(used, int)
+
     def frame(self, i: int) -> FrameInput:
         """The renderer input for frame index ``i``."""
         t = self.camera.target[i]
+        skin = None
+        if self.skin is not None:
+            o = self.options
+            skin = SkinInput(self.skin.vertices_m[i], self.skin.normals[i],
+                             None if self.skin_correction is None else self.skin_correction[i],
+                             (*TISSUE_COLOURS["skin"], TISSUE_SPECULAR["skin"]),
+                             o.skin_opacity, self.correction_half_mm)
         return FrameInput(view=self.views[i], proj=self.proj,
                           instances=[g[i] for g in self.packed],
                           floor_y=self.camera.floor_y, floor_centre=(float(t[0]), float(t[2])),
-                          casters=self.casters[i], aa_tiles=self.aa_tiles[i])
+                          casters=self.casters[i], aa_tiles=self.aa_tiles[i], skin=skin)
 
     def overlay(self) -> Overlay:
         """The :class:`Overlay` for these options (caption only if ``options.overlay``)."""
@@ -382,6 +441,8 @@ def render_frames(frames: SceneFrames, indices: Iterable[int] | None = None,
     r = renderer if renderer is not None else GLRenderer(o.width, o.height, aa=o.aa)
     try:
         r.load_meshes(frames.meshes)
+        if frames.skin is not None:
+            r.load_skin(frames.skin.faces, frames.skin.vertices_m.shape[1])
         ov = frames.overlay()
         scene = frames.scene
         for i in (range(frames.n_frames) if indices is None else indices):
