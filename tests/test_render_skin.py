@@ -15,12 +15,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import skin_standin
-from test_render import H, W, project, window
 
+import skin_standin
 from musclemotion.geometry.scene import PART_LAYERS
 from musclemotion.render.synthetic import arm_curl_scene
 from musclemotion.render.video import RenderOptions, SceneFrames, render_frames
+from test_render import H, W, project, window
 
 ARM = ("lhumerus", "lradius")
 
