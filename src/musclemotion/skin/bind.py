@@ -1,0 +1,296 @@
+"""Binding the template body to one subject: proportions, bind pose, weights, push-out.
+
+Bind pose ("the template's A-pose in ASF terms").  Every ASF bone j corresponds to a
+template segment: from the template point of its start (the template end of its ASF
+parent; the pelvis, ``Hips`` head, for children of the root) to the tail of its rig bone.
+Its bind rotation swings the parent's: ``R_j = Rmin(R_parent d_j -> u_j) @ R_parent``
+(``d_j`` its ASF rest direction, ``u_j`` the template segment's direction, ``Rmin`` the
+smallest rotation), so a hinge keeps its parent's twist and the template's elbow and knee
+bend in the plane they bend in; the root's is the identity (the template faces +Z with its
+left at +X, as the CMU rest frame).  Starts chain the subject's bone lengths from the root,
+placed at the template's pelvis.
+
+Proportions.  A template vertex ``v`` with weights ``w_k`` on bones ``j_k`` goes to
+``sum_k w_k f_j(v)``, where ``f_j`` maps bone j's template segment onto its bind segment:
+along the axis, the part of ``v - head`` inside the segment is scaled by
+``k_j = L_asf / L_template`` (outside it by the girth factor), across the axis by the
+bone's girth factor ``g_j = sqrt(k_j g)`` clipped to ``[0.8 g, 1.25 g]`` with ``g`` the
+ratio of the subject's and the template's leg-spine-head chain; the root scales by ``g``
+about the pelvis.  Each joint's end points map to the same place from both of its
+bones, so the fitted surface stays continuous.
+
+Push-out (see :func:`_push_out`): the bone and muscle meshes are posed at the bind pose;
+skin vertices closer than ``clearance_m`` (+ a margin) to them, or with them outside,
+move out along their normals by a smoothed amount until every inner point is at least
+``clearance_m`` inside (measured to the skin's surface, not just its vertices).  Moved
+vertices take the weights of the inner part that pushed them, blended by how far they
+moved.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..anatomy.calibration import minimal_rotation
+from ..kinematics.forward import axis_matrices, rest_pose
+from ..kinematics.poses import Poses
+from ..skeleton import Skeleton, scale_to_metres
+from .template import Template, load_template
+
+#: bones whose lengths give the girth factor (template vs subject)
+_HEIGHT_CHAIN = ("lfemur", "ltibia", "lowerback", "upperback", "thorax", "lowerneck",
+                 "upperneck", "head")
+
+
+@dataclass(frozen=True)
+class SkinBinding:
+    """The skin fitted to one subject, at its bind pose (the contract for every output).
+
+    Attributes:
+        joint_names: ``J`` ASF joint names (as in ``Poses.joint_names``) the skin uses.
+        joint_index: ``[J]`` int, index of each into ``Poses.joint_names``.
+        joints: ``[V, 4]`` uint16, indices into ``joint_names``.
+        weights: ``[V, 4]`` float32, rows summing to 1.
+        bind_vertices_m: ``[V, 3]`` float64 world metres at the bind pose.
+        faces: ``[T, 3]`` int32, counter-clockwise seen from outside.
+        uvs: ``[V, 2]`` float32 texture coordinates, or ``None`` (the template's UVs are
+            per face corner, so none are given).
+        bind_globals: ``[J, 4, 4]`` each joint's global transform at bind: rotation =
+            ``Poses.rotations[:, j]``, translation = ``Poses.starts[:, j]`` (metres).
+        inverse_bind: ``[J, 4, 4]`` ``inv(bind_globals)``.
+        bind_poses: the bind pose as one-frame :class:`Poses` of the skeleton (metres).
+        skeleton: the subject's skeleton.
+        anchors: the muscle anchors (:class:`MuscleAnchors`) or ``None``.
+        pushed_mm: ``[V]`` how far the push-out moved each vertex, millimetres.
+        info: figures of the fit (``girth``, ``min_clearance_mm``, ...).
+    """
+
+    joint_names: tuple[str, ...]
+    joint_index: np.ndarray
+    joints: np.ndarray
+    weights: np.ndarray
+    bind_vertices_m: np.ndarray
+    faces: np.ndarray
+    uvs: np.ndarray | None
+    bind_globals: np.ndarray
+    inverse_bind: np.ndarray
+    bind_poses: Poses
+    skeleton: Skeleton
+    anchors: Any = None
+    pushed_mm: np.ndarray | None = None
+    table: Any = None
+    calibration: Any = None
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_vertices(self) -> int:
+        """Number of skin vertices V."""
+        return int(self.bind_vertices_m.shape[0])
+
+    def skinning_matrices(self, poses: Poses) -> np.ndarray:
+        """``[F, J, 3, 4]`` ``G_j(t) @ inverse_bind_j`` (top three rows) for ``poses``."""
+        poses = poses.in_metres()
+        rot = poses.rotations[:, self.joint_index]
+        tr = poses.starts[:, self.joint_index]
+        inv = self.inverse_bind
+        out = np.empty((poses.n_frames, len(self.joint_names), 3, 4))
+        out[..., :3] = rot @ inv[:, :3, :3]
+        out[..., 3] = np.einsum("fjab,jb->fja", rot, inv[:, :3, 3]) + tr
+        return out
+
+
+def _segments(tpl: Template, names_all: tuple[str, ...], parents: np.ndarray,
+              names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Template start and end ``[J, 3]`` of each skin joint ``names`` (a subset of the
+    skeleton's joints ``names_all`` with joint ``parents``): a bone starts at the template
+    end of its nearest ancestor the skin has (the pelvis for the root)."""
+    pelvis = tpl.bone_heads_m[tpl.bone("root")]
+    start = np.empty((len(names), 3))
+    end = np.empty((len(names), 3))
+    for i, n in enumerate(names):
+        if n == "root":
+            start[i] = end[i] = pelvis
+            continue
+        p = int(parents[names_all.index(n)])
+        while names_all[p] not in names:
+            p = int(parents[p])
+        start[i] = end[names.index(names_all[p])]
+        end[i] = tpl.bone_tails_m[tpl.bone(n)]
+    return start, end
+
+
+def bind_pose(skeleton: Skeleton, template: Template | None = None
+              ) -> tuple[Poses, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """The bind pose of ``skeleton``: one-frame :class:`Poses` in metres, the template
+    segment starts and ends ``[J, 3]`` of the skin joints, and their names.
+
+    See the module docstring for the rule."""
+    tpl = template or load_template()
+    rest = rest_pose(skeleton, units="m")
+    names_all = tuple(rest.joint_names)
+    names = tuple(n for n in names_all if n in tpl.asf_names)
+    t_start, t_end = _segments(tpl, names_all, rest.parents, names)
+    n_j = len(names_all)
+    rot = np.tile(np.eye(3), (n_j, 1, 1))
+    starts = np.zeros((n_j, 3))
+    ends = np.zeros((n_j, 3))
+    starts[0] = ends[0] = tpl.bone_heads_m[tpl.bone("root")]
+    lengths = np.linalg.norm(rest.ends[0] - rest.starts[0], axis=1)
+    dirs = rest.ends[0] - rest.starts[0]
+    for j in range(1, n_j):
+        p = int(rest.parents[j])
+        d = dirs[j]
+        rp = rot[p]
+        if names_all[j] in names and lengths[j] > 0:
+            i = names.index(names_all[j])
+            u = t_end[i] - t_start[i]
+            rot[j] = minimal_rotation(rp @ d, u) @ rp if np.linalg.norm(u) > 1e-9 else rp
+        else:
+            rot[j] = rp
+        starts[j] = ends[p]
+        ends[j] = starts[j] + rot[j] @ d
+    cmat = np.concatenate([np.eye(3)[None], axis_matrices(skeleton)])
+    scale, rule = scale_to_metres(skeleton)
+    poses = Poses(joint_names=names_all, parents=rest.parents, rotations=rot[None],
+                  axes=(rot @ cmat)[None], starts=starts[None], ends=ends[None],
+                  frame_numbers=np.array([1], dtype=np.int64), fps=120.0, units="m",
+                  scale_used=float(scale), scale_rule=rule)
+    return poses, t_start, t_end, names
+
+
+def _girth(skeleton: Skeleton, tpl: Template, t_start: np.ndarray, t_end: np.ndarray,
+           names: tuple[str, ...], bind: Poses) -> float:
+    """Subject / template length of the leg-spine-head chain (1 if a bone is missing)."""
+    sub = tem = 0.0
+    for n in _HEIGHT_CHAIN:
+        if n not in names:
+            return 1.0
+        i = names.index(n)
+        j = bind.index(n)
+        sub += float(np.linalg.norm(bind.ends[0, j] - bind.starts[0, j]))
+        tem += float(np.linalg.norm(t_end[i] - t_start[i]))
+    return sub / tem if tem > 0 else 1.0
+
+
+def fit_vertices(skeleton: Skeleton, template: Template | None = None) -> dict:
+    """The template fitted to ``skeleton`` at its bind pose, before the push-out.
+
+    Returns ``{"vertices_m" [V, 3], "joints" [V, 4] (into names), "weights" [V, 4],
+    "names", "bind" (Poses), "girth"}``."""
+    tpl = template or load_template()
+    bind, t_start, t_end, names = bind_pose(skeleton, tpl)
+    g = _girth(skeleton, tpl, t_start, t_end, names, bind)
+    # rig bone -> skin joint: its ASF bone, or the nearest rig ancestor the skeleton has
+    rig_to_joint = np.empty(len(tpl.bone_names), dtype=np.int64)
+    for b in range(len(tpl.bone_names)):
+        k = b
+        while tpl.asf_names[k] not in names:
+            k = int(tpl.bone_parents[k])
+        rig_to_joint[b] = names.index(tpl.asf_names[k])
+    v = np.asarray(tpl.vertices_m, dtype=float)
+    jt = rig_to_joint[np.asarray(tpl.joints, dtype=np.int64)]                   # [V, 4]
+    w = np.asarray(tpl.weights, dtype=float)
+    ji = np.array([bind.index(n) for n in names])
+    b_start = bind.starts[0, ji]
+    b_end = bind.ends[0, ji]
+    t_len = np.linalg.norm(t_end - t_start, axis=1)
+    b_len = np.linalg.norm(b_end - b_start, axis=1)
+    u = (t_end - t_start) / np.where(t_len > 1e-9, t_len, 1.0)[:, None]
+    k_ax = np.where(t_len > 1e-9, b_len / np.where(t_len > 1e-9, t_len, 1.0), g)
+    g_j = np.clip(np.sqrt(k_ax * g), 0.8 * g, 1.25 * g)
+    is_root = np.array([n == "root" for n in names])
+    g_j[is_root] = g
+    out = np.zeros_like(v)
+    for k in range(4):
+        j = jt[:, k]
+        p = v - t_start[j]
+        a = np.einsum("vi,vi->v", p, u[j])
+        r = p - a[:, None] * u[j]
+        ln = t_len[j]
+        inside = np.clip(a, 0.0, ln)
+        a_new = inside * k_ax[j] + (a - inside) * g_j[j]
+        f = b_start[j] + a_new[:, None] * u[j] + g_j[j][:, None] * r
+        f[is_root[j]] = (b_start[j] + g * p)[is_root[j]]
+        out += w[:, k:k + 1] * f
+    return {"vertices_m": out, "joints": jt, "weights": w, "names": names, "bind": bind,
+            "girth": g}
+
+
+def _skeleton_key(skeleton: Skeleton, extra: str = "") -> str:
+    """A digest of what the binding depends on (bone names, directions, lengths, axes)."""
+    h = hashlib.sha256(extra.encode())
+    for b in skeleton.bones:
+        h.update(b.name.encode())
+        h.update(np.asarray(b.direction, dtype=float).tobytes())
+        h.update(np.float64(b.length).tobytes())
+        h.update(np.asarray(b.axis, dtype=float).tobytes())
+    h.update(np.float64(scale_to_metres(skeleton)[0]).tobytes())
+    return h.hexdigest()
+
+
+def compact_joints(joints: np.ndarray, weights: np.ndarray, n_joints: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Merge repeated joint indices in each row, keep the four largest, renormalise:
+    ``joints [V, 4]`` uint16 and ``weights [V, 4]`` float32 (unused slots weight 0)."""
+    n_v = joints.shape[0]
+    dense = np.zeros((n_v, n_joints))
+    np.add.at(dense, (np.repeat(np.arange(n_v), joints.shape[1]), joints.reshape(-1)),
+              weights.reshape(-1))
+    order = np.argsort(-dense, axis=1, kind="stable")[:, :4]
+    w = np.take_along_axis(dense, order, axis=1)
+    w /= w.sum(axis=1, keepdims=True)
+    return order.astype(np.uint16), w.astype(np.float32)
+
+
+def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(rot), 4, 4))
+    out[:, :3, :3] = rot
+    out[:, :3, 3] = trans
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
+              push_out: bool = False, clearance_m: float = 0.002) -> SkinBinding:
+    """The skin of ``skeleton``: the template fitted to its proportions at the bind pose,
+    pushed out over its bones and muscles (``table``: the muscle table, default the
+    shipped one; ``calibration``: the anatomy calibration, default ``calibrate``), with
+    muscle anchors for the bulge.  Cached per skeleton (same bones, lengths and axes) and
+    table/calibration identity in this process."""
+    key = _skeleton_key(skeleton, f"{id(table)}/{id(calibration)}/{push_out}/{clearance_m}")
+    hit = _CACHE.get(key)
+    if hit is not None:
+        return hit
+    fit = fit_vertices(skeleton)
+    names = fit["names"]
+    bind: Poses = fit["bind"]
+    joints, weights = compact_joints(fit["joints"], fit["weights"], len(names))
+    ji = np.array([bind.index(n) for n in names], dtype=np.int64)
+    globals_ = _transforms(bind.rotations[0, ji], bind.starts[0, ji])
+    tpl = load_template()
+    verts = fit["vertices_m"]
+    info: dict = {"girth": fit["girth"]}
+    anchors = None
+    pushed = np.zeros(len(verts))
+    if push_out:
+        from .fit import anchor_muscles, inner_parts, push_out_skin
+        inner = inner_parts(skeleton, bind, table=table, calibration=calibration)
+        verts, joints, weights, pushed, stats = push_out_skin(
+            verts, np.asarray(tpl.faces), joints, weights, names, inner, clearance_m)
+        info.update(stats)
+        anchors = anchor_muscles(verts, np.asarray(tpl.faces), inner)
+    binding = SkinBinding(
+        joint_names=names, joint_index=ji, joints=joints, weights=weights,
+        bind_vertices_m=verts, faces=np.ascontiguousarray(tpl.faces, dtype=np.int32),
+        uvs=None, bind_globals=globals_, inverse_bind=np.linalg.inv(globals_),
+        bind_poses=bind, skeleton=skeleton, anchors=anchors, pushed_mm=pushed * 1000.0,
+        table=table, calibration=calibration, info=info)
+    _CACHE[key] = binding
+    return binding
+
+
+_CACHE: dict[str, SkinBinding] = {}

@@ -1,0 +1,109 @@
+"""The skin's contract with the outputs: shapes, dtypes, bind transforms and LBS exactly
+as glTF plays it (checked against a plain per-vertex loop)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from musclemotion.acclaim import read_amc, read_asf
+from musclemotion.kinematics import forward_kinematics
+from musclemotion.sample import sample_paths
+from musclemotion.skin import SkinBinding, SkinFrames, bind_skin, deform_skin, load_template
+
+
+@pytest.fixture(scope="module")
+def sample():
+    asf, amc = sample_paths()
+    sk = read_asf(asf)
+    return sk, read_amc(amc, sk)
+
+
+@pytest.fixture(scope="module")
+def binding(sample) -> SkinBinding:
+    return bind_skin(sample[0])
+
+
+def test_binding_fields(sample, binding):
+    sk, _ = sample
+    b = binding
+    tpl = load_template()
+    v = len(tpl.vertices_m)
+    j = len(b.joint_names)
+    assert j == 31
+    assert b.joints.shape == (v, 4) and b.joints.dtype == np.uint16
+    assert int(b.joints.max()) < j
+    assert b.weights.shape == (v, 4) and b.weights.dtype == np.float32
+    np.testing.assert_allclose(b.weights.sum(axis=1), 1.0, atol=1e-6)
+    assert b.bind_vertices_m.shape == (v, 3) and b.bind_vertices_m.dtype == np.float64
+    assert b.faces.dtype == np.int32 and b.faces.shape == tpl.faces.shape
+    names = sk.joint_names
+    assert [names[i] for i in b.joint_index] == list(b.joint_names)
+    bp = b.bind_poses
+    for k, i in enumerate(b.joint_index):
+        np.testing.assert_allclose(b.bind_globals[k, :3, :3], bp.rotations[0, i], atol=1e-12)
+        np.testing.assert_allclose(b.bind_globals[k, :3, 3], bp.starts[0, i], atol=1e-12)
+        np.testing.assert_allclose(b.inverse_bind[k] @ b.bind_globals[k], np.eye(4),
+                                   atol=1e-10)
+    # counter-clockwise outward: positive enclosed volume
+    x = b.bind_vertices_m
+    f = b.faces
+    vol = np.einsum("ij,ij->i", x[f[:, 0]], np.cross(x[f[:, 1]], x[f[:, 2]])).sum() / 6
+    assert vol > 0.03
+
+
+def test_bind_pose_bones_follow_the_template(sample, binding):
+    """Each ASF bone at bind points along its template segment, with the subject's length."""
+    from musclemotion.kinematics import rest_pose
+    from musclemotion.skin import bind_pose
+    sk, _ = sample
+    bp, t_start, t_end, names = bind_pose(sk)
+    rest = rest_pose(sk, units="m")
+    for i, n in enumerate(names):
+        if n == "root":
+            continue
+        j = bp.index(n)
+        d = bp.ends[0, j] - bp.starts[0, j]
+        u = t_end[i] - t_start[i]
+        assert np.dot(d, u) / np.linalg.norm(d) / np.linalg.norm(u) > 1 - 1e-9, n
+        np.testing.assert_allclose(np.linalg.norm(d),
+                                   np.linalg.norm(rest.ends[0, j] - rest.starts[0, j]))
+        # a bone starts where its parent ends
+        np.testing.assert_allclose(bp.starts[0, j], bp.ends[0, bp.parents[j]])
+
+
+def test_lbs_matches_a_per_vertex_loop(sample, binding):
+    sk, motion = sample
+    poses = forward_kinematics(sk, motion.select(slice(0, 400, 97)), units="m")
+    out = deform_skin(binding, poses)
+    assert isinstance(out, SkinFrames)
+    f, v = poses.n_frames, binding.n_vertices
+    for arr in (out.vertices_m, out.lbs_vertices_m, out.normals):
+        assert arr.shape == (f, v, 3) and arr.dtype == np.float32
+    assert out.correction_mm.shape == (f, v)
+    rng = np.random.default_rng(1)
+    for t in range(f):
+        for vi in rng.choice(v, 40, replace=False):
+            acc = np.zeros(3)
+            xb = np.append(binding.bind_vertices_m[vi], 1.0)
+            for k in range(4):
+                jj = int(binding.joints[vi, k])
+                i = int(binding.joint_index[jj])
+                g = np.eye(4)
+                g[:3, :3] = poses.rotations[t, i]
+                g[:3, 3] = poses.starts[t, i]
+                acc += float(binding.weights[vi, k]) * (g @ binding.inverse_bind[jj] @ xb)[:3]
+            np.testing.assert_allclose(out.lbs_vertices_m[t, vi], acc, atol=2e-6)
+    n = np.linalg.norm(out.normals, axis=-1)
+    np.testing.assert_allclose(n, 1.0, atol=1e-4)
+
+
+def test_lbs_at_the_bind_pose_is_the_bind_mesh(binding):
+    out = deform_skin(binding, binding.bind_poses)
+    np.testing.assert_allclose(out.lbs_vertices_m[0], binding.bind_vertices_m, atol=1e-6)
+
+
+def test_bad_quality_raises(binding):
+    from musclemotion.errors import MusclemotionError
+    with pytest.raises(MusclemotionError):
+        deform_skin(binding, binding.bind_poses, quality="best")
