@@ -12,7 +12,9 @@ per frame into the frame rate 2 otherwise idle cores could reach if the work ove
 perfectly (an estimate, independent of the machine's load).  The baseline is the same
 work done one step after the other: building the scene, rendering, encoding
 (1 / (1/build fps + 1/render fps + 1/encode fps)).
-Goal: end to end >= 30 fps on 2 cores.
+Goal: end to end >= 30 fps on 2 cores, with the skin too (``--skin``, the default: the
+same figures with the ``skin`` layer over the muscles, see-through at opacity 0.35 and
+opaque, beside the figures without it).
 """
 
 from __future__ import annotations
@@ -65,6 +67,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="runs per figure (best is kept)")
     ap.add_argument("--width", type=int, default=1280)
     ap.add_argument("--height", type=int, default=720)
+    ap.add_argument("--skin", action=argparse.BooleanOptionalAction, default=True,
+                    help="also measure with the skin layer (default on)")
     args = ap.parse_args()
 
     from dataclasses import replace
@@ -159,6 +163,42 @@ def main() -> None:
             e2e = line(f"end to end, aa={aa}", best(run_e2e, args.repeat))
             print(f"    = {e2e / seq[aa]:4.2f}x its one-after-the-other baseline; goal 30 fps "
                   f"here: {'met' if e2e >= 30 else 'not met'}")
+        if args.skin:
+            skin_layers = (*DEFAULT_LAYERS, "skin")
+
+            def run_build_skin():
+                c = Clock()
+                build_scene(skeleton, motion, times_s=times, layers=skin_layers)
+                return c.stop(n)
+            line("pose + meshes + skin (build_scene)", best(run_build_skin, args.repeat))
+            skin_scene = build_scene(skeleton, motion, times_s=times, layers=skin_layers)
+            v = skin_scene.skin.vertices_m.shape[1]
+            print(f"  the skin: {v} vertices, {skin_scene.skin.faces.shape[0]} triangles")
+            for opacity in (0.35, 1.0):
+                opts = replace(base, skin_opacity=opacity, layers=skin_layers)
+                sf = SceneFrames(skin_scene, opts)
+                r = GLRenderer(args.width, args.height, aa="fxaa")
+                list(render_frames(sf, [0], r))
+
+                def run_render_skin(sf=sf, r=r):
+                    c = Clock()
+                    for _ in render_frames(sf, range(n), r, channels=4):
+                        pass
+                    return c.stop(n)
+                line(f"render with skin {opacity:g}, aa=fxaa", best(run_render_skin,
+                                                                   args.repeat))
+                r.close()
+
+                def run_e2e_skin(opts=opts):
+                    c = Clock()
+                    sc = build_scene(skeleton, motion, times_s=times, layers=skin_layers)
+                    render_video(sc, os.path.join(tmp, "e2e_skin.mp4"), fps, opts,
+                                 quiet=True)
+                    return c.stop(n)
+                e2e = line(f"end to end with skin {opacity:g}, aa=fxaa",
+                           best(run_e2e_skin, args.repeat))
+                print(f"    = {e2e / seq['fxaa']:4.2f}x the baseline without the skin; goal "
+                      f"30 fps here: {'met' if e2e >= 30 else 'not met'}")
         short = times[:60]
         e2e = line(f"end to end, aa=fxaa, a {len(short) / fps:g} s clip",
                    best(lambda: run_e2e("fxaa", short), args.repeat))
@@ -181,6 +221,18 @@ def main() -> None:
                    kids_name="process")
         print(f"    (a new process: start-up, imports and reading included); goal 30 fps "
               f"here: {'met' if e2e >= 30 else 'not met'}")
+        if args.skin:
+            cmd_skin = [*cmd, "--layers", ",".join((*DEFAULT_LAYERS, "skin")),
+                        "--skin-opacity", "0.35"]
+
+            def run_cli_skin():
+                c = Clock()
+                subprocess.run(cmd_skin, check=True, stdout=subprocess.DEVNULL)
+                return c.stop(frames_cli)
+            e2e = line("... --layers +skin --skin-opacity 0.35", best(run_cli_skin,
+                                                                       args.repeat),
+                       kids_name="process")
+            print(f"    goal 30 fps here: {'met' if e2e >= 30 else 'not met'}")
 
 
 if __name__ == "__main__":

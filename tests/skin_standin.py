@@ -142,20 +142,33 @@ def lbs(binding, rotations: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return np.einsum("fvab,vb->fva", blend[..., :3, :3], x) + blend[..., :3, 3]
 
 
+def bulge(binding, rotations: np.ndarray, normals: np.ndarray, *, bulge_m: float = 0.012,
+          bend: tuple[int, int] | None = None) -> np.ndarray:
+    """``[F, V, 3]`` a made-up bulge: ``bulge_m`` times how far two joints are bent
+    (``(1 - cos angle) / 2``; ``bend``: their indices into ``rotations``, default the
+    binding's first two) times a smooth bump (from the UVs: largest half way along the
+    capsule, uneven around it; without UVs a smooth field over the bind positions), along
+    ``normals`` ``[F, V, 3]``."""
+    ja, jb = bend if bend is not None else binding.joint_index[:2]
+    ra, rb = rotations[:, ja], rotations[:, jb]
+    cos = np.clip((np.einsum("fij,fij->f", ra, rb) - 1.0) / 2.0, -1.0, 1.0)
+    amount = bulge_m * (1.0 - cos) / 2.0                             # [F]
+    if binding.uvs is not None:
+        u, t = (binding.uvs[:, k].astype(np.float64) for k in range(2))
+        bump = np.sin(np.pi * t) ** 2 * (1.0 + 0.5 * np.cos(2 * np.pi * u)) / 1.5   # [V]
+    else:
+        x, y, z = np.asarray(binding.bind_vertices_m, dtype=np.float64).T
+        bump = 0.5 * (1.0 + np.sin(7 * x) * np.sin(5 * y + 1) * np.sin(6 * z + 2))
+    return (amount[:, None, None] * bump[None, :, None]) * normals
+
+
 def deform(binding, rotations: np.ndarray, starts: np.ndarray, *, bulge_m: float = 0.012
            ) -> StandinFrames:
-    """LBS, then a made-up bulge: ``bulge_m`` times how far the two joints are bent
-    (``(1 - cos angle) / 2``) times a smooth bump along the capsule (largest half way,
-    uneven around it: from the UVs), along the LBS normals; normals recomputed on the
-    final surface."""
+    """LBS, then :func:`bulge` along the LBS normals; normals recomputed on the final
+    surface."""
     x_lbs = lbs(binding, rotations, starts)
     n_lbs = vertex_normals(x_lbs, binding.faces)
-    ra, rb = (rotations[:, binding.joint_index[k]] for k in range(2))
-    cos = np.clip((np.einsum("fij,fij->f", ra, rb) - 1.0) / 2.0, -1.0, 1.0)
-    bend = (1.0 - cos) / 2.0                                         # [F] 0..1
-    u, t = (binding.uvs[:, k].astype(np.float64) for k in range(2))
-    bump = np.sin(np.pi * t) ** 2 * (1.0 + 0.5 * np.cos(2 * np.pi * u)) / 1.5   # [V]
-    final = x_lbs + bulge_m * bend[:, None, None] * bump[None, :, None] * n_lbs
+    final = x_lbs + bulge(binding, rotations, n_lbs, bulge_m=bulge_m)
     return StandinFrames(final.astype(np.float32), x_lbs, vertex_normals(final, binding.faces)
                          .astype(np.float32), binding.faces)
 

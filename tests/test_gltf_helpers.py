@@ -212,16 +212,31 @@ class GltfFile:
 
     def _decode(self, index: int) -> np.ndarray:
         acc = self.doc.accessors[index]
-        view = self.doc.bufferViews[acc.bufferView]
         dt = np.dtype(_DTYPES[acc.componentType])
         k = _NCOMP[acc.type]
-        start = (view.byteOffset or 0) + (acc.byteOffset or 0)
-        stride = view.byteStride or dt.itemsize * k
-        raw = np.frombuffer(self.blob, dtype=np.uint8, count=stride * (acc.count - 1)
-                            + dt.itemsize * k, offset=start)
-        rows = np.stack([raw[i * stride:i * stride + dt.itemsize * k].view(dt)
-                         for i in range(acc.count)]) if stride != dt.itemsize * k \
-            else raw.view(dt).reshape(acc.count, k)
+        if acc.bufferView is None:               # all zeros, unless sparse says otherwise
+            rows = np.zeros((acc.count, k), dt)
+        else:
+            view = self.doc.bufferViews[acc.bufferView]
+            start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+            stride = view.byteStride or dt.itemsize * k
+            raw = np.frombuffer(self.blob, dtype=np.uint8, count=stride * (acc.count - 1)
+                                + dt.itemsize * k, offset=start)
+            rows = np.stack([raw[i * stride:i * stride + dt.itemsize * k].view(dt)
+                             for i in range(acc.count)]) if stride != dt.itemsize * k \
+                else raw.view(dt).reshape(acc.count, k)
+        if acc.sparse is not None:               # spec 3.6.2.3: substitute the values
+            sp = acc.sparse
+            iv = self.doc.bufferViews[sp.indices.bufferView]
+            idt = np.dtype(_DTYPES[sp.indices.componentType])
+            idx = np.frombuffer(self.blob, idt, sp.count, (iv.byteOffset or 0)
+                                + (sp.indices.byteOffset or 0)).astype(np.int64)
+            vv = self.doc.bufferViews[sp.values.bufferView]
+            vals = np.frombuffer(self.blob, dt, sp.count * k, (vv.byteOffset or 0)
+                                 + (sp.values.byteOffset or 0)).reshape(sp.count, k)
+            assert np.all(np.diff(idx) > 0), "sparse indices must increase strictly"
+            rows = rows.copy()
+            rows[idx] = vals
         out = rows.astype(np.float64)
         if acc.normalized:
             out = out / float(np.iinfo(dt).max)
@@ -288,22 +303,25 @@ class GltfFile:
             return world[0]
         return world
 
-    def skinned_vertices(self, node: int, world: np.ndarray) -> np.ndarray:
+    def skinned_vertices(self, node: int, world: np.ndarray,
+                         vertices: np.ndarray | None = None) -> np.ndarray:
         """World positions of a skinned mesh node's vertices (first primitive), for world
-        matrices ``[N, 4, 4]`` (-> ``[V, 3]``) or ``[T, N, 4, 4]`` (-> ``[T, V, 3]``)."""
+        matrices ``[N, 4, 4]`` (-> ``[V, 3]``) or ``[T, N, 4, 4]`` (-> ``[T, V, 3]``).
+        ``vertices``: the mesh's positions to skin (``[V, 3]`` or ``[T, V, 3]``, e.g. after
+        its morph targets, :meth:`mesh_vertices`); default its POSITION."""
         n = self.doc.nodes[node]
         skin = self.doc.skins[n.skin]
         prim = self.doc.meshes[n.mesh].primitives[0]
-        v = self.accessor(prim.attributes.POSITION)
+        v = self.accessor(prim.attributes.POSITION) if vertices is None else vertices
         joints = self.accessor(prim.attributes.JOINTS_0).astype(int)
         weights = self.accessor(prim.attributes.WEIGHTS_0)
         ibm = self.accessor(skin.inverseBindMatrices)
         jm = world[..., skin.joints, :, :] @ ibm                 # [..., K, 4, 4]
-        vh = np.c_[v, np.ones(len(v))]
+        vh = np.concatenate([v, np.ones((*v.shape[:-1], 1))], axis=-1)
         out = 0.0
         for k in range(4):
             m = jm[..., joints[:, k], :, :]                       # [..., V, 4, 4]
-            out = out + weights[:, k:k + 1] * np.einsum("...vij,vj->...vi", m, vh)
+            out = out + weights[:, k:k + 1] * np.einsum("...vij,...vj->...vi", m, vh)
         return out[..., :3]
 
     def mesh_vertices(self, node: int, weights: np.ndarray | None = None) -> np.ndarray:

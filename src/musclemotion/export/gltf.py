@@ -44,8 +44,24 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   vertices by more than ``quantize_m`` (default :data:`QUANTIZE_BUDGET_M`, 8e-6 m) in
   any frame, even for a client that uses the quaternion without renormalising; identical
   tracks share one accessor and sampler.  Joint rotations are always float32.
+* **Skin** (the ``skin`` layer, when the scene has one) -- one mesh skinned to the SAME
+  joint nodes with its own glTF ``skin`` (the binding's joints in its order, its inverse
+  bind matrices; the joint node's world matrix is the contract's ``G_j = [R_j | start_j]``,
+  so a client's skinning is exactly our LBS): POSITION = the bind vertices, NORMAL (bind
+  normals), TEXCOORD_0 (the template's UVs, v flipped to glTF's top-left origin),
+  JOINTS_0 (unsigned byte, or short past 255 joints), WEIGHTS_0 (normalized unsigned
+  short, each row summing to exactly 65535).  The muscle- and joint-driven correction
+  (final minus LBS) is carried by a few morph targets and a LINEAR ``weights`` track:
+  taken to rest space through the inverse of each vertex's blended LBS matrix (clamped:
+  where that matrix is ill-conditioned, the heaviest joint's rotation is used instead;
+  never more than :data:`MAX_REST_CORRECTION_M`), then truncated by SVD to the smallest
+  number of targets (at most ``skin_morphs``) whose largest rest-space error is within
+  :data:`MORPH_BUDGET_M`.  Targets are sparse accessors over the vertices the correction
+  ever moves.  Morph targets come before skinning in a client (as the spec orders), so
+  it plays ``LBS(x_bind + sum_k w_k(t) T_k)``; the node's ``extras`` hold the count, the
+  measured rest-space error and the clamped vertices.
 * **Materials** -- one PBR metallic-roughness material per tissue (bone ivory, muscle
-  red, tendon white, stick grey).
+  red, tendon white, stick grey, skin).
 * Everything else is float32; one buffer.
 
 Formats: ``.glb`` is binary (one file); ``.gltf`` is JSON with the buffer embedded as a
@@ -72,6 +88,7 @@ TISSUE_MATERIALS: dict[str, tuple[tuple[float, float, float, float], float]] = {
     "bone": ((0.87, 0.80, 0.62, 1.0), 0.6),
     "muscle": ((0.62, 0.07, 0.06, 1.0), 0.5),
     "tendon": ((0.92, 0.91, 0.86, 1.0), 0.4),
+    "skin": ((0.73, 0.48, 0.36, 1.0), 0.55),
 }
 
 #: a rigid part is skinned when its offset from its joint varies by at most this (metres)
@@ -84,6 +101,19 @@ CONSTANT_TOLERANCE = 1e-9
 #: rounding of the node chain
 QUANTIZE_BUDGET_M = 8e-6
 
+#: the skin's morph targets: the largest rest-space error (metres) the SVD truncation
+#: may leave (a client's float32 and 16-bit weights add a little more)
+MORPH_BUDGET_M = 1.5e-3
+#: default and largest number of skin morph targets
+MAX_SKIN_MORPHS = 32
+#: a vertex whose blended LBS matrix has a condition number above this is taken to rest
+#: space by its heaviest joint's rotation instead (the blend nearly collapses there)
+MAX_LBS_CONDITION = 10.0
+#: a rest-space correction is never longer than this (metres)
+MAX_REST_CORRECTION_M = 0.10
+#: a vertex whose correction never exceeds this (metres) is left out of the targets
+MORPH_ACTIVE_M = 1e-5
+
 _FLOAT, _UBYTE, _SHORT, _USHORT, _UINT = 5126, 5121, 5122, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 
@@ -91,7 +121,8 @@ _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 def write_gltf(scene: Scene, path: str | os.PathLike[str], *,
                layers: Sequence[str] | None = None,
                keep_constant_tracks: bool = False,
-               quantize_m: float | None = QUANTIZE_BUDGET_M) -> None:
+               quantize_m: float | None = QUANTIZE_BUDGET_M,
+               skin_morphs: int = MAX_SKIN_MORPHS) -> None:
     """Write ``scene`` to ``path`` (``.glb`` binary, or ``.gltf`` with embedded buffer).
 
     ``layers``: which layers' parts to include (names from
@@ -100,6 +131,8 @@ def write_gltf(scene: Scene, path: str | os.PathLike[str], *,
     its value never changes.  ``quantize_m``: a part's rotation track is stored as
     normalized int16 (8 instead of 16 bytes a frame) when that moves none of its vertices
     by more than this many metres in any frame; ``None`` keeps every rotation float32.
+    ``skin_morphs``: at most this many morph targets for the skin's correction (0: none,
+    plain skinning; 8 suits clients that morph only the glTF minimum of 8 attributes).
     Raises :class:`~musclemotion.errors.MusclemotionError` for
     an unknown suffix or layer, non-finite numbers, or times that do not increase.
     """
@@ -108,7 +141,8 @@ def write_gltf(scene: Scene, path: str | os.PathLike[str], *,
     if suffix not in (".glb", ".gltf"):
         raise MusclemotionError(f"glTF output must end in .glb or .gltf, not {suffix!r}",
                                 file=path)
-    gltf = _build(scene, layers, keep_constant_tracks, path, quantize_m=quantize_m)
+    gltf = _build(scene, layers, keep_constant_tracks, path, quantize_m=quantize_m,
+                  skin_morphs=skin_morphs)
     with atomic_path(path) as tmp:
         if suffix == ".glb":
             gltf.save_binary(str(tmp))
@@ -119,11 +153,11 @@ def write_gltf(scene: Scene, path: str | os.PathLike[str], *,
 def scene_to_gltf(scene: Scene, *, layers: Sequence[str] | None = None,
                   keep_constant_tracks: bool = False,
                   quantize_m: float | None = QUANTIZE_BUDGET_M,
-                  embed: bool = False) -> object:
+                  embed: bool = False, skin_morphs: int = MAX_SKIN_MORPHS) -> object:
     """The ``pygltflib.GLTF2`` document :func:`write_gltf` writes (buffer as binary blob,
     or as a base64 data URI when ``embed``)."""
     return _build(scene, layers, keep_constant_tracks, None, embed=embed,
-                  quantize_m=quantize_m)
+                  quantize_m=quantize_m, skin_morphs=skin_morphs)
 
 
 # ----------------------------------------------------------------------------------------
@@ -282,7 +316,8 @@ def _unit_normals(n: np.ndarray) -> np.ndarray:
 
 def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
            path: str | None, *, embed: bool | None = None,
-           quantize_m: float | None = QUANTIZE_BUDGET_M) -> object:
+           quantize_m: float | None = QUANTIZE_BUDGET_M,
+           skin_morphs: int = MAX_SKIN_MORPHS) -> object:
     import pygltflib as g
 
     from .. import __version__
@@ -510,6 +545,11 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             group_nodes[part.layer] = len(gltf.nodes) - 1
         gltf.nodes[group_nodes[part.layer]].children.append(idx)
 
+    if "skin" in layers and scene.skin is not None and scene.skin_binding is not None:
+        skinned_roots.append(_skin_node(
+            gltf, buf, scene, joint_nodes, scene_roots[0], material("skin"), indices,
+            add_track, _node_name("skin", used_names), skin_morphs, path))
+
     scene_roots += skinned_roots + list(group_nodes.values())
 
     # ---- animation ----------------------------------------------------------------------
@@ -552,6 +592,211 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         gltf.buffers.append(g.Buffer(byteLength=len(blob)))
         gltf.set_binary_blob(blob)
     return gltf
+
+
+def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: int,
+               material: int, indices, add_track, name: str, max_morphs: int,
+               path: str | None) -> int:
+    """Add the skin mesh, its glTF skin and its morph targets; returns its node."""
+    import pygltflib as g
+    b, sk = scene.skin_binding, scene.skin
+    names = list(scene.joint_names)
+    missing = [n for n in b.joint_names if n not in names]
+    if missing:
+        raise MusclemotionError(f"skin: joints {', '.join(missing)} are not in the scene",
+                                file=path)
+    bind_v = np.asarray(b.bind_vertices_m, dtype=np.float64)
+    faces = np.asarray(b.faces)
+    _check_finite("skin", bind_v, sk.vertices_m, b.inverse_bind, path=path)
+    ibm = np.asarray(b.inverse_bind, dtype=np.float64)
+    gltf.skins.append(g.Skin(
+        name="skin", joints=[joint_nodes[names.index(n)] for n in b.joint_names],
+        skeleton=root,
+        inverseBindMatrices=buf.accessor(ibm.transpose(0, 2, 1).reshape(-1, 16), "MAT4")))
+    n_j = len(b.joint_names)
+    qw = quantized_weights(b.weights)
+    joints = np.where(qw > 0, np.asarray(b.joints), 0)     # unused slots name joint 0
+    attrs = g.Attributes(
+        POSITION=buf.accessor(bind_v, "VEC3", target=_ARRAY_BUFFER, minmax=True),
+        NORMAL=buf.accessor(_unit_normals(_area_normals(bind_v, faces)), "VEC3",
+                            target=_ARRAY_BUFFER),
+        JOINTS_0=buf.accessor(joints, "VEC4", target=_ARRAY_BUFFER,
+                              component=_UBYTE if n_j < 256 else _USHORT),
+        WEIGHTS_0=buf.accessor(qw, "VEC4", target=_ARRAY_BUFFER, component=_USHORT,
+                               normalized=True))
+    if b.uvs is not None:
+        uv = np.asarray(b.uvs, dtype=np.float64)
+        attrs.TEXCOORD_0 = buf.accessor(np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]), "VEC2",
+                                        target=_ARRAY_BUFFER)
+    extras = {"layer": "skin", "tissue": "skin", "morph_targets": 0}
+    targets, weights = [], None
+    if max_morphs > 0 and scene.n_frames > 1:
+        morphs = skin_morphs(b, sk, scene.joint_rotations, max_morphs=max_morphs)
+        extras.update(morph_targets=morphs.n_targets,
+                      morph_max_error_mm=round(1000.0 * morphs.max_error_m, 4),
+                      morph_clamped_vertices=morphs.clamped)
+        if morphs.n_targets:
+            idx = buf.view(morphs.active.astype(np.uint16 if len(bind_v) < 65536
+                                                else np.uint32).tobytes())
+            comp = _USHORT if len(bind_v) < 65536 else _UINT
+            for k in range(morphs.n_targets):
+                vals = morphs.targets[k]                             # [A, 3]
+                lo = np.minimum(vals.min(axis=0), 0.0) if len(vals) < len(bind_v) else \
+                    vals.min(axis=0)
+                hi = np.maximum(vals.max(axis=0), 0.0) if len(vals) < len(bind_v) else \
+                    vals.max(axis=0)
+                val_view = buf.view(np.ascontiguousarray(vals, np.float32).tobytes())
+                gltf.accessors.append(g.Accessor(
+                    byteOffset=None, componentType=_FLOAT, count=len(bind_v), type="VEC3",
+                    min=[float(x) for x in np.float32(lo)],
+                    max=[float(x) for x in np.float32(hi)],
+                    sparse=g.Sparse(count=len(vals),
+                                    indices=g.AccessorSparseIndices(bufferView=idx,
+                                                                    componentType=comp),
+                                    values=g.AccessorSparseValues(bufferView=val_view))))
+                targets.append(g.Attributes(POSITION=len(gltf.accessors) - 1))
+            weights = morphs.weights
+    gltf.meshes.append(g.Mesh(name="skin", primitives=[g.Primitive(
+        attributes=attrs, indices=indices(faces, len(bind_v)), material=material,
+        targets=targets or None)]))
+    gltf.nodes.append(_node_with_weights()(
+        name=name, mesh=len(gltf.meshes) - 1, skin=len(gltf.skins) - 1, extras=extras,
+        weights=None if weights is None else [float(x) for x in weights[0]]))
+    node = len(gltf.nodes) - 1
+    if weights is not None:
+        add_track(node, "weights", weights)
+    return node
+
+
+def quantized_weights(weights: np.ndarray) -> np.ndarray:
+    """``[V, 4]`` float weights (rows summing to 1) as uint16 whose rows sum to exactly
+    65535 (rounded, the remainder given to each row's largest weight), as glTF's
+    normalized WEIGHTS_0 needs."""
+    w = np.clip(np.asarray(weights, dtype=np.float64), 0.0, None)
+    w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-300)
+    q = np.round(w * 65535.0).astype(np.int64)
+    rows = np.arange(len(q))
+    top = np.argmax(q, axis=1)
+    q[rows, top] += 65535 - q.sum(axis=1)
+    return q.astype(np.uint16)
+
+
+@dataclass(frozen=True)
+class SkinMorphs:
+    """The skin's correction as morph targets: ``targets`` ``[K, A, 3]`` metres (rest
+    space) on the ``active`` vertices ``[A]``, ``weights`` ``[F, K]`` (a frame plays
+    ``x_bind + sum_k weights[f, k] targets[k]`` before skinning), the largest rest-space
+    error of the truncation ``max_error_m`` (metres) and the number of ``clamped``
+    vertex-frames (ill-conditioned or too long)."""
+
+    targets: np.ndarray
+    active: np.ndarray
+    weights: np.ndarray
+    max_error_m: float
+    clamped: int
+
+    @property
+    def n_targets(self) -> int:
+        """Number of targets K."""
+        return int(self.targets.shape[0])
+
+
+def rest_corrections(binding, skin, rotations: np.ndarray, *, chunk: int = 64
+                     ) -> tuple[np.ndarray, np.ndarray, int]:
+    """The skin's correction (final - LBS, metres) taken to rest space: ``A_v(t)^-1
+    c_v(t)``, ``A_v = sum_k w_k R_jk(t) R_jk(bind)^T`` the linear part of the vertex's
+    blended LBS matrix, so that skinning ``x_bind + d`` gives the final skin.  Where
+    ``A_v`` is ill-conditioned (Frobenius condition number ``|A| |A^-1|`` above
+    3 :data:`MAX_LBS_CONDITION`; a rotation's is 3) the heaviest joint's rotation is
+    inverted instead, and no result is longer than :data:`MAX_REST_CORRECTION_M`.
+
+    Returns ``(d [F, A, 3] float32, active [A], clamped)``: only the ``active`` vertices,
+    those whose correction ever exceeds :data:`MORPH_ACTIVE_M`, and how many
+    vertex-frames were clamped.  Vectorised over vertices (a closed-form 3x3 inverse), in
+    chunks of ``chunk`` frames."""
+    n_f, n_v = skin.vertices_m.shape[:2]
+    moved = np.zeros(n_v, bool)
+    for f0 in range(0, n_f, chunk):
+        c = skin.vertices_m[f0:f0 + chunk] - skin.lbs_vertices_m[f0:f0 + chunk]
+        moved |= (np.abs(c) > 0.5 * MORPH_ACTIVE_M).any(axis=(0, 2))
+    active = np.flatnonzero(moved)
+    jidx = np.asarray(binding.joint_index)
+    joints = np.asarray(binding.joints).astype(int)[active]
+    w = np.asarray(binding.weights, dtype=np.float64)[active]
+    bind_r = np.asarray(binding.bind_globals, dtype=np.float64)[:, :3, :3]       # [J, 3, 3]
+    heavy = joints[np.arange(len(w)), np.argmax(w, axis=1)]
+    out = np.empty((n_f, len(active), 3), np.float32)
+    clamped = 0
+    for f0 in range(0, n_f, chunk):
+        sl = slice(f0, min(f0 + chunk, n_f))
+        lin = np.asarray(rotations[sl][:, jidx], np.float64) @ np.swapaxes(bind_r, -1, -2)
+        a = np.zeros((lin.shape[0], len(active), 3, 3))
+        for k in range(joints.shape[1]):
+            a += w[None, :, k, None, None] * lin[:, joints[:, k]]
+        c = (np.asarray(skin.vertices_m[sl][:, active], np.float64)
+             - np.asarray(skin.lbs_vertices_m[sl][:, active], np.float64))
+        inv, det = _inverse3(a)
+        cond = np.linalg.norm(a, axis=(-2, -1)) * np.linalg.norm(inv, axis=(-2, -1))
+        bad = ~(np.abs(det) > 1e-12) | ~(cond <= 3.0 * MAX_LBS_CONDITION)
+        if np.any(bad):                       # the heaviest joint's rotation: R^-1 = R^T
+            inv[bad] = np.swapaxes(lin[:, heavy], -1, -2)[bad]
+        d = (inv @ c[..., None])[..., 0]
+        length = np.linalg.norm(d, axis=-1, keepdims=True)
+        long = length[..., 0] > MAX_REST_CORRECTION_M
+        d = np.where(long[..., None], d * (MAX_REST_CORRECTION_M / np.maximum(length, 1e-30)),
+                     d)
+        clamped += int(np.count_nonzero(bad | long))
+        out[sl] = d
+    return out, active, clamped
+
+
+def _inverse3(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``([..., 3, 3] inverse, [...] determinant)`` of ``a`` ``[..., 3, 3]`` in closed
+    form (rows of the inverse: cross products of ``a``'s columns over the determinant);
+    singular matrices give non-finite rows (callers test the determinant)."""
+    c0, c1, c2 = a[..., :, 0], a[..., :, 1], a[..., :, 2]
+    r = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-2)
+    det = np.sum(c0 * r[..., 0, :], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return r / det[..., None, None], det
+
+
+def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_SKIN_MORPHS,
+                budget_m: float = MORPH_BUDGET_M) -> SkinMorphs:
+    """The skin's correction as at most ``max_morphs`` morph targets: the rest-space
+    corrections (:func:`rest_corrections`) of the vertices that ever move more than
+    :data:`MORPH_ACTIVE_M`, truncated by SVD to the smallest K whose largest error (over
+    vertices and frames, metres) is within ``budget_m`` (or K = ``max_morphs``)."""
+    d, active, clamped = rest_corrections(binding, skin, rotations)
+    n_f = d.shape[0]
+    keep = np.linalg.norm(d, axis=-1).max(axis=0) > MORPH_ACTIVE_M
+    d, active = d[:, keep], active[keep]
+    empty = SkinMorphs(np.zeros((0, len(active), 3)), active, np.zeros((n_f, 0)), 0.0,
+                       clamped)
+    if not len(active):
+        return empty
+    m = d.reshape(n_f, -1).astype(np.float64)                              # [F, 3A]
+    u, s, vt = np.linalg.svd(m, full_matrices=False)
+    k_max = min(max_morphs, len(s))
+    residual = m.copy()
+    err = float(np.linalg.norm(residual.reshape(n_f, -1, 3), axis=-1).max())
+    k = 0
+    while k < k_max and err > budget_m:
+        residual -= np.outer(u[:, k] * s[k], vt[k])
+        k += 1
+        err = float(np.linalg.norm(residual.reshape(n_f, -1, 3), axis=-1).max())
+    if k == 0:
+        return SkinMorphs(empty.targets, active, empty.weights, err, clamped)
+    return SkinMorphs(vt[:k].reshape(k, len(active), 3), active, u[:, :k] * s[:k], err,
+                      clamped)
+
+
+def _area_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``[V, 3]`` area-weighted (not normalized) vertex normals."""
+    a, b, c = (verts[faces[:, k]] for k in range(3))
+    fn = np.cross(b - a, c - a)
+    return np.stack([sum(np.bincount(faces[:, k], fn[:, i], len(verts)) for k in range(3))
+                     for i in range(3)], axis=1)
 
 
 def _rigid_offset(part: Part, rot_g: np.ndarray, starts: np.ndarray,

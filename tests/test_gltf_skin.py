@@ -1,0 +1,188 @@
+"""The skin in glTF: a mesh skinned to the same joint nodes as the skeleton, its
+correction as sparse morph targets with a weights track.
+
+The file is played back by the independent evaluator of ``test_gltf_helpers`` (morph
+targets first, then skinning, as the glTF spec orders) and compared with the scene's own
+skin.  Skins: the tests' capsule stand-in (``skin_standin.py``, a made-up bulge on the
+sample's right arm) and, when installed, the real skin layer (``musclemotion.skin``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import skin_standin
+from musclemotion.acclaim import read_amc, read_asf
+from musclemotion.export.gltf import (
+    MORPH_BUDGET_M,
+    quantized_weights,
+    rest_corrections,
+    write_gltf,
+)
+from musclemotion.geometry.build import build_scene
+from musclemotion.geometry.scene import DEFAULT_LAYERS
+from musclemotion.sample import sample_paths
+from test_gltf import _report_summary, _validate
+from test_gltf_helpers import GltfFile
+
+
+@pytest.fixture(scope="module")
+def sample():
+    asf, amc = sample_paths()
+    sk = read_asf(asf)
+    return sk, read_amc(amc, sk)
+
+
+@pytest.fixture(scope="module")
+def scene(sample):
+    """Every 8th frame of the sample (120 frames), the stand-in skin on the right arm."""
+    sk, mo = sample
+    return skin_standin.with_skin(build_scene(sk, mo, frames=slice(0, None, 8),
+                                              layers=DEFAULT_LAYERS))
+
+
+def play(path, scene):
+    """``([F, V, 3] played skin, [F, V, 3] played with the morph weights at zero, file)``
+    at the scene's frame times."""
+    f = GltfFile(path)
+    node = next(i for i, n in enumerate(f.doc.nodes) if n.name == "skin")
+    world = f.world_matrices(np.asarray(scene.times_s, dtype=np.float64))
+    prim = f.doc.meshes[f.doc.nodes[node].mesh].primitives[0]
+    weights = f.weights[node]
+    morphed = f.mesh_vertices(node, weights) if prim.targets else None
+    played = f.skinned_vertices(node, world, morphed)
+    plain = f.skinned_vertices(node, world)
+    return played, plain, f, node
+
+
+def errors_mm(a, b):
+    d = 1000.0 * np.linalg.norm(np.asarray(a, float) - np.asarray(b, float), axis=-1)
+    return float(np.sqrt(np.mean(d ** 2))), float(d.max())
+
+
+def test_played_back_skin_matches_ours(scene, tmp_path):
+    out = tmp_path / "skin.glb"
+    write_gltf(scene, out)
+    played, plain, f, node = play(out, scene)
+    rms, worst = errors_mm(played, scene.skin.vertices_m)
+    corr = float(np.abs(scene.skin.correction_mm).max())
+    extras = f.doc.nodes[node].extras
+    print(f"stand-in: {extras}; played vs ours RMS {rms:.3f} mm, max {worst:.3f} mm; "
+          f"correction up to {corr:.1f} mm")
+    assert corr > 8.0                                   # there is a correction to carry
+    assert rms <= 0.5 and worst <= 2.0
+    assert 1 <= extras["morph_targets"] <= 32
+    # skinning alone is exactly our LBS (16-bit weights, float32 numbers)
+    assert errors_mm(plain, scene.skin.lbs_vertices_m)[1] < 0.02
+    # the same joints: the skin's joints are the skeleton's joint nodes, by name
+    skin = f.doc.skins[f.doc.nodes[node].skin]
+    assert [f.doc.nodes[j].name for j in skin.joints] == list(scene.skin_binding.joint_names)
+    assert set(skin.joints) <= set(f.doc.skins[0].joints)
+    # sparse targets over the moving vertices only
+    prim = f.doc.meshes[f.doc.nodes[node].mesh].primitives[0]
+    acc = f.doc.accessors[prim.targets[0]["POSITION"]]
+    assert acc.sparse is not None and acc.bufferView is None
+    assert acc.sparse.count < acc.count
+
+
+def test_without_morph_targets_the_correction_is_lost(scene, tmp_path):
+    """skin_morphs=0 writes plain skinning: the played skin is then LBS, off by the
+    whole correction (so the test above checks the targets, not luck)."""
+    out = tmp_path / "plain.glb"
+    write_gltf(scene, out, skin_morphs=0)
+    played, _, f, node = play(out, scene)
+    assert f.doc.nodes[node].extras["morph_targets"] == 0
+    assert errors_mm(played, scene.skin.vertices_m)[1] > 8.0
+    assert errors_mm(played, scene.skin.lbs_vertices_m)[1] < 0.02
+
+
+def test_few_targets_bound_the_error_as_reported(scene, tmp_path):
+    """With at most 2 targets the error grows, and the file reports it honestly."""
+    out = tmp_path / "two.glb"
+    write_gltf(scene, out, skin_morphs=2)
+    played, _, f, node = play(out, scene)
+    extras = f.doc.nodes[node].extras
+    assert extras["morph_targets"] <= 2
+    rms, worst = errors_mm(played, scene.skin.vertices_m)
+    assert worst <= extras["morph_max_error_mm"] * 1.2 + 0.05
+
+
+def test_rest_corrections_skin_back_to_the_final_surface(scene):
+    """d = A^-1 c: skinning x_bind + d gives the final skin (independent per-vertex LBS
+    in the stand-in)."""
+    b, sk = scene.skin_binding, scene.skin
+    d_active, active, clamped = rest_corrections(b, sk, scene.joint_rotations)
+    d = np.zeros(sk.vertices_m.shape)
+    d[:, active] = d_active
+    assert 0 < len(active) < sk.vertices_m.shape[1]       # only where the bulge is
+    moved = replace(b, bind_vertices_m=b.bind_vertices_m[None] + d)
+    x = np.stack([skin_standin.lbs(replace(moved, bind_vertices_m=moved.bind_vertices_m[k]),
+                                   scene.joint_rotations[k:k + 1],
+                                   scene.joint_starts[k:k + 1])[0]
+                  for k in range(0, scene.n_frames, 10)])
+    assert clamped == 0
+    assert np.abs(x - sk.vertices_m[::10]).max() < 1e-5
+
+
+def test_quantized_weights_sum_to_one_exactly():
+    rng = np.random.default_rng(1)
+    w = rng.dirichlet(np.ones(4), 1000)
+    w[::7, 2:] = 0.0
+    q = quantized_weights(w)
+    assert q.dtype == np.uint16 and np.all(q.astype(int).sum(axis=1) == 65535)
+    assert np.abs(q / 65535.0 - w / w.sum(1, keepdims=True)).max() <= 3 / 65535
+
+
+def test_khronos_validator_reports_no_errors(scene, tmp_path):
+    out = tmp_path / "v.glb"
+    write_gltf(scene, out)
+    report = _validate(out)
+    print(_report_summary(report))
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
+    assert report["info"]["hasMorphTargets"] is True
+
+
+def _real_skin():
+    try:
+        import musclemotion.skin  # noqa: F401
+    except ImportError:
+        pytest.skip("the skin layer (musclemotion.skin) is not installed")
+
+
+def test_real_skin_thousand_frames_under_10_mb_and_plays_back(sample, tmp_path):
+    """1000 frames of the sample with skeleton, muscles and the real skin: at most
+    10 MB, valid, and played back within 0.5 mm RMS / 2 mm max of our skin.  Checked as
+    the skin is and with a dense made-up correction on top (every vertex, pose-driven:
+    the worst case for sparse targets), so the size holds once the bulge is there."""
+    _real_skin()
+    sk, mo = sample
+    times = np.linspace(0.0, (mo.n_frames - 1) / mo.fps, 1000)
+    scene = build_scene(sk, mo, times_s=times, layers=(*DEFAULT_LAYERS, "skin"))
+    b = scene.skin_binding
+    bend = (scene.joint_index("rhumerus"), scene.joint_index("rradius"))
+    extra = skin_standin.bulge(b, scene.joint_rotations, scene.skin.normals, bulge_m=0.006,
+                               bend=bend)
+    dense = replace(scene.skin, vertices_m=(scene.skin.vertices_m + extra).astype(np.float32))
+    for label, s in (("as built", scene), ("with a dense correction", replace(scene,
+                                                                             skin=dense))):
+        out = tmp_path / "real.glb"
+        write_gltf(s, out)
+        size = out.stat().st_size
+        sub = replace(s, times_s=s.times_s[::50])
+        played, _, f, node = play(out, sub)
+        rms, worst = errors_mm(played, s.skin.vertices_m[::50])
+        print(f"real skin {label}: {size / 1e6:.2f} MB, {f.doc.nodes[node].extras}, "
+              f"played RMS {rms:.3f} mm max {worst:.3f} mm")
+        assert size <= 10e6
+        assert rms <= 0.5 and worst <= 2.0
+        if label != "as built":
+            assert f.doc.nodes[node].extras["morph_targets"] >= 1
+            report = _validate(out)
+            assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
+
+
+def test_budget_is_what_the_targets_are_cut_to():
+    assert 0 < MORPH_BUDGET_M < 2e-3        # leaves room for float32 and weight rounding
