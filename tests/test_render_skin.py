@@ -41,16 +41,18 @@ def draw(scene, frame, **kw):
 
 
 def skin_mask(scene, frame, **kw):
-    """Pixels the skin covers: where the opaque skin changes the image, shrunk by two
-    pixels (FXAA and coverage make edges mixed)."""
+    """Pixels the skin covers: where the opaque skin (drawn alone: it hides the parts)
+    changes the empty view, shrunk by two pixels (FXAA and coverage make edges mixed)."""
     from scipy.ndimage import binary_erosion
     with_skin, _ = draw(scene, frame, **kw)
+    empty, _ = draw(replace(scene, skin=None), frame, layers=(), **kw)
     without, _ = draw(scene, frame, layers=PART_LAYERS, **kw)
-    covered = np.abs(with_skin - without).max(axis=-1) > 10
+    covered = np.abs(with_skin - empty).max(axis=-1) > 10
     return binary_erosion(covered, iterations=2), with_skin, without
 
 
 def test_opaque_skin_hides_the_biceps_and_has_skin_colour(scene):
+    """Under an opaque skin the parts it encloses are not drawn at all."""
     _, frames = draw(scene, 0, camera="front")
     part = next(p for p in scene.parts if p.name == "muscle/left/biceps/0")
     c, r = project(part.translation[0], frames.camera.eye[0], frames.camera.target[0],
@@ -60,8 +62,7 @@ def test_opaque_skin_hides_the_biceps_and_has_skin_colour(scene):
     muscle, skin = window(bare, c, r, 1).mean(axis=0), window(img, c, r, 1).mean(axis=0)
     assert muscle[0] > 1.7 * muscle[1]                         # red without the skin
     assert skin[1] > 0.7 * skin[0] and skin[0] > skin[2]       # a skin tone over it
-    # the rest of the body is untouched away from the arm
-    assert np.abs(img - bare)[:, : W // 3].max() == 0 or (img != bare).mean() < 0.2
+    assert SceneFrames(scene, RenderOptions(width=W, height=H)).parts == ()
 
 
 @pytest.mark.parametrize("camera", ["front", "side"])
@@ -75,6 +76,7 @@ def test_see_through_skin_blends_its_nearest_surface_once(scene, camera):
     mask, opaque, bare = skin_mask(scene, frame, camera=camera, aa="none")
     seen, _ = draw(scene, frame, camera=camera, aa="none", skin_opacity=alpha)
     expect = alpha * opaque + (1 - alpha) * bare
+    mask &= np.abs(seen - bare).max(axis=-1) > 1        # not where a part is in front
     assert mask.sum() > 300
     err = np.abs(seen - expect).max(axis=-1)[mask]
     assert np.percentile(err, 99.5) <= 2.0 and err.max() <= 4.0
@@ -162,3 +164,22 @@ def test_cli_renders_the_skin_see_through(tmp_path, monkeypatch, capsys):
                "--skin-opacity", "1.5"])
     assert rc == 2
     assert "opacity" in capsys.readouterr().err
+
+
+def test_low_detail_skin_keeps_its_surface(scene):
+    """The clustered skin drawn at low detail: fewer triangles, each cluster at the mean
+    of its members, every cluster within a cell of the surface it came from, unit
+    normals."""
+    from musclemotion.render.video import SkinLod
+    b, sk = scene.skin_binding, scene.skin
+    cell = 0.03
+    lod = SkinLod(b.bind_vertices_m, b.faces, cell)
+    assert len(lod.faces) < 0.7 * len(b.faces) and lod.n_vertices < len(b.bind_vertices_m)
+    p, n, c = lod.apply(sk.vertices_m[20], sk.normals[20], sk.correction_mm[20])
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
+    from scipy.spatial import cKDTree
+    dist, _ = cKDTree(sk.vertices_m[20]).query(p)
+    assert dist.max() < 2 * cell
+    assert abs(float(c.max()) - float(sk.correction_mm[20].max())) < 0.5 * float(
+        sk.correction_mm[20].max())
+    assert lod.faces.min() >= 0 and lod.faces.max() < lod.n_vertices

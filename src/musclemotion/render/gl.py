@@ -233,6 +233,19 @@ void main() {
     gl_Position = u_proj * pv;
 }
 """
+#: the skin's depth-only pass (see-through mode): positions only, no shading
+_DEPTH_VS = """
+#version 330
+uniform mat4 u_view;
+uniform mat4 u_proj;
+in vec3 in_pos;
+void main() { gl_Position = u_proj * (u_view * vec4(in_pos, 1.0)); }
+"""
+_DEPTH_FS = """
+#version 330
+out vec4 f_col;
+void main() { f_col = vec4(0.0); }
+"""
 _SKIN_FS = (_MESH_FS.replace("out vec4 f_col;", "out vec4 f_col;\nuniform float u_alpha;")
             .replace("clamp(lin, 0.0, 1.0)), 1.0)", "clamp(lin, 0.0, 1.0)), u_alpha)"))
 
@@ -531,6 +544,7 @@ class GLRenderer:
         for name, (_, colour) in zip(("u_map_lo", "u_map_mid", "u_map_hi"),
                                      SKIN_CORRECTION_MAP, strict=True):
             self._skin_prog[name].value = tuple(colour)
+        self._depth_prog = ctx.program(vertex_shader=_DEPTH_VS, fragment_shader=_DEPTH_FS)
         self._skin: tuple | None = None     # (vao, position, normal, correction buffers)
 
     def load_skin(self, faces: np.ndarray, n_vertices: int) -> None:
@@ -552,7 +566,9 @@ class GLRenderer:
                                                  (nrm, "3f", "in_normal"),
                                                  (corr, "1f", "in_corr")],
                                index_buffer=ibo, index_element_size=4)
-        self._skin = (vao, pos, nrm, corr, ibo, n)
+        depth_vao = ctx.vertex_array(self._depth_prog, [(pos, "3f", "in_pos")],
+                                     index_buffer=ibo, index_element_size=4)
+        self._skin = (vao, pos, nrm, corr, ibo, depth_vao, n)
 
     def _draw_skin(self, skin: SkinInput, view: bytes, proj: bytes) -> None:
         """Draw the skin: opaque, or blended over what is drawn (a depth-only pass first,
@@ -560,7 +576,7 @@ class GLRenderer:
         import moderngl
         if self._skin is None:
             raise MusclemotionError("FrameInput.skin needs GLRenderer.load_skin first")
-        vao, pos, nrm, corr, _, n = self._skin
+        vao, pos, nrm, corr, _, depth_vao, n = self._skin
         p = np.asarray(skin.positions)
         if p.shape != (n, 3):
             raise MusclemotionError(f"skin positions must be [{n}, 3], got {list(p.shape)}")
@@ -581,10 +597,16 @@ class GLRenderer:
         if alpha >= 1.0:
             vao.render(moderngl.TRIANGLES)
             return
-        ctx.enable(moderngl.BLEND)
-        ctx.blend_func = moderngl.ZERO, moderngl.ONE        # depth of the nearest surface
-        vao.render(moderngl.TRIANGLES)                      # only (colour left as it is)
         fbo = self._scene_fbo
+        dp = self._depth_prog                               # depth of the nearest surface
+        dp["u_view"].write(view)                            # only (colour left as it is)
+        dp["u_proj"].write(proj)
+        fbo.color_mask = (False, False, False, False)
+        fbo.use()                                           # (applies the mask)
+        depth_vao.render(moderngl.TRIANGLES)
+        fbo.color_mask = (True, True, True, True)
+        fbo.use()
+        ctx.enable(moderngl.BLEND)
         fbo.depth_mask = False
         ctx.depth_func = "<="
         ctx.blend_func = (moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA,
@@ -596,7 +618,7 @@ class GLRenderer:
 
     def _release_skin(self) -> None:
         if self._skin is not None:
-            for r in self._skin[:5]:
+            for r in self._skin[:6]:
                 r.release()
             self._skin = None
 

@@ -63,7 +63,8 @@ class RenderOptions:
     #: bone meshes simplified: triangles are what a CPU rasteriser pays for) or "auto"
     #: (low except arm close-ups)
     detail: str = "auto"
-    #: the skin's opacity in (0, 1]: 1 opaque, less see-through over the muscles
+    #: the skin's opacity in (0, 1]: 1 opaque (the parts it encloses are then not drawn),
+    #: less see-through over the muscles
     skin_opacity: float = 1.0
 
 
@@ -71,7 +72,7 @@ class SceneFrames:
     """Per-frame :class:`~musclemotion.render.gl.FrameInput` for a scene.
 
     Attributes:
-        parts: the drawn parts (those on ``options.layers``).
+        parts: the drawn parts (those on ``options.layers``; none under an opaque skin).
         meshes: the distinct meshes (by identity), in first-use order.
         packed: per mesh, ``[F, N_g, 19]`` float32 instance data for all frames.
         camera: the :class:`~musclemotion.render.camera.CameraPath`.
@@ -95,6 +96,18 @@ class SceneFrames:
             raise MusclemotionError(f"skin opacity must be in (0, 1], got "
                                     f"{options.skin_opacity:g}")
         self.skin = scene.skin if "skin" in options.layers else None
+        #: the skin as drawn: the full mesh, or at low detail a vertex-clustered one
+        self.skin_lod: SkinLod | None = None
+        if self.skin is not None and (options.detail == "low" or (
+                options.detail == "auto" and not options.camera.endswith("-arm"))):
+            binding = scene.skin_binding
+            bind_v = (binding.bind_vertices_m if binding is not None
+                      else self.skin.vertices_m[0])
+            self.skin_lod = SkinLod(np.asarray(bind_v), self.skin.faces, LOW_SKIN_CELL_M)
+        if self.skin is not None and options.skin_opacity >= 1.0:
+            # an opaque skin hides what it encloses (every part layer): not drawn at all,
+            # which saves rasterising them (a CPU rasteriser pays for hidden triangles)
+            self.parts = ()
         self.skin_correction: np.ndarray | None = None
         if self.skin is not None and self.skin.vertices_m.shape[0] != f:
             raise MusclemotionError("the scene's skin has a different number of frames")
@@ -235,9 +248,11 @@ class SceneFrames:
         skin = None
         if self.skin is not None:
             o = self.options
-            skin = SkinInput(self.skin.vertices_m[i], self.skin.normals[i],
-                             None if self.skin_correction is None else self.skin_correction[i],
-                             (*TISSUE_COLOURS["skin"], TISSUE_SPECULAR["skin"]),
+            pos, nrm = self.skin.vertices_m[i], self.skin.normals[i]
+            corr = None if self.skin_correction is None else self.skin_correction[i]
+            if self.skin_lod is not None:
+                pos, nrm, corr = self.skin_lod.apply(pos, nrm, corr)
+            skin = SkinInput(pos, nrm, corr, (*TISSUE_COLOURS["skin"], TISSUE_SPECULAR["skin"]),
                              o.skin_opacity, self.correction_half_mm)
         return FrameInput(view=self.views[i], proj=self.proj,
                           instances=[g[i] for g in self.packed],
@@ -273,6 +288,44 @@ def _coarser(mesh: Mesh) -> Mesh:
         if small.faces.shape[0] >= 0.2 * mesh.faces.shape[0]:   # keep it recognisable
             return small
     return mesh
+
+
+#: cell size of the skin's simplification at ``detail="low"``, metres (its 13k vertices
+#: are ~7 mm apart: a third of the triangles are left, each a few pixels at 720 rows)
+LOW_SKIN_CELL_M = 0.015
+
+
+class SkinLod:
+    """A deforming mesh drawn simplified by vertex clustering: the clusters are made once
+    from the bind vertices (cells of ``cell_m`` metres), then every frame a cluster's
+    position, normal and correction are the means of its members' (sparse averaging:
+    about 0.3 ms a frame for 13k vertices).  ``faces`` ``[T', 3]`` over ``n_vertices``."""
+
+    def __init__(self, bind_vertices: np.ndarray, faces: np.ndarray, cell_m: float) -> None:
+        from scipy.sparse import csr_matrix
+        v = np.asarray(bind_vertices, dtype=float)
+        key = np.floor(v / cell_m).astype(np.int64)
+        _, inv = np.unique(key, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        m = int(inv.max()) + 1
+        count = np.bincount(inv, minlength=m).astype(np.float32)
+        self.mean = csr_matrix((1.0 / count[inv], (inv, np.arange(len(v)))), shape=(m, len(v)),
+                               dtype=np.float32)
+        f = inv[np.asarray(faces)]
+        keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+        self.faces = np.ascontiguousarray(f[keep], dtype=np.int32)
+        self.n_vertices = m
+
+    def apply(self, positions: np.ndarray, normals: np.ndarray,
+              correction: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The clusters' ``[V', 3]`` positions and unit normals (and ``[V']``
+        correction) from the full mesh's in one frame."""
+        p = self.mean @ np.asarray(positions, dtype=np.float32)
+        n = self.mean @ np.asarray(normals, dtype=np.float32)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        c = None if correction is None else self.mean @ np.asarray(correction, np.float32)
+        return p, n, c
 
 
 def cluster_vertices(mesh: Mesh, cell_m: float) -> Mesh:
@@ -442,7 +495,11 @@ def render_frames(frames: SceneFrames, indices: Iterable[int] | None = None,
     try:
         r.load_meshes(frames.meshes)
         if frames.skin is not None:
-            r.load_skin(frames.skin.faces, frames.skin.vertices_m.shape[1])
+            lod = frames.skin_lod
+            if lod is not None:
+                r.load_skin(lod.faces, lod.n_vertices)
+            else:
+                r.load_skin(frames.skin.faces, frames.skin.vertices_m.shape[1])
         ov = frames.overlay()
         scene = frames.scene
         for i in (range(frames.n_frames) if indices is None else indices):
