@@ -173,11 +173,12 @@ def deform(binding, rotations: np.ndarray, starts: np.ndarray, *, bulge_m: float
                          .astype(np.float32), binding.faces)
 
 
-def with_skin(scene, **kw):
-    """``scene`` with the stand-in skin bound at its first frame and deformed over all."""
+def with_skin(scene, *, joints: tuple[str, str] = ARM_JOINTS, **kw):
+    """``scene`` with the stand-in skin on ``joints`` bound at its first frame and
+    deformed over all."""
     from dataclasses import replace
     b = bind(scene.joint_names, scene.joint_rotations, scene.joint_starts,
-             scene.joint_positions)
+             scene.joint_positions, joints=joints)
     return replace(scene, skin=deform(b, scene.joint_rotations, scene.joint_starts, **kw),
                    skin_binding=b)
 

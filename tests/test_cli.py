@@ -305,6 +305,14 @@ def test_demo_writes_its_files(tmp_path: Path) -> None:
         expected += ["demo_positions.npz", "demo_positions.csv"]
     except ImportError:
         assert "skipped positions" in proc.stdout
+    try:
+        import moderngl  # noqa: F401
+
+        import musclemotion.skin  # noqa: F401
+        expected += ["demo_skin.mp4", "demo_skin.png", "demo_skin_correction.png",
+                     "demo_skin.glb"]
+    except ImportError:
+        assert "skipped skin" in proc.stdout
     for name in expected:
         assert (out / name).is_file(), name
         assert f"wrote {out / name}" in proc.stdout, name

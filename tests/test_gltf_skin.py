@@ -186,3 +186,23 @@ def test_real_skin_thousand_frames_under_10_mb_and_plays_back(sample, tmp_path):
 
 def test_budget_is_what_the_targets_are_cut_to():
     assert 0 < MORPH_BUDGET_M < 2e-3        # leaves room for float32 and weight rounding
+
+
+def test_cli_convert_writes_the_skin(tmp_path, monkeypatch):
+    """``musclemotion convert ... OUT.glb --layers bones,skin --skin-morphs 8`` (the real
+    skin layer, or the stand-in when it is not installed)."""
+    from musclemotion.cli.main import main
+    skin_standin.install(monkeypatch)
+    asf, amc = sample_paths()
+    out = tmp_path / "cli.glb"
+    rc = main(["convert", str(asf), str(amc), "-o", str(out), "--frames", "0:40",
+               "--layers", "bones,skin", "--skin-morphs", "8"])
+    assert rc == 0
+    f = GltfFile(out)
+    node = next(n for n in f.doc.nodes if n.name == "skin")
+    assert node.extras["morph_targets"] <= 8
+    assert len(f.doc.skins) == 2
+    assert not any(isinstance(n.extras, dict) and n.extras.get("layer") == "muscles"
+                   for n in f.doc.nodes)
+    assert main(["convert", str(asf), str(amc), "-o", str(tmp_path / "x.glb"),
+                 "--skin-morphs", "40"]) == 2

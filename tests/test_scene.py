@@ -105,7 +105,7 @@ def test_layers_are_chosen_and_checked(sample):
     assert {p.layer for p in only.parts} == {"skeleton"}
     assert only.n_frames == 5
     with pytest.raises(MusclemotionError, match="unknown layer"):
-        build_scene(sk, mo, layers=("skin",))
+        build_scene(sk, mo, layers=("hair",))
 
 
 def test_batched_frame_vertices_match_each_part(scene):

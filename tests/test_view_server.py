@@ -308,3 +308,42 @@ def test_follow_moves_each_camera_with_the_body_horizontally(monkeypatch):
         np.testing.assert_allclose(cam.position, [1.0 + 0.04, 2.0, 3.0 - 0.02])
     finally:
         v.stop()
+
+
+def test_skin_layer_sends_its_vertices_and_opacity():
+    """With a skin in the scene (the tests' stand-in capsule on the curling left arm of
+    the renderer's synthetic scene): one mesh
+    whose vertices follow the frame while shown, catch up when shown again, and an
+    opacity slider (1: opaque)."""
+    import skin_standin
+    from musclemotion.render.synthetic import arm_curl_scene
+    from musclemotion.view.model import SKIN_OPACITY
+    from musclemotion.view.server import Viewer
+    scene = arm_curl_scene(n_frames=30, fps=30.0, curl_deg=120.0)
+    scene = skin_standin.with_skin(scene, joints=("lhumerus", "lradius"))
+    v = Viewer(scene, port=0)
+    try:
+        h = v._skin
+        assert h is not None and h.visible and h.opacity == pytest.approx(SKIN_OPACITY)
+        assert not v._skin_opacity.disabled and not v._layer_boxes["skin"].disabled
+        for frame in (11, 29):
+            v.set_frame(frame)
+            np.testing.assert_array_equal(h.vertices, scene.skin.vertices_m[frame])
+        assert not np.array_equal(scene.skin.vertices_m[11], scene.skin.vertices_m[29])
+        v.set_layer_visible("skin", False)
+        assert not h.visible
+        v.set_frame(3)
+        np.testing.assert_array_equal(h.vertices, scene.skin.vertices_m[29])  # not sent
+        v.set_layer_visible("skin", True)
+        np.testing.assert_array_equal(h.vertices, scene.skin.vertices_m[3])   # caught up
+        v.set_skin_opacity(0.2)
+        assert h.opacity == pytest.approx(0.2)
+        v.set_skin_opacity(1.0)
+        assert h.opacity is None
+    finally:
+        v.stop()
+
+
+def test_no_skin_no_skin_controls(viewer):
+    assert viewer._skin is None
+    assert viewer._skin_opacity.disabled and viewer._layer_boxes["skin"].disabled

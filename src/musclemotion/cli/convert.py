@@ -91,8 +91,9 @@ def _amc(job: ConvertJob) -> None:
 
 def _gltf(job: ConvertJob) -> None:
     """glTF 2.0 (.glb binary, .gltf JSON with embedded buffer): skinned skeleton, bones,
-    muscles and tendons animated (metres; ``--layers`` picks the layers)."""
-    from ..export.gltf import write_gltf
+    muscles and tendons animated, and the skin (skinned, with morph targets for its
+    correction) when ``--layers`` has it (metres; ``--layers`` picks the layers)."""
+    from ..export.gltf import MAX_SKIN_MORPHS, write_gltf
     from ..geometry.build import build_scene
 
     if job.units != "m":
@@ -101,8 +102,10 @@ def _gltf(job: ConvertJob) -> None:
     layers = tuple(job.args.layers)
     scene = build_scene(job.skeleton, job.motion, layers=layers,
                         bone_meshes=load_bone_meshes(job.args),
-                        title=Path(job.args.motion).stem)
-    write_gltf(scene, job.output, layers=layers)
+                        title=Path(job.args.motion).stem,
+                        skin_quality=getattr(job.args, "skin_quality", "fast"))
+    write_gltf(scene, job.output, layers=layers,
+               skin_morphs=getattr(job.args, "skin_morphs", MAX_SKIN_MORPHS))
 
 
 #: output suffix (lower-case) -> writer; other modules may add entries
@@ -128,7 +131,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--units", choices=("m", "asf"), default="m",
                    help="lengths in metres (default) or in the ASF file's unit")
     add_scene_args(p, what="export (glTF only)")
+    p.add_argument("--skin-morphs", type=_morphs, default=32, metavar="K",
+                   help="glTF with the skin layer: at most K morph targets for the skin's "
+                        "correction (0..32, default 32; 8 for viewers that morph only "
+                        "the glTF minimum of 8 attributes; 0: plain skinning)")
     p.set_defaults(func=run)
+
+
+def _morphs(text: str) -> int:
+    if not text.strip().isdigit() or not 0 <= int(text) <= 32:
+        raise argparse.ArgumentTypeError(f"expected 0..32 morph targets, got {text!r}")
+    return int(text)
 
 
 def writer_for(output: str | Path) -> Callable[[ConvertJob], None]:

@@ -117,6 +117,43 @@ def step_gltf(ctx: DemoContext) -> None:
     ctx.wrote(out)
 
 
+def step_skin(ctx: DemoContext) -> None:
+    """``demo_skin.mp4`` (the whole sample, 30 fps, 1280x720: the skin see-through over
+    the muscles), ``demo_skin.png`` (one frame of it), ``demo_skin_correction.png`` (the
+    skin opaque, coloured by its correction over plain skinning, mm) and
+    ``demo_skin.glb`` (the same 30 fps frames as glTF with the skinned skin and its
+    morph targets)."""
+    from dataclasses import replace
+
+    from ..export.gltf import write_gltf
+    from ..geometry.build import build_scene
+    from ..geometry.scene import DEFAULT_LAYERS
+    from ..render.video import RenderOptions, render_still, render_video, video_times
+
+    m = ctx.motion
+    layers = (*DEFAULT_LAYERS, "skin")
+    scene = build_scene(ctx.skeleton, m, times_s=video_times(m.n_frames / m.fps, 30.0),
+                        layers=layers, title=ctx.motion_path.stem)
+    see_through = RenderOptions(layers=layers, skin_opacity=DEMO_SKIN_OPACITY)
+    out = ctx.path("demo_skin.mp4")
+    render_video(scene, out, 30.0, see_through, quiet=True)
+    ctx.wrote(out)
+    out = ctx.path("demo_skin.png")
+    render_still(scene, out, frame=scene.n_frames // 2, options=see_through)
+    ctx.wrote(out)
+    out = ctx.path("demo_skin_correction.png")
+    render_still(scene, out, frame=scene.n_frames // 2,
+                 options=replace(see_through, skin_opacity=1.0, color_by="skin-correction"))
+    ctx.wrote(out)
+    out = ctx.path("demo_skin.glb")
+    write_gltf(scene, out)
+    ctx.wrote(out)
+
+
+#: the skin's opacity in the demo's skin video and still
+DEMO_SKIN_OPACITY = 0.35
+
+
 def step_muscles(ctx: DemoContext) -> None:
     """``demo_muscles.csv`` (the muscle table) and ``demo_muscles.png`` (lengths and
     activation over time)."""
@@ -141,6 +178,7 @@ STEPS: list[tuple[str, Callable[[DemoContext], None]]] = [
     ("muscles", step_muscles),
     ("render", step_render),
     ("gltf", step_gltf),
+    ("skin", step_skin),
 ]
 
 

@@ -20,7 +20,10 @@ TISSUE_COLOURS: dict[str, tuple[int, int, int]] = {
     "bone": (226, 215, 190),
     "muscle": (182, 58, 58),
     "tendon": (236, 232, 214),
+    "skin": (224, 186, 160),
 }
+#: the skin's opacity when the viewer starts (see-through over the muscles)
+SKIN_OPACITY = 0.5
 #: colour of the selected muscle's parts
 HIGHLIGHT_COLOUR = (255, 205, 0)
 

@@ -1,11 +1,14 @@
 """The interactive browser viewer: a viser server showing a
 :class:`~musclemotion.geometry.scene.Scene` animated, with a timeline, layer toggles,
-muscle selection (click or list) with a length/strain/activation plot, and camera presets.
+muscle selection (click or list) with a length/strain/activation plot, camera presets,
+and the skin (when the scene has one) with an opacity slider.
 
 Every part is drawn through an instanced ("batched") mesh per group of parts sharing a
 mesh (:func:`~musclemotion.view.model.group_parts`); a frame change sends, per visible
 group, its instance positions, rotations and (if they change) per-axis scales, all
-precomputed for every frame when the viewer starts.
+precomputed for every frame when the viewer starts.  The skin is one mesh whose vertices
+(the scene's final skin, ``[V, 3]`` float32: 160 kB a frame for 13k vertices) are sent
+each frame while it is shown.
 
 viser is imported inside :class:`Viewer` only (``pip install musclemotion[view]``).
 """
@@ -27,7 +30,9 @@ from .model import (
     CAMERA_PRESETS,
     COLOUR_BY,
     HIGHLIGHT_COLOUR,
+    SKIN_OPACITY,
     STRAIN_FULL_SCALE,
+    TISSUE_COLOURS,
     MuscleCurve,
     MuscleKey,
     PartGroup,
@@ -293,6 +298,14 @@ class Viewer:
             if any(k is not None for k in g.muscle_keys()):
                 h.on_click(self._make_click_handler(g))
             self._handles.append(h)
+        self._skin = None                     # the skin: one mesh, its vertices per frame
+        if sc.skin is not None:
+            self._skin = srv.scene.add_mesh_simple(
+                "/body/skin", vertices=np.ascontiguousarray(sc.skin.vertices_m[0], np.float32),
+                faces=np.asarray(sc.skin.faces, np.uint32), color=TISSUE_COLOURS["skin"],
+                opacity=SKIN_OPACITY, material=self._material, side="front",
+                cast_shadow=False, receive_shadow=False)
+            self._skin_frame = 0
         # stick figure from the joints when the scene has no skeleton parts
         self._lines = None
         if not sc.layer("skeleton") and len(sc.joint_names) > 1:
@@ -334,13 +347,19 @@ class Viewer:
         with gui.add_folder("Layers"):
             self._layer_boxes = {}
             for layer in LAYERS:
-                present = bool(sc.layer(layer)) or (layer == "skeleton" and self._lines)
+                present = (bool(sc.layer(layer)) or (layer == "skeleton" and self._lines)
+                           or (layer == "skin" and self._skin is not None))
                 box = gui.add_checkbox(layer.capitalize(),
                                        initial_value=layer in self._initially_visible,
                                        disabled=not present,
                                        hint=None if present else "not in this scene")
                 box.on_update(lambda _e: self._update_visibility())
                 self._layer_boxes[layer] = box
+            self._skin_opacity = gui.add_slider(
+                "Skin opacity", min=0.05, max=1.0, step=0.05, initial_value=SKIN_OPACITY,
+                disabled=self._skin is None,
+                hint="1: opaque; less: see the muscles through the skin")
+            self._skin_opacity.on_update(lambda _e: self._update_skin_opacity())
             self._colour_by = gui.add_dropdown(
                 "Colour", options=list(COLOUR_BY), initial_value="tissue",
                 hint="muscles by tissue, activation (0-1: pale to deep red) or strain "
@@ -408,6 +427,29 @@ class Viewer:
                 h.visible = vis
             if self._lines is not None:
                 self._lines.visible = bool(self._layer_boxes["skeleton"].value)
+            if self._skin is not None:
+                vis = bool(self._layer_boxes["skin"].value)
+                if vis and not self._skin.visible:
+                    self._send_skin(self._frame)
+                self._skin.visible = vis
+
+    def set_skin_opacity(self, opacity: float) -> None:
+        """The skin's opacity in [0.05, 1] (1 opaque)."""
+        with self._lock:
+            self._skin_opacity.value = float(np.clip(opacity, 0.05, 1.0))
+            self._update_skin_opacity()
+
+    def _update_skin_opacity(self) -> None:
+        if self._skin is not None:
+            a = float(self._skin_opacity.value)
+            self._skin.opacity = None if a >= 1.0 else a
+
+    def _send_skin(self, frame: int) -> None:
+        """Send the skin's vertices of ``frame`` (if not sent already)."""
+        if self._skin_frame != frame:
+            self._skin.vertices = np.ascontiguousarray(self.scene.skin.vertices_m[frame],
+                                                       np.float32)
+            self._skin_frame = frame
 
     @staticmethod
     def _send_group(g: PartGroup, h: object, frame: int) -> None:
@@ -427,6 +469,8 @@ class Viewer:
                         self._send_group(g, h, frame)
                 if self._lines is not None and self._lines.visible:
                     self._lines.points = self._line_points(frame)
+                if self._skin is not None and self._skin.visible:
+                    self._send_skin(frame)
             if self._colour_by.value != "tissue":
                 self._send_colours(frame, animated_only=True)
         self._frame = frame
