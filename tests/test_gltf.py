@@ -218,7 +218,7 @@ def test_layers_select_parts(tmp_path):
     f = GltfFile(out)
     assert not any(n.name.startswith(("bone-", "tendon-", "stick-")) for n in f.doc.nodes)
     with pytest.raises(MusclemotionError, match="unknown layer"):
-        write_gltf(scene, tmp_path / "x.glb", layers=["skin"])
+        write_gltf(scene, tmp_path / "x.glb", layers=["hair"])
 
 
 def test_keep_constant_tracks_gives_same_geometry(tmp_path):

@@ -87,3 +87,64 @@ def test_blender_imports_skin_muscles_and_animation(tmp_path):
             dist = np.linalg.norm(want[:, None] - got[None], axis=-1).min(axis=1)
             print(f"frame {f}: {part.name} vertices within {dist.max():.1e} m")
             assert dist.max() < TOL_M, (part.name, dist.max())
+
+
+def test_blender_plays_the_skin_with_its_shape_keys(tmp_path):
+    """The skin (the tests' capsule stand-in on the sample's right arm, bulging as the
+    elbow bends): Blender imports it skinned to the same armature, its morph targets as
+    shape keys driven by the weights track, and its evaluated vertices (shape keys, then
+    the armature, as glTF orders) are our skin's within 0.5 mm RMS and 2 mm max."""
+    try:
+        import bpy
+    except ImportError:
+        skip_unless_required("Blender's bpy module is not installed (see this file's "
+                             "docstring, or run `make test-blender`)",
+                             "MUSCLEMOTION_REQUIRE_BLENDER")
+    from scipy.spatial import cKDTree
+
+    import skin_standin
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.geometry.build import build_scene
+    from musclemotion.geometry.scene import DEFAULT_LAYERS
+    from musclemotion.render.video import video_times
+    from musclemotion.sample import sample_paths
+    asf, amc = sample_paths()
+    sk = read_asf(asf)
+    scene = skin_standin.with_skin(build_scene(sk, read_amc(amc, sk), layers=DEFAULT_LAYERS,
+                                               times_s=video_times(3.0, 30.0, 2.0)))
+    assert float(np.abs(scene.skin.correction_mm).max()) > 5.0
+    out = tmp_path / "skin.glb"
+    write_gltf(scene, out)
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.context.scene.render.fps = 30
+    bpy.context.scene.render.fps_base = 1.0
+    assert bpy.ops.import_scene.gltf(filepath=str(out)) == {"FINISHED"}
+    obj = next(o for o in bpy.data.objects if o.type == "MESH" and o.name.startswith("skin"))
+    keys = obj.data.shape_keys
+    assert keys is not None and len(keys.key_blocks) >= 2          # Basis + the targets
+    assert any(m.type == "ARMATURE" for m in obj.modifiers)
+    start = min(a.frame_range[0] for a in bpy.data.actions)
+    bent = int(np.argmax(np.abs(scene.skin.correction_mm).max(axis=1)))
+    for f in sorted({0, 30, bent, 89}):
+        bpy.context.scene.frame_set(int(round(start)) + f)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        ev = obj.evaluated_get(depsgraph)
+        mesh = ev.to_mesh()
+        got = np.array([ev.matrix_world @ v.co for v in mesh.vertices])
+        ev.to_mesh_clear()
+        want = _to_blender(scene.skin.vertices_m[f])
+        dist, _ = cKDTree(got).query(want)
+        print(f"frame {f}: skin RMS {1000 * np.sqrt(np.mean(dist ** 2)):.3f} mm, "
+              f"max {1000 * dist.max():.3f} mm")
+        assert np.sqrt(np.mean(dist ** 2)) <= 5e-4 and dist.max() <= 2e-3
+    # with the shape keys muted the most bent frame is off by its bulge: they are played
+    for kb in keys.key_blocks[1:]:
+        kb.mute = True
+    bpy.context.scene.frame_set(int(round(start)) + bent)
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = ev.to_mesh()
+    got = np.array([ev.matrix_world @ v.co for v in mesh.vertices])
+    ev.to_mesh_clear()
+    dist, _ = cKDTree(got).query(_to_blender(scene.skin.vertices_m[bent]))
+    assert dist.max() > 3e-3

@@ -110,3 +110,49 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     # the body was drawn (pixels other than the blue background), muscles in red
     print(f"drawn {result['drawnFraction']:.1%}, red {result['redFraction']:.1%}")
     assert result["drawnFraction"] > 0.01 and result["redFraction"] > 0.002
+
+
+def test_three_plays_the_skin_with_its_morph_targets(page, artifacts_dir, tmp_path):
+    """The skin (the tests' capsule stand-in on the sample's right arm): three.js morphs
+    it (the weights track) and skins it to the same joints; its most bulging vertices
+    land on our skin's within 2 mm, and off it by the bulge with the morphs left out."""
+    if not (THREE / "build" / "three.module.js").is_file():
+        pytest.skip("tests/js/node_modules/three missing: run `npm ci --prefix tests/js` "
+                    "(.ci/run does)")
+    import skin_standin
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.geometry.build import build_scene
+    from musclemotion.geometry.scene import DEFAULT_LAYERS
+    from musclemotion.render.video import video_times
+    from musclemotion.sample import sample_paths
+    asf, amc = sample_paths()
+    sk = read_asf(asf)
+    scene = skin_standin.with_skin(build_scene(sk, read_amc(amc, sk), layers=DEFAULT_LAYERS,
+                                               times_s=video_times(3.0, 30.0, 2.0)))
+    corr = np.abs(scene.skin.correction_mm)
+    bent = int(np.argmax(corr.max(axis=1)))
+    picked = [int(v) for v in np.argsort(corr[bent])[-3:]] + [0]
+    assert corr[bent, picked[:3]].min() > 5.0
+    (tmp_path / "three").symlink_to(THREE, target_is_directory=True)
+    (tmp_path / "index.html").write_bytes((JS / "gltf_three.html").read_bytes())
+    for name, morphs in (("skin.glb", 32), ("plain.glb", 0)):
+        write_gltf(scene, tmp_path / name, skin_morphs=morphs)
+    frames = [0, bent]
+    times = ",".join(repr(float(scene.times_s[f])) for f in frames)
+    got = {}
+    with _serve(tmp_path) as base:
+        for name in ("skin.glb", "plain.glb"):
+            page.goto(f"{base}/index.html?model={name}&times={times}"
+                      f"&verts=skin:{':'.join(map(str, picked))}")
+            page.wait_for_function("window.result !== null", timeout=60_000)
+            got[name] = page.evaluate("window.result")
+            assert "error" not in got[name], got[name]
+        page.screenshot(path=str(artifacts_dir / "gltf_three_skin.png"))
+    assert page.console_errors == []
+    assert "skin.morphTargetInfluences" in got["skin.glb"]["tracks"]
+    for f, sample in zip(frames, got["skin.glb"]["samples"], strict=True):
+        want = scene.skin.vertices_m[f, picked]
+        np.testing.assert_allclose(sample["skin"], want, atol=2e-3)
+    plain = np.asarray(got["plain.glb"]["samples"][1]["skin"])
+    off = np.linalg.norm(plain[:3] - scene.skin.vertices_m[bent, picked[:3]], axis=1)
+    assert off.min() > 4e-3

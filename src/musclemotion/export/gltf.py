@@ -103,7 +103,7 @@ QUANTIZE_BUDGET_M = 8e-6
 
 #: the skin's morph targets: the largest rest-space error (metres) the SVD truncation
 #: may leave (a client's float32 and 16-bit weights add a little more)
-MORPH_BUDGET_M = 1.5e-3
+MORPH_BUDGET_M = 1.0e-3
 #: default and largest number of skin morph targets
 MAX_SKIN_MORPHS = 32
 #: a vertex whose blended LBS matrix has a condition number above this is taken to rest
