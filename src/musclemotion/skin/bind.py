@@ -13,11 +13,13 @@ placed at the template's pelvis.
 Proportions.  A template vertex ``v`` with weights ``w_k`` on bones ``j_k`` goes to
 ``sum_k w_k f_j(v)``, where ``f_j`` maps bone j's template segment onto its bind segment:
 along the axis, the part of ``v - head`` inside the segment is scaled by
-``k_j = L_asf / L_template`` (outside it by the girth factor), across the axis by the
-bone's girth factor ``g_j = sqrt(k_j g)`` clipped to ``[0.8 g, 1.25 g]`` with ``g`` the
-ratio of the subject's and the template's leg-spine-head chain; the root scales by ``g``
-about the pelvis.  Each joint's end points map to the same place from both of its
-bones, so the fitted surface stays continuous.
+``k_j = L_asf / L_template`` (outside it by the girth factor; bones without a child in
+the skin, whose ends are arbitrary, use the girth factor too), across the axis by the
+girth factor ``g``, the ratio of the subject's and the template's leg-spine-head chain
+(CMU spines and forearms are divided unlike the template's, so a bone's own length ratio
+is no measure of its girth); the root scales by ``g`` about the pelvis.  Each joint's end
+points map to the same place from both of its bones, so the fitted surface stays
+continuous.
 
 Push-out (see :func:`_push_out`): the bone and muscle meshes are posed at the bind pose;
 skin vertices closer than ``clearance_m`` (+ a margin) to them, or with them outside,
@@ -30,7 +32,11 @@ moved.
 from __future__ import annotations
 
 import hashlib
+import json
+import os
 from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,7 +45,7 @@ from ..anatomy.calibration import minimal_rotation
 from ..kinematics.forward import axis_matrices, rest_pose
 from ..kinematics.poses import Poses
 from ..skeleton import Skeleton, scale_to_metres
-from .template import Template, load_template
+from .template import Template, load_template, template_path
 
 #: bones whose lengths give the girth factor (template vs subject)
 _HEIGHT_CHAIN = ("lfemur", "ltibia", "lowerback", "upperback", "thorax", "lowerneck",
@@ -201,9 +207,16 @@ def fit_vertices(skeleton: Skeleton, template: Template | None = None) -> dict:
     b_len = np.linalg.norm(b_end - b_start, axis=1)
     u = (t_end - t_start) / np.where(t_len > 1e-9, t_len, 1.0)[:, None]
     k_ax = np.where(t_len > 1e-9, b_len / np.where(t_len > 1e-9, t_len, 1.0), g)
-    g_j = np.clip(np.sqrt(k_ax * g), 0.8 * g, 1.25 * g)
+    # a bone with no child in the skin (head, toes, fingers) ends nowhere in particular:
+    # its length is no measure of the body part, so it scales by the girth factor
+    has_child = np.zeros(len(names), dtype=bool)
+    for n in names:
+        p = int(bind.parents[bind.index(n)])
+        if p >= 0 and bind.joint_names[p] in names:
+            has_child[names.index(bind.joint_names[p])] = True
+    k_ax[~has_child] = g
+    g_j = np.full(len(names), g)
     is_root = np.array([n == "root" for n in names])
-    g_j[is_root] = g
     out = np.zeros_like(v)
     for k in range(4):
         j = jt[:, k]
@@ -232,6 +245,12 @@ def _skeleton_key(skeleton: Skeleton, extra: str = "") -> str:
     return h.hexdigest()
 
 
+@lru_cache(maxsize=1)
+def _template_digest() -> str:
+    """sha256 of the shipped template file (part of the disk cache key)."""
+    return hashlib.sha256(template_path().read_bytes()).hexdigest()
+
+
 def compact_joints(joints: np.ndarray, weights: np.ndarray, n_joints: int
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Merge repeated joint indices in each row, keep the four largest, renormalise:
@@ -254,17 +273,61 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
     return out
 
 
+#: bump when the binding's computation changes (invalidates the disk cache)
+CACHE_VERSION = "1"
+
+
+def cache_dir() -> Path | None:
+    """Where bindings are kept between runs: ``$MUSCLEMOTION_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/musclemotion/skin`` (``~/.cache``); ``None`` when
+    ``MUSCLEMOTION_CACHE_DIR`` is empty or ``off``."""
+    env = os.environ.get("MUSCLEMOTION_CACHE_DIR")
+    if env is not None:
+        return None if env in ("", "off", "0") else Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "musclemotion" / "skin"
+
+
+def _load_cached(path: Path) -> dict | None:
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            return {k: d[k] for k in d.files}
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _save_cached(path: Path, arrays: dict) -> None:
+    """Best effort: a cache that cannot be written is no error."""
+    from ..atomic import atomic_path
+    from ..errors import MusclemotionError
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+    except (OSError, MusclemotionError):
+        pass
+
+
 def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
-              push_out: bool = False, clearance_m: float = 0.002) -> SkinBinding:
+              push_out: bool = True, clearance_m: float = 0.002) -> SkinBinding:
     """The skin of ``skeleton``: the template fitted to its proportions at the bind pose,
     pushed out over its bones and muscles (``table``: the muscle table, default the
     shipped one; ``calibration``: the anatomy calibration, default ``calibrate``), with
-    muscle anchors for the bulge.  Cached per skeleton (same bones, lengths and axes) and
-    table/calibration identity in this process."""
+    muscle anchors for the bulge.
+
+    Cached per skeleton (same bones, directions, lengths and axes): in this process for
+    any table/calibration (by identity), and on disk (:func:`cache_dir`) for the default
+    ones.  A cold bind takes several seconds (the push-out), a cached one milliseconds."""
     key = _skeleton_key(skeleton, f"{id(table)}/{id(calibration)}/{push_out}/{clearance_m}")
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
+    disk = None
+    if table is None and calibration is None and cache_dir() is not None:
+        digest = _skeleton_key(skeleton, f"v{CACHE_VERSION}/{push_out}/{clearance_m}/"
+                                         f"{_template_digest()}")
+        disk = cache_dir() / f"bind-{digest[:32]}.npz"
     fit = fit_vertices(skeleton)
     names = fit["names"]
     bind: Poses = fit["bind"]
@@ -276,13 +339,38 @@ def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
     info: dict = {"girth": fit["girth"]}
     anchors = None
     pushed = np.zeros(len(verts))
-    if push_out:
-        from .fit import anchor_muscles, inner_parts, push_out_skin
+    cached = _load_cached(disk) if disk is not None and disk.exists() else None
+    if cached is not None:
+        from .fit import MuscleAnchors
+        verts = cached["vertices_m"]
+        joints, weights = cached["joints"], cached["weights"]
+        pushed = cached["pushed_m"]
+        info.update(json.loads(str(cached["info"])))
+        if "anchor_vertex" in cached:
+            keys = tuple((str(a), str(b), int(c)) for a, b, c in cached["anchor_keys"])
+            anchors = MuscleAnchors(vertex=cached["anchor_vertex"], key=cached["anchor_key"],
+                                    keys=keys, direction=cached["anchor_direction"],
+                                    point_m=cached["anchor_point_m"],
+                                    alpha=cached["anchor_alpha"])
+    elif push_out:
+        from .fit import anchor_muscles, centre_trunk, inner_parts, push_out_skin
         inner = inner_parts(skeleton, bind, table=table, calibration=calibration)
+        verts, stats = centre_trunk(verts, joints, weights, names, inner)
+        info.update(stats)
         verts, joints, weights, pushed, stats = push_out_skin(
-            verts, np.asarray(tpl.faces), joints, weights, names, inner, clearance_m)
+            verts, np.asarray(tpl.faces), joints, weights, names, inner, clearance_m,
+            cavity=tpl.cavity)
         info.update(stats)
         anchors = anchor_muscles(verts, np.asarray(tpl.faces), inner)
+    if disk is not None and cached is None:
+        arrays = {"vertices_m": verts, "joints": joints, "weights": weights,
+                  "pushed_m": pushed, "info": json.dumps(info)}
+        if anchors is not None:
+            arrays.update(anchor_vertex=anchors.vertex, anchor_key=anchors.key,
+                          anchor_keys=np.array([(a, b, str(c)) for a, b, c in anchors.keys]),
+                          anchor_direction=anchors.direction, anchor_point_m=anchors.point_m,
+                          anchor_alpha=anchors.alpha)
+        _save_cached(disk, arrays)
     binding = SkinBinding(
         joint_names=names, joint_index=ji, joints=joints, weights=weights,
         bind_vertices_m=verts, faces=np.ascontiguousarray(tpl.faces, dtype=np.int32),

@@ -78,6 +78,16 @@ def blend_matrices(binding: SkinBinding, poses: Poses) -> np.ndarray:
     return out.transpose(1, 0, 2, 3)
 
 
+def blend_matrices_of(binding: SkinBinding, poses: Poses, vertices: np.ndarray
+                      ) -> np.ndarray:
+    """``[F, U, 3, 4]`` the blended LBS matrices of the vertices ``vertices [U]`` only."""
+    m = binding.skinning_matrices(poses)
+    f, j = m.shape[:2]
+    w = _weight_matrix(binding)[vertices]
+    flat = np.ascontiguousarray(m.transpose(1, 0, 2, 3)).reshape(j, f * 12)
+    return (w @ flat).reshape(len(vertices), f, 3, 4).transpose(1, 0, 2, 3)
+
+
 def lbs(binding: SkinBinding, poses: Poses) -> np.ndarray:
     """``[F, V, 3]`` float64 linear blend skinning of the bind vertices (see module)."""
     x = binding.bind_vertices_m

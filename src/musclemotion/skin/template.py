@@ -30,6 +30,8 @@ class Template:
         asf_names: ``[B]`` the CMU ASF bone of each (``"root"`` for ``Hips``).
         bone_parents: ``[B]`` int, parent index in the rig (-1: none).
         bone_heads_m / bone_tails_m: ``[B, 3]`` each rig bone's head and tail, metres.
+        cavity: ``[V]`` bool, the inside of the mouth and the eye sockets (never pushed
+            out on their own).
         joints: ``[V, 4]`` int, indices into ``bone_names``.
         weights: ``[V, 4]`` float32, the four largest weights, rows summing to 1.
     """
@@ -43,6 +45,7 @@ class Template:
     bone_tails_m: np.ndarray
     joints: np.ndarray
     weights: np.ndarray
+    cavity: np.ndarray
 
     def bone(self, asf_name: str) -> int:
         """Rig bone index of the ASF bone ``asf_name`` (``KeyError`` if none)."""
@@ -79,4 +82,4 @@ def load_template() -> Template:
         asf_names=tuple(str(s) for s in arrays["asf_names"]),
         bone_parents=arrays["bone_parents"], bone_heads_m=arrays["bone_heads_m"],
         bone_tails_m=arrays["bone_tails_m"], joints=arrays["joints"],
-        weights=arrays["weights"])
+        weights=arrays["weights"], cavity=arrays["cavity"])

@@ -1,0 +1,366 @@
+"""What the skin is fitted over: bone and muscle meshes at the bind pose, the push-out
+that puts them all inside the skin, and the muscle anchors that make it bulge.
+
+Push-out (at bind, once per subject).  First the upper trunk is centred front to back on
+the ribcage (:func:`centre_trunk`).  Inner points = every vertex of the bone and muscle
+meshes at the bind pose.  Each inner point q asks the skin vertex v nearest to it (unit
+normal n; the mouth and eye sockets and two rings round them are never asked) for a push
+``c - (v - q) . n`` when that is positive and q lies near v's normal line, with ``c`` the
+clearance plus a margin (1.5 mm and a quarter of v's mean edge length) for the surface
+between vertices.  The push field is the largest ask per vertex, spread over its
+neighbours by max-then-mean passes (smooth, never smaller than asked), capped per pass
+and applied along the normals of a smoothed copy of the skin; this repeats, with fresh
+normals, until no vertex is asked to move.  A vertex moved by a rigid bone part blends
+its weights towards that bone's joint (fully at 5 mm), so skin a bone pushed rides on it.
+Known gap: a point whose nearest skin lies in the mouth (the procedural skull's jaw)
+asks nobody.
+
+Muscle anchors ("sticky", after Scheepers et al. 1997 and Maya Muscle).  A skin vertex v
+over a belly m (an ellipsoid with centre c, frame R, semi-axes s = (b, a, c_len) at bind)
+is tied to the belly surface point along its own direction: ``u = s^-1 R^T (v - c)``,
+``p0 = c + R (s * u/|u|)``, with weight ``alpha = 1 - smoothstep(h; 10 mm, 30 mm)``
+(h = |v - p0|, zero unless v is outside the belly and faces the same way as the belly
+surface there), the alphas of one vertex scaled to sum to at most 1.  Per frame::
+
+    x += sum_m alpha_vm [(p_m(t) - M_v(t) p0_vm) . n_v] n_v
+
+with ``p_m(t) = c_m(t) + R_m(t) (s_m(t) * u_hat)`` the belly point now, ``M_v(t)`` the
+vertex's LBS matrix (so a point riding rigidly on the bone asks for nothing) and ``n_v``
+its LBS normal: the skin over a belly follows its surface out and in, normal only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..kinematics.poses import Poses
+from ..skeleton import Skeleton
+
+#: an inner point asks its nearest skin vertex only if it lies within this distance (plus
+#: half its depth) of the vertex's normal line
+SIDE_M = 0.008
+#: extra push beyond the clearance, for the surface between vertices
+MARGIN_M = 0.0015
+#: anchor weight falls from 1 to 0 between these heights above the belly surface
+ANCHOR_NEAR_M = 0.010
+ANCHOR_FAR_M = 0.030
+#: muscle kinds with an ellipsoid belly (anchors); cones are not anchored
+ELLIPSOID_KINDS = ("fusiform", "multi_belly")
+
+
+@dataclass(frozen=True)
+class InnerParts:
+    """Bone and muscle mesh vertices at the bind pose.
+
+    ``points`` ``[N, 3]`` world metres; ``joint`` ``[N]`` the skin-joint name index the
+    point rides on rigidly (-1 for muscles and non-rigid parts); ``part`` ``[N]`` the
+    part's number in ``names``; ``states`` the muscle states at bind (one frame) or
+    ``None``."""
+
+    points: np.ndarray
+    joint_name: tuple[str, ...]
+    joint: np.ndarray
+    part: np.ndarray
+    names: tuple[str, ...]
+    layer: tuple[str, ...]
+    states: Any
+
+
+def inner_parts(skeleton: Skeleton, bind: Poses, *, table: Any = None,
+                calibration: Any = None) -> InnerParts:
+    """Every bone and muscle mesh of ``skeleton`` posed at ``bind`` (one frame, metres)."""
+    from ..anatomy import anatomical_rest_pose, calibrate, pose_anatomy
+    from ..geometry.bones import bone_parts
+    from ..geometry.build import muscle_parts
+    from ..muscles import compute_muscle_states
+
+    cal = calibration if calibration is not None else calibrate(skeleton)
+    anatomy = pose_anatomy(skeleton, bind, cal)
+    parts = list(bone_parts(skeleton, bind, anatomy))
+    states = None
+    try:
+        states = compute_muscle_states(anatomy, anatomical_rest_pose(skeleton, cal), table,
+                                       fps=bind.fps, times_s=bind.times_s,
+                                       frame_numbers=bind.frame_numbers)
+    except KeyError:
+        states = None                                   # a skeleton without arms
+    if states is not None:
+        parts += muscle_parts(states, ("muscles",), bind)
+    pts, joint, part, names, layers = [], [], [], [], []
+    jnames = tuple(bind.joint_names)
+    for i, p in enumerate(parts):
+        w = p.world_vertices(0)
+        pts.append(w)
+        j = jnames.index(p.joint) if p.joint in jnames else -1
+        joint.append(np.full(len(w), j))
+        part.append(np.full(len(w), i))
+        names.append(p.name)
+        layers.append(p.layer)
+    return InnerParts(points=np.concatenate(pts), joint_name=jnames,
+                      joint=np.concatenate(joint), part=np.concatenate(part),
+                      names=tuple(names), layer=tuple(layers), states=states)
+
+
+def adjacency(faces: np.ndarray, n_vertices: int):
+    """Row-normalised sparse ``[V, V]`` one-ring averaging matrix."""
+    from scipy import sparse
+    f = np.asarray(faces, dtype=np.int64)
+    i = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    j = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    a = sparse.csr_matrix((np.ones(len(i)), (i, j)), shape=(n_vertices, n_vertices))
+    a.data[:] = 1.0
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    return sparse.diags(1.0 / np.maximum(deg, 1.0)) @ a
+
+
+def _normals(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    from ..geometry.obj import vertex_normals
+    return vertex_normals(v, faces)
+
+
+def push_asks(v: np.ndarray, n: np.ndarray, points: np.ndarray, c: float | np.ndarray,
+              askable: np.ndarray | None = None, *, depths: bool = False,
+              side_m: float | None = SIDE_M) -> tuple[np.ndarray, ...]:
+    """Per skin vertex, the push ``[V]`` (metres, >= 0) the inner points nearest to it ask
+    for (``c - depth``, depth = how far the point lies inside along the vertex normal),
+    and the index of the point asking most (-1 if none).  Only ``askable`` vertices
+    (default all) are asked, and with ``side_m`` only by points near their normal line."""
+    from scipy.spatial import cKDTree
+    ids = np.flatnonzero(askable) if askable is not None else np.arange(len(v))
+    _, near = cKDTree(v[ids]).query(points)
+    near = ids[near]
+    rel = v[near] - points
+    depth = np.einsum("pi,pi->p", rel, n[near])
+    # only a point lying along the vertex's normal line asks (one off to the side of a
+    # rim, e.g. behind an eyelid, says nothing about which way the skin should go)
+    side2 = np.einsum("pi,pi->p", rel, rel) - depth * depth
+    c_near = np.asarray(c)[near] if np.ndim(c) else c
+    ask = c_near - depth
+    if side_m is not None:
+        ask = np.where(side2 <= side_m ** 2 + 0.25 * depth * depth, ask, 0.0)
+    push = np.zeros(len(v))
+    np.maximum.at(push, near, ask)
+    who = np.full(len(v), -1)
+    hit = ask > 0
+    order = np.argsort(ask[hit])                       # the largest ask written last
+    who[near[hit][order]] = np.flatnonzero(hit)[order]
+    return (push, who, depth) if depths else (push, who)
+
+
+#: the skin joints that move together when the trunk is centred on the ribcage
+TRUNK_GROUP = ("upperback", "thorax", "lowerneck")
+
+
+def centre_trunk(verts: np.ndarray, joints: np.ndarray, weights: np.ndarray,
+                 names: tuple[str, ...], inner: InnerParts) -> tuple[np.ndarray, dict]:
+    """Shift the upper trunk and the base of the neck front to back (z) so the thorax's skin is
+    centred on the ribcage (``bone/thorax``): mocap spines run at different depths in the
+    trunk than the template's.  Each vertex moves by the shift times its weight on
+    :data:`TRUNK_GROUP`, so the lower back and shoulders blend in."""
+    if "bone/thorax" not in inner.names or "thorax" not in names:
+        return verts, {"trunk_shift_mm": 0.0}
+    rib = inner.points[inner.part == inner.names.index("bone/thorax")]
+    j = names.index("thorax")
+    dom = joints[np.arange(len(joints)), np.argmax(weights, axis=1)].astype(np.int64)
+    lo, hi = np.percentile(rib[:, 1], [10, 90])
+    sel = (dom == j) & (np.abs(verts[:, 0]) < 0.1) & (verts[:, 1] > lo) & (verts[:, 1] < hi)
+    if sel.sum() < 20:
+        return verts, {"trunk_shift_mm": 0.0}
+    s_lo, s_hi = np.percentile(verts[sel, 2], [2, 98])
+    r_lo, r_hi = np.percentile(rib[:, 2], [2, 98])
+    shift = (r_lo + r_hi) / 2 - (s_lo + s_hi) / 2
+    group = np.isin(np.arange(len(names)), [names.index(n) for n in TRUNK_GROUP if n in names])
+    share = (weights * group[joints.astype(np.int64)]).sum(axis=1)
+    out = verts.copy()
+    out[:, 2] += share * shift
+    return out, {"trunk_shift_mm": float(shift * 1000.0)}
+
+
+def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
+                  weights: np.ndarray, names: tuple[str, ...], inner: InnerParts,
+                  clearance_m: float, max_iter: int = 60, step_m: float = 0.006,
+                  cavity: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Move skin vertices out until every inner point is at least ``clearance_m`` inside
+    (module docstring).  Each pass moves at most ``step_m`` along the normals of a
+    smoothed copy of the skin (10 one-ring averaging passes), so the directions stay
+    steady and no fold forms.  Returns the new vertices, joints and weights, the push
+    ``[V]`` (metres) and figures of the fit."""
+    from scipy.spatial import cKDTree
+
+    from .bind import compact_joints
+    v = np.array(verts, dtype=float)
+    total = np.zeros(len(v))
+    rigid_by = np.full(len(v), -1)
+    avg = adjacency(faces, len(v))
+    # the surface between vertices lies inside them by about a quarter of an edge
+    f64 = np.asarray(faces, dtype=np.int64)
+    edge = np.linalg.norm(v[f64] - v[np.roll(f64, 1, axis=1)], axis=2)        # [T, 3]
+    inc_len = np.bincount(f64.ravel(), weights=edge.ravel(), minlength=len(v))
+    inc_n = np.bincount(f64.ravel(), minlength=len(v))
+    c = clearance_m + MARGIN_M + 0.25 * inc_len / np.maximum(inc_n, 1)
+    iters = 0
+    push = np.zeros(len(v))
+    pts, pts_joint = inner.points, inner.joint
+    askable = None
+    if cavity is not None:                  # a cavity and two rings round its rim
+        near_cavity = np.asarray(cavity, dtype=float)
+        for _ in range(2):
+            near_cavity = np.maximum(near_cavity, avg @ near_cavity)
+        askable = near_cavity == 0
+    for iters in range(1, max_iter + 1):  # noqa: B007 - reported below
+        vs = v
+        for _ in range(10):
+            vs = avg @ vs
+        n = _normals(vs, faces)
+        push, who, depth = push_asks(v, n, pts, c, askable, depths=True)
+        if push.max() < 1e-4:
+            break
+        if iters == 1:                   # the skin only moves out: deep points stay deep
+            keep = depth < c.max() + 0.01
+            pts, pts_joint = pts[keep], pts_joint[keep]
+            push, who = push_asks(v, n, pts, c, askable)
+        rigid = np.where(who >= 0, pts_joint[np.maximum(who, 0)], -1)
+        take = (push > 0) & (rigid >= 0)
+        rigid_by[take] = rigid[take]
+        d = push
+        for _ in range(15):
+            d = np.maximum(push, avg @ d)
+        d = np.minimum(d, step_m)
+        for _ in range(4):
+            d = avg @ d
+        v += d[:, None] * n
+        total += d
+    # weights: a vertex a rigid bone pushed rides on that bone
+    skin_joint = {nm: i for i, nm in enumerate(names)}
+    jt = joints.astype(np.int64)
+    w = weights.astype(float)
+    moved = np.flatnonzero(rigid_by >= 0)
+    if len(moved):
+        target = np.array([skin_joint.get(inner.joint_name[r], -1) for r in rigid_by[moved]])
+        keep = target >= 0
+        moved, target = moved[keep], target[keep]
+        t = np.clip(total[moved] / 0.005, 0.0, 1.0)
+        jt5 = np.concatenate([jt, np.zeros((len(jt), 1), dtype=np.int64)], axis=1)
+        w5 = np.concatenate([w, np.zeros((len(w), 1))], axis=1)
+        jt5[moved, 4] = target
+        w5[moved, :4] *= (1.0 - t)[:, None]
+        w5[moved, 4] = t
+        joints_out, weights_out = compact_joints(jt5, w5, len(names))
+    else:
+        joints_out, weights_out = compact_joints(jt, w, len(names))
+    n = _normals(v, faces)
+    _, idx = cKDTree(v).query(inner.points)
+    depth = np.einsum("pi,pi->p", v[idx] - inner.points, n[idx])
+    stats = {"push_iterations": iters, "last_ask_mm": float(push.max() * 1000.0),
+             "pushed_vertices": int((total > 1e-6).sum()),
+             "max_push_mm": float(total.max() * 1000.0),
+             "min_depth_at_vertices_mm": float(depth.min() * 1000.0),
+             "reweighted_vertices": int(len(moved))}
+    return v, joints_out, weights_out, total, stats
+
+
+@dataclass(frozen=True)
+class MuscleAnchors:
+    """Skin vertices tied to muscle bellies (module docstring), one entry per (vertex,
+    belly) pair ``A``: ``vertex [A]``, ``key [A]`` index into ``keys`` (the muscle rows
+    ``(side, muscle, segment)``), ``direction [A, 3]`` the unit direction u_hat in the
+    belly's scaled frame, ``point_m [A, 3]`` the bind belly point p0 (world), ``alpha [A]``.
+    """
+
+    vertex: np.ndarray
+    key: np.ndarray
+    keys: tuple[tuple[str, str, int], ...]
+    direction: np.ndarray
+    point_m: np.ndarray
+    alpha: np.ndarray
+
+
+def _smoothstep(x: np.ndarray, a: float, b: float) -> np.ndarray:
+    t = np.clip((x - a) / (b - a), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _semi_axes(states: Any, frames: slice | int | None = None) -> np.ndarray:
+    """``[F, K, 3]`` (b, a, c): the semi-axes along the belly frame's x, y, z."""
+    return np.stack([states.radius_b_m, states.radius_a_m, states.half_length_m], axis=-1)
+
+
+def anchor_muscles(verts: np.ndarray, faces: np.ndarray, inner: InnerParts
+                   ) -> MuscleAnchors | None:
+    """The muscle anchors of the bind skin ``verts`` (module docstring)."""
+    st = inner.states
+    if st is None:
+        return None
+    n = _normals(verts, faces)
+    rows = [k for k, kind in enumerate(st.kinds) if kind in ELLIPSOID_KINDS]
+    s_all = _semi_axes(st)[0]
+    vs, ks, us, ps, als = [], [], [], [], []
+    for k in rows:
+        c = st.centre[0, k]
+        r = st.rotation[0, k]
+        s = s_all[k]
+        reach = float(s.max()) + ANCHOR_FAR_M
+        near = np.flatnonzero(np.linalg.norm(verts - c, axis=1) < reach)
+        if not len(near):
+            continue
+        q = (verts[near] - c) @ r / s                    # scaled local coordinates
+        k0 = np.linalg.norm(q, axis=1)
+        u = q / np.maximum(k0, 1e-12)[:, None]
+        p0 = c + (u * s) @ r.T
+        # outward normal of the ellipsoid at p0: R (u / s), normalised
+        nb = (u / s) @ r.T
+        nb /= np.linalg.norm(nb, axis=1, keepdims=True)
+        h = np.linalg.norm(verts[near] - p0, axis=1)
+        facing = np.einsum("ij,ij->i", nb, n[near])
+        alpha = (1.0 - _smoothstep(h, ANCHOR_NEAR_M, ANCHOR_FAR_M)) * \
+            _smoothstep(facing, 0.3, 0.7)
+        alpha[k0 <= 1.0] = 0.0
+        keep = alpha > 1e-3
+        vs.append(near[keep])
+        ks.append(np.full(int(keep.sum()), k))
+        us.append(u[keep])
+        ps.append(p0[keep])
+        als.append(alpha[keep])
+    if not vs:
+        return None
+    vertex = np.concatenate(vs)
+    alpha = np.concatenate(als)
+    tot = np.bincount(vertex, weights=alpha, minlength=len(verts))
+    alpha = alpha / np.maximum(tot[vertex], 1.0)
+    return MuscleAnchors(vertex=vertex, key=np.concatenate(ks), keys=tuple(st.keys),
+                         direction=np.concatenate(us), point_m=np.concatenate(ps),
+                         alpha=alpha)
+
+
+def muscle_correction(binding: Any, poses: Poses, states: Any, x_lbs: np.ndarray,
+                      n_lbs: np.ndarray) -> np.ndarray:
+    """``[F, V, 3]`` the muscle-driven displacement of the LBS skin (module docstring)."""
+    from scipy import sparse
+
+    from .deform import blend_matrices_of
+    an: MuscleAnchors = binding.anchors
+    out = np.zeros_like(x_lbs)
+    keymap = {key: i for i, key in enumerate(states.keys)}
+    rows = np.array([keymap.get(an.keys[k], -1) for k in an.key])
+    ok = rows >= 0
+    if not ok.any():
+        return out
+    vert, rows = an.vertex[ok], rows[ok]
+    u, p0, alpha = an.direction[ok], an.point_m[ok], an.alpha[ok]
+    uniq, inv = np.unique(vert, return_inverse=True)
+    m = blend_matrices_of(binding, poses, uniq)                       # [F, U, 3, 4]
+    m = m[:, inv]                                                     # [F, A, 3, 4]
+    lbs_p0 = np.einsum("faij,aj->fai", m[..., :3], p0) + m[..., 3]
+    s = _semi_axes(states)[:, rows]                                   # [F, A, 3]
+    p_now = states.centre[:, rows] + np.einsum("faij,faj->fai", states.rotation[:, rows],
+                                               s * u)
+    n = n_lbs[:, vert]
+    d = alpha * np.einsum("fai,fai->fa", p_now - lbs_p0, n)          # [F, A]
+    gather = sparse.csr_matrix((np.ones(len(vert)), (vert, np.arange(len(vert)))),
+                               shape=(x_lbs.shape[1], len(vert)))
+    amount = (gather @ d.T).T                                         # [F, V]
+    return amount[..., None] * n_lbs
