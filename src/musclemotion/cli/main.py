@@ -19,7 +19,7 @@ from typing import NoReturn
 from ..errors import MusclemotionError
 
 #: sub-command modules, in the order ``--help`` lists them
-COMMAND_MODULES = ("info", "convert", "render", "view", "muscles", "plot", "demo")
+COMMAND_MODULES = ("info", "convert", "render", "view", "muscles", "plot", "demo", "skin")
 #: sub-commands run with one OpenBLAS thread unless OPENBLAS_NUM_THREADS is set
 _ONE_BLAS_THREAD = ("info", "convert")
 

@@ -21,7 +21,8 @@ is no measure of its girth); the root scales by ``g`` about the pelvis.  Each jo
 points map to the same place from both of its bones, so the fitted surface stays
 continuous.
 
-Push-out (see :func:`_push_out`): the bone and muscle meshes are posed at the bind pose;
+Push-out (:func:`musclemotion.skin.fit.push_out_skin`): the bone and muscle meshes are posed
+at the bind pose;
 skin vertices closer than ``clearance_m`` (+ a margin) to them, or with them outside,
 move out along their normals by a smoothed amount until every inner point is at least
 ``clearance_m`` inside (measured to the skin's surface, not just its vertices).  Moved
