@@ -10,10 +10,11 @@ clearance plus a margin (1.5 mm and a quarter of v's mean edge length) for the s
 between vertices.  The push field is the largest ask per vertex, spread over its
 neighbours by max-then-mean passes (smooth, never smaller than asked), capped per pass
 and applied along the normals of a smoothed copy of the skin; this repeats, with fresh
-normals, until no vertex is asked to move.  A vertex moved by a rigid bone part blends
+normals, until no vertex is asked to move.  Then up to three exact passes: each point's signed
+depth to the surface itself (its nearest face, :func:`surface_depth`); the vertices of
+the face nearest to a point less than the clearance (+ 0.5 mm) inside are pushed by
+what is missing, the mouth's too.  A vertex moved by a rigid bone part blends
 its weights towards that bone's joint (fully at 5 mm), so skin a bone pushed rides on it.
-Known gap: a point whose nearest skin lies in the mouth (the procedural skull's jaw)
-asks nobody.
 
 Muscle anchors ("sticky", after Scheepers et al. 1997 and Maya Muscle).  A skin vertex v
 over a belly m (an ellipsoid with centre c, frame R, semi-axes s = (b, a, c_len) at bind)
@@ -179,6 +180,82 @@ def centre_trunk(verts: np.ndarray, joints: np.ndarray, weights: np.ndarray,
     return out, {"trunk_shift_mm": float(shift * 1000.0)}
 
 
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
+                         ) -> np.ndarray:
+    """``[..., 3]`` the closest point to ``p`` on each triangle ``(a, b, c)`` (all
+    ``[..., 3]``, broadcast), by the Voronoi regions of its vertices, edges and face
+    (Ericson, *Real-Time Collision Detection*, 5.1.5), vectorised."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1 = np.einsum("...i,...i->...", ab, ap)
+    d2 = np.einsum("...i,...i->...", ac, ap)
+    bp = p - b
+    d3 = np.einsum("...i,...i->...", ab, bp)
+    d4 = np.einsum("...i,...i->...", ac, bp)
+    cp = p - c
+    d5 = np.einsum("...i,...i->...", ab, cp)
+    d6 = np.einsum("...i,...i->...", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        v = vb * denom
+        w = vc * denom
+        out = a + ab * v[..., None] + ac * w[..., None]                 # inside the face
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+    e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+    out = np.where(e_bc[..., None], b + (c - b) * t_bc[..., None], out)
+    out = np.where(e_ac[..., None], a + ac * t_ac[..., None], out)
+    out = np.where(e_ab[..., None], a + ab * t_ab[..., None], out)
+    out = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, out)
+    out = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, out)
+    out = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, out)
+    return out
+
+
+def vertex_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """``[V, K]`` the faces round each vertex, padded with -1."""
+    f = np.asarray(faces, dtype=np.int64)
+    vert = f.ravel()
+    face = np.repeat(np.arange(len(f)), 3)
+    order = np.argsort(vert, kind="stable")
+    vert, face = vert[order], face[order]
+    count = np.bincount(vert, minlength=n_vertices)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    rank = np.arange(len(vert)) - start[vert]
+    out = np.full((n_vertices, int(count.max())), -1, dtype=np.int64)
+    out[vert, rank] = face
+    return out
+
+
+def surface_depth(points: np.ndarray, v: np.ndarray, faces: np.ndarray,
+                  vf: np.ndarray, k: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """Signed depth ``[P]`` of each point below the skin surface (positive inside) and the
+    face ``[P]`` nearest to it, searched among the faces round its ``k`` nearest
+    vertices; the sign is the side of that face's plane, seen from the nearest point."""
+    from scipy.spatial import cKDTree
+    _, near = cKDTree(v).query(points, k=k)
+    cand = vf[near].reshape(len(points), -1)                             # [P, k * K]
+    valid = cand >= 0
+    cf = np.asarray(faces, dtype=np.int64)[np.maximum(cand, 0)]          # [P, C, 3]
+    a, b, c = v[cf[..., 0]], v[cf[..., 1]], v[cf[..., 2]]
+    q = closest_on_triangles(points[:, None, :], a, b, c)
+    d2 = np.where(valid, np.einsum("pci,pci->pc", q - points[:, None], q - points[:, None]),
+                  np.inf)
+    best = np.argmin(d2, axis=1)
+    rows = np.arange(len(points))
+    fn = np.cross(b - a, c - a)[rows, best]
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    rel = q[rows, best] - points
+    dist = np.sqrt(d2[rows, best])
+    sign = np.where(np.einsum("pi,pi->p", rel, fn) >= 0, 1.0, -1.0)
+    return sign * dist, cand[rows, best]
+
+
 def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
                   weights: np.ndarray, names: tuple[str, ...], inner: InnerParts,
                   clearance_m: float, max_iter: int = 60, step_m: float = 0.006,
@@ -234,6 +311,32 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
             d = avg @ d
         v += d[:, None] * n
         total += d
+    # exact passes: each point's depth to the surface (faces, not vertices); the three
+    # vertices of its nearest face are asked for what is missing, mouth or not
+    vf = vertex_faces(faces, len(v))
+    f64 = np.asarray(faces, dtype=np.int64)
+    exact = 0
+    for exact in range(1, 4):  # noqa: B007 - reported below
+        vs = v
+        for _ in range(10):
+            vs = avg @ vs
+        n = _normals(vs, faces)
+        _, _, vdepth = push_asks(v, n, inner.points, c, depths=True, side_m=None)
+        near_pts = inner.points[np.abs(vdepth) < 0.02]
+        depth, face = surface_depth(near_pts, v, faces, vf, k=16)
+        # a point more than 1 cm outside its nearest face is inside a neighbouring limb
+        short = np.where(depth > -0.006, clearance_m + 0.0005 - depth, 0.0)
+        hit = short > 0
+        if not hit.any():
+            break
+        ask = np.zeros(len(v))
+        for k in range(3):
+            np.maximum.at(ask, f64[face[hit], k], short[hit])
+        d = ask
+        for _ in range(3):
+            d = np.maximum(ask, avg @ d)
+        v += np.minimum(d, 0.5 * step_m)[:, None] * n
+        total += np.minimum(d, 0.5 * step_m)
     # weights: a vertex a rigid bone pushed rides on that bone
     skin_joint = {nm: i for i, nm in enumerate(names)}
     jt = joints.astype(np.int64)
@@ -255,7 +358,8 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     n = _normals(v, faces)
     _, idx = cKDTree(v).query(inner.points)
     depth = np.einsum("pi,pi->p", v[idx] - inner.points, n[idx])
-    stats = {"push_iterations": iters, "last_ask_mm": float(push.max() * 1000.0),
+    stats = {"push_iterations": iters, "exact_passes": exact,
+             "last_ask_mm": float(push.max() * 1000.0),
              "pushed_vertices": int((total > 1e-6).sum()),
              "max_push_mm": float(total.max() * 1000.0),
              "min_depth_at_vertices_mm": float(depth.min() * 1000.0),
