@@ -275,7 +275,7 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
 
 
 #: bump when the binding's computation changes (invalidates the disk cache)
-CACHE_VERSION = "1"
+CACHE_VERSION = "2"
 
 
 def cache_dir() -> Path | None:

@@ -19,7 +19,7 @@ its weights towards that bone's joint (fully at 5 mm), so skin a bone pushed rid
 Muscle anchors ("sticky", after Scheepers et al. 1997 and Maya Muscle).  A skin vertex v
 over a belly m (an ellipsoid with centre c, frame R, semi-axes s = (b, a, c_len) at bind)
 is tied to the belly surface point along its own direction: ``u = s^-1 R^T (v - c)``,
-``p0 = c + R (s * u/|u|)``, with weight ``alpha = 1 - smoothstep(h; 10 mm, 30 mm)``
+``p0 = c + R (s * u/|u|)``, with weight ``alpha = 1 - smoothstep(h; 20 mm, 45 mm)``
 (h = |v - p0|, zero unless v is outside the belly and faces the same way as the belly
 surface there), the alphas of one vertex scaled to sum to at most 1.  Per frame::
 
@@ -46,8 +46,8 @@ SIDE_M = 0.008
 #: extra push beyond the clearance, for the surface between vertices
 MARGIN_M = 0.0015
 #: anchor weight falls from 1 to 0 between these heights above the belly surface
-ANCHOR_NEAR_M = 0.010
-ANCHOR_FAR_M = 0.030
+ANCHOR_NEAR_M = 0.020
+ANCHOR_FAR_M = 0.045
 #: muscle kinds with an ellipsoid belly (anchors); cones are not anchored
 ELLIPSOID_KINDS = ("fusiform", "multi_belly")
 
