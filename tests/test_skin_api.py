@@ -6,17 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.kinematics import forward_kinematics
-from musclemotion.sample import sample_paths
 from musclemotion.skin import SkinBinding, SkinFrames, bind_skin, deform_skin, load_template
+from skin_poses import sample_take
 
 
 @pytest.fixture(scope="module")
 def sample():
-    asf, amc = sample_paths()
-    sk = read_asf(asf)
-    return sk, read_amc(amc, sk)
+    return sample_take()
 
 
 @pytest.fixture(scope="module")

@@ -105,24 +105,30 @@ def _incidence(binding: SkinBinding):
     if inc is None:
         f = binding.faces.astype(np.int64)
         t = len(f)
-        inc = sparse.csr_matrix((np.ones(3 * t), (f.reshape(-1), np.repeat(np.arange(t), 3))),
+        inc = sparse.csr_matrix((np.ones(3 * t, dtype=np.float32),
+                                 (f.reshape(-1), np.repeat(np.arange(t), 3))),
                                 shape=(binding.n_vertices, t))
         binding.info["_incidence"] = inc
     return inc
 
 
 def vertex_normals(binding: SkinBinding, vertices: np.ndarray) -> np.ndarray:
-    """``[F, V, 3]`` unit area-weighted vertex normals of ``vertices [F, V, 3]``."""
-    f = binding.faces
-    v = np.asarray(vertices)
-    a = v[:, f[:, 0]]
-    fn = np.cross(v[:, f[:, 1]] - a, v[:, f[:, 2]] - a)          # [F, T, 3]
-    n_f, t = fn.shape[:2]
+    """``[F, V, 3]`` float32 unit area-weighted vertex normals of ``vertices [F, V, 3]``
+    (float32 arithmetic, in chunks of frames that stay in cache)."""
+    fa, fb, fc = (np.ascontiguousarray(binding.faces[:, k]) for k in range(3))
+    v = np.asarray(vertices, dtype=np.float32)
+    n_f, n_v = v.shape[:2]
     inc = _incidence(binding)
-    n = (inc @ fn.transpose(1, 0, 2).reshape(t, n_f * 3)).reshape(-1, n_f, 3)
-    n = n.transpose(1, 0, 2)
-    length = np.linalg.norm(n, axis=-1, keepdims=True)
-    return n / np.where(length > 0, length, 1.0)
+    out = np.empty((n_f, n_v, 3), dtype=np.float32)
+    step = 8
+    for a in range(0, n_f, step):
+        vt = np.ascontiguousarray(v[a:a + step].transpose(1, 0, 2))        # [V, f, 3]
+        p0 = vt[fa]
+        fn = np.cross(vt[fb] - p0, vt[fc] - p0)                             # [T, f, 3]
+        n = (inc @ fn.reshape(len(fa), -1)).reshape(n_v, -1, 3)
+        n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-30)
+        out[a:a + step] = n.transpose(1, 0, 2)
+    return out
 
 
 def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,

@@ -1,18 +1,15 @@
-"""The joint correction of ``quality="high"``: Delta Mush (Mancewicz, Derksen, Rijpkema,
-Wilson, DigiPro 2014) restricted to the joint regions, not (yet) the implicit skinning
-of Vaillant et al. 2013 that the design proposes.
+"""The joint correction of ``quality="high"``: volume restoration at the limb joints.
 
-At bind: ``S`` = :data:`ITERATIONS` passes of one-ring averaging (the row-normalised
-adjacency ``A``, vertices outside the region held), the smoothed bind mesh ``S(x_bind)``,
-and each vertex's detail ``delta = x_bind - S(x_bind)`` in a tangent frame of the smoothed
-mesh (its normal, the direction to its first neighbour made tangent, their cross).
-Per frame: ``x = S(x) + frame(S(x)) @ delta`` on the region, so the LBS collapse and
-creases are smoothed away while the rest shape's detail comes back.  The region:
-vertices whose largest weight is below :data:`REGION_MAX_WEIGHT` and whose two largest
-are a pair of :data:`LIMB_JOINTS` (elbow, wrist, shoulder, knee, hip, ankle; the hands
-and face, which smoothing would flatten, stay out), grown by :data:`REGION_RINGS` rings,
-blended in over its border.  Vectorised over vertices and
-frames (sparse products on ``[V, F * 3]``)."""
+This is not (yet) the implicit skinning of Vaillant et al. 2013 that the design proposes;
+it is the simpler closed-form fix for LBS's joint collapse.  Per limb joint J (shoulder,
+elbow, wrist, hip, knee, ankle, each side; its centre c = the start of its child bone) the
+region is the skin within ``r_J`` (:data:`JOINTS`) of c at bind, with a smooth falloff
+``w = (1 - (d / r_J)^2)^2`` (d = bind distance to c).  Per frame, the fan volume of the
+region's faces from c(t), ``V(t)``, is brought back to its bind value ``V0`` by moving
+the region along the vertex normals by ``delta * w``, with ``delta = (V0 - V) / sum_v(w_v
+a_v)`` (``a_v`` a third of the area of the faces round v: dV / d delta), two Newton steps,
+``|delta|`` at most :data:`MAX_DELTA_M`.  Vectorised over vertices and frames (the loop
+runs over the joints and the two steps)."""
 
 from __future__ import annotations
 
@@ -20,84 +17,66 @@ import numpy as np
 
 from ..kinematics.poses import Poses
 
-ITERATIONS = 12
-REGION_MAX_WEIGHT = 0.9
-REGION_RINGS = 4
-#: the limb joints corrected, as (parent bone, child bone) without the side letter
-LIMB_JOINTS = (("humerus", "radius"), ("radius", "wrist"), ("clavicle", "humerus"),
-               ("femur", "tibia"), ("hipjoint", "femur"), ("tibia", "foot"))
+#: child bone (without the side letter) whose start is the joint centre -> region radius m
+JOINTS = {"humerus": 0.12, "radius": 0.10, "wrist": 0.06, "femur": 0.12, "tibia": 0.10,
+          "foot": 0.08}
+MAX_DELTA_M = 0.03
 
 
-def _setup(binding):
-    """The smoothing operator, region blend and bind deltas (cached on the binding)."""
-    cached = binding.info.get("_delta_mush")
+def _setup(binding) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, float]]:
+    """Per joint: (Poses joint index, region vertices, their falloff, region faces, V0)."""
+    cached = binding.info.get("_volume_joints")
     if cached is not None:
         return cached
-    from scipy import sparse
-
-    from .fit import adjacency
-    n_v = binding.n_vertices
-    avg = adjacency(binding.faces, n_v)
-    names = binding.joint_names
-    pairs = {frozenset((f"{s}{a}", f"{s}{b}")) for s in "lr" for a, b in LIMB_JOINTS}
-    top = np.argsort(-binding.weights, axis=1)[:, :2]
-    j2 = np.take_along_axis(binding.joints.astype(np.int64), top, axis=1)
-    at_joint = np.array([frozenset((names[a], names[b])) in pairs for a, b in j2])
-    region = ((binding.weights.max(axis=1) < REGION_MAX_WEIGHT) & at_joint).astype(float)
-    for _ in range(REGION_RINGS):
-        region = np.maximum(region, (avg @ region > 0).astype(float))
-    blend = region.copy()
-    for _ in range(2):
-        blend = avg @ blend
-    blend = np.minimum(blend, region)
-    keep = sparse.diags(1.0 - region)
-    move = sparse.diags(region)
-    step = (keep + move @ avg).tocsr()                      # outside the region: held
-    nbr = _first_neighbour(binding.faces, n_v)
+    from .measures import fan_volume
     x = binding.bind_vertices_m
-    s = _smooth(step, x[None])
-    frames = _frames(binding, s, nbr)[0]                    # [V, 3, 3] columns t, b, n
-    delta = np.einsum("vji,vj->vi", frames, x - s[0])       # frame^T (x - S x)
-    out = {"step": step, "blend": blend, "delta": delta, "nbr": nbr}
-    binding.info["_delta_mush"] = out
+    f = binding.faces
+    bind = binding.bind_poses
+    out = []
+    for side in "lr":
+        for bone, r in JOINTS.items():
+            name = side + bone
+            if name not in bind.joint_names:
+                continue
+            j = bind.index(name)
+            c = bind.starts[0, j]
+            d = np.linalg.norm(x - c, axis=1)
+            verts = np.flatnonzero(d < r)
+            if len(verts) < 10:
+                continue
+            w = (1.0 - (d[verts] / r) ** 2) ** 2
+            inside = np.zeros(len(x), dtype=bool)
+            inside[verts] = True
+            faces = np.flatnonzero(inside[f].all(axis=1))
+            out.append((j, verts, w, faces, fan_volume(x, f, faces, c)))
+    binding.info["_volume_joints"] = out
     return out
 
 
-def _first_neighbour(faces: np.ndarray, n_v: int) -> np.ndarray:
-    """``[V]`` one neighbour of every vertex (the next vertex of its first face)."""
-    f = np.asarray(faces, dtype=np.int64)
-    nbr = np.full(n_v, -1)
-    for k in range(3):
-        free = nbr[f[:, k]] < 0
-        nbr[f[free, k]] = f[free, (k + 1) % 3]
-    return nbr
-
-
-def _smooth(step, x: np.ndarray) -> np.ndarray:
-    """``ITERATIONS`` smoothing passes of ``x [F, V, 3]``."""
-    f, v = x.shape[:2]
-    flat = np.ascontiguousarray(x.transpose(1, 0, 2)).reshape(v, f * 3)
-    for _ in range(ITERATIONS):
-        flat = step @ flat
-    return flat.reshape(v, f, 3).transpose(1, 0, 2)
-
-
-def _frames(binding, s: np.ndarray, nbr: np.ndarray) -> np.ndarray:
-    """``[F, V, 3, 3]`` tangent frames (columns t, b, n) of the smoothed meshes ``s``."""
-    from .deform import vertex_normals
-    n = vertex_normals(binding, s)
-    t = s[:, nbr] - s
-    t -= np.einsum("fvi,fvi->fv", t, n)[..., None] * n
-    t /= np.maximum(np.linalg.norm(t, axis=-1, keepdims=True), 1e-12)
-    b = np.cross(n, t)
-    return np.stack([t, b, n], axis=-1)
+def _fan(x: np.ndarray, f: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``[F]`` fan volumes of the faces ``f`` of ``x [F, V, 3]`` from ``c [F, 3]``."""
+    a, b, d = (x[:, f[:, k]] - c[:, None] for k in range(3))
+    return np.einsum("fti,fti->f", a, np.cross(b, d)) / 6.0
 
 
 def joint_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
-    """``[F, V, 3]`` the skin ``x`` with the joint regions delta-mushed (module docstring)."""
-    d = _setup(binding)
-    s = _smooth(d["step"], x)
-    fr = _frames(binding, s, d["nbr"])
-    mushed = s + np.einsum("fvij,vj->fvi", fr, d["delta"])
-    w = d["blend"][None, :, None]
-    return (1.0 - w) * x + w * mushed
+    """``[F, V, 3]`` the skin ``x`` with each limb joint's region volume restored."""
+    from .deform import vertex_normals
+    poses = poses.in_metres()
+    x = np.array(x, dtype=float)
+    faces = binding.faces
+    for j, verts, w, fsel, v0 in _setup(binding):
+        c = poses.starts[:, j]
+        f = faces[fsel]
+        for _ in range(2):
+            n = vertex_normals(binding, x)[:, verts]
+            p0, p1, p2 = (x[:, f[:, k]] for k in range(3))
+            area = np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=-1) / 2.0   # [F, T]
+            a_v = np.zeros((x.shape[0], len(x[0])))
+            for k in range(3):
+                np.add.at(a_v, (slice(None), f[:, k]), area / 3.0)
+            gain = (a_v[:, verts] * w).sum(axis=1)
+            delta = (v0 - _fan(x, f, c)) / np.maximum(gain, 1e-12)
+            delta = np.clip(delta, -MAX_DELTA_M, MAX_DELTA_M)
+            x[:, verts] += (delta[:, None] * w)[..., None] * n
+    return x
