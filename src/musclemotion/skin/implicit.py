@@ -65,18 +65,19 @@ def joint_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
     poses = poses.in_metres()
     x = np.array(x, dtype=float)
     faces = binding.faces
-    for j, verts, w, fsel, v0 in _setup(binding):
-        c = poses.starts[:, j]
-        f = faces[fsel]
-        for _ in range(2):
-            n = vertex_normals(binding, x)[:, verts]
+    joints = _setup(binding)
+    for _ in range(2):
+        n_all = vertex_normals(binding, x)
+        for j, verts, w, fsel, v0 in joints:
+            c = poses.starts[:, j]
+            f = faces[fsel]
             p0, p1, p2 = (x[:, f[:, k]] for k in range(3))
-            area = np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=-1) / 2.0   # [F, T]
-            a_v = np.zeros((x.shape[0], len(x[0])))
-            for k in range(3):
-                np.add.at(a_v, (slice(None), f[:, k]), area / 3.0)
-            gain = (a_v[:, verts] * w).sum(axis=1)
+            area = np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=-1) / 3.0    # [F, T]
+            # dV / d delta = sum_v w_v a_v = sum over faces of area/3 times its corners' w
+            wv = np.zeros(len(x[0]))
+            wv[verts] = w
+            gain = area @ wv[f].sum(axis=1)
             delta = (v0 - _fan(x, f, c)) / np.maximum(gain, 1e-12)
             delta = np.clip(delta, -MAX_DELTA_M, MAX_DELTA_M)
-            x[:, verts] += (delta[:, None] * w)[..., None] * n
+            x[:, verts] += (delta[:, None] * w)[..., None] * n_all[:, verts]
     return x
