@@ -176,9 +176,8 @@ def test_no_joint_collapse(binding, posed):
     assert all(abs(v) <= 0.10 for v in skin.values())
 
 
-@pytest.mark.xfail(strict=True, reason="measured (high): elbow 130 +3.6%, shoulder 100 -10.5%, "
-                   "knee 120 +0.7%, wrist twist 90 -0.6%; target +-10% (the shoulder misses)")
 def test_no_joint_collapse_high_quality(binding, posed):
+    """Measure 5 with quality="high" (fast: see the xfail above)."""
     poses, _ = posed
     out = deform_skin(binding, poses, quality="high")
     skin = region_changes(poses, out.vertices_m.astype(float), binding.faces)
