@@ -109,8 +109,9 @@ MAX_SKIN_MORPHS = 32
 #: a vertex whose blended LBS matrix has a condition number above this is taken to rest
 #: space by its heaviest joint's rotation instead (the blend nearly collapses there)
 MAX_LBS_CONDITION = 10.0
-#: a rest-space correction is never longer than this (metres)
-MAX_REST_CORRECTION_M = 0.10
+#: a rest-space correction is never longer than this (metres; the sample's real skin
+#: needs more than 0.1 m under the armpit, where LBS shrinks what the correction restores)
+MAX_REST_CORRECTION_M = 0.25
 #: a vertex whose correction never exceeds this (metres) is left out of the targets
 MORPH_ACTIVE_M = 1e-5
 
@@ -636,11 +637,12 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
                       morph_max_error_mm=round(1000.0 * morphs.max_error_m, 4),
                       morph_clamped_vertices=morphs.clamped)
         if morphs.n_targets:
-            idx = buf.view(morphs.active.astype(np.uint16 if len(bind_v) < 65536
-                                                else np.uint32).tobytes())
             comp = _USHORT if len(bind_v) < 65536 else _UINT
             for k in range(morphs.n_targets):
-                vals = morphs.targets[k]                             # [A, 3]
+                on = np.flatnonzero(np.abs(morphs.targets[k]).max(axis=1) > 0)
+                idx = buf.view(morphs.active[on].astype(
+                    np.uint16 if comp == _USHORT else np.uint32).tobytes())
+                vals = morphs.targets[k, on]                         # [A_k, 3]
                 lo = np.minimum(vals.min(axis=0), 0.0) if len(vals) < len(bind_v) else \
                     vals.min(axis=0)
                 hi = np.maximum(vals.max(axis=0), 0.0) if len(vals) < len(bind_v) else \
@@ -766,7 +768,10 @@ def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_S
     """The skin's correction as at most ``max_morphs`` morph targets: the rest-space
     corrections (:func:`rest_corrections`) of the vertices that ever move more than
     :data:`MORPH_ACTIVE_M`, truncated by SVD to the smallest K whose largest error (over
-    vertices and frames, metres) is within ``budget_m`` (or K = ``max_morphs``)."""
+    vertices and frames, metres) is within ``budget_m`` (or K = ``max_morphs``).  (Per
+    region SVDs, targets given to the worst region first, did worse on the real skin:
+    13 mm against 4.4 mm with 32 targets; its correction is correlated across the
+    body.)"""
     d, active, clamped = rest_corrections(binding, skin, rotations)
     n_f = d.shape[0]
     keep = np.linalg.norm(d, axis=-1).max(axis=0) > MORPH_ACTIVE_M
