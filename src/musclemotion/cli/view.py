@@ -48,13 +48,17 @@ def run(args: argparse.Namespace) -> int:
     title = Path(inputs.motion_path or inputs.skeleton_path).stem
 
     from ..geometry.build import build_scene
-    from ..geometry.scene import LAYERS
+    from ..geometry.scene import PART_LAYERS
     from ..view.model import muscle_curves
     from ..view.server import Viewer
 
     print(f"building {motion.n_frames} frames of {title} ...", file=sys.stderr, flush=True)
-    scene = build_scene(inputs.skeleton, motion, layers=LAYERS, title=title,
-                        bone_meshes=load_bone_meshes(args))
+    # every part layer is built (each can be switched on in the page); the skin only when
+    # --layers asks for it: it costs a deformation per frame and 0.5 MB a frame of memory
+    layers = (*PART_LAYERS, "skin") if "skin" in args.layers else PART_LAYERS
+    scene = build_scene(inputs.skeleton, motion, layers=layers, title=title,
+                        bone_meshes=load_bone_meshes(args),
+                        skin_quality=args.skin_quality)
     curves = muscle_curves(scene.muscle_states)
     viewer = Viewer(scene, curves=curves, host=args.host, port=args.port, title=title,
                     visible_layers=tuple(args.layers))
