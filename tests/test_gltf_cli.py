@@ -42,7 +42,7 @@ def test_convert_writes_gltf_of_selected_frames_and_layers(tmp_path, capsys, suf
 def test_convert_gltf_bad_input_is_one_line_exit_2(tmp_path, capsys):
     asf, amc = sample_paths()
     rc = main(["convert", str(asf), str(amc), "-o", str(tmp_path / "x.glb"),
-               "--layers", "skin"])
+               "--layers", "hair"])
     err = capsys.readouterr().err
     assert rc == 2 and "unknown layer" in err and len(err.strip().splitlines()) == 1
     rc = main(["convert", str(asf), str(amc), "-o", str(tmp_path / "x.glb"), "--units", "asf"])
