@@ -75,8 +75,9 @@ def test_clearance_at_bind(sample, binding):
     assert np.count_nonzero(d < 2.0) <= 20     # the few short of the target, see below
 
 
-@pytest.mark.xfail(strict=True, reason="measured: min clearance ~0.8 mm (a handful of foot "
-                   "bone vertices under the sole's long faces); target >= 2 mm")
+@pytest.mark.xfail(strict=True, reason=(
+    "measured: min clearance 0.1 mm (6 foot and head vertices "
+    "under long faces); target >= 2 mm"))
 def test_clearance_at_bind_reaches_2_mm(sample, binding):
     from musclemotion.skin.fit import inner_parts
     inner = inner_parts(sample[0], binding.bind_poses)
@@ -94,8 +95,8 @@ def take(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: worst frame 94.1% inside, 20.3 mm outside (every 8th frame "
-    "of the sample); target >= 99.9%, <= 2 mm"))
+    "measured: worst frame 96.2% inside, 14.6 mm outside (every "
+    "8th frame of the sample); target >= 99.9%, <= 2 mm"))
 def test_enclosure_per_frame_on_the_sample(binding, take):
     scene, out = take
     worst_in, worst_out = 1.0, 0.0
@@ -112,8 +113,9 @@ def test_enclosure_per_frame_on_the_sample(binding, take):
     assert worst_out <= 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="measured (fast): -4.3% .. +2.8% of bind over the "
-                   "sample and test poses (LBS -3.1% .. +3.0%); target within 1%")
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (fast): -3.5% .. +3.8% of bind over the sample and "
+    "the test poses (LBS -2.4% .. +4.0%); target within 1%"))
 def test_body_volume_within_one_percent_of_bind(binding, take, posed):
     f = binding.faces
     v0 = M.mesh_volume(binding.bind_vertices_m, f)
@@ -141,8 +143,8 @@ def test_high_quality_keeps_body_volume_at_the_test_poses(sample, binding, posed
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: largest second difference 27.7 mm against LBS 6.9 mm (4.0x); "
-    "target <= 3x"))
+    "measured: largest second difference 30.0 mm against LBS "
+    "6.9 mm (4.35x; the deltoid's 8th segment jumps 35 mm); target <= 3x"))
 def test_no_popping(binding, sample):
     sk, motion = sample
     out = deform_skin(binding, forward_kinematics(sk, motion, units="m"))
@@ -164,9 +166,10 @@ def region_changes(poses, x: np.ndarray, faces: np.ndarray) -> dict[str, float]:
     return out
 
 
-@pytest.mark.xfail(strict=True, reason="measured (fast): elbow 130 -10.1%, shoulder 100 +27.2%, "
-                   "knee 120 -33.1%, wrist twist 90 -36.6% (LBS -33.6/+14.4/-33.1/-36.6%); "
-                   "target +-10%")
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (fast): elbow 130 -3.5%, shoulder 100 +20.0%, "
+    "knee 120 -33.2%, wrist twist 90 -30.2% (LBS -28.0/+9.3/-33.2/-30.2%); "
+    "target +-10%"))
 def test_no_joint_collapse(binding, posed):
     poses, out = posed
     skin = region_changes(poses, out.vertices_m.astype(float), binding.faces)
@@ -202,8 +205,8 @@ def self_penetrating(x: np.ndarray, n: np.ndarray, faces: np.ndarray) -> np.ndar
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 15 inverted outside contact, 45 inside, +60 "
-    "self-penetrating vertices (LBS 13, 28, +52); target 0, <= 10, <= 20"))
+    "measured (fast): 20 inverted outside contact, 45 inside, "
+    "+44 self-penetrating vertices (LBS 20, 26, +34); target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
     poses, out = posed
     f = binding.faces
@@ -238,8 +241,9 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
     assert s[2] <= 20
 
 
-@pytest.mark.xfail(strict=True, reason="measured (fast): 22-128 new sharp edges per pose "
-                   "(LBS 23-97); target <= 10")
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (fast): 26-123 new sharp edges per pose; "
+    "target <= 10"))
 def test_few_new_sharp_edges(binding, posed):
     poses, out = posed
     f = binding.faces
@@ -314,8 +318,8 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 87.6% inside / 44.5 mm out, 07_05 96.6% / 20.2 mm, "
-    "135_06 90.4% / 35.9 mm; target >= 99.9%, <= 2 mm"))
+    "measured: 05_02 90.8% inside / 36.1 mm out, 07_05 98.2% / "
+    "20.1 mm, 135_06 94.4% / 32.3 mm; target >= 99.9%, <= 2 mm"))
 def test_enclosure_on_shared_takes(asfamc_dir):
     pairs = _shared_takes(asfamc_dir, limit=3)
     if not pairs:

@@ -266,6 +266,13 @@ def compact_joints(joints: np.ndarray, weights: np.ndarray, n_joints: int
     return order.astype(np.uint16), w.astype(np.float32)
 
 
+def reference_poses(skeleton: Skeleton) -> list[Poses]:
+    """Poses (one frame each, metres) the push-out encloses besides the bind pose: the ASF
+    rest pose.  (Arms hanging as well made the push-out diverge on the sample: a later
+    step.)"""
+    return [rest_pose(skeleton, units="m")]
+
+
 def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
     out = np.zeros((len(rot), 4, 4))
     out[:, :3, :3] = rot
@@ -275,7 +282,7 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
 
 
 #: bump when the binding's computation changes (invalidates the disk cache)
-CACHE_VERSION = "2"
+CACHE_VERSION = "6"
 
 
 def cache_dir() -> Path | None:
@@ -354,12 +361,30 @@ def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
                                     point_m=cached["anchor_point_m"],
                                     alpha=cached["anchor_alpha"])
     elif push_out:
-        from .fit import anchor_muscles, centre_trunk, inner_parts, push_out_skin
+        from .fit import (
+            anchor_muscles,
+            centre_trunk,
+            inner_parts,
+            merged,
+            pulled_back,
+            push_out_skin,
+        )
         inner = inner_parts(skeleton, bind, table=table, calibration=calibration)
         verts, stats = centre_trunk(verts, joints, weights, names, inner)
         info.update(stats)
+        # also enclose the bones and muscles as they are, skinned, in the mocap's rest pose
+        # (the clavicles, scapulae and shoulder muscles sit differently there than at the
+        # A-pose bind)
+        provisional = SkinBinding(
+            joint_names=names, joint_index=ji, joints=joints, weights=weights,
+            bind_vertices_m=verts, faces=np.ascontiguousarray(tpl.faces, dtype=np.int32),
+            uvs=None, bind_globals=globals_, inverse_bind=np.linalg.inv(globals_),
+            bind_poses=bind, skeleton=skeleton)
+        extra = [pulled_back(skeleton, provisional, verts, p, table=table,
+                             calibration=calibration) for p in reference_poses(skeleton)]
+        both = merged(inner, *extra)
         verts, joints, weights, pushed, stats = push_out_skin(
-            verts, np.asarray(tpl.faces), joints, weights, names, inner, clearance_m,
+            verts, np.asarray(tpl.faces), joints, weights, names, both, clearance_m,
             cavity=tpl.cavity)
         info.update(stats)
         anchors = anchor_muscles(verts, np.asarray(tpl.faces), inner)

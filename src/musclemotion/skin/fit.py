@@ -3,8 +3,11 @@ that puts them all inside the skin, and the muscle anchors that make it bulge.
 
 Push-out (at bind, once per subject).  First the upper trunk is centred front to back on
 the ribcage (:func:`centre_trunk`).  Inner points = every vertex of the bone and muscle
-meshes at the bind pose.  Each inner point q asks the skin vertex v nearest to it (unit
-normal n; the mouth and eye sockets and two rings round them are never asked) for a push
+meshes at the bind pose, and those of the ASF rest pose carried back to bind space
+through the LBS matrix of their nearest skin vertex (:func:`pulled_back`), so the skin
+encloses them skinned to that pose too.  Each inner point q asks the skin vertex v
+nearest to it (unit normal n; the mouth and eye sockets and two rings round them are
+never asked) for a push
 ``c - (v - q) . n`` when that is positive and q lies near v's normal line, with ``c`` the
 clearance plus a margin (1.5 mm and a quarter of v's mean edge length) for the surface
 between vertices.  The push field is the largest ask per vertex, spread over its
@@ -149,6 +152,38 @@ def push_asks(v: np.ndarray, n: np.ndarray, points: np.ndarray, c: float | np.nd
     order = np.argsort(ask[hit])                       # the largest ask written last
     who[near[hit][order]] = np.flatnonzero(hit)[order]
     return (push, who, depth) if depths else (push, who)
+
+
+def pulled_back(skeleton: Skeleton, binding_like: Any, verts: np.ndarray,
+                poses: Poses, *, table: Any = None, calibration: Any = None) -> InnerParts:
+    """The inner points of ``skeleton`` at ``poses`` (one frame) carried back to bind space
+    through the LBS matrix of the skin vertex nearest to each (``binding_like``: a
+    :class:`~musclemotion.skin.bind.SkinBinding` of ``verts``), so that a push-out at bind
+    also encloses them once skinned to that pose."""
+    from scipy.spatial import cKDTree
+
+    from .deform import blend_matrices
+    inner = inner_parts(skeleton, poses, table=table, calibration=calibration)
+    m = blend_matrices(binding_like, poses)[0]                        # [V, 3, 4]
+    posed = np.einsum("vij,vj->vi", m[..., :3], verts) + m[..., 3]
+    _, near = cKDTree(posed).query(inner.points)
+    a = m[near]
+    back = np.einsum("pji,pj->pi", np.linalg.inv(a[..., :3]).transpose(0, 2, 1),
+                     inner.points - a[..., 3])
+    return InnerParts(points=back, joint_name=inner.joint_name, joint=inner.joint,
+                      part=inner.part, names=inner.names, layer=inner.layer, states=None)
+
+
+def merged(*parts: InnerParts) -> InnerParts:
+    """Inner points of several poses as one set (the first one's states)."""
+    off = np.cumsum([0] + [len(p.names) for p in parts[:-1]])
+    return InnerParts(points=np.concatenate([p.points for p in parts]),
+                      joint_name=parts[0].joint_name,
+                      joint=np.concatenate([p.joint for p in parts]),
+                      part=np.concatenate([p.part + o for p, o in zip(parts, off, strict=True)]),
+                      names=tuple(n for p in parts for n in p.names),
+                      layer=tuple(lay for p in parts for lay in p.layer),
+                      states=parts[0].states)
 
 
 #: the skin joints that move together when the trunk is centred on the ribcage
