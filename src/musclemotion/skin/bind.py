@@ -282,7 +282,7 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
 
 
 #: bump when the binding's computation changes (invalidates the disk cache)
-CACHE_VERSION = "6"
+CACHE_VERSION = "7"
 
 
 def cache_dir() -> Path | None:

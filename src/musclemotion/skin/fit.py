@@ -294,12 +294,15 @@ def surface_depth(points: np.ndarray, v: np.ndarray, faces: np.ndarray,
 def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
                   weights: np.ndarray, names: tuple[str, ...], inner: InnerParts,
                   clearance_m: float, max_iter: int = 60, step_m: float = 0.006,
+                  max_push_m: float = 0.10,
                   cavity: np.ndarray | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
     """Move skin vertices out until every inner point is at least ``clearance_m`` inside
     (module docstring).  Each pass moves at most ``step_m`` along the normals of a
     smoothed copy of the skin (10 one-ring averaging passes), so the directions stay
-    steady and no fold forms.  Returns the new vertices, joints and weights, the push
+    steady and no fold forms; no vertex moves more than ``max_push_m`` in all (where the
+    asks do not settle, e.g. at the heels of some CMU subjects, the skin stops there and
+    the bone stays outside).  Returns the new vertices, joints and weights, the push
     ``[V]`` (metres) and figures of the fit."""
     from scipy.spatial import cKDTree
 
@@ -344,6 +347,7 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
         d = np.minimum(d, step_m)
         for _ in range(4):
             d = avg @ d
+        d = np.minimum(d, np.maximum(max_push_m - total, 0.0))   # a runaway stops here
         v += d[:, None] * n
         total += d
     # exact passes: each point's depth to the surface (faces, not vertices); the three
@@ -370,8 +374,9 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
         d = ask
         for _ in range(3):
             d = np.maximum(ask, avg @ d)
-        v += np.minimum(d, 0.5 * step_m)[:, None] * n
-        total += np.minimum(d, 0.5 * step_m)
+        d = np.minimum(np.minimum(d, 0.5 * step_m), np.maximum(max_push_m - total, 0.0))
+        v += d[:, None] * n
+        total += d
     # weights: a vertex a rigid bone pushed rides on that bone
     skin_joint = {nm: i for i, nm in enumerate(names)}
     jt = joints.astype(np.int64)
