@@ -188,9 +188,9 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
     assert rms <= 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="measured 2.7 mm max played back (RMS 0.03 mm; 32 "
-                   "targets leave 6.1 mm in rest space) on 1000 frames of the sample's real "
-                   "skin, whose correction reaches 59 mm")
+@pytest.mark.xfail(strict=True, reason="measured 2.6 mm max played back (RMS 0.02 mm; 32 "
+                   "targets leave 3.5 mm in rest space) on 1000 frames of the sample's real "
+                   "skin, whose correction reaches 67 mm")
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
