@@ -25,8 +25,14 @@ from ..atomic import atomic_path
 from ..errors import MusclemotionError
 from ..geometry.scene import LAYERS, Mesh, Part, Scene
 from .camera import camera_path, look_at, perspective
-from .colours import part_colours, strain_range
-from .gl import FrameInput, GLRenderer, pack_instances
+from .colours import (
+    TISSUE_COLOURS,
+    TISSUE_SPECULAR,
+    correction_range_mm,
+    part_colours,
+    strain_range,
+)
+from .gl import FrameInput, GLRenderer, SkinInput, pack_instances
 from .overlay import Overlay
 
 #: radius of the soft shadow blob under each joint, metres
@@ -57,13 +63,16 @@ class RenderOptions:
     #: bone meshes simplified: triangles are what a CPU rasteriser pays for) or "auto"
     #: (low except arm close-ups)
     detail: str = "auto"
+    #: the skin's opacity in (0, 1]: 1 opaque (the parts it encloses are then not drawn),
+    #: less see-through over the muscles
+    skin_opacity: float = 1.0
 
 
 class SceneFrames:
     """Per-frame :class:`~musclemotion.render.gl.FrameInput` for a scene.
 
     Attributes:
-        parts: the drawn parts (those on ``options.layers``).
+        parts: the drawn parts (those on ``options.layers``; none under an opaque skin).
         meshes: the distinct meshes (by identity), in first-use order.
         packed: per mesh, ``[F, N_g, 19]`` float32 instance data for all frames.
         camera: the :class:`~musclemotion.render.camera.CameraPath`.
@@ -72,6 +81,9 @@ class SceneFrames:
             radius).
         aa_tiles: per frame, ``[K, 4]`` float32 pixel rectangles FXAA runs over.
         legend: ``None`` or (value name, low, high) of the colour scale.
+        skin: the scene's skin when it is drawn (``"skin"`` in ``options.layers`` and
+            the scene has one), else ``None``; ``skin_correction``: its ``[F, V]``
+            float32 correction (mm) when colouring by it.
     """
 
     def __init__(self, scene: Scene, options: RenderOptions = RenderOptions()) -> None:
@@ -80,6 +92,28 @@ class SceneFrames:
         f = scene.n_frames
         if f == 0:
             raise MusclemotionError("nothing to render: the scene has no frames")
+        if not 0.0 < options.skin_opacity <= 1.0:
+            raise MusclemotionError(f"skin opacity must be in (0, 1], got "
+                                    f"{options.skin_opacity:g}")
+        self.skin = scene.skin if "skin" in options.layers else None
+        #: the skin as drawn: the full mesh, or at low detail a vertex-clustered one
+        self.skin_lod: SkinLod | None = None
+        if self.skin is not None and (options.detail == "low" or (
+                options.detail == "auto" and not options.camera.endswith("-arm"))):
+            binding = scene.skin_binding
+            bind_v = (binding.bind_vertices_m if binding is not None
+                      else self.skin.vertices_m[0])
+            self.skin_lod = SkinLod(np.asarray(bind_v), self.skin.faces, LOW_SKIN_CELL_M)
+        if self.skin is not None and options.skin_opacity >= 1.0:
+            # an opaque skin hides what it encloses (every part layer): not drawn at all,
+            # which saves rasterising them (a CPU rasteriser pays for hidden triangles)
+            self.parts = ()
+        self.skin_correction: np.ndarray | None = None
+        if self.skin is not None and self.skin.vertices_m.shape[0] != f:
+            raise MusclemotionError("the scene's skin has a different number of frames")
+        if options.color_by == "skin-correction" and self.skin is not None:
+            self.skin_correction = np.ascontiguousarray(self.skin.correction_mm,
+                                                        dtype=np.float32)
         half = None
         if options.color_by == "strain":
             half = strain_range(self.parts)
@@ -118,6 +152,11 @@ class SceneFrames:
             self.legend = ("activation", 0.0, 1.0)
         elif options.color_by == "strain":
             self.legend = ("strain", -float(half), float(half))
+        self.correction_half_mm = 1.0
+        if self.skin_correction is not None:
+            self.correction_half_mm = correction_range_mm(self.skin_correction)
+            self.legend = ("skin-correction", -self.correction_half_mm,
+                           self.correction_half_mm)
 
     @property
     def n_frames(self) -> int:
@@ -140,6 +179,7 @@ class SceneFrames:
                 v = np.asarray(p.mesh.vertices, dtype=float)
                 boxes[id(p.mesh)] = np.where(bits, v.max(axis=0), v.min(axis=0))
         corners = np.stack([boxes[id(p.mesh)] for p in self.parts]) if self.parts else None
+        skin_corners, skin_joints = self._skin_boxes(bits)
         nx, ny = -(-o.width // tile), -(-o.height // tile)
         edges_x, edges_y = np.arange(nx) * tile, np.arange(ny) * tile   # tile corners
         found = []                                      # (frame, row, first, end) of runs
@@ -153,6 +193,10 @@ class SceneFrames:
                 t = np.stack([p.translation[sl] for p in self.parts], axis=1)
                 w = (sc[:, :, None] * corners) @ np.swapaxes(rot, -1, -2)   # R (s * c)
                 pts.append(w + t[:, :, None])                                # [f, P, 8, 3]
+            if skin_corners is not None:                       # each joint's skin box
+                rot = s.joint_rotations[sl][:, skin_joints]                  # [f, K, 3, 3]
+                w = skin_corners @ np.swapaxes(rot, -1, -2)
+                pts.append(w + s.joint_starts[sl][:, skin_joints, None])
             v = self.views[sl]
             rects = []
             for q in pts:
@@ -177,13 +221,43 @@ class SceneFrames:
         out = np.minimum(out, [o.width, o.height, o.width, o.height]).astype(np.float32)
         return np.split(out, np.cumsum(np.bincount(ff, minlength=n))[:-1])
 
+    def _skin_boxes(self, bits: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+        """The skin's vertices grouped by their heaviest joint, each group's box in that
+        joint's frame over all frames (``[K, 8, 3]`` corners, metres) and the joints'
+        indices in the scene (``[K]``), so FXAA's tiles follow the skin per joint, not
+        one box around the body.  ``(None, [])`` without a drawn skin."""
+        s, skin, b = self.scene, self.skin, self.scene.skin_binding
+        if skin is None or b is None:
+            return None, np.zeros(0, int)
+        x = skin.vertices_m
+        heavy = np.asarray(b.joints)[np.arange(x.shape[1]), np.argmax(b.weights, axis=1)]
+        joint_of = np.asarray(b.joint_index)[heavy.astype(int)]        # scene joint [V]
+        out, used = [], []
+        for j in np.unique(joint_of):
+            sel = np.flatnonzero(joint_of == j)
+            rot = s.joint_rotations[:, j]                                 # [F, 3, 3]
+            local = (x[:, sel] - s.joint_starts[:, j, None]) @ rot        # R^T (x - o)
+            lo, hi = local.min(axis=(0, 1)), local.max(axis=(0, 1))
+            out.append(np.where(bits, hi, lo))
+            used.append(j)
+        return np.stack(out), np.asarray(used, int)
+
     def frame(self, i: int) -> FrameInput:
         """The renderer input for frame index ``i``."""
         t = self.camera.target[i]
+        skin = None
+        if self.skin is not None:
+            o = self.options
+            pos, nrm = self.skin.vertices_m[i], self.skin.normals[i]
+            corr = None if self.skin_correction is None else self.skin_correction[i]
+            if self.skin_lod is not None:
+                pos, nrm, corr = self.skin_lod.apply(pos, nrm, corr)
+            skin = SkinInput(pos, nrm, corr, (*TISSUE_COLOURS["skin"], TISSUE_SPECULAR["skin"]),
+                             o.skin_opacity, self.correction_half_mm)
         return FrameInput(view=self.views[i], proj=self.proj,
                           instances=[g[i] for g in self.packed],
                           floor_y=self.camera.floor_y, floor_centre=(float(t[0]), float(t[2])),
-                          casters=self.casters[i], aa_tiles=self.aa_tiles[i])
+                          casters=self.casters[i], aa_tiles=self.aa_tiles[i], skin=skin)
 
     def overlay(self) -> Overlay:
         """The :class:`Overlay` for these options (caption only if ``options.overlay``)."""
@@ -214,6 +288,44 @@ def _coarser(mesh: Mesh) -> Mesh:
         if small.faces.shape[0] >= 0.2 * mesh.faces.shape[0]:   # keep it recognisable
             return small
     return mesh
+
+
+#: cell size of the skin's simplification at ``detail="low"``, metres (its 13k vertices
+#: are ~7 mm apart: a third of the triangles are left, each a few pixels at 720 rows)
+LOW_SKIN_CELL_M = 0.015
+
+
+class SkinLod:
+    """A deforming mesh drawn simplified by vertex clustering: the clusters are made once
+    from the bind vertices (cells of ``cell_m`` metres), then every frame a cluster's
+    position, normal and correction are the means of its members' (sparse averaging:
+    about 0.3 ms a frame for 13k vertices).  ``faces`` ``[T', 3]`` over ``n_vertices``."""
+
+    def __init__(self, bind_vertices: np.ndarray, faces: np.ndarray, cell_m: float) -> None:
+        from scipy.sparse import csr_matrix
+        v = np.asarray(bind_vertices, dtype=float)
+        key = np.floor(v / cell_m).astype(np.int64)
+        _, inv = np.unique(key, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        m = int(inv.max()) + 1
+        count = np.bincount(inv, minlength=m).astype(np.float32)
+        self.mean = csr_matrix((1.0 / count[inv], (inv, np.arange(len(v)))), shape=(m, len(v)),
+                               dtype=np.float32)
+        f = inv[np.asarray(faces)]
+        keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+        self.faces = np.ascontiguousarray(f[keep], dtype=np.int32)
+        self.n_vertices = m
+
+    def apply(self, positions: np.ndarray, normals: np.ndarray,
+              correction: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The clusters' ``[V', 3]`` positions and unit normals (and ``[V']``
+        correction) from the full mesh's in one frame."""
+        p = self.mean @ np.asarray(positions, dtype=np.float32)
+        n = self.mean @ np.asarray(normals, dtype=np.float32)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        c = None if correction is None else self.mean @ np.asarray(correction, np.float32)
+        return p, n, c
 
 
 def cluster_vertices(mesh: Mesh, cell_m: float) -> Mesh:
@@ -382,6 +494,12 @@ def render_frames(frames: SceneFrames, indices: Iterable[int] | None = None,
     r = renderer if renderer is not None else GLRenderer(o.width, o.height, aa=o.aa)
     try:
         r.load_meshes(frames.meshes)
+        if frames.skin is not None:
+            lod = frames.skin_lod
+            if lod is not None:
+                r.load_skin(lod.faces, lod.n_vertices)
+            else:
+                r.load_skin(frames.skin.faces, frames.skin.vertices_m.shape[1])
         ov = frames.overlay()
         scene = frames.scene
         for i in (range(frames.n_frames) if indices is None else indices):

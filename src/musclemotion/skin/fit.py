@@ -1,0 +1,510 @@
+"""What the skin is fitted over: bone and muscle meshes at the bind pose, the push-out
+that puts them all inside the skin, and the muscle anchors that make it bulge.
+
+Push-out (at bind, once per subject).  First the upper trunk is centred front to back on
+the ribcage (:func:`centre_trunk`).  Inner points = every vertex of the bone and muscle
+meshes at the bind pose, and those of the ASF rest pose carried back to bind space
+through the LBS matrix of their nearest skin vertex (:func:`pulled_back`), so the skin
+encloses them skinned to that pose too.  Each inner point q asks the skin vertex v
+nearest to it (unit normal n; the mouth and eye sockets and two rings round them are
+never asked) for a push
+``c - (v - q) . n`` when that is positive and q lies near v's normal line, with ``c`` the
+clearance plus a margin (1.5 mm and a quarter of v's mean edge length) for the surface
+between vertices.  The push field is the largest ask per vertex, spread over its
+neighbours by max-then-mean passes (smooth, never smaller than asked), capped per pass
+and applied along the normals of a smoothed copy of the skin; this repeats, with fresh
+normals, until no vertex is asked to move.  Then up to three exact passes: each point's signed
+depth to the surface itself (its nearest face, :func:`surface_depth`); the vertices of
+the face nearest to a point less than the clearance (+ 0.5 mm) inside are pushed by
+what is missing, the mouth's too.  A vertex moved by a rigid bone part blends
+its weights towards that bone's joint (fully at 5 mm), so skin a bone pushed rides on it.
+
+Muscle anchors ("sticky", after Scheepers et al. 1997 and Maya Muscle).  A skin vertex v
+over a belly m (an ellipsoid with centre c, frame R, semi-axes s = (b, a, c_len) at bind)
+is tied to the belly surface point along its own direction: ``u = s^-1 R^T (v - c)``,
+``p0 = c + R (s * u/|u|)``, with weight ``alpha = 1 - smoothstep(h; 20 mm, 45 mm)``
+(h = |v - p0|, zero unless v is outside the belly and faces the same way as the belly
+surface there), the alphas of one vertex scaled to sum to at most 1.  Per frame::
+
+    x += sum_m alpha_vm [(p_m(t) - M_v(t) p0_vm) . n_v] n_v
+
+with ``p_m(t) = c_m(t) + R_m(t) (s_m(t) * u_hat)`` the belly point now, ``M_v(t)`` the
+vertex's LBS matrix (so a point riding rigidly on the bone asks for nothing) and ``n_v``
+its LBS normal: the skin over a belly follows its surface out and in, normal only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..kinematics.poses import Poses
+from ..skeleton import Skeleton
+
+#: an inner point asks its nearest skin vertex only if it lies within this distance (plus
+#: half its depth) of the vertex's normal line
+SIDE_M = 0.008
+#: extra push beyond the clearance, for the surface between vertices
+MARGIN_M = 0.0015
+#: anchor weight falls from 1 to 0 between these heights above the belly surface
+ANCHOR_NEAR_M = 0.020
+ANCHOR_FAR_M = 0.045
+#: muscle kinds with an ellipsoid belly (anchors); cones are not anchored
+ELLIPSOID_KINDS = ("fusiform", "multi_belly")
+
+
+@dataclass(frozen=True)
+class InnerParts:
+    """Bone and muscle mesh vertices at the bind pose.
+
+    ``points`` ``[N, 3]`` world metres; ``joint`` ``[N]`` the skin-joint name index the
+    point rides on rigidly (-1 for muscles and non-rigid parts); ``part`` ``[N]`` the
+    part's number in ``names``; ``states`` the muscle states at bind (one frame) or
+    ``None``."""
+
+    points: np.ndarray
+    joint_name: tuple[str, ...]
+    joint: np.ndarray
+    part: np.ndarray
+    names: tuple[str, ...]
+    layer: tuple[str, ...]
+    states: Any
+
+
+def inner_parts(skeleton: Skeleton, bind: Poses, *, table: Any = None,
+                calibration: Any = None) -> InnerParts:
+    """Every bone and muscle mesh of ``skeleton`` posed at ``bind`` (one frame, metres)."""
+    from ..anatomy import anatomical_rest_pose, calibrate, pose_anatomy
+    from ..geometry.bones import bone_parts
+    from ..geometry.build import muscle_parts
+    from ..muscles import compute_muscle_states
+
+    cal = calibration if calibration is not None else calibrate(skeleton)
+    anatomy = pose_anatomy(skeleton, bind, cal)
+    parts = list(bone_parts(skeleton, bind, anatomy))
+    states = None
+    try:
+        states = compute_muscle_states(anatomy, anatomical_rest_pose(skeleton, cal), table,
+                                       fps=bind.fps, times_s=bind.times_s,
+                                       frame_numbers=bind.frame_numbers)
+    except KeyError:
+        states = None                                   # a skeleton without arms
+    if states is not None:
+        parts += muscle_parts(states, ("muscles",), bind)
+    pts, joint, part, names, layers = [], [], [], [], []
+    jnames = tuple(bind.joint_names)
+    for i, p in enumerate(parts):
+        w = p.world_vertices(0)
+        pts.append(w)
+        j = jnames.index(p.joint) if p.joint in jnames else -1
+        joint.append(np.full(len(w), j))
+        part.append(np.full(len(w), i))
+        names.append(p.name)
+        layers.append(p.layer)
+    return InnerParts(points=np.concatenate(pts), joint_name=jnames,
+                      joint=np.concatenate(joint), part=np.concatenate(part),
+                      names=tuple(names), layer=tuple(layers), states=states)
+
+
+def adjacency(faces: np.ndarray, n_vertices: int):
+    """Row-normalised sparse ``[V, V]`` one-ring averaging matrix."""
+    from scipy import sparse
+    f = np.asarray(faces, dtype=np.int64)
+    i = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    j = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    a = sparse.csr_matrix((np.ones(len(i)), (i, j)), shape=(n_vertices, n_vertices))
+    a.data[:] = 1.0
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    return sparse.diags(1.0 / np.maximum(deg, 1.0)) @ a
+
+
+def _normals(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    from ..geometry.obj import vertex_normals
+    return vertex_normals(v, faces)
+
+
+def push_asks(v: np.ndarray, n: np.ndarray, points: np.ndarray, c: float | np.ndarray,
+              askable: np.ndarray | None = None, *, depths: bool = False,
+              side_m: float | None = SIDE_M) -> tuple[np.ndarray, ...]:
+    """Per skin vertex, the push ``[V]`` (metres, >= 0) the inner points nearest to it ask
+    for (``c - depth``, depth = how far the point lies inside along the vertex normal),
+    and the index of the point asking most (-1 if none).  Only ``askable`` vertices
+    (default all) are asked, and with ``side_m`` only by points near their normal line."""
+    from scipy.spatial import cKDTree
+    ids = np.flatnonzero(askable) if askable is not None else np.arange(len(v))
+    _, near = cKDTree(v[ids]).query(points)
+    near = ids[near]
+    rel = v[near] - points
+    depth = np.einsum("pi,pi->p", rel, n[near])
+    # only a point lying along the vertex's normal line asks (one off to the side of a
+    # rim, e.g. behind an eyelid, says nothing about which way the skin should go)
+    side2 = np.einsum("pi,pi->p", rel, rel) - depth * depth
+    c_near = np.asarray(c)[near] if np.ndim(c) else c
+    ask = c_near - depth
+    if side_m is not None:
+        ask = np.where(side2 <= side_m ** 2 + 0.25 * depth * depth, ask, 0.0)
+    push = np.zeros(len(v))
+    np.maximum.at(push, near, ask)
+    who = np.full(len(v), -1)
+    hit = ask > 0
+    order = np.argsort(ask[hit])                       # the largest ask written last
+    who[near[hit][order]] = np.flatnonzero(hit)[order]
+    return (push, who, depth) if depths else (push, who)
+
+
+def pulled_back(skeleton: Skeleton, binding_like: Any, verts: np.ndarray,
+                poses: Poses, *, table: Any = None, calibration: Any = None) -> InnerParts:
+    """The inner points of ``skeleton`` at ``poses`` (one frame) carried back to bind space
+    through the LBS matrix of the skin vertex nearest to each (``binding_like``: a
+    :class:`~musclemotion.skin.bind.SkinBinding` of ``verts``), so that a push-out at bind
+    also encloses them once skinned to that pose."""
+    from scipy.spatial import cKDTree
+
+    from .deform import blend_matrices
+    inner = inner_parts(skeleton, poses, table=table, calibration=calibration)
+    m = blend_matrices(binding_like, poses)[0]                        # [V, 3, 4]
+    posed = np.einsum("vij,vj->vi", m[..., :3], verts) + m[..., 3]
+    _, near = cKDTree(posed).query(inner.points)
+    a = m[near]
+    back = np.einsum("pji,pj->pi", np.linalg.inv(a[..., :3]).transpose(0, 2, 1),
+                     inner.points - a[..., 3])
+    return InnerParts(points=back, joint_name=inner.joint_name, joint=inner.joint,
+                      part=inner.part, names=inner.names, layer=inner.layer, states=None)
+
+
+def merged(*parts: InnerParts) -> InnerParts:
+    """Inner points of several poses as one set (the first one's states)."""
+    off = np.cumsum([0] + [len(p.names) for p in parts[:-1]])
+    return InnerParts(points=np.concatenate([p.points for p in parts]),
+                      joint_name=parts[0].joint_name,
+                      joint=np.concatenate([p.joint for p in parts]),
+                      part=np.concatenate([p.part + o for p, o in zip(parts, off, strict=True)]),
+                      names=tuple(n for p in parts for n in p.names),
+                      layer=tuple(lay for p in parts for lay in p.layer),
+                      states=parts[0].states)
+
+
+#: the skin joints that move together when the trunk is centred on the ribcage
+TRUNK_GROUP = ("upperback", "thorax", "lowerneck")
+
+
+def centre_trunk(verts: np.ndarray, joints: np.ndarray, weights: np.ndarray,
+                 names: tuple[str, ...], inner: InnerParts) -> tuple[np.ndarray, dict]:
+    """Shift the upper trunk and the base of the neck front to back (z) so the thorax's skin is
+    centred on the ribcage (``bone/thorax``): mocap spines run at different depths in the
+    trunk than the template's.  Each vertex moves by the shift times its weight on
+    :data:`TRUNK_GROUP`, so the lower back and shoulders blend in."""
+    if "bone/thorax" not in inner.names or "thorax" not in names:
+        return verts, {"trunk_shift_mm": 0.0}
+    rib = inner.points[inner.part == inner.names.index("bone/thorax")]
+    j = names.index("thorax")
+    dom = joints[np.arange(len(joints)), np.argmax(weights, axis=1)].astype(np.int64)
+    lo, hi = np.percentile(rib[:, 1], [10, 90])
+    sel = (dom == j) & (np.abs(verts[:, 0]) < 0.1) & (verts[:, 1] > lo) & (verts[:, 1] < hi)
+    if sel.sum() < 20:
+        return verts, {"trunk_shift_mm": 0.0}
+    s_lo, s_hi = np.percentile(verts[sel, 2], [2, 98])
+    r_lo, r_hi = np.percentile(rib[:, 2], [2, 98])
+    shift = (r_lo + r_hi) / 2 - (s_lo + s_hi) / 2
+    group = np.isin(np.arange(len(names)), [names.index(n) for n in TRUNK_GROUP if n in names])
+    share = (weights * group[joints.astype(np.int64)]).sum(axis=1)
+    out = verts.copy()
+    out[:, 2] += share * shift
+    return out, {"trunk_shift_mm": float(shift * 1000.0)}
+
+
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
+                         ) -> np.ndarray:
+    """``[..., 3]`` the closest point to ``p`` on each triangle ``(a, b, c)`` (all
+    ``[..., 3]``, broadcast), by the Voronoi regions of its vertices, edges and face
+    (Ericson, *Real-Time Collision Detection*, 5.1.5), vectorised."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1 = np.einsum("...i,...i->...", ab, ap)
+    d2 = np.einsum("...i,...i->...", ac, ap)
+    bp = p - b
+    d3 = np.einsum("...i,...i->...", ab, bp)
+    d4 = np.einsum("...i,...i->...", ac, bp)
+    cp = p - c
+    d5 = np.einsum("...i,...i->...", ab, cp)
+    d6 = np.einsum("...i,...i->...", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        v = vb * denom
+        w = vc * denom
+        out = a + ab * v[..., None] + ac * w[..., None]                 # inside the face
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+    e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+    out = np.where(e_bc[..., None], b + (c - b) * t_bc[..., None], out)
+    out = np.where(e_ac[..., None], a + ac * t_ac[..., None], out)
+    out = np.where(e_ab[..., None], a + ab * t_ab[..., None], out)
+    out = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, out)
+    out = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, out)
+    out = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, out)
+    return out
+
+
+def vertex_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """``[V, K]`` the faces round each vertex, padded with -1."""
+    f = np.asarray(faces, dtype=np.int64)
+    vert = f.ravel()
+    face = np.repeat(np.arange(len(f)), 3)
+    order = np.argsort(vert, kind="stable")
+    vert, face = vert[order], face[order]
+    count = np.bincount(vert, minlength=n_vertices)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    rank = np.arange(len(vert)) - start[vert]
+    out = np.full((n_vertices, int(count.max())), -1, dtype=np.int64)
+    out[vert, rank] = face
+    return out
+
+
+def surface_depth(points: np.ndarray, v: np.ndarray, faces: np.ndarray,
+                  vf: np.ndarray, k: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """Signed depth ``[P]`` of each point below the skin surface (positive inside) and the
+    face ``[P]`` nearest to it, searched among the faces round its ``k`` nearest
+    vertices; the sign is the side of that face's plane, seen from the nearest point."""
+    from scipy.spatial import cKDTree
+    _, near = cKDTree(v).query(points, k=k)
+    cand = vf[near].reshape(len(points), -1)                             # [P, k * K]
+    valid = cand >= 0
+    cf = np.asarray(faces, dtype=np.int64)[np.maximum(cand, 0)]          # [P, C, 3]
+    a, b, c = v[cf[..., 0]], v[cf[..., 1]], v[cf[..., 2]]
+    q = closest_on_triangles(points[:, None, :], a, b, c)
+    d2 = np.where(valid, np.einsum("pci,pci->pc", q - points[:, None], q - points[:, None]),
+                  np.inf)
+    best = np.argmin(d2, axis=1)
+    rows = np.arange(len(points))
+    fn = np.cross(b - a, c - a)[rows, best]
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    rel = q[rows, best] - points
+    dist = np.sqrt(d2[rows, best])
+    sign = np.where(np.einsum("pi,pi->p", rel, fn) >= 0, 1.0, -1.0)
+    return sign * dist, cand[rows, best]
+
+
+def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
+                  weights: np.ndarray, names: tuple[str, ...], inner: InnerParts,
+                  clearance_m: float, max_iter: int = 60, step_m: float = 0.006,
+                  max_push_m: float = 0.10,
+                  cavity: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Move skin vertices out until every inner point is at least ``clearance_m`` inside
+    (module docstring).  Each pass moves at most ``step_m`` along the normals of a
+    smoothed copy of the skin (10 one-ring averaging passes), so the directions stay
+    steady and no fold forms; no vertex moves more than ``max_push_m`` in all (where the
+    asks do not settle, e.g. at the heels of some CMU subjects, the skin stops there and
+    the bone stays outside).  Returns the new vertices, joints and weights, the push
+    ``[V]`` (metres) and figures of the fit."""
+    from scipy.spatial import cKDTree
+
+    from .bind import compact_joints
+    v = np.array(verts, dtype=float)
+    total = np.zeros(len(v))
+    rigid_by = np.full(len(v), -1)
+    avg = adjacency(faces, len(v))
+    # the surface between vertices lies inside them by about a quarter of an edge
+    f64 = np.asarray(faces, dtype=np.int64)
+    edge = np.linalg.norm(v[f64] - v[np.roll(f64, 1, axis=1)], axis=2)        # [T, 3]
+    inc_len = np.bincount(f64.ravel(), weights=edge.ravel(), minlength=len(v))
+    inc_n = np.bincount(f64.ravel(), minlength=len(v))
+    c = clearance_m + MARGIN_M + 0.25 * inc_len / np.maximum(inc_n, 1)
+    iters = 0
+    push = np.zeros(len(v))
+    pts, pts_joint = inner.points, inner.joint
+    askable = None
+    if cavity is not None:                  # a cavity and two rings round its rim
+        near_cavity = np.asarray(cavity, dtype=float)
+        for _ in range(2):
+            near_cavity = np.maximum(near_cavity, avg @ near_cavity)
+        askable = near_cavity == 0
+    for iters in range(1, max_iter + 1):  # noqa: B007 - reported below
+        vs = v
+        for _ in range(10):
+            vs = avg @ vs
+        n = _normals(vs, faces)
+        push, who, depth = push_asks(v, n, pts, c, askable, depths=True)
+        if push.max() < 1e-4:
+            break
+        if iters == 1:                   # the skin only moves out: deep points stay deep
+            keep = depth < c.max() + 0.01
+            pts, pts_joint = pts[keep], pts_joint[keep]
+            push, who = push_asks(v, n, pts, c, askable)
+        rigid = np.where(who >= 0, pts_joint[np.maximum(who, 0)], -1)
+        take = (push > 0) & (rigid >= 0)
+        rigid_by[take] = rigid[take]
+        d = push
+        for _ in range(15):
+            d = np.maximum(push, avg @ d)
+        d = np.minimum(d, step_m)
+        for _ in range(4):
+            d = avg @ d
+        d = np.minimum(d, np.maximum(max_push_m - total, 0.0))   # a runaway stops here
+        v += d[:, None] * n
+        total += d
+    # exact passes: each point's depth to the surface (faces, not vertices); the three
+    # vertices of its nearest face are asked for what is missing, mouth or not
+    vf = vertex_faces(faces, len(v))
+    f64 = np.asarray(faces, dtype=np.int64)
+    exact = 0
+    for exact in range(1, 4):  # noqa: B007 - reported below
+        vs = v
+        for _ in range(10):
+            vs = avg @ vs
+        n = _normals(vs, faces)
+        _, _, vdepth = push_asks(v, n, inner.points, c, depths=True, side_m=None)
+        near_pts = inner.points[np.abs(vdepth) < 0.02]
+        depth, face = surface_depth(near_pts, v, faces, vf, k=16)
+        # a point more than 1 cm outside its nearest face is inside a neighbouring limb
+        short = np.where(depth > -0.006, clearance_m + 0.0005 - depth, 0.0)
+        hit = short > 0
+        if not hit.any():
+            break
+        ask = np.zeros(len(v))
+        for k in range(3):
+            np.maximum.at(ask, f64[face[hit], k], short[hit])
+        d = ask
+        for _ in range(3):
+            d = np.maximum(ask, avg @ d)
+        d = np.minimum(np.minimum(d, 0.5 * step_m), np.maximum(max_push_m - total, 0.0))
+        v += d[:, None] * n
+        total += d
+    # weights: a vertex a rigid bone pushed rides on that bone
+    skin_joint = {nm: i for i, nm in enumerate(names)}
+    jt = joints.astype(np.int64)
+    w = weights.astype(float)
+    moved = np.flatnonzero(rigid_by >= 0)
+    if len(moved):
+        target = np.array([skin_joint.get(inner.joint_name[r], -1) for r in rigid_by[moved]])
+        keep = target >= 0
+        moved, target = moved[keep], target[keep]
+        t = np.clip(total[moved] / 0.005, 0.0, 1.0)
+        jt5 = np.concatenate([jt, np.zeros((len(jt), 1), dtype=np.int64)], axis=1)
+        w5 = np.concatenate([w, np.zeros((len(w), 1))], axis=1)
+        jt5[moved, 4] = target
+        w5[moved, :4] *= (1.0 - t)[:, None]
+        w5[moved, 4] = t
+        joints_out, weights_out = compact_joints(jt5, w5, len(names))
+    else:
+        joints_out, weights_out = compact_joints(jt, w, len(names))
+    n = _normals(v, faces)
+    _, idx = cKDTree(v).query(inner.points)
+    depth = np.einsum("pi,pi->p", v[idx] - inner.points, n[idx])
+    stats = {"push_iterations": iters, "exact_passes": exact,
+             "last_ask_mm": float(push.max() * 1000.0),
+             "pushed_vertices": int((total > 1e-6).sum()),
+             "max_push_mm": float(total.max() * 1000.0),
+             "min_depth_at_vertices_mm": float(depth.min() * 1000.0),
+             "reweighted_vertices": int(len(moved))}
+    return v, joints_out, weights_out, total, stats
+
+
+@dataclass(frozen=True)
+class MuscleAnchors:
+    """Skin vertices tied to muscle bellies (module docstring), one entry per (vertex,
+    belly) pair ``A``: ``vertex [A]``, ``key [A]`` index into ``keys`` (the muscle rows
+    ``(side, muscle, segment)``), ``direction [A, 3]`` the unit direction u_hat in the
+    belly's scaled frame, ``point_m [A, 3]`` the bind belly point p0 (world), ``alpha [A]``.
+    """
+
+    vertex: np.ndarray
+    key: np.ndarray
+    keys: tuple[tuple[str, str, int], ...]
+    direction: np.ndarray
+    point_m: np.ndarray
+    alpha: np.ndarray
+
+
+def _smoothstep(x: np.ndarray, a: float, b: float) -> np.ndarray:
+    t = np.clip((x - a) / (b - a), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _semi_axes(states: Any, frames: slice | int | None = None) -> np.ndarray:
+    """``[F, K, 3]`` (b, a, c): the semi-axes along the belly frame's x, y, z."""
+    return np.stack([states.radius_b_m, states.radius_a_m, states.half_length_m], axis=-1)
+
+
+def anchor_muscles(verts: np.ndarray, faces: np.ndarray, inner: InnerParts
+                   ) -> MuscleAnchors | None:
+    """The muscle anchors of the bind skin ``verts`` (module docstring)."""
+    st = inner.states
+    if st is None:
+        return None
+    n = _normals(verts, faces)
+    rows = [k for k, kind in enumerate(st.kinds) if kind in ELLIPSOID_KINDS]
+    s_all = _semi_axes(st)[0]
+    vs, ks, us, ps, als = [], [], [], [], []
+    for k in rows:
+        c = st.centre[0, k]
+        r = st.rotation[0, k]
+        s = s_all[k]
+        reach = float(s.max()) + ANCHOR_FAR_M
+        near = np.flatnonzero(np.linalg.norm(verts - c, axis=1) < reach)
+        if not len(near):
+            continue
+        q = (verts[near] - c) @ r / s                    # scaled local coordinates
+        k0 = np.linalg.norm(q, axis=1)
+        u = q / np.maximum(k0, 1e-12)[:, None]
+        p0 = c + (u * s) @ r.T
+        # outward normal of the ellipsoid at p0: R (u / s), normalised
+        nb = (u / s) @ r.T
+        nb /= np.linalg.norm(nb, axis=1, keepdims=True)
+        h = np.linalg.norm(verts[near] - p0, axis=1)
+        facing = np.einsum("ij,ij->i", nb, n[near])
+        alpha = (1.0 - _smoothstep(h, ANCHOR_NEAR_M, ANCHOR_FAR_M)) * \
+            _smoothstep(facing, 0.3, 0.7)
+        alpha[k0 <= 1.0] = 0.0
+        keep = alpha > 1e-3
+        vs.append(near[keep])
+        ks.append(np.full(int(keep.sum()), k))
+        us.append(u[keep])
+        ps.append(p0[keep])
+        als.append(alpha[keep])
+    if not vs:
+        return None
+    vertex = np.concatenate(vs)
+    alpha = np.concatenate(als)
+    tot = np.bincount(vertex, weights=alpha, minlength=len(verts))
+    alpha = alpha / np.maximum(tot[vertex], 1.0)
+    return MuscleAnchors(vertex=vertex, key=np.concatenate(ks), keys=tuple(st.keys),
+                         direction=np.concatenate(us), point_m=np.concatenate(ps),
+                         alpha=alpha)
+
+
+def muscle_correction(binding: Any, poses: Poses, states: Any, x_lbs: np.ndarray,
+                      n_lbs: np.ndarray) -> np.ndarray:
+    """``[F, V, 3]`` the muscle-driven displacement of the LBS skin (module docstring)."""
+    from scipy import sparse
+
+    from .deform import blend_matrices_of
+    an: MuscleAnchors = binding.anchors
+    out = np.zeros_like(x_lbs)
+    keymap = {key: i for i, key in enumerate(states.keys)}
+    rows = np.array([keymap.get(an.keys[k], -1) for k in an.key])
+    ok = rows >= 0
+    if not ok.any():
+        return out
+    vert, rows = an.vertex[ok], rows[ok]
+    u, p0, alpha = an.direction[ok], an.point_m[ok], an.alpha[ok]
+    uniq, inv = np.unique(vert, return_inverse=True)
+    m = blend_matrices_of(binding, poses, uniq)                       # [F, U, 3, 4]
+    m = m[:, inv]                                                     # [F, A, 3, 4]
+    lbs_p0 = np.einsum("faij,aj->fai", m[..., :3], p0) + m[..., 3]
+    s = _semi_axes(states)[:, rows]                                   # [F, A, 3]
+    p_now = states.centre[:, rows] + np.einsum("faij,faj->fai", states.rotation[:, rows],
+                                               s * u)
+    n = n_lbs[:, vert]
+    d = alpha * np.einsum("fai,fai->fa", p_now - lbs_p0, n)          # [F, A]
+    gather = sparse.csr_matrix((np.ones(len(vert)), (vert, np.arange(len(vert)))),
+                               shape=(x_lbs.shape[1], len(vert)))
+    amount = (gather @ d.T).T                                         # [F, V]
+    return amount[..., None] * n_lbs
