@@ -42,8 +42,8 @@ def test_muscles_csv_matches_the_api(tmp_path, sample, capsys):
     for r in (0, 17, len(rows) - 1):
         f, k = divmod(r, len(st.keys))
         side, muscle, seg = st.keys[k]
-        assert rows[r][2:5] == [side, muscle, str(seg)]
-        for c, name in enumerate(TABLE_COLUMNS[5:], start=5):
+        assert rows[r][2:6] == [side, muscle, st.row_regions[k], str(seg)]
+        for c, name in enumerate(TABLE_COLUMNS[6:], start=6):
             assert float(rows[r][c]) == pytest.approx(getattr(st, name)[f, k], rel=1e-9,
                                                       abs=1e-15)
     sides = {r[2] for r in rows}

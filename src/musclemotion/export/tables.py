@@ -2,12 +2,12 @@
 
 Columns, in order (:data:`~musclemotion.muscles.states.TABLE_COLUMNS`): ``frame`` (mocap
 frame number), ``time_s`` (seconds from the take's first frame), ``side``
-(``left``/``right``), ``muscle``, ``segment`` (0 for fusiform muscles), ``length_m`` (whole
-musculotendon path), ``belly_length_m``, ``tendon_length_m``, ``strain`` (length / rest
-length - 1, rest = the anatomical rest pose), ``radius_a_m``, ``radius_b_m``,
-``half_length_m``, ``volume_m3``, ``activation`` (0..1).  Rows are frame-major (every row
-of frame 0, then frame 1, ...), rows within a frame in :attr:`MuscleStates.keys` order.
-Numbers in CSV have 10 significant digits.
+(``left``/``right``), ``muscle``, ``region`` (``arms``/``legs``/``trunk``), ``segment``
+(0 for fusiform muscles), ``length_m`` (whole musculotendon path), ``belly_length_m``,
+``tendon_length_m``, ``strain`` (length / rest length - 1, rest = the anatomical rest
+pose), ``radius_a_m``, ``radius_b_m``, ``half_length_m``, ``volume_m3``, ``activation``
+(0..1).  Rows are frame-major (every row of frame 0, then frame 1, ...), rows within a
+frame in :attr:`MuscleStates.keys` order.  Numbers in CSV have 10 significant digits.
 """
 
 from __future__ import annotations
@@ -47,14 +47,15 @@ def write_muscle_table(states: MuscleStates, path: str | os.PathLike[str]) -> No
 def write_csv(cols: dict[str, np.ndarray], path: str | os.PathLike[str]) -> None:
     """Columns (:data:`TABLE_COLUMNS`) to CSV with a header line."""
     n = len(cols["frame"])
-    fmt = ",".join("%d" if c in ("frame", "segment") else "%s" if c in ("side", "muscle")
+    text = ("side", "muscle", "region")
+    fmt = ",".join("%d" if c in ("frame", "segment") else "%s" if c in text
                    else "%.10g" for c in TABLE_COLUMNS)
     lists = []
     for name in TABLE_COLUMNS:
         v = cols[name]
         if name in ("frame", "segment"):
             lists.append(np.asarray(v, dtype=np.int64).tolist())
-        elif name in ("side", "muscle"):
+        elif name in text:
             lists.append(list(v))
         else:
             lists.append(np.asarray(v, dtype=float).tolist())
@@ -81,7 +82,7 @@ def write_parquet(cols: dict[str, np.ndarray], path: str | os.PathLike[str]) -> 
         v = cols[name]
         if name in ("frame", "segment"):
             arrays.append(pa.array(np.asarray(v, dtype=np.int64)))
-        elif name in ("side", "muscle"):
+        elif name in ("side", "muscle", "region"):
             arrays.append(pa.array(np.asarray(v, dtype=str).tolist(), type=pa.string()))
         else:
             arrays.append(pa.array(np.asarray(v, dtype=float)))

@@ -339,6 +339,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
     n_rows = len(comp.rows)
     keys: list[Key] = [(side, m.name, sg.index) for side in sides for m, sg, _ in comp.rows]
     kinds = [m.kind for _ in sides for m, _, _ in comp.rows]
+    regions = tuple(m.region for _ in sides for m, _, _ in comp.rows)
     per_side = {side: (_side_geometry(comp, anatomy, side, wrap_samples),
                        comp.rest_geometry(rest_anatomy, side, wrap_samples))
                 for side in sides}
@@ -382,7 +383,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                         frame_numbers=frames, length_m=length, strain=strain,
                         activation=act, centre=centre, rotation=rotation,
                         rest_length_m=rest_len, tendons=LazyTendons(tendons), paths=paths,
-                        **out)
+                        regions=regions, **out)
 
 
 def _shapes(table: MuscleTable, comp: _Compiled, sides: tuple[str, ...], length: np.ndarray,

@@ -32,7 +32,7 @@ MUSCLE_NAMES = ("brachialis", "biceps_long", "biceps_short", "triceps_long",
 #: the row kinds
 KINDS = ("fusiform", "multi_belly", "multi_attachment")
 #: the columns of the muscle table (CSV/Parquet), in order
-TABLE_COLUMNS = ("frame", "time_s", "side", "muscle", "segment", "length_m",
+TABLE_COLUMNS = ("frame", "time_s", "side", "muscle", "region", "segment", "length_m",
                  "belly_length_m", "tendon_length_m", "strain", "radius_a_m", "radius_b_m",
                  "half_length_m", "volume_m3", "activation")
 
@@ -122,6 +122,7 @@ class MuscleStates:
     rest_length_m: np.ndarray
     tendons: Mapping[Key, tuple[np.ndarray, ...]] = field(default_factory=dict)
     paths: dict[Key, np.ndarray] = field(default_factory=dict)
+    regions: tuple[str, ...] = ()
 
     @property
     def n_frames(self) -> int:
@@ -140,10 +141,25 @@ class MuscleStates:
         except ValueError:
             raise KeyError((side, muscle, segment)) from None
 
-    def rows(self, side: str | None = None, muscle: str | None = None) -> list[int]:
-        """Row indices matching ``side`` and/or ``muscle`` (None = any), in row order."""
+    @property
+    def row_regions(self) -> tuple[str, ...]:
+        """``K`` regions, one per row (``"arms"`` for states made without them)."""
+        return self.regions if self.regions else ("arms",) * len(self.keys)
+
+    def rows(self, side: str | None = None, muscle: str | None = None,
+             region: str | None = None) -> list[int]:
+        """Row indices matching ``side``, ``muscle`` and/or ``region`` (None = any), in row
+        order."""
+        regions = self.row_regions
         return [k for k, (s, m, _) in enumerate(self.keys)
-                if (side is None or s == side) and (muscle is None or m == muscle)]
+                if (side is None or s == side) and (muscle is None or m == muscle)
+                and (region is None or regions[k] == region)]
+
+    def muscles_in(self, *regions: str) -> tuple[str, ...]:
+        """Muscle names present whose rows lie in any of ``regions``, in row order."""
+        rr = self.row_regions
+        return tuple(dict.fromkeys(m for k, (_, m, _) in enumerate(self.keys)
+                                   if rr[k] in regions))
 
     @property
     def muscles(self) -> tuple[str, ...]:
@@ -162,9 +178,10 @@ class MuscleStates:
             "time_s": np.repeat(np.asarray(self.times_s, dtype=float), k),
             "side": np.tile(side, f),
             "muscle": np.tile(muscle, f),
+            "region": np.tile(np.array(self.row_regions, dtype=object), f),
             "segment": np.tile(segment, f),
         }
-        for name in TABLE_COLUMNS[5:]:
+        for name in TABLE_COLUMNS[6:]:
             cols[name] = np.asarray(getattr(self, name), dtype=float).reshape(-1)
         return cols
 
@@ -183,4 +200,4 @@ class MuscleStates:
             rotation=sub(self.rotation), rest_length_m=self.rest_length_m,
             tendons=(self.tendons.select(frames) if isinstance(self.tendons, LazyTendons)
                      else {key: tuple(sub(t) for t in ts) for key, ts in self.tendons.items()}),
-            paths={key: sub(p) for key, p in self.paths.items()})
+            paths={key: sub(p) for key, p in self.paths.items()}, regions=self.regions)

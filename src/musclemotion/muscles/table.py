@@ -26,6 +26,26 @@ from .states import KINDS, MUSCLE_NAMES
 BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
 #: wrap surface types
 SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
+#: body regions a muscle belongs to (``region`` in the table; the shoulder muscles, deltoid
+#: and pectoralis major included, count as "arms"); filters for ``plot``/``muscles`` and
+#: the viewer's toggles
+REGIONS = ("arms", "legs", "trunk")
+#: bones that make a muscle without an explicit ``region`` a leg muscle (the pelvis does
+#: not: the trunk muscles attach to it too) ...
+LEG_BONES = ("femur", "patella", "tibia", "talus", "calcaneus", "toes")
+#: ... or an arm muscle; a muscle touching neither is a trunk muscle
+ARM_BONES = ("humerus", "ulna", "radius")
+
+
+def infer_region(bones: set[str] | frozenset[str]) -> str:
+    """The region of a muscle whose table entry gives none, from the bones its points lie
+    on: "legs" if any is a :data:`LEG_BONES`, else "arms" if any is an :data:`ARM_BONES`,
+    else "trunk"."""
+    if bones & set(LEG_BONES):
+        return "legs"
+    if bones & set(ARM_BONES):
+        return "arms"
+    return "trunk"
 
 DEFAULT_TABLE = Path(__file__).resolve().parents[1] / "data" / "muscles" / "muscles.toml"
 
@@ -98,6 +118,7 @@ class MuscleSpec:
     kind: str
     source: str
     segments: tuple[SegmentSpec, ...]
+    region: str = "arms"
     height_to_width: float = 1.0
     proximal_tendon_share: float = 0.5
     outward_bone: str = "humerus"
@@ -131,6 +152,14 @@ class MuscleTable:
             if m.name == name:
                 return m
         raise KeyError(name)
+
+    def in_regions(self, regions: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+        """Names of the muscles in any of ``regions`` (of :data:`REGIONS`), table order."""
+        unknown = set(regions) - set(REGIONS)
+        if unknown:
+            raise MusclemotionError(f"unknown region(s) {', '.join(sorted(unknown))}; "
+                                    f"choose from {', '.join(REGIONS)}")
+        return tuple(m.name for m in self.muscles if m.region in regions)
 
     def only(self, names: tuple[str, ...] | list[str]) -> MuscleTable:
         """A table with only the muscles ``names`` (in table order)."""
@@ -208,6 +237,13 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if kind not in KINDS:
             raise MusclemotionError(f"muscle {name}: kind must be one of {', '.join(KINDS)}",
                                     file=path, line=line)
+        region = m.get("region")
+        if region is None:
+            region = infer_region({p.get("bone") for sg in m.get("segment", [])
+                                   for p in sg.get("points", [])})
+        if region not in REGIONS:
+            raise MusclemotionError(f"muscle {name}: region must be one of "
+                                    f"{', '.join(REGIONS)}", file=path, line=line)
         segs: list[SegmentSpec] = []
         for i, sg in enumerate(m.get("segment", [])):
             points = []
@@ -259,6 +295,7 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
                                     file=path, line=line)
         muscles.append(MuscleSpec(
             name=name, kind=kind, source=m.get("source", ""), segments=tuple(segs),
+            region=region,
             height_to_width=float(m.get("height_to_width", 1.0)),
             proximal_tendon_share=float(m.get("proximal_tendon_share", 0.5)),
             outward_bone=outward.get("bone", "humerus"),

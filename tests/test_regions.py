@@ -1,0 +1,146 @@
+"""Body regions of the muscle table (``region``): parsing, inference, the states' and the
+table's region column, and the ``--region`` filters of ``muscles`` and ``plot``."""
+
+from __future__ import annotations
+
+import csv
+import re
+
+import numpy as np
+import pytest
+
+from musclemotion.cli.main import main
+from musclemotion.errors import MusclemotionError
+from musclemotion.muscles import muscle_states
+from musclemotion.muscles import table as table_mod
+from musclemotion.muscles.table import (
+    DEFAULT_TABLE,
+    REGIONS,
+    infer_region,
+    load_muscle_table,
+    parse_muscle_table,
+)
+from musclemotion.sample import sample_paths
+
+ASF, AMC = (str(p) for p in sample_paths())
+
+
+def _retagged(text: str, muscle: str, region: str | None) -> str:
+    """The table text with ``muscle``'s ``region`` line replaced (``None``: removed)."""
+    pattern = rf'(name = "{muscle}"\n)region = "[a-z]+"\n'
+    assert re.search(pattern, text), muscle
+    return re.sub(pattern, rf'\1region = "{region}"\n' if region else r"\1", text)
+
+
+@pytest.fixture()
+def trunk_pectoralis(tmp_path, monkeypatch):
+    """The package's table with the pectoralis major moved to the trunk, installed as the
+    default table (so the CLI uses it)."""
+    path = tmp_path / "muscles.toml"
+    path.write_text(_retagged(DEFAULT_TABLE.read_text(), "pectoralis_major", "trunk"))
+    monkeypatch.setattr(table_mod, "DEFAULT_TABLE", path)
+    return path
+
+
+def test_shipped_arms_are_arms():
+    t = load_muscle_table()
+    assert {m.region for m in t.muscles} <= set(REGIONS)
+    for name in ("deltoid", "pectoralis_major", "biceps_long"):
+        assert t.muscle(name).region == "arms"
+    assert t.in_regions(["arms"]) == t.names
+    assert t.in_regions(["legs", "trunk"]) == tuple(m.name for m in t.muscles
+                                                    if m.region != "arms")
+
+
+def test_region_inferred_from_the_bones_when_absent():
+    text = DEFAULT_TABLE.read_text()
+    t = parse_muscle_table(_retagged(_retagged(text, "pectoralis_major", None), "deltoid",
+                                     None))
+    # both insert on the humerus: arms
+    assert t.muscle("pectoralis_major").region == "arms" == t.muscle("deltoid").region
+    assert infer_region({"pelvis", "femur"}) == "legs"
+    assert infer_region({"pelvis", "thorax"}) == "trunk"
+    assert infer_region({"thorax", "humerus"}) == "arms"
+    assert infer_region({"tibia", "humerus"}) == "legs"
+
+
+def test_bad_region_says_where():
+    text = _retagged(DEFAULT_TABLE.read_text(), "deltoid", "neck")
+    with pytest.raises(MusclemotionError) as exc:
+        parse_muscle_table(text, "bad.toml")
+    assert "region must be one of" in str(exc.value)
+    assert exc.value.line is not None
+    assert 'name = "deltoid"' in text.splitlines()[exc.value.line - 1]
+    with pytest.raises(MusclemotionError, match="unknown region"):
+        load_muscle_table().in_regions(["neck"])
+
+
+def test_states_and_table_carry_the_region(trunk_pectoralis):
+    from musclemotion.acclaim import read_amc, read_asf
+
+    sk = read_asf(ASF)
+    mo = read_amc(AMC, sk)
+    st = muscle_states(sk, mo, frames=slice(0, 10), table=load_muscle_table())
+    pec = [k for k, key in enumerate(st.keys) if key[1] == "pectoralis_major"]
+    assert st.rows(region="trunk") == pec
+    assert st.rows(side="left", region="trunk") == [k for k in pec if st.keys[k][0] == "left"]
+    assert st.muscles_in("trunk") == ("pectoralis_major",)
+    assert "pectoralis_major" not in st.muscles_in("arms")
+    cols = st.to_columns()
+    region = cols["region"].reshape(10, -1)
+    assert np.all(region[:, pec] == "trunk")
+    assert np.all(np.delete(region, pec, axis=1) == "arms")
+    assert st.select(slice(2, 4)).regions == st.regions
+
+
+def _csv(path):
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], rows[1:]
+
+
+def test_muscles_region_filter_keeps_exactly_that_region(tmp_path, trunk_pectoralis):
+    full, trunk = tmp_path / "all.csv", tmp_path / "trunk.csv"
+    assert main(["muscles", ASF, AMC, "-o", str(full), "--frames", "0:20"]) == 0
+    assert main(["muscles", ASF, AMC, "-o", str(trunk), "--frames", "0:20",
+                 "--region", "trunk"]) == 0
+    header, rows_all = _csv(full)
+    _, rows_trunk = _csv(trunk)
+    r = header.index("region")
+    m = header.index("muscle")
+    expected = [row for row in rows_all if row[r] == "trunk"]
+    assert expected and {row[m] for row in expected} == {"pectoralis_major"}
+    assert rows_trunk == expected                   # same rows, same numbers
+    both = tmp_path / "both.csv"
+    assert main(["muscles", ASF, AMC, "-o", str(both), "--frames", "0:20",
+                 "--region", "arms,trunk"]) == 0
+    assert _csv(both)[1] == rows_all
+
+
+def test_region_errors_are_one_line(tmp_path, capsys, trunk_pectoralis):
+    out = tmp_path / "m.csv"
+    assert main(["muscles", ASF, AMC, "-o", str(out), "--region", "legs"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no muscle there" in err and len(err.splitlines()) == 1
+    assert main(["plot", ASF, AMC, "-o", str(tmp_path / "p.png"), "--region", "trunk",
+                 "--muscles", "deltoid"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown muscle(s) deltoid in region trunk" in err and len(err.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["muscles.toml"]  # nothing written
+
+
+def test_plot_region(tmp_path, trunk_pectoralis, monkeypatch):
+    drawn = {}
+
+    def fake_plot(states, path, *, muscles=None, title=""):
+        drawn["muscles"] = states.muscles if muscles is None else tuple(muscles)
+        open(path, "wb").close()
+
+    import musclemotion.render.plot as plot_mod
+    monkeypatch.setattr(plot_mod, "plot_muscles", fake_plot)
+    assert main(["plot", ASF, AMC, "-o", str(tmp_path / "p.png"), "--frames", "0:20",
+                 "--region", "trunk"]) == 0
+    assert drawn["muscles"] == ("pectoralis_major",)
+    assert main(["plot", ASF, AMC, "-o", str(tmp_path / "p.png"), "--frames", "0:20",
+                 "--region", "arms"]) == 0
+    assert "pectoralis_major" not in drawn["muscles"] and "deltoid" in drawn["muscles"]
