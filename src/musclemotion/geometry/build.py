@@ -180,14 +180,16 @@ def layered_muscle_states(skeleton: Skeleton, poses: Poses, times_s: np.ndarray,
                           anatomy: AnatomyPoses | None = None) -> MuscleStates:
     """Muscle states on already computed poses (metres): anatomy calibrated to the subject
     (``anatomy``, computed here when not given), its anatomical rest pose, then the muscle
-    model."""
+    model (the poses' feet give the gait cues of the activation)."""
     from ..anatomy import anatomical_rest_pose, pose_anatomy
     from ..muscles import compute_muscle_states
+    from ..muscles.gait import feet_from_poses
 
     anatomy = anatomy if anatomy is not None else pose_anatomy(skeleton, poses)
     rest = anatomical_rest_pose(skeleton, anatomy.calibration)
     return compute_muscle_states(anatomy, rest, activation=activation, fps=poses.fps,
-                                 times_s=times_s, frame_numbers=poses.frame_numbers)
+                                 times_s=times_s, frame_numbers=poses.frame_numbers,
+                                 feet=feet_from_poses(poses))
 
 
 def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = LAYERS,

@@ -30,11 +30,14 @@ def muscle_states(skeleton: Skeleton, motion: Motion, *, frames: slice | None = 
     calibrated to the subject (no scapulohumeral rhythm: the scapula rides on the mocap
     clavicle), the subject's anatomical rest pose, then :func:`compute_muscle_states`.
     ``frames``: a 0-based slice of frames to keep (``times_s`` then count from the take's
-    first frame); ``activation``: overrides as in :func:`compute_muscle_states`."""
+    first frame); ``activation``: overrides as in :func:`compute_muscle_states`; the feet
+    for the gait cues are the mocap's ankle, ball and toe tip
+    (:func:`~musclemotion.muscles.gait.feet_from_poses`)."""
     import numpy as np
 
     from ..anatomy import anatomical_rest_pose, calibrate, pose_anatomy
     from ..kinematics.forward import forward_kinematics
+    from .gait import feet_from_poses
 
     times = np.arange(motion.n_frames) / motion.fps
     if frames is not None:
@@ -45,4 +48,5 @@ def muscle_states(skeleton: Skeleton, motion: Motion, *, frames: slice | None = 
     anatomy = pose_anatomy(skeleton, poses, calibration)
     rest = anatomical_rest_pose(skeleton, calibration)
     return compute_muscle_states(anatomy, rest, table, activation=activation, fps=motion.fps,
-                                 times_s=times, frame_numbers=poses.frame_numbers)
+                                 times_s=times, frame_numbers=poses.frame_numbers,
+                                 feet=feet_from_poses(poses))

@@ -14,11 +14,17 @@ Rule (per row, per frame, all frames at once), from the musculotendon strain
 This is the "activation from length and shortening speed" heuristic of animation tools
 (e.g. Houdini and Unreal muscle systems drive tension from length change); it is a visual
 cue, not a physiological estimate.  Users override it per muscle (a constant or an [F] array).
+
+Locomotion (:func:`locomotion_activation`): the muscles that have activity windows over
+the gait cycle (:mod:`.gait`, ``data/muscles/gait.toml``: the leg muscles and the erector
+spinae) also work where their side's foot is in that part of a gait cycle found from foot
+contact; a row's activation is the larger of the two rules.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -58,6 +64,43 @@ def estimate_activation(strain: np.ndarray, fps: float, *, smooth_s: float = SMO
     if sigma > 0 and n >= 2:
         act = np.clip(gaussian_filter1d(act, sigma, axis=0, mode="nearest"), 0.0, 1.0)
     return act
+
+
+#: anatomical frames whose origins stand for a foot when no foot points are given
+FOOT_BONES = ("talus", "calcaneus", "toes")
+
+
+def _feet_of(anatomy: Any) -> dict[str, np.ndarray]:
+    """Per side, ``[F, 3, 3]`` origins of the anatomy's foot frames (if it has them all)."""
+    origins = getattr(anatomy, "origins", None)
+    if not isinstance(origins, dict):
+        return {}
+    return {side: np.stack([origins[(side, b)] for b in FOOT_BONES], axis=1)
+            for side in SIDES if all((side, b) in origins for b in FOOT_BONES)}
+
+
+def locomotion_activation(activation: np.ndarray, keys: tuple[tuple[str, str, int], ...],
+                          anatomy: Any = None, feet: Mapping[str, np.ndarray] | None = None,
+                          fps: float = 120.0, times_s: np.ndarray | None = None
+                          ) -> np.ndarray:
+    """``activation`` [F, K] raised, row by row, to the gait-cycle activity of rows whose
+    muscle has gait windows (:func:`~.gait.gait_activation`), from the gait of each side's
+    foot (``feet[side]`` ``[F, P, 3]`` world metres, default the anatomy's foot frames);
+    unchanged when no row has windows or no foot is known.  ``times_s`` [F] (seconds)
+    give the sampling rate when present (else ``fps``)."""
+    from .gait import default_gait_windows, gait_activation, gait_of
+
+    windows = default_gait_windows()
+    if not any(m in windows.windows for _, m, _ in keys):
+        return activation
+    feet = dict(feet) if feet is not None else _feet_of(anatomy)
+    if times_s is not None and len(times_s) >= 2:
+        dt = float(np.median(np.diff(np.asarray(times_s, dtype=float))))
+        fps = 1.0 / dt if dt > 0 else fps
+    gaits = {side: gait_of(pts, fps) for side, pts in feet.items()
+             if np.asarray(pts).shape[0] == activation.shape[0]}
+    extra = gait_activation(keys, gaits, windows)
+    return activation if extra is None else np.maximum(activation, extra)
 
 
 def parse_activation_options(items: Iterable[str], muscles: Iterable[str],

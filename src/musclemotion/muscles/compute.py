@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import MusclemotionError
 from . import fusiform, multi_attachment, multi_belly
-from .activation import apply_overrides, estimate_activation
+from .activation import apply_overrides, estimate_activation, locomotion_activation
 from .reference import MIRROR, ReferenceArm
 from .states import Key, LazyTendons, MuscleStates
 from .table import BONES, MuscleSpec, MuscleTable, SegmentSpec, load_muscle_table
@@ -313,7 +313,8 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                           sides: tuple[str, ...] = SIDES, fps: float | None = None,
                           times_s: np.ndarray | None = None,
                           frame_numbers: np.ndarray | None = None,
-                          wrap_samples: int = 6) -> MuscleStates:
+                          wrap_samples: int = 6,
+                          feet: Mapping[str, np.ndarray] | None = None) -> MuscleStates:
     """Muscle states of both arms over all frames of ``anatomy``.
 
     Args:
@@ -329,6 +330,11 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
             (default 120 fps, frames numbered from 1); the activation rule uses
             ``times_s`` when given (frames need not be evenly spaced at ``fps``).
         wrap_samples: points per wrapped leg.
+        feet: per side, world points of the foot ``[F, P, 3]`` (metres, e.g.
+            :func:`~musclemotion.muscles.gait.feet_from_poses`); default: the origins of
+            the anatomy's ``talus``, ``calcaneus`` and ``toes`` frames when it has them.
+            Muscles with gait windows then also work in their parts of the gait cycle
+            (:func:`~musclemotion.muscles.activation.locomotion_activation`).
     Returns:
         :class:`MuscleStates`, rows ordered side, then table muscle, then segment.
     """
@@ -358,8 +364,9 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
         times_s = getattr(anatomy, "times_s", None)
     if times_s is not None and len(times_s) != f:
         raise MusclemotionError(f"times_s has {len(times_s)} values for {f} frames")
-    act = apply_overrides(estimate_activation(strain, fps, times_s=times_s), tuple(keys),
-                          activation)
+    act = estimate_activation(strain, fps, times_s=times_s)
+    act = apply_overrides(locomotion_activation(act, tuple(keys), anatomy, feet, fps, times_s),
+                          tuple(keys), activation)
 
     out, tendon, belly_rest = _shapes(table, comp, sides, length, rest_len, act,
                                       np.tile(model_rest, len(sides)))
