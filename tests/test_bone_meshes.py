@@ -395,7 +395,9 @@ def test_das3_table_is_what_the_fit_script_gives(anatomy_dir, bone):
 def test_profile_table_is_what_the_measurement_gives(anatomy_dir):
     from musclemotion.geometry.bones import bone_profiles, measure_das3_profiles
     got = measure_das3_profiles(anatomy_dir)["bones"]
-    for bone, prof in bone_profiles()["bones"].items():
+    assert set(got) <= set(bone_profiles()["bones"])
+    for bone in got:                 # (the leg bones' "pieces" are not measured)
+        prof = bone_profiles()["bones"][bone]
         np.testing.assert_allclose(got[bone]["radii_m"], prof["radii_m"], atol=2e-5)
         np.testing.assert_allclose(got[bone]["t_m"], prof["t_m"], atol=2e-5)
 
@@ -415,3 +417,115 @@ def test_scapula_lies_on_the_back_of_the_rib_cage():
              - np.linalg.norm(v[:, [0, 2]] - cen, axis=1))
     assert depth.max() < 0.008
     assert np.mean(v[:, 0]) < -0.03                      # on the back
+
+
+# ------------------------------------------------------------------ leg bones, any new bone
+LEG_BONES = ("pelvis", "femur", "patella", "tibia", "talus", "calcaneus", "toes")
+#: LaiUhlrich2022 bodies and our bones
+LAI_BODIES = {"pelvis": "pelvis", "femur_r": "femur", "patella_r": "patella",
+              "tibia_r": "tibia", "talus_r": "talus", "calcn_r": "calcaneus", "toes_r": "toes"}
+
+
+@pytest.mark.parametrize("bone", LEG_BONES)
+def test_leg_bones_have_closed_outward_meshes(bone):
+    from musclemotion.geometry.bones import has_model_mesh
+
+    assert has_model_mesh(bone)
+    m = model_bone_mesh(bone)
+    assert _signed_volume(m) > 0 and len(m.faces) > 100
+    assert m.faces.min() >= 0 and m.faces.max() < len(m.vertices)
+    np.testing.assert_allclose(np.linalg.norm(m.normals, axis=1), 1.0, atol=1e-9)
+
+
+def test_pelvis_is_whole_and_symmetric():
+    v = model_bone_mesh("pelvis").vertices
+    assert v[:, 2].max() > 0.1 and v[:, 2].min() < -0.1            # both iliac wings
+    mirrored = v * np.array([1.0, 1.0, -1.0])
+    d = surface_distance(mirrored[::7], model_bone_mesh("pelvis"))
+    assert d.max() < 1e-9
+
+
+@pytest.mark.shared
+def test_leg_attachments_near_the_leg_bones(anatomy_dir):
+    """LaiUhlrich2022's origins and insertions (its frames are the leg bones' frames)
+    lie on or near our estimated bones: 90 % within 9 mm, all within 12 mm, except the
+    psoas origin on the lumbar spine (on OpenSim's pelvis body, not the pelvic bone)."""
+    meshes = {b: model_bone_mesh(b) for b in LEG_BONES}
+    d = []
+    with open(anatomy_dir / "lower_limb" / "muscle_path_points.csv", newline="") as fh:
+        for r in csv.DictReader(fh):
+            if r["source_model"] != "laiuhlrich2022" or r["path_kind"] not in (
+                    "origin", "insertion") or (r["muscle_key"], r["path_kind"]) == (
+                    "psoas", "origin"):
+                continue
+            p = np.array([float(r["x_m"]), float(r["y_m"]), float(r["z_m"])])
+            d.append(ref_distance(p, meshes[LAI_BODIES[r["body"]]])[0])
+    d = np.array(d)
+    assert len(d) >= 70
+    assert np.quantile(d, 0.9) < 0.009 and d.max() < 0.012
+
+
+def _with_mounts(cal, extra):
+    from dataclasses import replace
+    return replace(cal, mounts={**cal.mounts, **extra})
+
+
+def _mount_like(mount, joint, **kw):
+    from dataclasses import replace
+    return replace(mount, joint=joint, **kw)
+
+
+def test_a_new_bone_gets_a_mesh_from_the_table(monkeypatch):
+    """Data-driven: a bone only the profile table knows gets a mesh, sized and mirrored
+    per side; a mounted bone without any mesh is left out."""
+    import musclemotion.geometry.bones as B
+    from musclemotion.acclaim import read_asf
+    from musclemotion.sample import sample_paths
+
+    table = B.bone_profiles()
+    piece = {"type": "ellipsoid", "centre": [0.01, -0.05, 0.02],
+             "axes_m": [[0.01, 0, 0], [0, 0.03, 0], [0, 0, 0.015]]}
+    fake = {**table, "bones": {**table["bones"], "hyoid": {"pieces": [piece]}}}
+    monkeypatch.setattr(B, "bone_profiles", lambda: fake)
+    sk = read_asf(sample_paths()[0])
+    cal = calibrate(sk)
+    hum_r, hum_l = cal.mounts[("right", "humerus")], cal.mounts[("left", "humerus")]
+    cal = _with_mounts(cal, {("right", "hyoid"): _mount_like(hum_r, hum_r.joint, scale=1.5),
+                             ("left", "hyoid"): _mount_like(hum_l, hum_l.joint, scale=1.5),
+                             ("right", "mystery"): hum_r})
+    meshes = bone_meshes(cal)
+    assert ("right", "mystery") not in meshes
+    right, left = meshes[("right", "hyoid")], meshes[("left", "hyoid")]
+    np.testing.assert_allclose(right.vertices.mean(0), 1.5 * np.array([0.01, -0.05, 0.02]),
+                               atol=1e-4)
+    np.testing.assert_allclose(left.vertices, right.vertices * [1.0, 1.0, -1.0], atol=1e-12)
+    assert _signed_volume(left) > 0 and _signed_volume(right) > 0
+    with pytest.raises(MusclemotionError, match="unknown type"):
+        B.pieces_mesh([{"type": "cone"}])
+
+
+def test_anatomical_leg_bones_replace_the_mocap_ones():
+    """A femur frame riding on rfemur and a pelvis: their meshes are drawn, the mocap
+    femur and pelvis (root) meshes are not; the left femur keeps its mocap mesh."""
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.geometry.bones import bone_parts
+    from musclemotion.kinematics import forward_kinematics
+    from musclemotion.sample import sample_paths
+
+    asf, amc = sample_paths()
+    sk = read_asf(asf)
+    poses = forward_kinematics(sk, read_amc(amc, sk).select(slice(0, 5)), units="m")
+    cal = calibrate(sk)
+    thorax = cal.mounts[("", "thorax")]
+    cal = _with_mounts(cal, {("right", "femur"): _mount_like(cal.mounts[("right", "humerus")],
+                                                             "rfemur"),
+                             ("", "pelvis"): _mount_like(thorax, "root")})
+    parts = bone_parts(sk, poses, pose_anatomy(sk, poses, cal))
+    names = {p.name for p in parts}
+    assert {"bone/right/femur", "bone/pelvis", "bone/lfemur"} <= names
+    assert "bone/rfemur" not in names and "bone/root" not in names
+    femur = next(p for p in parts if p.name == "bone/right/femur")
+    assert femur.joint == "rfemur"
+    np.testing.assert_allclose(femur.mesh.vertices,
+                               model_bone_mesh("femur").vertices
+                               * cal.mounts[("right", "femur")].scale, atol=1e-12)

@@ -12,9 +12,13 @@ Two families:
   condyles and the olecranon are where the real bone has them.  The scapula is built from
   landmarks (blade, spine, acromion, coracoid, glenoid, infraglenoid tubercle) placed at
   the attachment sites of the Holzbaur-family models.
+  Any other anatomical bone (the leg's pelvis, femur, patella, tibia, talus, calcaneus,
+  toes) is built from its entry in the profile table (``pieces``: ellipsoids and tubes
+  placed at the model's landmarks), so a new bone needs only a table entry.
 * **Mocap bones** (:func:`mocap_bone_meshes`): pelvis, femur, tibia and fibula, foot,
   skull and the cervical column, each in its ASF bone's local axis frame (a part's world
-  vertices are ``poses.starts[:, j] + poses.axes[:, j] @ v``), sized by the bone lengths;
+  vertices are ``poses.starts[:, j] + poses.axes[:, j] @ v``), sized by the bone lengths,
+  drawn only where no anatomical bone rides on that mocap bone;
   vertebrae of the smooth spine (:func:`vertebra_meshes`) ride on
   :func:`musclemotion.anatomy.spine_frames`.
 
@@ -461,23 +465,55 @@ def thorax_mesh() -> Mesh:
     return merge_meshes([*rib_meshes(), sternum_mesh()])
 
 
+def pieces_mesh(pieces: list[dict[str, object]]) -> Mesh:
+    """One mesh from a bone table's ``pieces``: ``{"type": "ellipsoid", "centre": [3],
+    "axes_m": [3, 3] (columns = semi-axis vectors)}`` and ``{"type": "tube", "points_m":
+    [N, 3], "radii_m": [N]}`` (metres, the bone's frame)."""
+    meshes = []
+    for piece in pieces:
+        if piece.get("type") == "ellipsoid":
+            meshes.append(ellipsoid_mesh(np.array(piece["centre"], dtype=float),
+                                         np.array(piece["axes_m"], dtype=float)))
+        elif piece.get("type") == "tube":
+            meshes.append(tube_mesh(np.array(piece["points_m"], dtype=float),
+                                    np.array(piece["radii_m"], dtype=float), segments=10))
+        else:
+            raise MusclemotionError(f"bone piece of unknown type {piece.get('type')!r} "
+                                    "(expected ellipsoid or tube)")
+    return merge_meshes(meshes)
+
+
+#: anatomical bones built by code rather than from a ``bone_profiles.json`` entry
+_BUILT = {"scapula": lambda: scapula_mesh(), "thorax": lambda: thorax_mesh()}
+
+
+def has_model_mesh(bone: str) -> bool:
+    """Whether :func:`model_bone_mesh` can build ``bone``."""
+    return bone in _BUILT or bone in bone_profiles()["bones"]
+
+
 def model_bone_mesh(bone: str) -> Mesh:
-    """The right-side mesh of an anatomical ``bone`` at model size, in its frame."""
-    if bone == "scapula":
-        return scapula_mesh()
-    if bone == "thorax":
-        return thorax_mesh()
-    if bone not in _PROFILE_AXES:
+    """The right-side mesh of an anatomical ``bone`` at model size, in its frame: the
+    scapula and the thorax built from landmarks, every other bone from its entry in
+    ``data/anatomy/bone_profiles.json`` (a measured cross-section profile, or ``pieces``),
+    so a bone added to the anatomy gets a mesh by adding an entry there."""
+    if bone in _BUILT:
+        return _BUILT[bone]()
+    entry = bone_profiles()["bones"].get(bone)
+    if entry is None:
         raise MusclemotionError(f"unknown anatomical bone {bone!r}")
-    return profile_mesh(bone_profiles()["bones"][bone])
+    if "pieces" in entry:
+        return pieces_mesh(entry["pieces"])
+    return profile_mesh(entry)
 
 
 def bone_meshes(calibration: Calibration, model_meshes: Mapping[str, Mesh] | None = None
                 ) -> dict[tuple[str, str], Mesh]:
-    """Anatomical bone meshes sized to the subject, keyed ``(side, bone)`` (thorax:
-    ``("", "thorax")``), each in its anatomical frame: world vertices are
+    """Anatomical bone meshes sized to the subject, keyed ``(side, bone)`` (thorax, pelvis:
+    side ``""``), each in its anatomical frame: world vertices are
     ``anat.origin(side, bone)[f] + anat.rotation(side, bone)[f] @ v`` (metres).  Left
-    meshes are the mirrored right ones (winding kept outward).
+    meshes are the mirrored right ones (winding kept outward).  Every mounted bone that
+    has a mesh (:func:`has_model_mesh`, or given) gets one; others are left out.
 
     ``model_meshes``: external meshes to use instead of the procedural ones, by anatomical
     bone name (``"humerus"``, ...), each given like :func:`model_bone_mesh` -- the RIGHT
@@ -486,13 +522,17 @@ def bone_meshes(calibration: Calibration, model_meshes: Mapping[str, Mesh] | Non
     """
     out: dict[tuple[str, str], Mesh] = {}
     given = dict(model_meshes or {})
-    unknown = set(given) - set(anat_model.BONES)
+    known = dict.fromkeys([*anat_model.BONES, *(b for _, b in calibration.mounts)])
+    unknown = set(given) - set(known)
     if unknown:
         raise MusclemotionError(f"no anatomical bone called {', '.join(sorted(unknown))}; "
-                                f"choose from {', '.join(anat_model.BONES)}")
-    cache = {b: given[b] if b in given else model_bone_mesh(b) for b in anat_model.BONES}
+                                f"choose from {', '.join(known)}")
+    cache = {b: given[b] if b in given else model_bone_mesh(b) for b in known
+             if b in given or has_model_mesh(b)}
     for key, mount in calibration.mounts.items():
         side, bone = key
+        if bone not in cache:
+            continue
         m = cache[bone]
         r = MIRROR if side == "left" else np.eye(3)
         out[key] = transform_mesh(m, r, np.zeros(3), mount.scale)
@@ -739,7 +779,14 @@ def bone_parts(skeleton: Skeleton, poses: object, anatomy: object | None = None,
                           layer="bones", tissue="bone", mesh=mesh,
                           translation=anat.origins[key], rotation=anat.rotations[key],
                           scale=ones, side=side, joint=mount.joint if rigid else ""))
+    # a mocap bone whose joint carries an anatomical bone mesh (femur on rfemur, the foot
+    # bones on rfoot, ...) is not drawn twice; an anatomical pelvis replaces the root's
+    covered = {anat.calibration.mounts[key].joint for key in meshes}
+    if any(bone == "pelvis" for _, bone in meshes):
+        covered.add(names[0])
     for bone, mesh in mocap_bone_meshes(skeleton).items():
+        if bone in covered:
+            continue
         j = names.index(bone)
         low = bone.lower()
         side = "left" if low.startswith("l") else "right" if low.startswith("r") and \
