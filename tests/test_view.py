@@ -243,3 +243,51 @@ def test_real_take_cameras_face_the_subject(asfamc_dir):
         pts = scene.joint_starts[frame, [lf, rf]]
         uv = project_points(pts, pos, wxyz, np.deg2rad(45), 16 / 9)
         assert uv[0, 0] > 0.5 > uv[1, 0], frame
+
+
+def _leg_tagged(scene, muscle="triceps_long"):
+    """The synthetic scene with ``muscle``'s parts moved to the legs region."""
+    from dataclasses import replace
+    parts = tuple(replace(p, region="legs") if p.muscle == muscle else
+                  replace(p, region="arms") if p.muscle else p for p in scene.parts)
+    return replace(scene, parts=parts)
+
+
+def test_groups_split_by_region_and_arm_toggles_spare_the_legs():
+    scene = _leg_tagged(synthetic_scene(n_frames=4)[0])
+    groups = group_parts(scene)
+    for g in groups:
+        assert len({p.region for p in g.parts}) == 1 and g.region == g.parts[0].region
+    legs = [g for g in groups if g.region == "legs"]
+    assert legs and {p.muscle for g in legs for p in g.parts} == {"triceps_long"}
+    # leg muscles belong to no arm: the arm toggles do not hide them
+    assert all(g.side == "" for g in legs)
+    assert any(g.side == "left" and g.region == "arms" for g in groups)
+    # every part is in exactly one group
+    assert sorted(p.name for g in groups for p in g.parts) == sorted(p.name for p in scene.parts)
+
+
+def test_leg_camera_presets_look_at_the_knees():
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.geometry.build import build_scene
+    from musclemotion.sample import sample_paths
+
+    asf, amc = sample_paths()
+    sk = read_asf(asf)
+    scene = build_scene(sk, read_amc(amc, sk), layers=("skeleton",), frames=slice(0, 3))
+    centre, forward, left, height = body_frame(scene, 0)
+    for side, sign in (("left", 1), ("right", -1)):
+        pos, look = camera_preset(scene, 0, f"{side} leg")
+        knee = scene.joint_positions[0, scene.joint_names.index(f"{side[0]}femur")]
+        np.testing.assert_allclose(look, knee)
+        assert sign * (pos - knee) @ left > 0 and (pos - knee) @ forward > 0
+    pos, look = camera_preset(scene, 0, "legs")
+    knees = scene.joint_positions[0, [scene.joint_names.index(n) for n in ("lfemur", "rfemur")]]
+    np.testing.assert_allclose(look, knees.mean(axis=0))
+    assert (pos - look) @ forward > 0.5 * height
+    # without named leg joints: a point below the body's centre, still in front
+    from dataclasses import replace
+    bare = replace(scene, joint_names=tuple(n.replace("femur", "thigh")
+                                            for n in scene.joint_names))
+    pos, look = camera_preset(bare, 0, "legs")
+    assert look[1] < centre[1] and (pos - look) @ forward > 0.5 * height

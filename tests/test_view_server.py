@@ -308,3 +308,34 @@ def test_follow_moves_each_camera_with_the_body_horizontally(monkeypatch):
         np.testing.assert_allclose(cam.position, [1.0 + 0.04, 2.0, 3.0 - 0.02])
     finally:
         v.stop()
+
+
+def test_region_toggles_hide_only_their_muscles():
+    from dataclasses import replace
+
+    from musclemotion.view.server import Viewer
+
+    scene, curves = synthetic_scene(n_frames=20, fps=30.0)
+    parts = tuple(replace(p, region="legs") if p.muscle == "triceps_long" else
+                  replace(p, region="arms") if p.muscle else p for p in scene.parts)
+    v = Viewer(replace(scene, parts=parts), curves=curves, port=0)
+    try:
+        assert not v._region_boxes["legs"].disabled and v._region_boxes["trunk"].disabled
+        v.set_region_visible("legs", False)
+        for g, h in zip(v.groups, v._handles, strict=True):
+            assert h.visible == (g.region != "legs"), g.name
+        assert any(g.region == "legs" for g in v.groups)
+        # the arm toggles leave the leg muscles alone
+        v.set_region_visible("legs", True)
+        v._side_boxes["left"].value = False
+        v._update_visibility()
+        for g, h in zip(v.groups, v._handles, strict=True):
+            if g.region == "legs":
+                assert h.visible
+        # any muscle can be picked, from every region
+        v.select(("left", "triceps_long"))
+        assert v.selected == ("left", "triceps_long")
+        with pytest.raises(MusclemotionError, match="unknown region"):
+            v.set_region_visible("neck", False)
+    finally:
+        v.stop()

@@ -31,8 +31,9 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   muscles.
 * **Muscle and tendon parts** -- one node each, named after the part with ``/`` written
   ``-`` (``"muscle-right-biceps_long-0"``: three.js strips ``/`` from names), with the
-  part's name, layer, tissue, side, muscle and segment in the node's ``extras``.  Parts
-  with the same mesh share one glTF mesh (unit spheres, cylinders, cones).  A rotation
+  part's name, layer, tissue, side, muscle, segment and (body) region in the node's
+  ``extras``.  Parts with the same mesh share one glTF mesh (unit spheres, cylinders,
+  cones).  A rotation
   with determinant -1 (a mirrored part) is written as a rotation and a negative x scale;
   a frame whose "rotation" is not orthonormal (a zero-length tendon piece) as an
   orthonormal rotation with scale 0 on the collapsed axes (same vertices).
@@ -419,6 +420,8 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                   "side": part.side, "muscle": part.muscle, "segment": int(part.segment)}
         if part.joint:
             extras["joint"] = part.joint
+        if part.region:
+            extras["region"] = part.region
         verts = np.asarray(part.mesh.vertices, dtype=np.float64)
         faces = np.asarray(part.mesh.faces)
         if len(verts) == 0 or len(faces) == 0:

@@ -123,6 +123,7 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
     pieces: list[tuple] = []         # (row, tendon, piece, polyline, the row's values)
     f = states.n_frames
     sphere, cone, tube = unit_sphere(), unit_cone(), unit_cylinder()
+    regions = states.row_regions
     for k, (side, muscle, segment) in enumerate(states.keys):
         values = {"activation": states.activation[:, k], "strain": states.strain[:, k]}
         if "muscles" in layers:
@@ -138,7 +139,8 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
                                 tissue="muscle", mesh=mesh,
                                 translation=states.centre[:, k].copy(),
                                 rotation=states.rotation[:, k].copy(), scale=scale,
-                                side=side, muscle=muscle, segment=segment, values=values))
+                                side=side, muscle=muscle, segment=segment, values=values,
+                                region=regions[k]))
         if "tendons" not in layers:
             continue
         for t, line in enumerate(states.tendons.get((side, muscle, segment), ())):
@@ -162,7 +164,7 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
                             layer="tendons", tissue="tendon", mesh=tube,
                             translation=line[:, i].copy(), rotation=rotation, scale=scale,
                             side=side, joint=joint, muscle=muscle, segment=segment,
-                            values=values))
+                            values=values, region=regions[k]))
     return [p for row in rows for p in row]
 
 

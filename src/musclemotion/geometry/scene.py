@@ -56,6 +56,8 @@ class Part:
             whose global transform the part follows rigidly; ``""`` for deforming parts.
         muscle: muscle name for muscle and tendon parts (``""`` otherwise).
         segment: segment number within the muscle (0 for fusiform muscles).
+        region: body region of a muscle or tendon part (``"arms"``, ``"legs"``,
+            ``"trunk"``: its muscle's ``region`` in the muscle table), ``""`` otherwise.
         values: optional per-frame scalars for colouring, e.g. ``{"activation": [F],
             "strain": [F]}``.
     """
@@ -72,6 +74,7 @@ class Part:
     muscle: str = ""
     segment: int = 0
     values: dict[str, np.ndarray] = field(default_factory=dict)
+    region: str = ""
 
     def world_vertices(self, frame: int) -> np.ndarray:
         """``[V, 3]`` world positions of the mesh vertices at frame index ``frame``."""

@@ -11,6 +11,8 @@ Presets (``--camera``):
 * ``front``, ``side``: the subject's mean front / left side, following.
 * ``orbit``: circles the subject once every :data:`ORBIT_PERIOD_S` seconds.
 * ``left-arm``, ``right-arm``: close on that arm, from its side and a little in front.
+* ``left-leg``, ``right-leg``: close on that leg (hip to toes), from its side and a little
+  in front; ``legs``: both legs from the front-left three-quarter view.
 
 "Front" is the subject's mean facing direction over the take: the horizontal direction
 ``left x up`` where ``left`` runs from the right hip (or shoulder) to the left one.
@@ -26,7 +28,8 @@ from ..errors import MusclemotionError
 from ..geometry.scene import Scene
 
 #: ``--camera`` choices
-CAMERAS = ("follow", "front", "side", "orbit", "left-arm", "right-arm")
+CAMERAS = ("follow", "front", "side", "orbit", "left-arm", "right-arm", "legs", "left-leg",
+           "right-leg")
 #: seconds per revolution of the ``orbit`` camera
 ORBIT_PERIOD_S = 12.0
 #: Gaussian sigma of the root smoothing, seconds (body cameras / arm cameras)
@@ -159,19 +162,37 @@ def facing(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return fwd / np.linalg.norm(fwd), left
 
 
-def _arm_points(scene: Scene, side: str) -> np.ndarray:
-    """``[F, K, 3]`` points of one arm: shoulder, elbow, wrist joints when named as in CMU
-    (``lhumerus`` start/end, ``lradius`` end), else that side's muscle/bone part origins."""
+#: per limb, the CMU joints whose (start, end) points frame it: (joint, "start"/"end")
+_LIMB_JOINTS = {"arm": (("humerus", "start"), ("humerus", "end"), ("radius", "end")),
+                "leg": (("femur", "start"), ("femur", "end"), ("tibia", "end"),
+                        ("foot", "end"), ("toes", "end"))}
+#: the scene's regions (muscle parts) that stand for a limb when its joints are not named
+_LIMB_REGION = {"arm": "arms", "leg": "legs"}
+
+
+def _limb_points(scene: Scene, side: str, limb: str = "arm") -> np.ndarray:
+    """``[F, K, 3]`` points of one arm or leg: its joints when named as in CMU (arm:
+    ``lhumerus`` start/end, ``lradius`` end; leg: ``lfemur`` start/end, ``ltibia``,
+    ``lfoot``, ``ltoes`` ends; a missing foot or toes is skipped), else that side's
+    muscle parts of the limb's region (or, for the arm, its muscle and bone parts)."""
     p = side[0]
-    idx_h = scene.joint_index(f"{p}humerus")
-    idx_r = scene.joint_index(f"{p}radius")
-    if idx_h is not None and idx_r is not None:
-        return np.stack([scene.joint_starts[:, idx_h], scene.joint_positions[:, idx_h],
-                         scene.joint_positions[:, idx_r]], axis=1)
-    parts = [q for q in scene.parts if q.side == side and q.layer in ("muscles", "bones")]
+    pts = []
+    for joint, end in _LIMB_JOINTS[limb]:
+        j = scene.joint_index(f"{p}{joint}")
+        if j is not None:
+            pts.append((scene.joint_starts if end == "start" else scene.joint_positions)[:, j])
+        elif joint not in ("foot", "toes"):
+            pts = []
+            break
+    if pts:
+        return np.stack(pts, axis=1)
+    region = _LIMB_REGION[limb]
+    parts = [q for q in scene.parts if q.side == side and q.layer in ("muscles", "bones")
+             and (q.region == region or (limb == "arm" and not q.region))]
     if not parts:
-        raise MusclemotionError(f"the {side}-arm camera needs the {side} arm "
-                                f"({p}humerus/{p}radius joints or {side} parts)")
+        names = "/".join(f"{p}{j}" for j, _ in _LIMB_JOINTS[limb][:3])
+        raise MusclemotionError(f"the {side}-{limb} camera needs the {side} {limb} "
+                                f"({names} joints or {side} {region} parts)")
     return np.stack([q.translation for q in parts], axis=1)
 
 
@@ -193,15 +214,20 @@ def camera_path(scene: Scene, preset: str = "follow", aspect: float = 16 / 9,
     fwd, left = facing(scene)
     tan_y = np.tan(np.radians(fov_y_deg) / 2.0)
     rate = sample_rate(scene)
-    if preset in ("left-arm", "right-arm"):
-        side = preset.split("-")[0]
-        pts = _arm_points(scene, side)
+    if preset in ("left-arm", "right-arm", "left-leg", "right-leg", "legs"):
+        if preset == "legs":
+            pts = np.concatenate([_limb_points(scene, s, "leg") for s in ("left", "right")],
+                                 axis=1)
+            direction = np.cos(np.radians(35)) * fwd + np.sin(np.radians(35)) * left
+        else:
+            side, limb = preset.split("-")
+            pts = _limb_points(scene, side, limb)
+            lateral = left if side == "left" else -left
+            az = np.radians(30.0)
+            direction = np.cos(az) * lateral + np.sin(az) * fwd
         centre = smooth(pts.mean(axis=1), SMOOTH_ARM_S * rate)
         reach = np.linalg.norm(pts - centre[:, None], axis=-1).max(axis=1) + 0.12
         radius = envelope(reach, SMOOTH_ARM_S * rate)
-        lateral = left if side == "left" else -left
-        az = np.radians(30.0)
-        direction = np.cos(az) * lateral + np.sin(az) * fwd
     else:
         centre = smooth(scene.joint_positions[:, 0], SMOOTH_BODY_S * rate)
         top = envelope(pos[..., 1].max(axis=1) + 0.12, SMOOTH_BODY_S * rate)  # crown

@@ -90,12 +90,13 @@ ARM_SEGMENTS = ("clavicle", "scapula", "humerus", "radius", "ulna", "wrist", "ha
 
 
 def arm_of(part: Part) -> str:
-    """``"left"``/``"right"`` if ``part`` belongs to that arm (every muscle and tendon,
-    and skeleton/bone parts of the shoulder girdle, arm and hand), else ``""``."""
+    """``"left"``/``"right"`` if ``part`` belongs to that arm (every muscle and tendon of
+    the arms region -- or without a region --, and skeleton/bone parts of the shoulder
+    girdle, arm and hand), else ``""``."""
     if not part.side:
         return ""
     if part.muscle or part.layer in ("muscles", "tendons"):
-        return part.side
+        return part.side if part.region in ("", "arms") else ""
     for token in (part.joint, *part.name.lower().split("/")):
         low = token.lower()
         for prefix in ("left", "right", "l", "r"):
@@ -112,7 +113,8 @@ class PartGroup:
 
     ``side`` is the arm the parts belong to (:func:`arm_of`: ``"left"``, ``"right"``, or
     ``""`` for parts on no arm, such as the legs), which the "Left arm"/"Right arm"
-    toggles hide.
+    toggles hide; ``region`` the parts' body region (muscles and tendons: ``"arms"``,
+    ``"legs"``, ``"trunk"``; ``""`` for the rest), which the region toggles hide.
 
     ``positions`` ``[F, N, 3]`` metres, ``wxyzs`` ``[F, N, 4]``, ``scales`` ``[F, N, 3]``
     (float32, ready to send); ``animated_scale`` is False when no scale changes over the
@@ -132,6 +134,7 @@ class PartGroup:
     colours: np.ndarray
     animated_scale: bool
     values: dict[str, np.ndarray]
+    region: str = ""
 
     def muscle_keys(self) -> tuple[MuscleKey | None, ...]:
         """Per instance, ``(side, muscle)`` for muscle/tendon parts, else ``None``."""
@@ -143,17 +146,17 @@ def _slug(text: str) -> str:
 
 
 def group_parts(scene: Scene) -> list[PartGroup]:
-    """Group ``scene.parts`` by (layer, arm (:func:`arm_of`), mesh object) into instanced
-    meshes.
+    """Group ``scene.parts`` by (layer, arm (:func:`arm_of`), region, mesh object) into
+    instanced meshes.
 
     Parts built from the same primitive (every stick, every ellipsoid belly) share a
     :class:`Mesh` object; each group becomes one batched mesh with one instance per part,
     so a frame change costs a few messages per group, not per part.
     """
-    order: list[tuple[str, str, int]] = []
-    members: dict[tuple[str, str, int], list[Part]] = {}
+    order: list[tuple[str, str, str, int]] = []
+    members: dict[tuple[str, str, str, int], list[Part]] = {}
     for p in scene.parts:
-        key = (p.layer, arm_of(p), id(p.mesh))
+        key = (p.layer, arm_of(p), p.region, id(p.mesh))
         if key not in members:
             order.append(key)
             members[key] = []
@@ -161,7 +164,7 @@ def group_parts(scene: Scene) -> list[PartGroup]:
     groups = []
     for n, key in enumerate(order):
         parts = members[key]
-        layer, side, _ = key
+        layer, side, region, _ = key
         pos = np.stack([p.translation for p in parts], axis=1).astype(np.float32)
         rot = np.stack([p.rotation for p in parts], axis=1)
         scl = np.stack([p.scale for p in parts], axis=1).astype(np.float32)
@@ -178,7 +181,7 @@ def group_parts(scene: Scene) -> list[PartGroup]:
             name=f"/body/{layer}/{_slug(side)}/{n}", layer=layer, side=side,
             mesh=parts[0].mesh, parts=tuple(parts), positions=pos,
             wxyzs=matrices_to_wxyz(rot).astype(np.float32), scales=scl, colours=colours,
-            animated_scale=animated, values=values))
+            animated_scale=animated, values=values, region=region))
     return groups
 
 
@@ -277,13 +280,15 @@ def body_frame(scene: Scene, frame: int) -> tuple[np.ndarray, np.ndarray, np.nda
 
 
 #: camera preset names, as the page's buttons show them
-CAMERA_PRESETS = ("front", "side", "left arm", "right arm")
+CAMERA_PRESETS = ("front", "side", "left arm", "right arm", "legs", "left leg", "right leg")
 
 
 def camera_preset(scene: Scene, frame: int, preset: str) -> tuple[np.ndarray, np.ndarray]:
     """Camera ``(position, look_at)`` in world metres for ``preset`` (one of
     :data:`CAMERA_PRESETS`) at ``frame``: front = in front of the body, side = at its
-    right, each arm = in front of and beside that elbow, closer."""
+    right, each arm = in front of and beside that elbow, closer; each leg = in front of
+    and beside that knee; legs = in front of the body at knee height, looking at the
+    knees (CMU names ``lfemur``/``ltibia``; else a point below the centre)."""
     centre, forward, left, height = body_frame(scene, frame)
     dist = 1.6 * height
     if preset == "front":
@@ -297,6 +302,21 @@ def camera_preset(scene: Scene, frame: int, preset: str) -> tuple[np.ndarray, np
         target = scene.joint_positions[frame, j] if j is not None else centre + sign * left * 0.3
         offset = (forward * 0.7 + sign * left * 0.7) * 0.6 * height
         return target + offset + np.array([0.0, 0.1 * height, 0.0]), target
+    if preset in ("left leg", "right leg", "legs"):
+        knees = [scene.joint_index(f"{p}femur") for p in "lr"]
+        if all(j is not None for j in knees):
+            pts = scene.joint_positions[frame, knees]               # knee joints [2, 3]
+        else:
+            pts = np.stack([centre + s * left * 0.1 - np.array([0.0, 0.25 * height, 0.0])
+                            for s in (1.0, -1.0)])
+        if preset == "legs":
+            target = pts.mean(axis=0)
+            return target + forward * 0.9 * height + np.array([0.0, 0.05 * height, 0.0]), \
+                target
+        sign = 1.0 if preset.startswith("left") else -1.0
+        target = pts[0 if sign > 0 else 1]
+        offset = (forward * 0.7 + sign * left * 0.7) * 0.7 * height
+        return target + offset + np.array([0.0, 0.05 * height, 0.0]), target
     raise ValueError(f"unknown camera preset {preset!r}")
 
 

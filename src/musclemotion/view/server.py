@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import MusclemotionError
 from ..geometry.scene import LAYERS, Scene
+from ..muscles.table import REGIONS
 from .model import (
     CAMERA_PRESETS,
     COLOUR_BY,
@@ -207,6 +208,16 @@ class Viewer:
                 self._muscle_dropdown.value = label
             self._update_plot()
 
+    def set_region_visible(self, region: str, visible: bool) -> None:
+        """Show or hide the muscles and tendons of a body region (``"arms"``, ``"legs"``,
+        ``"trunk"``)."""
+        with self._lock:
+            if region not in self._region_boxes:
+                raise MusclemotionError(f"unknown region {region!r}; choose from "
+                                        f"{', '.join(self._region_boxes)}")
+            self._region_boxes[region].value = bool(visible)
+            self._update_visibility()
+
     def set_layer_visible(self, layer: str, visible: bool) -> None:
         """Show or hide a layer (one of :data:`~musclemotion.geometry.scene.LAYERS`)."""
         with self._lock:
@@ -352,6 +363,15 @@ class Viewer:
                                        hint=f"the {side} side's muscles, tendons and bones")
                 box.on_update(lambda _e: self._update_visibility())
                 self._side_boxes[side] = box
+            self._region_boxes = {}
+            present = {g.region for g in self.groups if g.region}
+            for region in REGIONS:
+                box = gui.add_checkbox(f"{region.capitalize()} muscles", initial_value=True,
+                                       disabled=region not in present,
+                                       hint=f"the muscles and tendons of the {region}"
+                                       if region in present else "not in this scene")
+                box.on_update(lambda _e: self._update_visibility())
+                self._region_boxes[region] = box
         with gui.add_folder("Camera"):
             self._camera_buttons = gui.add_button_group("View", options=list(CAMERA_PRESETS))
             self._camera_buttons.on_click(self._on_camera)
@@ -396,6 +416,8 @@ class Viewer:
 
     def _group_visible(self, g: PartGroup) -> bool:
         if not self._layer_boxes[g.layer].value:
+            return False
+        if g.region in self._region_boxes and not self._region_boxes[g.region].value:
             return False
         return not (g.side in self._side_boxes and not self._side_boxes[g.side].value)
 
