@@ -352,10 +352,14 @@ def test_scapulohumeral_rhythm_one_third_of_elevation(cmu55):
 def test_bad_side_and_bone_are_errors():
     from musclemotion.anatomy.calibration import bone_key
     with pytest.raises(MusclemotionError, match="unknown anatomical bone"):
-        bone_key("right", "femur")
+        bone_key("right", "fibula")
     with pytest.raises(MusclemotionError, match="unknown side"):
         bone_key("middle", "humerus")
+    with pytest.raises(MusclemotionError, match="unknown side"):
+        bone_key("", "femur")
     assert bone_key("left", "thorax") == ("", "thorax")
+    assert bone_key("right", "pelvis") == ("", "pelvis")
+    assert bone_key("left", "femur") == ("left", "femur")
 
 
 def test_missing_bones_is_an_error():

@@ -17,6 +17,7 @@ from musclemotion.anatomy import model as M
 from musclemotion.anatomy.das3 import DAS3_BODIES, DAS3_MESHES, das3_to_holzbaur
 from musclemotion.errors import MusclemotionError
 from musclemotion.geometry.bones import (
+    PROCEDURAL_BONES,
     bone_meshes,
     das3_bone_mesh,
     merge_meshes,
@@ -220,7 +221,7 @@ def _forearm(meshes, scale=1.0, mirror=None):
 def test_every_table_attachment_point_within_1cm_of_its_procedural_bone():
     pts = _table_points()
     assert len(pts) >= 30
-    meshes = {b: model_bone_mesh(b) for b in M.BONES}
+    meshes = {b: model_bone_mesh(b) for b in PROCEDURAL_BONES}
     fore = _forearm(meshes)
     worst = 0.0
     for name, seg, role, bone, p in pts:
@@ -263,7 +264,7 @@ def test_attachments_on_subject_sized_bones_in_every_frame(subject):
     frames = [0, anat.n_frames // 2, anat.n_frames - 1]
     for side in SIDES:
         mir = M.MIRROR if side == "left" else np.eye(3)
-        local = {b: meshes[cal.key(side, b)] for b in M.BONES}
+        local = {b: meshes[cal.key(side, b)] for b in PROCEDURAL_BONES}
         local["forearm"] = _forearm(local, cal.scale(side, "ulna"), mir)
         for _, _, _, bone, p in pts:
             mesh = local["forearm" if bone == "ulna" else bone]
@@ -288,7 +289,7 @@ def _signed_volume(m):
     return np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() / 6
 
 
-@pytest.mark.parametrize("bone", M.BONES)
+@pytest.mark.parametrize("bone", PROCEDURAL_BONES)
 def test_procedural_bones_are_closed_outward_smooth(bone):
     m = model_bone_mesh(bone)
     assert _signed_volume(m) > 0

@@ -137,12 +137,16 @@ class Calibration:
         mounts: ``{(side, bone): BoneMount}``; the thorax has side ``""``.
         subject_lengths_m: ``{(side, segment): metres}`` for segments ``"humerus"``,
             ``"forearm"``, ``"girdle"`` (jugular notch -> GH) and ``("", "thorax")``
-            (half GH-to-GH width).
+            (half GH-to-GH width); with legs also ``"femur"`` (hip -> knee), ``"tibia"``
+            (knee -> ankle), ``"foot"`` (ankle -> MTP) and ``("", "pelvis")`` (half the
+            hip-centre width).
         model_lengths_m: the model's lengths of the same segments, metres.
         alignment_deg: ``{(side, bone): degrees}`` angle of each alignment rotation
             (model rest pose -> ASF rest pose), for reports.
         elbow_twist_deg: ``{side: degrees}`` twist applied to match the elbow hinge
             (0 when the skeleton gives no single hinge axis).
+        knee_twist_deg: ``{side: degrees}`` the same for the femur and the knee hinge
+            (the single rotation dof of ``rtibia``/``ltibia``); empty without legs.
     """
 
     skeleton_name: str
@@ -152,9 +156,16 @@ class Calibration:
     model_lengths_m: dict[tuple[str, str], float]
     alignment_deg: dict[tuple[str, str], float] = field(default_factory=dict)
     elbow_twist_deg: dict[str, float] = field(default_factory=dict)
+    knee_twist_deg: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def has_legs(self) -> bool:
+        """Whether the lower-limb frames (pelvis, femur, ...) were calibrated."""
+        return ("", "pelvis") in self.mounts
 
     def key(self, side: str, bone: str) -> tuple[str, str]:
-        """Normalised ``(side, bone)`` key: the thorax takes any side and gives ``""``."""
+        """Normalised ``(side, bone)`` key: the thorax and the pelvis take any side and
+        give ``""``."""
         return bone_key(side, bone)
 
     def mount(self, side: str, bone: str) -> BoneMount:
@@ -167,14 +178,14 @@ class Calibration:
 
 
 def bone_key(side: str, bone: str) -> tuple[str, str]:
-    """``(side, bone)`` checked and normalised (thorax -> side ``""``)."""
+    """``(side, bone)`` checked and normalised (thorax, pelvis -> side ``""``)."""
     if bone not in model.BONES:
         raise MusclemotionError(f"unknown anatomical bone {bone!r} (expected one of "
                                 f"{', '.join(model.BONES)})")
-    if bone == "thorax":
+    if bone in model.MIDLINE_BONES:
         if side not in ("", "right", "left"):
             raise MusclemotionError(f"unknown side {side!r} (expected right or left)")
-        return ("", "thorax")
+        return ("", bone)
     if side not in SIDES:
         raise MusclemotionError(f"unknown side {side!r} for {bone} (expected right or left)")
     return (side, bone)
@@ -198,6 +209,39 @@ def _hinge_axis(skeleton: Skeleton, bone_index: int, axes_rest: np.ndarray) -> n
     if len(rots) != 1:
         return None
     return axes_rest[:, "xyz".index(rots[0][1])]
+
+
+def _mount(rots: np.ndarray, starts: np.ndarray, j: int, name: str, rot: np.ndarray,
+           origin: np.ndarray, scale: float, mirror: bool, rest_o: np.ndarray,
+           rest_r: np.ndarray) -> BoneMount:
+    """The :class:`BoneMount` putting frame ``(origin, rot)`` (rest pose, world) on joint
+    ``j`` of the rest pose ``(rots, starts)``."""
+    r_j = rots[j]
+    return BoneMount(joint=name, rotation=r_j.T @ rot, offset_m=r_j.T @ (origin - starts[j]),
+                     scale=float(scale), mirror=mirror,
+                     rest_origin_m=np.array(rest_o, dtype=float),
+                     rest_rotation=np.array(rest_r, dtype=float))
+
+
+def _hinge_twist(u: np.ndarray, dh: np.ndarray, hinge: np.ndarray) -> float:
+    """The smallest twist (radians, within +-90 deg) about the unit bone axis ``dh`` that
+    makes the model's hinge axis ``u`` (world) parallel to the subject's ``hinge``, both
+    taken perpendicular to ``dh``; 0 when either lies along ``dh``."""
+    u = u - np.dot(u, dh) * dh
+    h = hinge - np.dot(hinge, dh) * dh
+    if np.linalg.norm(u) <= 1e-9 or np.linalg.norm(h) <= 1e-9:
+        return 0.0
+    tw = float(np.arctan2(np.dot(dh, np.cross(u, h)), np.dot(u, h)))
+    if tw > np.pi / 2:
+        tw -= np.pi
+    elif tw < -np.pi / 2:
+        tw += np.pi
+    return tw
+
+
+def _angle_deg(q: np.ndarray) -> float:
+    """The angle of rotation matrix ``q``, degrees."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(q) - 1) / 2, -1, 1))))
 
 
 def calibrate(skeleton: Skeleton) -> Calibration:
@@ -241,11 +285,7 @@ def calibrate(skeleton: Skeleton) -> Calibration:
 
     def mount(key: tuple[str, str], j: int, name: str, rot: np.ndarray, origin: np.ndarray,
               scale: float, mirror: bool, rest_o: np.ndarray, rest_r: np.ndarray) -> None:
-        r_j = rots[j]
-        mounts[key] = BoneMount(joint=name, rotation=r_j.T @ rot,
-                                offset_m=r_j.T @ (origin - starts[j]), scale=float(scale),
-                                mirror=mirror, rest_origin_m=np.array(rest_o, dtype=float),
-                                rest_rotation=np.array(rest_r, dtype=float))
+        mounts[key] = _mount(rots, starts, j, name, rot, origin, scale, mirror, rest_o, rest_r)
 
     mount(("", "thorax"), j_thorax, n_thorax, a_thorax, o_thorax, s_thorax, False,
           o_thorax, a_thorax)
@@ -268,7 +308,7 @@ def calibrate(skeleton: Skeleton) -> Calibration:
         o_clav = o_scap - s_g * r_g @ d @ model.ac_in_clavicle()
         mount((side, "clavicle"), jc, nc, r_g, o_clav, s_g, mirror, o_clav, r_g)
         mount((side, "scapula"), jc, nc, r_g, o_scap, s_g, mirror, o_scap, r_g)
-        ang_g = float(np.degrees(np.arccos(np.clip((np.trace(q_g) - 1) / 2, -1, 1))))
+        ang_g = _angle_deg(q_g)
         align[(side, "clavicle")] = align[(side, "scapula")] = ang_g
         subj[(side, "girdle")] = float(np.linalg.norm(tg_subj))
         mod[(side, "girdle")] = float(np.linalg.norm(gh_model))
@@ -283,22 +323,14 @@ def calibrate(skeleton: Skeleton) -> Calibration:
         tw = 0.0
         if hinge is not None:
             dh = _unit(d_h)
-            u = q_h @ a_thorax[:, 2]
-            u = u - np.dot(u, dh) * dh
-            h = hinge - np.dot(hinge, dh) * dh
-            if np.linalg.norm(u) > 1e-9 and np.linalg.norm(h) > 1e-9:
-                tw = float(np.arctan2(np.dot(dh, np.cross(u, h)), np.dot(u, h)))
-                if tw > np.pi / 2:
-                    tw -= np.pi
-                elif tw < -np.pi / 2:
-                    tw += np.pi
+            tw = _hinge_twist(q_h @ a_thorax[:, 2], dh, hinge)
+            if tw != 0.0:
                 q_h = axis_angle(dh, tw) @ q_h
         twist[side] = float(np.degrees(tw))
         r_h = q_h @ a_thorax
         s_h = float(np.linalg.norm(d_h) / np.linalg.norm(m_h))
         mount((side, "humerus"), jh, nh, r_h, starts[jh], s_h, mirror, gh[side], a_thorax)
-        align[(side, "humerus")] = float(np.degrees(
-            np.arccos(np.clip((np.trace(q_h) - 1) / 2, -1, 1))))
+        align[(side, "humerus")] = _angle_deg(q_h)
         subj[(side, "humerus")] = float(np.linalg.norm(d_h))
         mod[(side, "humerus")] = model.humerus_length_m()
 
@@ -325,11 +357,167 @@ def calibrate(skeleton: Skeleton) -> Calibration:
         o_rad = starts[jr] + s_f * r_u @ d @ model.radius_in_ulna()
         o_rad_rest = elbow_rest + s_f * a_thorax @ d @ model.radius_in_ulna()
         mount((side, "radius"), jr, nr, r_u, o_rad, s_f, mirror, o_rad_rest, a_thorax)
-        ang_f = float(np.degrees(np.arccos(np.clip((np.trace(q_f @ q_h) - 1) / 2, -1, 1))))
+        ang_f = _angle_deg(q_f @ q_h)
         align[(side, "ulna")] = align[(side, "radius")] = ang_f
         subj[(side, "forearm")] = float(np.linalg.norm(d_f))
         mod[(side, "forearm")] = model.forearm_length_m()
 
+    knee_tw: dict[str, float] = {}
+    if _has_legs(skeleton):
+        _leg_mounts(skeleton, rest, mounts, align, knee_tw, subj, mod)
     return Calibration(skeleton_name=skeleton.name, metres_per_unit=float(rest.scale_used),
                        mounts=mounts, subject_lengths_m=subj, model_lengths_m=mod,
-                       alignment_deg=align, elbow_twist_deg=twist)
+                       alignment_deg=align, elbow_twist_deg=twist, knee_twist_deg=knee_tw)
+
+
+#: the ASF bones the lower-limb frames ride on (per side, with the side's prefix)
+LEG_ASF_BONES = ("hipjoint", "femur", "tibia", "foot")
+
+
+def _has_legs(skeleton: Skeleton) -> bool:
+    """Whether ``skeleton`` has CMU-style legs (``{l,r}hipjoint``, ``femur``, ``tibia``,
+    ``foot``; ``toes`` optional)."""
+    names = {n.lower() for n in skeleton.bone_names}
+    return all(p + b in names for p in "lr" for b in LEG_ASF_BONES)
+
+
+def _optional_joint(skeleton: Skeleton, name: str) -> tuple[int, str] | None:
+    try:
+        return _joint(skeleton, name)
+    except MusclemotionError:
+        return None
+
+
+def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twist: dict,
+                subj: dict, mod: dict) -> None:
+    """Pelvis and both legs (in place; see :func:`calibrate` and the frames module).
+
+    * pelvis on the root: z = from the left to the right hip centre (the ends of
+      ``lhipjoint``/``rhipjoint``), y = the ``lowerback`` direction (else the root's rest
+      y axis) made perpendicular to z, x = y x z; scale = hip-centre width over the
+      model's; origin placed so the model's hip centres' midpoint is the subject's;
+    * femur on ``{l,r}femur``, origin at the hip centre: the minimal rotation taking the
+      model's hip -> knee vector onto the bone's direction, then the twist making the
+      model's knee axis parallel to the knee hinge (``tibia``'s single rotation dof);
+    * tibia on ``tibia``: the minimal rotation of the model's knee -> ankle vector (carried
+      by the femur alignment) onto the bone; the model's knee centre at the bone's start;
+    * talus and calcaneus on ``foot``: the minimal rotation of the model's ankle -> MTP
+      vector onto the bone (ankle -> ball); origin of the talus at the bone's start;
+    * toes on ``toes`` (origin at its start, the MTP; minimal rotation of the toes' +x
+      onto its direction; on ``foot`` when there is no toes bone); scaled as the foot;
+    * patella: on the femur bone at knee angle 0 (the pose moves it with the knee).
+    """
+    rots, starts, ends, axes = (rest.rotations[0], rest.starts[0], rest.ends[0],
+                                rest.axes[0])
+    root = rest.joint_names[0]
+    hips = {s: _joint(skeleton, _PREFIX[s] + "hipjoint") for s in SIDES}
+    hip = {s: ends[hips[s][0]] for s in SIDES}
+    lat = hip["right"] - hip["left"]
+    width = float(np.linalg.norm(lat))
+    if width < 1e-9:
+        raise MusclemotionError("the hip joint centres (ends of lhipjoint/rhipjoint) of the "
+                                "rest pose coincide: cannot find the pelvis' right",
+                                file=skeleton.source)
+    z = lat / width
+    back = _optional_joint(skeleton, "lowerback")
+    up = ends[back[0]] - starts[back[0]] if back is not None else rots[0][:, 1]
+    y = up - np.dot(up, z) * z
+    if np.linalg.norm(y) < 1e-9:
+        raise MusclemotionError("the lower back runs along the hip axis in the rest pose",
+                                file=skeleton.source)
+    y = _unit(y)
+    a_p = np.column_stack([np.cross(y, z), y, z])
+    hip_m = model.leg("hip_in_pelvis")
+    s_p = width / (2.0 * abs(hip_m[2]))
+    o_p = 0.5 * (hip["right"] + hip["left"]) - s_p * a_p @ np.array([hip_m[0], hip_m[1], 0.0])
+    mounts[("", "pelvis")] = _mount(rots, starts, 0, root, a_p, o_p, s_p, False, o_p, a_p)
+    align[("", "pelvis")] = 0.0
+    subj[("", "pelvis")] = width / 2.0
+    mod[("", "pelvis")] = float(abs(hip_m[2]))
+
+    knee_m, knee_t = model.leg("knee_in_femur"), model.leg("knee_in_tibia")
+    for side in SIDES:
+        d = MIRROR if side == "left" else np.eye(3)
+        mirror = side == "left"
+        p = _PREFIX[side]
+        jf, nf = _joint(skeleton, p + "femur")
+        jt, nt = _joint(skeleton, p + "tibia")
+        ja, na = _joint(skeleton, p + "foot")
+
+        def put(bone: str, j: int, name: str, rot: np.ndarray, origin: np.ndarray,
+                scale: float, rest_o: np.ndarray, rest_r: np.ndarray, side: str = side,
+                mirror: bool = mirror) -> None:
+            mounts[(side, bone)] = _mount(rots, starts, j, name, rot, origin, scale, mirror,
+                                          rest_o, rest_r)
+
+        def bone_vec(j: int, name: str) -> np.ndarray:
+            v = ends[j] - starts[j]
+            if np.linalg.norm(v) < 1e-9:
+                raise MusclemotionError(f"bone {name} has zero length", file=skeleton.source)
+            return v
+
+        # femur: origin at the hip centre (the femur bone's start)
+        d_f = bone_vec(jf, nf)
+        q_f = minimal_rotation(a_p @ d @ knee_m, d_f)
+        hinge = _hinge_axis(skeleton, jt - 1, axes[jt])
+        tw = 0.0
+        if hinge is not None:
+            dh = _unit(d_f)
+            tw = _hinge_twist(q_f @ a_p @ d @ model.leg("knee_axis_in_femur"), dh, hinge)
+            q_f = axis_angle(dh, tw) @ q_f
+        twist[side] = float(np.degrees(tw))
+        r_f = q_f @ a_p
+        s_f = float(np.linalg.norm(d_f) / model.femur_length_m())
+        hip_rest = o_p + s_p * a_p @ d @ hip_m
+        put("femur", jf, nf, r_f, starts[jf], s_f, hip_rest, a_p)
+        align[(side, "femur")] = _angle_deg(q_f)
+        subj[(side, "femur")] = float(np.linalg.norm(d_f))
+        mod[(side, "femur")] = model.femur_length_m()
+        o_pat, r_pat = model.patella_in_femur(np.zeros(1))
+        r_pat = d @ r_pat[0] @ d
+        put("patella", jf, nf, r_f @ r_pat, starts[jf] + s_f * r_f @ d @ o_pat[0], s_f,
+            hip_rest + s_f * a_p @ d @ o_pat[0], a_p @ r_pat)
+
+        # tibia: the model's knee centre at the tibia bone's start
+        d_t = bone_vec(jt, nt)
+        m_t = model.tibia_vector()
+        q_t = minimal_rotation(r_f @ d @ m_t, d_t)
+        r_t = q_t @ r_f
+        s_t = float(np.linalg.norm(d_t) / np.linalg.norm(m_t))
+        knee_rest = hip_rest + s_f * a_p @ d @ knee_m
+        shift0 = s_f * a_p @ d @ model.leg("knee_offset_rotation") @ model.knee_translation(
+            np.zeros(1))[0]
+        o_t_rest = knee_rest + shift0 - s_t * a_p @ d @ knee_t
+        put("tibia", jt, nt, r_t, starts[jt] - s_t * r_t @ d @ knee_t, s_t, o_t_rest, a_p)
+        align[(side, "tibia")] = _angle_deg(q_t @ q_f)
+        subj[(side, "tibia")] = float(np.linalg.norm(d_t))
+        mod[(side, "tibia")] = float(np.linalg.norm(m_t))
+
+        # talus and calcaneus on the foot bone (ankle -> ball of the foot)
+        d_a = bone_vec(ja, na)
+        m_a = model.foot_vector()
+        q_a = minimal_rotation(r_t @ d @ m_a, d_a)
+        r_a = q_a @ r_t
+        s_a = float(np.linalg.norm(d_a) / np.linalg.norm(m_a))
+        ankle_rest = o_t_rest + s_t * a_p @ d @ model.leg("ankle_in_tibia")
+        sub = model.leg("subtalar_in_talus")
+        put("talus", ja, na, r_a, starts[ja], s_a, ankle_rest, a_p)
+        calc_rest = ankle_rest + s_a * a_p @ d @ sub
+        put("calcaneus", ja, na, r_a, starts[ja] + s_a * r_a @ d @ sub, s_a, calc_rest, a_p)
+        align[(side, "talus")] = align[(side, "calcaneus")] = _angle_deg(q_a @ q_t @ q_f)
+        subj[(side, "foot")] = float(np.linalg.norm(d_a))
+        mod[(side, "foot")] = float(np.linalg.norm(m_a))
+
+        # toes on the toes bone (origin at the MTP, its start)
+        mtp_rest = calc_rest + s_a * a_p @ d @ model.leg("mtp_in_calcaneus")
+        toes = _optional_joint(skeleton, p + "toes")
+        if toes is not None and skeleton.parents[toes[0] - 1] == ja - 1:
+            jo, no = toes
+            d_o = ends[jo] - starts[jo]
+            q_o = (minimal_rotation(r_a @ d @ model.leg("toe_direction_in_toes"), d_o)
+                   if np.linalg.norm(d_o) > 1e-9 else np.eye(3))
+            put("toes", jo, no, q_o @ r_a, starts[jo], s_a, mtp_rest, a_p)
+            align[(side, "toes")] = _angle_deg(q_o @ q_a @ q_t @ q_f)
+        else:
+            put("toes", ja, na, r_a, ends[ja], s_a, mtp_rest, a_p)
+            align[(side, "toes")] = align[(side, "talus")]

@@ -14,7 +14,15 @@ its mocap bone as :mod:`~musclemotion.anatomy.calibration` fixed it:
   lateral end by up to ~2 cm at full elevation: the clavicle keeps riding on the mocap);
 * humerus on ``rhumerus`` (origin at GH = the bone's start);
 * ulna on ``rradius`` (origin at the elbow = the bone's start); radius = the ulna frame
-  plus the model's fixed offset (no pronation/supination).
+  plus the model's fixed offset (no pronation/supination);
+* with CMU-style legs (LaiUhlrich2022 frames, :mod:`~musclemotion.anatomy.model`): pelvis
+  on ``root`` (hip centres at the ends of ``lhipjoint``/``rhipjoint``), femur on
+  ``rfemur`` (origin at the hip centre), tibia on ``rtibia``, talus and calcaneus on
+  ``rfoot``, toes on ``rtoes``.  The knee angle (:func:`knee_flexion_rad`: the twist of the
+  tibia relative to the femur about the model's knee axis) drives the patella along the
+  model's patellofemoral splines (so the quadriceps run over it) and the walker knee's
+  tibia translation (up to ~7 mm at 120 deg; the tibia's rotation stays the mocap's, the
+  model's coupled tibial rotation is not applied).
 
 Points of a bone are given in the RIGHT-side frame (model size, metres); on the left they
 are mirrored (z -> -z) before the left frame (right-handed, columns x anterior,
@@ -36,7 +44,10 @@ from .model import MIRROR, SIDES
 
 _JOINT_BONE = {"sc": ("clavicle", None), "ac": ("scapula", None),
                "gh": ("humerus", None), "elbow": ("ulna", None),
-               "wrist": ("radius", "wrist_in_radius")}
+               "wrist": ("radius", model.wrist_in_radius),
+               "hip": ("femur", None), "knee": ("femur", lambda: model.leg("knee_in_femur")),
+               "ankle": ("talus", None), "subtalar": ("calcaneus", None),
+               "mtp": ("toes", None)}
 
 
 @dataclass(frozen=True)
@@ -107,15 +118,16 @@ class AnatomyPoses:
         return p[:, 0] if single else p
 
     def joint_centre(self, side: str, name: str) -> np.ndarray:
-        """``[F, 3]`` world metres of joint ``name`` in ``("sc", "ac", "gh", "elbow",
-        "wrist")`` on ``side``."""
+        """``[F, 3]`` world metres of joint ``name`` (one of :data:`~.model.JOINTS`: ``sc``,
+        ``ac``, ``gh``, ``elbow``, ``wrist``, ``hip``, ``knee`` (the femur's knee centre,
+        at the mocap knee), ``ankle``, ``subtalar``, ``mtp``) on ``side``."""
         if name not in _JOINT_BONE:
             raise MusclemotionError(f"unknown joint {name!r} (expected one of "
                                     f"{', '.join(model.JOINTS)})")
         bone, point = _JOINT_BONE[name]
         if point is None:
             return self.origin(side, bone)
-        return self.to_world(side, bone, getattr(model, point)())
+        return self.to_world(side, bone, point())
 
 
 def _check_poses(skeleton: Skeleton, poses: Poses) -> None:
@@ -126,7 +138,8 @@ def _check_poses(skeleton: Skeleton, poses: Poses) -> None:
 
 def pose_anatomy(skeleton: Skeleton, poses: Poses, calibration: Calibration | None = None,
                  *, scapulohumeral_rhythm: bool = False) -> AnatomyPoses:
-    """Anatomical frames of thorax, clavicles, scapulae, humeri, ulnae and radii in every
+    """Anatomical frames of thorax, clavicles, scapulae, humeri, ulnae and radii (and, for a
+    skeleton with legs, pelvis, femora, patellae, tibiae, tali, calcanei and toes) in every
     frame of ``poses`` (forward kinematics of ``skeleton``; any length unit).
 
     ``calibration`` defaults to :func:`calibrate(skeleton) <calibrate>`.  All frames at
@@ -147,6 +160,8 @@ def pose_anatomy(skeleton: Skeleton, poses: Poses, calibration: Calibration | No
         scales[key] = m.scale
     if scapulohumeral_rhythm:
         _apply_rhythm(origins, rotations, scales)
+    if cal.has_legs:
+        _apply_knee(origins, rotations, scales)
     return AnatomyPoses(origins=origins, rotations=rotations, scales=scales,
                         times_s=poses.times_s,
                         frame_numbers=np.asarray(poses.frame_numbers), calibration=cal)
@@ -188,12 +203,50 @@ def _apply_rhythm(origins: dict, rotations: dict, scales: dict) -> None:
         origins[key] = gh_w - scales[key] * r_new @ (d @ gh)
 
 
+def knee_flexion_rad(anat: AnatomyPoses, side: str) -> np.ndarray:
+    """``[F]`` knee angle, radians: the twist of the tibia frame relative to the femur frame
+    about the model's knee flexion axis (LaiUhlrich2022 walker knee, rotation1; positive =
+    flexion, 0 at the anatomical rest pose)."""
+    return _knee_angle(anat.rotations, side)
+
+
+def _knee_angle(rotations: dict[tuple[str, str], np.ndarray], side: str) -> np.ndarray:
+    rel = np.swapaxes(rotations[(side, "femur")], -1, -2) @ rotations[(side, "tibia")]
+    if side == "left":                   # in right-side terms: D rel D
+        rel = MIRROR @ rel @ MIRROR
+    # swing-twist: with the quaternion (w, v), w >= 0, the twist about a is
+    # 2 atan2(v.a, w) = 2 atan2(s.a, 1 + trace), s = the skew part (4 w v)
+    s = np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
+                  rel[:, 1, 0] - rel[:, 0, 1]], axis=-1)
+    tr = np.trace(rel, axis1=1, axis2=2)
+    ang = 2.0 * np.arctan2(s @ model.leg("knee_axis_in_femur"), 1.0 + tr)
+    return (ang + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _apply_knee(origins: dict, rotations: dict, scales: dict) -> None:
+    """Patella and walker-knee tibia translation from the knee angle (in place)."""
+    r_off = model.leg("knee_offset_rotation")
+    for side in SIDES:
+        q = _knee_angle(rotations, side)
+        d = MIRROR if side == "left" else np.eye(3)
+        r_f, o_f, s_f = rotations[(side, "femur")], origins[(side, "femur")], \
+            scales[(side, "femur")]
+        o_pat, r_pat = model.patella_in_femur(q)
+        origins[(side, "patella")] = o_f + s_f * np.einsum("fij,fj->fi", r_f, o_pat @ d)
+        rotations[(side, "patella")] = r_f @ (d @ r_pat @ d)
+        shift = model.knee_translation(q) @ (d @ r_off).T                # [F, 3] femur
+        origins[(side, "tibia")] = origins[(side, "tibia")] + s_f * np.einsum(
+            "fij,fj->fi", r_f, shift)
+
+
 def anatomical_rest_pose(skeleton: Skeleton, calibration: Calibration | None = None
                          ) -> AnatomyPoses:
     """The subject's anatomical rest pose (one frame): thorax and shoulder girdle as in the
     ASF rest pose, arms hanging with elbows straight and palms forward (humerus, ulna and
-    radius frames parallel to the thorax frame, as the model's rest pose), joints at the
-    subject's scaled positions.  Muscle strain is measured against this pose."""
+    radius frames parallel to the thorax frame, as the model's rest pose), legs as the
+    LaiUhlrich2022 default pose (femur vertical, knee straight, foot flat: every leg frame
+    parallel to the pelvis, which keeps its ASF rest orientation), joints at the subject's
+    scaled positions.  Muscle strain is measured against this pose."""
     cal = calibration if calibration is not None else calibrate(skeleton)
     origins = {k: m.rest_origin_m[None].copy() for k, m in cal.mounts.items()}
     rotations = {k: m.rest_rotation[None].copy() for k, m in cal.mounts.items()}

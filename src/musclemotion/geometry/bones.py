@@ -264,6 +264,8 @@ _PROFILE_AXES = {
     "humerus": ("long", 30, 24), "ulna": ("long", 30, 20), "radius": ("long", 28, 20),
     "clavicle": ("long", 24, 16), "thorax": ((0.0, 1.0, 0.0), 40, 48),
 }
+#: the anatomical bones :func:`model_bone_mesh` builds (thorax and arm)
+PROCEDURAL_BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
 
 
 def das3_bone_mesh(anatomy_dir: str | Path, bone: str) -> Mesh:
@@ -490,9 +492,14 @@ def bone_meshes(calibration: Calibration, model_meshes: Mapping[str, Mesh] | Non
     if unknown:
         raise MusclemotionError(f"no anatomical bone called {', '.join(sorted(unknown))}; "
                                 f"choose from {', '.join(anat_model.BONES)}")
-    cache = {b: given[b] if b in given else model_bone_mesh(b) for b in anat_model.BONES}
+    # the procedural meshes cover the arm and thorax; other bones (pelvis, legs) get a
+    # mesh only when one is given (the mocap bone meshes draw the legs)
+    cache = {b: given[b] if b in given else model_bone_mesh(b) for b in anat_model.BONES
+             if b in given or b in PROCEDURAL_BONES}
     for key, mount in calibration.mounts.items():
         side, bone = key
+        if bone not in cache:
+            continue
         m = cache[bone]
         r = MIRROR if side == "left" else np.eye(3)
         out[key] = transform_mesh(m, r, np.zeros(3), mount.scale)

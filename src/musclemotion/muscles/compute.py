@@ -4,8 +4,9 @@ frame at once (loops run over muscles and segments only).
 The anatomy object (``musclemotion.anatomy.AnatomyPoses``, or
 :class:`~musclemotion.muscles.reference.ReferenceArm`) must offer
 ``to_world(side, bone, points[P, 3]) -> [F, P, 3]`` (world metres of points given in the
-right-side Holzbaur frame of ``bone``, mirrored for the left side; the thorax is asked for
-as side ``""``, one frame for both sides, and left-side thorax points are mirrored here)
+right-side anatomical frame of ``bone``, mirrored for the left side; the thorax and the
+pelvis are asked for as side ``""``, one frame for both sides, and their left-side points
+are mirrored here)
 and ``n_frames``; its
 ``times_s``, ``frame_numbers`` and ``fps`` are used when present.
 
@@ -14,7 +15,8 @@ Per row (side, muscle, segment):
 1. path = origin, via points and wrap arcs, insertion (cones: origin, control points on
    the chest, insertion); ``length_m`` = its polyline length; rest length from the
    anatomical rest pose; ``strain = length / rest - 1``.
-2. size: ``s = rest length / the same path's length on the Holzbaur model at rest``;
+2. size: ``s = rest length / the same path's length on the model at rest``
+   (:class:`~musclemotion.muscles.reference.ModelRestBody`);
    volume ``v = table volume * s^3``; tendon length = ``tendon_fraction * rest length``.
 3. belly length = length - tendon length (at least ``min_belly_fraction`` of its rest
    value); fusiform / deltoid: ellipsoid semi-axes from :mod:`.fusiform` with the
@@ -28,10 +30,11 @@ from typing import Any
 
 import numpy as np
 
+from ..anatomy.model import MIDLINE_BONES, PARENT
 from ..errors import MusclemotionError
 from . import fusiform, multi_attachment, multi_belly
 from .activation import apply_overrides, estimate_activation
-from .reference import MIRROR, ReferenceArm
+from .reference import MIRROR, ModelRestBody
 from .states import Key, LazyTendons, MuscleStates
 from .table import BONES, MuscleSpec, MuscleTable, SegmentSpec, load_muscle_table
 from .wrapping import cumulative_length, points_at, wrap_cylinder, wrap_sphere
@@ -63,13 +66,18 @@ class _Compiled:
             c = reg(s.bone, s.centre)
             ends = tuple(reg(s.bone, s.centre + s.axes[:, j] * s.radii_m[j]) for j in range(3))
             self.surfaces[name] = (s, c, ends)
-        self.gh = reg("humerus", [0.0, 0.0, 0.0])
-        self.ac = reg("scapula", [0.0, 0.0, 0.0])
         self.outward: dict[str, tuple[Id, Id]] = {}
+        #: per muscle, the joint it crosses (origin of its insertion's bone: the GH
+        #: centre for the deltoid and pectoralis, the hip for the glutei) and that
+        #: joint's parent (origin of the parent bone: the AC joint, the pelvis origin)
+        self.joint: dict[str, tuple[Id, Id]] = {}
         self.rows: list[tuple[MuscleSpec, SegmentSpec, list[Id]]] = []
         for m in table.muscles:
             self.outward[m.name] = (reg(m.outward_bone, [0.0, 0.0, 0.0]),
                                     reg(m.outward_bone, m.outward_vector))
+            ins = m.segments[0].points[-1].bone
+            self.joint[m.name] = (reg(ins, [0.0, 0.0, 0.0]),
+                                  reg(PARENT.get(ins) or "thorax", [0.0, 0.0, 0.0]))
             for sg in m.segments:
                 self.rows.append((m, sg, [reg(p.bone, p.at) for p in sg.points]))
         self.bank = {b: np.array(v) for b, v in bank.items() if v}
@@ -147,9 +155,10 @@ class _Compiled:
         return geo
 
     def model_rest_lengths(self) -> np.ndarray:
-        """``[R]`` each row's path length on the Holzbaur model at rest (metres)."""
+        """``[R]`` each row's path length on the model at rest (metres;
+        :class:`~musclemotion.muscles.reference.ModelRestBody`)."""
         if self._model_rest is None:
-            geo = _side_geometry(self, ReferenceArm(), "right")
+            geo = _side_geometry(self, ModelRestBody(), "right")
             self._model_rest = np.concatenate([g["length"][0] for g in geo["muscles"]])
         return self._model_rest
 
@@ -159,7 +168,7 @@ def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]
     (affine) map from ``bone``'s right-side model frame to world on ``side``.  Uses the
     frames an :class:`~musclemotion.anatomy.AnatomyPoses` carries (``origins``,
     ``rotations``, ``scales``) when present, else four ``to_world`` points."""
-    key = ("", "thorax") if bone == "thorax" else (side, bone)
+    key = ("", bone) if bone in MIDLINE_BONES else (side, bone)
     mirror = side == "left"
     dicts = [getattr(anatomy, a, None) for a in ("origins", "rotations", "scales")]
     if all(isinstance(d, dict) and key in d for d in dicts):
@@ -169,11 +178,16 @@ def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]
         if mirror:                                          # s R diag(1, 1, -1)
             cols = cols * np.array([1.0, 1.0, -1.0])[:, None, None]
         return o, cols
-    if bone == "thorax":        # one thorax for both sides: mirror left-side points here
-        four = np.asarray(anatomy.to_world("", bone, _BASIS @ MIRROR if mirror else _BASIS),
-                          dtype=float)
-    else:
-        four = np.asarray(anatomy.to_world(side, bone, _BASIS), dtype=float)  # [F, 4, 3]
+    try:
+        if bone in MIDLINE_BONES:   # one thorax/pelvis for both sides: mirror left points
+            four = np.asarray(anatomy.to_world("", bone, _BASIS @ MIRROR if mirror
+                                               else _BASIS), dtype=float)
+        else:
+            four = np.asarray(anatomy.to_world(side, bone, _BASIS), dtype=float)  # [F, 4, 3]
+    except KeyError:
+        raise MusclemotionError(f"the anatomy has no {bone} frame, which the muscle table "
+                                f"needs (a skeleton without CMU-style legs has no pelvis "
+                                f"or leg frames)") from None
     o = four[:, 0]
     return o, np.moveaxis(four[:, 1:] - o[:, None, :], 1, 0)
 
@@ -216,7 +230,7 @@ def _tile(a: np.ndarray, s: int) -> np.ndarray:
 def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int = 6) -> dict:
     """World paths of one side, per muscle.  Batches are segment-major: ``path``
     [S, F, P, 3], ``cum`` [S, F, P]; ``length`` [F, S], ``first``/``second`` [F, S, 3] (views);
-    plus the GH and AC centres and each muscle's outward vector, [F, 3]."""
+    plus each muscle's joint centres (:attr:`_Compiled.joint`) and outward vector, [F, 3]."""
     w = comp.world(anatomy, side)                    # [P, F, 3]
 
     def get(i: Id) -> np.ndarray:
@@ -305,7 +319,8 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                         "first": pts[0].reshape(s_n, f, 3).transpose(1, 0, 2),
                         "second": pts[-1].reshape(s_n, f, 3).transpose(1, 0, 2)})
     outward = {name: get(b) - get(a) for name, (a, b) in comp.outward.items()}
-    return {"muscles": muscles, "gh": get(comp.gh), "ac": get(comp.ac), "outward": outward}
+    joints = {name: (get(a), get(b)) for name, (a, b) in comp.joint.items()}
+    return {"muscles": muscles, "joints": joints, "outward": outward}
 
 
 def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | None = None,
@@ -393,7 +408,7 @@ def _shapes(table: MuscleTable, comp: _Compiled, sides: tuple[str, ...], length:
     ``radius_b_m``, ``half_length_m``, ``volume_m3`` (metres, cubic metres); plus each
     row's rest tendon length and rest belly length ``[K]`` (metres).
 
-    ``model_rest`` [K]: each row's path length on the Holzbaur model at rest; the row's size
+    ``model_rest`` [K]: each row's path length on the model at rest; the row's size
     factor is ``rest_len / model_rest`` (see the module docstring)."""
     rows = [(m, sg) for _ in sides for m, sg, _ in comp.rows]
     cone = np.flatnonzero([m.kind == "multi_attachment" for m, _ in rows])
@@ -437,7 +452,7 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
         paths[keys[k]] = g["path"][j]
     if m.kind == "multi_attachment":
         centre[:, cols] = g["first"]
-        multi_attachment.cone_frames(g["first"], g["second"], geo["gh"], geo["ac"],
+        multi_attachment.cone_frames(g["first"], g["second"], *geo["joints"][m.name],
                                      out=rotation[:, cols])
         none = {keys[k]: () for k in ks}
         for k in ks:
@@ -469,7 +484,8 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
         tp_rest = m.proximal_tendon_share * tendon_rest[cols]
         rest_mid = points_at(r["path"][:, 0], r["cum"][:, 0],
                              (tp_rest + 0.5 * belly_rest[cols])[:, None])[:, 0]     # [S, 3]
-        sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None], rest["gh"])
+        sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None],
+                                         rest["joints"][m.name][0])
         multi_belly.segment_frames(g["first"], g["second"], sign, out=rotation[:, cols])
     else:
         z_dir = (e1 - e0).reshape(s_n, f, 3).transpose(1, 0, 2)

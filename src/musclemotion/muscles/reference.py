@@ -93,3 +93,34 @@ class ReferenceArm:
         """``[F, 3]`` centre of ``"sc"``, ``"ac"``, ``"gh"`` or ``"elbow"``."""
         bone = {"sc": "clavicle", "ac": "scapula", "gh": "humerus", "elbow": "ulna"}[joint]
         return self.origin[(side, bone)].copy()
+
+
+class ModelRestBody:
+    """The whole model at its rest pose, one frame: the arms as :class:`ReferenceArm` at
+    rest, the pelvis and legs at the LaiUhlrich2022 default pose placed below the thorax
+    (:func:`musclemotion.anatomy.model.model_rest_frames`; every frame parallel to the
+    thorax).  The muscle table's sizes belong to this body: it gives each row's model
+    rest length.  Same ``to_world`` interface as :class:`ReferenceArm`."""
+
+    def __init__(self) -> None:
+        from ..anatomy.model import MIDLINE_BONES, model_rest_frames
+
+        self._arm = ReferenceArm()
+        self._legs = model_rest_frames()
+        self._midline = MIDLINE_BONES
+        self.n_frames = 1
+        self.fps = self._arm.fps
+        self.times_s = self._arm.times_s
+        self.frame_numbers = self._arm.frame_numbers
+
+    def to_world(self, side: str, bone: str, points: np.ndarray) -> np.ndarray:
+        """World positions ``[1, P, 3]`` (metres) of ``points`` [P, 3] in the right-side
+        frame of ``bone`` (mirrored for the left side; midline bones never mirrored)."""
+        if bone not in self._legs:
+            return self._arm.to_world(side, bone, points)
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        o, r = self._legs[bone]
+        out = pts @ r.T + o
+        if side == "left" and bone not in self._midline:
+            out = (pts @ MIRROR) @ (MIRROR @ r @ MIRROR).T + o @ MIRROR
+        return out[None]

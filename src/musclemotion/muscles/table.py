@@ -1,8 +1,10 @@
 """The muscle table: which muscles exist, where they attach and how big they are (data,
 not code; the file is ``musclemotion/data/muscles/muscles.toml``).
 
-Every point is in the right-side anatomical (Holzbaur) frame of its bone, metres; the
-left side is the mirror image (the anatomy layer's ``to_world`` mirrors it).
+Every point is in the right-side anatomical frame of its bone, metres (Holzbaur-family
+frames for the arm and thorax, LaiUhlrich2022 frames for the pelvis and leg bones; see
+:mod:`musclemotion.anatomy.model`); the left side is the mirror image (the anatomy layer's
+``to_world`` mirrors it).
 """
 
 from __future__ import annotations
@@ -19,11 +21,12 @@ try:
 except ModuleNotFoundError:  # Python 3.10: the tomli backport (a dependency there)
     import tomli as tomllib  # type: ignore[no-redef]
 
+from ..anatomy.model import BONES
 from ..errors import MusclemotionError
 from .states import KINDS, MUSCLE_NAMES
 
-#: bones a point may be attached to
-BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
+#: bones a point may be attached to: every anatomical bone (``musclemotion.anatomy``)
+__all__ = ["BONES"]
 #: wrap surface types
 SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
 
