@@ -268,6 +268,8 @@ _PROFILE_AXES = {
     "humerus": ("long", 30, 24), "ulna": ("long", 30, 20), "radius": ("long", 28, 20),
     "clavicle": ("long", 24, 16), "thorax": ((0.0, 1.0, 0.0), 40, 48),
 }
+#: the anatomical bones :func:`model_bone_mesh` builds (thorax and arm)
+PROCEDURAL_BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
 
 
 def das3_bone_mesh(anatomy_dir: str | Path, bone: str) -> Mesh:
