@@ -560,6 +560,8 @@ def test_attachment_points_lie_on_the_bone_surfaces(anatomy_dir):
         trees[bone] = cKDTree(samples)
     far = []
     for m in load_muscle_table().muscles:
+        if m.region != "arms":          # the shared data has meshes of the arm bones only
+            continue
         for sg in m.segments:
             for p in (sg.points[0], sg.points[-1]):
                 d = trees[p.bone].query(p.at)[0]

@@ -31,9 +31,17 @@ import numpy as np
 from ..errors import MusclemotionError
 from . import fusiform, multi_attachment, multi_belly
 from .activation import apply_overrides, estimate_activation
-from .reference import MIRROR, ReferenceArm
+from .reference import MIRROR, ReferenceBody
 from .states import Key, LazyTendons, MuscleStates
-from .table import BONES, MuscleSpec, MuscleTable, SegmentSpec, load_muscle_table
+from .table import (
+    BONES,
+    MIDLINE_BONES,
+    MuscleSpec,
+    MuscleTable,
+    SegmentSpec,
+    Wrap,
+    load_muscle_table,
+)
 from .wrapping import cumulative_length, points_at, wrap_cylinder, wrap_sphere
 
 SIDES = ("right", "left")
@@ -59,17 +67,27 @@ class _Compiled:
 
         self.table = table
         self.surfaces = {}
+        used = {w.surface for m in table.muscles for sg in m.segments for w in sg.wraps}
+        used |= {m.control_surface for m in table.muscles if m.control_surface}
         for name, s in table.surfaces.items():
+            if name not in used:
+                continue
             c = reg(s.bone, s.centre)
             ends = tuple(reg(s.bone, s.centre + s.axes[:, j] * s.radii_m[j]) for j in range(3))
             self.surfaces[name] = (s, c, ends)
-        self.gh = reg("humerus", [0.0, 0.0, 0.0])
-        self.ac = reg("scapula", [0.0, 0.0, 0.0])
+        # the GH and AC centres orient the cones (arm bones: only when there are cones)
+        cones = any(m.kind == "multi_attachment" for m in table.muscles)
+        self.gh = reg("humerus", [0.0, 0.0, 0.0]) if cones else None
+        self.ac = reg("scapula", [0.0, 0.0, 0.0]) if cones else None
+        #: per multi-belly muscle, the point its segments' height axes point away from
+        self.inner = {m.name: reg(m.inner_bone, m.inner_point) for m in table.muscles
+                      if m.kind == "multi_belly"}
         self.outward: dict[str, tuple[Id, Id]] = {}
         self.rows: list[tuple[MuscleSpec, SegmentSpec, list[Id]]] = []
         for m in table.muscles:
-            self.outward[m.name] = (reg(m.outward_bone, [0.0, 0.0, 0.0]),
-                                    reg(m.outward_bone, m.outward_vector))
+            if m.kind == "fusiform":
+                self.outward[m.name] = (reg(m.outward_bone, [0.0, 0.0, 0.0]),
+                                        reg(m.outward_bone, m.outward_vector))
             for sg in m.segments:
                 self.rows.append((m, sg, [reg(p.bone, p.at) for p in sg.points]))
         self.bank = {b: np.array(v) for b, v in bank.items() if v}
@@ -147,9 +165,10 @@ class _Compiled:
         return geo
 
     def model_rest_lengths(self) -> np.ndarray:
-        """``[R]`` each row's path length on the Holzbaur model at rest (metres)."""
+        """``[R]`` each row's path length on the model at rest (metres): the Holzbaur arm,
+        the LaiUhlrich2022 leg (:class:`~.reference.ReferenceBody`)."""
         if self._model_rest is None:
-            geo = _side_geometry(self, ReferenceArm(), "right")
+            geo = _side_geometry(self, ReferenceBody(), "right")
             self._model_rest = np.concatenate([g["length"][0] for g in geo["muscles"]])
         return self._model_rest
 
@@ -159,7 +178,7 @@ def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]
     (affine) map from ``bone``'s right-side model frame to world on ``side``.  Uses the
     frames an :class:`~musclemotion.anatomy.AnatomyPoses` carries (``origins``,
     ``rotations``, ``scales``) when present, else four ``to_world`` points."""
-    key = ("", "thorax") if bone == "thorax" else (side, bone)
+    key = ("", bone) if bone in MIDLINE_BONES else (side, bone)
     mirror = side == "left"
     dicts = [getattr(anatomy, a, None) for a in ("origins", "rotations", "scales")]
     if all(isinstance(d, dict) and key in d for d in dicts):
@@ -169,7 +188,7 @@ def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]
         if mirror:                                          # s R diag(1, 1, -1)
             cols = cols * np.array([1.0, 1.0, -1.0])[:, None, None]
         return o, cols
-    if bone == "thorax":        # one thorax for both sides: mirror left-side points here
+    if bone in MIDLINE_BONES:   # one thorax/pelvis for both sides: mirror left points here
         four = np.asarray(anatomy.to_world("", bone, _BASIS @ MIRROR if mirror else _BASIS),
                           dtype=float)
     else:
@@ -256,40 +275,24 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
             pieces.append(ctrl.reshape(s_n * f, m.control_points, 3))
             pieces.append(pts[-1][:, None])
         else:
-            wraps = {wr.leg: wr for wr in sg0.wraps}
+            seg_specs = [comp.rows[r][1] for r in segs]
             for leg in range(len(pts) - 1):
-                wr = wraps.get(leg)
-                if wr is not None:
-                    leg_key = (wr.surface, wr.direction, tuple(idx[:, leg]),
-                               tuple(idx[:, leg + 1]))
-                    if leg_key in legs:
-                        arc = legs[leg_key]
-                        if arc is not None:
-                            pieces.append(arc)
-                        pieces.append(pts[leg + 1][:, None])
-                        continue
-                    surf = comp.surfaces[wr.surface][0]
-                    # legs that wrap in no frame of this take get no points between
-                    if surf.type == "cylinder":
-                        c, ax, radii = surface_tiled(wr.surface, s_n)
-                        arc = wrap_cylinder(pts[leg], pts[leg + 1], c, ax[..., 0], ax[..., 1],
-                                            ax[..., 2], 0.5 * (radii[:, 0] + radii[:, 1]),
-                                            wr.direction, wrap_samples, lazy=True)
-                    elif surf.type == "sphere":     # needs only the centre and mean radius
-                        if (wr.surface, s_n, "sphere") not in tiled:
-                            c, radii = surface(wr.surface)[::2]
-                            tiled[(wr.surface, s_n, "sphere")] = (
-                                _tile(c, s_n), _tile(radii.mean(axis=1), s_n))
-                        c, rad = tiled[(wr.surface, s_n, "sphere")]
-                        arc = wrap_sphere(pts[leg], pts[leg + 1], c, rad,
-                                          max(wrap_samples - 2, 3), lazy=True)
-                    else:  # an ellipsoid on a leg: push the leg's midpoint out of it
-                        c, ax, radii = surface_tiled(wr.surface, s_n)
-                        arc = multi_attachment.control_points(pts[leg], pts[leg + 1], 1, c, ax,
-                                                              radii)
-                    legs[leg_key] = arc
-                    if arc is not None:
-                        pieces.append(arc)
+                # chain[k]: the k-th wrap of this leg, one Wrap per segment
+                chain = [tuple(sg.wraps[i] for sg in seg_specs)
+                         for i, wr in enumerate(sg0.wraps) if wr.leg == leg]
+                if len(chain) == 1 and len(set(chain[0])) == 1:
+                    wr = chain[0][0]
+                    leg_key = (wr, tuple(idx[:, leg]), tuple(idx[:, leg + 1]))
+                    if leg_key not in legs:
+                        # legs that wrap in no frame of this take get no points between
+                        legs[leg_key] = _wrap_leg(comp, wr, surface_tiled(wr.surface, s_n),
+                                                  pts[leg], pts[leg + 1], wrap_samples,
+                                                  lazy=True)
+                    if legs[leg_key] is not None:
+                        pieces.append(legs[leg_key])
+                elif chain:
+                    pieces.extend(_wrap_chain(comp, chain, surface, pts[leg], pts[leg + 1],
+                                              f, wrap_samples))
                 pieces.append(pts[leg + 1][:, None])
         # one C-ordered buffer (np.concatenate would follow the pieces' memory order)
         path = np.empty((s_n * f, sum(pc.shape[1] for pc in pieces), 3))
@@ -305,7 +308,97 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                         "first": pts[0].reshape(s_n, f, 3).transpose(1, 0, 2),
                         "second": pts[-1].reshape(s_n, f, 3).transpose(1, 0, 2)})
     outward = {name: get(b) - get(a) for name, (a, b) in comp.outward.items()}
-    return {"muscles": muscles, "gh": get(comp.gh), "ac": get(comp.ac), "outward": outward}
+    return {"muscles": muscles, "gh": None if comp.gh is None else get(comp.gh),
+            "ac": None if comp.ac is None else get(comp.ac), "outward": outward,
+            "inner": {name: get(i) for name, i in comp.inner.items()}}
+
+
+_CHAIN_ITERATIONS = 4
+_POSED: dict[tuple[int, frozenset[str]], tuple[MuscleTable, MuscleTable]] = {}
+
+
+def posed_bones(anatomy: Any) -> frozenset[str] | None:
+    """The bones an anatomy poses: its ``bones`` attribute when it has one, else the bones
+    named in the keys of its ``origins`` (:class:`~musclemotion.anatomy.AnatomyPoses`) or
+    ``rotation`` (the reference models) mapping; ``None`` = unknown (assume all)."""
+    given = getattr(anatomy, "bones", None)
+    if given is not None and not callable(given):
+        return frozenset(given)
+    for attr in ("origins", "rotation"):
+        d = getattr(anatomy, attr, None)
+        if isinstance(d, dict):
+            return frozenset(k[1] if isinstance(k, tuple) else k for k in d)
+    return None
+
+
+def _posed_part(table: MuscleTable, *anatomies: Any) -> MuscleTable:
+    """``table`` restricted to the muscles every one of ``anatomies`` can pose (the same
+    table object when that is all of them; restricted tables are remembered)."""
+    have = None
+    for a in anatomies:
+        b = posed_bones(a)
+        if b is not None:
+            have = b if have is None else have & b
+    if have is None:
+        return table
+    keep = tuple(n for n in table.names if table.bones_of(n) <= have)
+    if len(keep) == len(table.names):
+        return table
+    if not keep:
+        raise MusclemotionError("the anatomy poses none of the bones the muscle table needs "
+                                f"(it has {', '.join(sorted(have)) or 'none'})")
+    key = (id(table), have)
+    hit = _POSED.get(key)
+    if hit is None or hit[0] is not table:
+        if len(_POSED) > 16:
+            _POSED.clear()
+        hit = _POSED[key] = (table, table.only(keep))
+    return hit[1]
+
+
+def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray, ...], p: np.ndarray,
+              q: np.ndarray, wrap_samples: int, *, lazy: bool) -> np.ndarray | None:
+    """The points between ``p`` and ``q`` [N, 3] of one leg over the surface of ``wr``
+    (``surf`` = its world centre [N, 3], unit axes [N, 3, 3] and radii [N, 3])."""
+    s = comp.surfaces[wr.surface][0]
+    c, ax, radii = surf
+    if s.type == "cylinder":
+        return wrap_cylinder(p, q, c, ax[..., 0], ax[..., 1], ax[..., 2],
+                             0.5 * (radii[:, 0] + radii[:, 1]), wr.direction, wrap_samples,
+                             lazy=lazy, quadrant=wr.quadrant,
+                             length_m=s.length_m * float(np.mean(radii[:, 0]))
+                             / max(float(s.radii_m[0]), 1e-12))
+    if s.type == "sphere":          # needs only the centre and mean radius
+        return wrap_sphere(p, q, c, radii.mean(axis=1), max(wrap_samples - 2, 3), lazy=lazy)
+    # an ellipsoid on a leg: push the leg's midpoint out of it
+    return multi_attachment.control_points(p, q, 1, c, ax, radii)
+
+
+def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, p: np.ndarray,
+                q: np.ndarray, f: int, wrap_samples: int) -> list[np.ndarray]:
+    """A leg from ``p`` to ``q`` [S * F, 3] (segment-major) over several surfaces in turn,
+    or over surfaces that differ between the segments: ``chain[k]`` = the k-th wrap, one
+    per segment.  Each wrap runs between the end of the previous one and the start of the
+    next (ends of the leg at either end), repeated a fixed number of times (as OpenSim
+    re-wraps each object on the path the others left); every piece has the same points in
+    every frame (straight samples where it does not wrap)."""
+    s_n = len(chain[0])
+    arcs: list[np.ndarray | None] = [None] * len(chain)
+    for _ in range(_CHAIN_ITERATIONS if len(chain) > 1 else 1):
+        for k, wraps in enumerate(chain):
+            start = p if k == 0 else arcs[k - 1][:, -1]
+            nxt = arcs[k + 1] if k + 1 < len(chain) else None
+            end = q if nxt is None else nxt[:, 0]
+            if len(set(wraps)) == 1:
+                surf = tuple(_tile(a, s_n) for a in surface(wraps[0].surface))
+                arcs[k] = _wrap_leg(comp, wraps[0], surf, start, end, wrap_samples,
+                                    lazy=False)
+            else:                   # segments over different surfaces: one call each
+                arcs[k] = np.concatenate([
+                    _wrap_leg(comp, wr, surface(wr.surface), start[j * f:(j + 1) * f],
+                              end[j * f:(j + 1) * f], wrap_samples, lazy=False)
+                    for j, wr in enumerate(wraps)])
+    return arcs
 
 
 def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | None = None,
@@ -324,15 +417,18 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
         activation: overrides, muscle name (both sides) or ``"side:muscle"`` -> a value in
             [0, 1] or an ``[F]`` array; other muscles follow
             :func:`~musclemotion.muscles.activation.estimate_activation` (per row).
-        sides: which arms, default both.
+        sides: which sides, default both.
         fps, times_s, frame_numbers: timing, when ``anatomy`` does not carry it
             (default 120 fps, frames numbered from 1); the activation rule uses
             ``times_s`` when given (frames need not be evenly spaced at ``fps``).
         wrap_samples: points per wrapped leg.
     Returns:
-        :class:`MuscleStates`, rows ordered side, then table muscle, then segment.
+        :class:`MuscleStates`, rows ordered side, then table muscle, then segment; only
+        the muscles whose bones both anatomies pose (an anatomy of the arms alone gives the
+        arm muscles; see :func:`posed_bones`).
     """
-    table = table if table is not None else _default_table()
+    table = _posed_part(table if table is not None else _default_table(), anatomy,
+                        rest_anatomy)
     comp = _compiled(table)
     model_rest = comp.model_rest_lengths()
     fps = float(fps if fps is not None else getattr(anatomy, "fps", 120.0))
@@ -469,7 +565,8 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
         tp_rest = m.proximal_tendon_share * tendon_rest[cols]
         rest_mid = points_at(r["path"][:, 0], r["cum"][:, 0],
                              (tp_rest + 0.5 * belly_rest[cols])[:, None])[:, 0]     # [S, 3]
-        sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None], rest["gh"])
+        sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None],
+                                         rest["inner"][m.name])
         multi_belly.segment_frames(g["first"], g["second"], sign, out=rotation[:, cols])
     else:
         z_dir = (e1 - e0).reshape(s_n, f, 3).transpose(1, 0, 2)

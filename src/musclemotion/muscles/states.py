@@ -27,8 +27,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 #: muscle names as the tables and the command line spell them
-MUSCLE_NAMES = ("brachialis", "biceps_long", "biceps_short", "triceps_long",
-                "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major")
+ARM_MUSCLES = ("brachialis", "biceps_long", "biceps_short", "triceps_long",
+               "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major")
+LEG_MUSCLES = ("rectus_femoris", "vastus_lateralis", "vastus_medialis", "vastus_intermedius",
+               "biceps_femoris_long", "biceps_femoris_short", "semitendinosus",
+               "semimembranosus", "gastrocnemius_medial", "gastrocnemius_lateral", "soleus",
+               "tibialis_anterior", "tibialis_posterior", "peroneus_longus", "sartorius",
+               "gracilis", "iliacus", "psoas", "tensor_fasciae_latae", "adductor_longus",
+               "adductor_brevis", "gluteus_maximus", "gluteus_medius", "adductor_magnus")
+MUSCLE_NAMES = ARM_MUSCLES + LEG_MUSCLES
 #: the row kinds
 KINDS = ("fusiform", "multi_belly", "multi_attachment")
 #: the columns of the muscle table (CSV/Parquet), in order

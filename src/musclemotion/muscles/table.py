@@ -22,8 +22,18 @@ except ModuleNotFoundError:  # Python 3.10: the tomli backport (a dependency the
 from ..errors import MusclemotionError
 from .states import KINDS, MUSCLE_NAMES
 
+#: arm bones (Holzbaur frames) and leg bones (LaiUhlrich2022 body frames)
+ARM_BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
+LEG_BONES = ("pelvis", "femur", "patella", "tibia", "talus", "calcaneus", "toes")
 #: bones a point may be attached to
-BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
+BONES = ARM_BONES + LEG_BONES
+#: bones on the mid-sagittal plane: one frame for both sides (side ``""``); left-side points
+#: on them are mirrored (z -> -z) in that one frame
+MIDLINE_BONES = ("thorax", "pelvis")
+#: body regions a muscle belongs to
+REGIONS = ("arms", "legs", "trunk")
+#: OpenSim wrap-cylinder quadrants: the local axis and the side the path must wrap on
+QUADRANTS = {"+x": (0, 1), "-x": (0, -1), "+y": (1, 1), "-y": (1, -1)}
 #: wrap surface types
 SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
 
@@ -55,7 +65,9 @@ class PathPoint:
 @dataclass(frozen=True)
 class Surface:
     """A wrap surface fixed to ``bone``: ``centre`` ``[3]`` m, ``axes`` ``[3, 3]`` (columns =
-    local x, y, z in the bone frame), ``radii_m`` ``[3]`` (cylinder/sphere: all = radius)."""
+    local x, y, z in the bone frame), ``radii_m`` ``[3]`` (cylinder/sphere: all = radius);
+    ``length_m``: a cylinder's length along its axis (wrapping stops when both tangent
+    points lie beyond its ends, as OpenSim's WrapCylinder; ``inf`` = unbounded)."""
 
     name: str
     type: str
@@ -64,16 +76,21 @@ class Surface:
     axes: np.ndarray
     radii_m: np.ndarray
     source: str = ""
+    length_m: float = math.inf
 
 
 @dataclass(frozen=True)
 class Wrap:
     """Use of ``surface`` on leg ``leg`` (between points ``leg`` and ``leg + 1``);
-    ``direction`` +1/-1 forces counter-clockwise/clockwise about a cylinder axis, 0 = shorter."""
+    ``direction`` +1/-1 forces counter-clockwise/clockwise about a cylinder axis, 0 = shorter;
+    ``quadrant`` (cylinders, instead of a direction): ``(axis, sign)`` of the cylinder's
+    local x (0) or y (1) half the path must wrap over, as OpenSim's quadrant ``"-y"`` etc.
+    Several wraps on one leg are taken in the order listed (origin to insertion)."""
 
     surface: str
     leg: int
     direction: int = 0
+    quadrant: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -107,6 +124,21 @@ class MuscleSpec:
     max_isometric_force_N: float | None = None
     optimal_fibre_length_m: float | None = None
     note: str = ""
+    region: str = "arms"
+    inner_bone: str = "humerus"
+    inner_point: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def bones(self) -> frozenset[str]:
+        """Every bone the muscle's points and orientation (fusiform: outward vector;
+        multi-belly: inner point; cones: GH and AC) need (not its wrap surfaces: see
+        :meth:`MuscleTable.bones_of`)."""
+        used = {self.outward_bone} if self.kind == "fusiform" else set()
+        if self.kind == "multi_belly":
+            used.add(self.inner_bone)
+        if self.kind == "multi_attachment":     # cones are oriented by the GH and AC centres
+            used |= {"humerus", "scapula"}
+        return frozenset({p.bone for sg in self.segments for p in sg.points} | used)
 
 
 @dataclass(frozen=True)
@@ -131,6 +163,18 @@ class MuscleTable:
             if m.name == name:
                 return m
         raise KeyError(name)
+
+    def bones_of(self, name: str) -> frozenset[str]:
+        """Every bone muscle ``name`` needs posed (points, wrap and control surfaces)."""
+        m = self.muscle(name)
+        surf = {w.surface for sg in m.segments for w in sg.wraps}
+        if m.control_surface:
+            surf.add(m.control_surface)
+        return m.bones | {self.surfaces[s].bone for s in surf}
+
+    def region(self, region: str) -> tuple[str, ...]:
+        """Names of the muscles of ``region`` (one of :data:`REGIONS`), in table order."""
+        return tuple(m.name for m in self.muscles if m.region == region)
 
     def only(self, names: tuple[str, ...] | list[str]) -> MuscleTable:
         """A table with only the muscles ``names`` (in table order)."""
@@ -186,6 +230,10 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         centre = _vec(s.get("centre"), 3, f"surface {name} centre", path, text, where)
         axes = rotation_xyz_body(_vec(s.get("rotation_xyz_rad", [0.0, 0.0, 0.0]), 3,
                                       f"surface {name} rotation", path, text, where))
+        length = s.get("length_m", math.inf)
+        if not isinstance(length, int | float) or not length > 0:
+            raise MusclemotionError(f"surface {name}: length_m must be a positive number",
+                                    file=path, line=_line_of(text, where))
         if stype == "ellipsoid":
             radii = _vec(s.get("radii_m"), 3, f"surface {name} radii_m", path, text, where)
         else:
@@ -195,7 +243,7 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
                                         file=path, line=_line_of(text, where))
             radii = np.full(3, float(r))
         surfaces[name] = Surface(name, stype, s["bone"], centre, axes, radii,
-                                 s.get("source", ""))
+                                 s.get("source", ""), float(length))
     muscles: list[MuscleSpec] = []
     for m in data.get("muscle", []):
         name = m.get("name", "")
@@ -230,7 +278,14 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
                 if not 0 <= leg < len(points) - 1:
                     raise MusclemotionError(f"muscle {name}: wrap leg {leg} out of range",
                                             file=path, line=line)
-                wraps.append(Wrap(w["surface"], leg, int(w.get("direction", 0))))
+                quad = w.get("quadrant")
+                if quad is not None and (quad not in QUADRANTS
+                                         or surfaces[w["surface"]].type != "cylinder"):
+                    raise MusclemotionError(f"muscle {name}: quadrant must be one of "
+                                            f"{', '.join(QUADRANTS)} on a cylinder",
+                                            file=path, line=line)
+                wraps.append(Wrap(w["surface"], leg, int(w.get("direction", 0)),
+                                  QUADRANTS[quad] if quad is not None else None))
             vol = float(sg.get("volume_m3", 0.0))
             tfrac = float(sg.get("tendon_fraction", 0.0))
             if not vol > 0 or not 0 <= tfrac < 1:
@@ -240,12 +295,12 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if not segs:
             raise MusclemotionError(f"muscle {name}: no [[muscle.segment]]", file=path,
                                     line=line)
-        shape0 = (len(segs[0].points), [(w.surface, w.leg) for w in segs[0].wraps])
+        shape0 = (len(segs[0].points), [w.leg for w in segs[0].wraps])
         for sg in segs[1:]:
-            if (len(sg.points), [(w.surface, w.leg) for w in sg.wraps]) != shape0:
+            if (len(sg.points), [w.leg for w in sg.wraps]) != shape0:
                 raise MusclemotionError(f"muscle {name}: every segment must have the same "
-                                        "number of points and the same wraps (legs and "
-                                        "surfaces)", file=path, line=line)
+                                        "number of points and wraps on the same legs",
+                                        file=path, line=line)
         outward = m.get("outward", {"bone": "humerus", "vector": [1.0, 0.0, 0.0]})
         if outward.get("bone", "humerus") not in BONES:
             raise MusclemotionError(f"muscle {name}: outward bone must be one of "
@@ -257,6 +312,14 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if int(m.get("control_points", 0)) > 0 and not cs:
             raise MusclemotionError(f"muscle {name}: control_points needs a control_surface",
                                     file=path, line=line)
+        region = m.get("region", "arms")
+        if region not in REGIONS:
+            raise MusclemotionError(f"muscle {name}: region must be one of "
+                                    f"{', '.join(REGIONS)}", file=path, line=line)
+        inner = m.get("inner", {"bone": "humerus", "at": [0.0, 0.0, 0.0]})
+        if inner.get("bone") not in BONES:
+            raise MusclemotionError(f"muscle {name}: inner bone must be one of "
+                                    f"{', '.join(BONES)}", file=path, line=line)
         muscles.append(MuscleSpec(
             name=name, kind=kind, source=m.get("source", ""), segments=tuple(segs),
             height_to_width=float(m.get("height_to_width", 1.0)),
@@ -266,7 +329,9 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
                                 text, where),
             control_points=int(m.get("control_points", 0)), control_surface=cs,
             max_isometric_force_N=m.get("max_isometric_force_N"),
-            optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", "")))
+            optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", ""),
+            region=region, inner_bone=inner["bone"],
+            inner_point=_vec(inner.get("at"), 3, f"muscle {name} inner", path, text, where)))
     if not muscles:
         raise MusclemotionError("no [[muscle]] in the table", file=path)
     return MuscleTable(tuple(muscles), surfaces,

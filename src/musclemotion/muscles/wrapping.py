@@ -163,7 +163,9 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
 
 def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarray,
                   ey: np.ndarray, ez: np.ndarray, radius: np.ndarray | float,
-                  direction: int = 0, n: int = 9, *, lazy: bool = False) -> np.ndarray | None:
+                  direction: int = 0, n: int = 9, *, lazy: bool = False,
+                  quadrant: tuple[int, int] | None = None,
+                  length_m: float = np.inf) -> np.ndarray | None:
     """The path from ``p`` to ``q`` [F, 3] around an infinite cylinder whose axis runs along
     ``ez`` through ``centre`` (``ex``, ``ey``, ``ez`` [F, 3] unit local axes in world,
     ``radius`` metres): ``[F, n, 3]`` points between p and q.
@@ -175,6 +177,16 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     cylinder (seen along the axis); if an end lies inside the cylinder, the radius shrinks
     to pass through it (continuous length).  ``lazy=True``: return ``None`` when the leg
     wraps in no frame.
+
+    ``quadrant`` ``(axis, sign)`` (instead of ``direction``) follows OpenSim's constrained
+    WrapCylinder: the path keeps to the half of the cylinder where local coordinate
+    ``axis`` (0 = x, 1 = y) has sign ``sign``.  Seen along the axis it wraps when the
+    straight leg cuts the circle, or when the ends lie on opposite sides of that plane and
+    the leg passes the circle on the wrong half, or when neither end lies on the right
+    half; the way round is the one whose tangent points lie on the right half (OpenSim's
+    choice among the four tangent points), the arc possibly longer than half a turn.
+    ``length_m``: the cylinder's length; as in OpenSim no wrap when both tangent points lie
+    beyond its ends.
     """
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
@@ -185,16 +197,30 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     tp_ang, tq_ang = np.arctan2(py, px), np.arctan2(qy, qx)
     ap = np.arccos(np.clip(r / np.maximum(dp, _EPS), -1.0, 1.0))
     aq = np.arccos(np.clip(r / np.maximum(dq, _EPS), -1.0, 1.0))
-    if direction == 0:
-        ccw = np.mod(tq_ang - tp_ang, 2 * np.pi)
-        s = np.where(ccw <= np.pi, 1.0, -1.0)
+    if quadrant is not None:
+        s, wrapped = _quadrant_side(px, py, qx, qy, tp_ang, tq_ang, ap, aq, r, quadrant)
+        delta = np.mod(s * (tq_ang - tp_ang), 2 * np.pi)
+        phi = np.mod(delta - ap - aq, 2 * np.pi)
     else:
-        s = np.full(p.shape[0], float(np.sign(direction)))
-    delta = np.mod(s * (tq_ang - tp_ang), 2 * np.pi)
-    phi = delta - ap - aq
-    short_side = delta <= np.pi
-    wrapped = np.where(short_side, phi > 0, (2 * np.pi - delta) > ap + aq)
+        if direction == 0:
+            ccw = np.mod(tq_ang - tp_ang, 2 * np.pi)
+            s = np.where(ccw <= np.pi, 1.0, -1.0)
+        else:
+            s = np.full(p.shape[0], float(np.sign(direction)))
+        delta = np.mod(s * (tq_ang - tp_ang), 2 * np.pi)
+        phi = delta - ap - aq
+        short_side = delta <= np.pi
+        wrapped = np.where(short_side, phi > 0, (2 * np.pi - delta) > ap + aq)
     w = np.flatnonzero(wrapped)
+    if len(w) and np.isfinite(length_m):      # both tangent points beyond the ends: no wrap
+        pw, rw = np.maximum(phi[w], 0.0), r[w]
+        tl_p = np.sqrt(np.maximum(dp[w] ** 2 - rw ** 2, 0.0))
+        tl_q = np.sqrt(np.maximum(dq[w] ** 2 - rw ** 2, 0.0))
+        total = np.maximum(tl_p + rw * pw + tl_q, _EPS)
+        h1 = hp[w] + (hq - hp)[w] * tl_p / total
+        h2 = hp[w] + (hq - hp)[w] * (tl_p + rw * pw) / total
+        half = 0.5 * length_m
+        w = w[(np.abs(h1) <= half) | (np.abs(h2) <= half)]
     if len(w) == 0:
         return None if lazy else _straight(p, q, n)
     out = _straight_block(p, q, n)                        # [n, F, 3]; w rows replaced
@@ -212,6 +238,40 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     for k in range(n):                                    # the n samples (not frames)
         out[k, w] = c + a[:, k, None] * exw + b[:, k, None] * eyw + h[:, k, None] * ezw
     return out.transpose(1, 0, 2)
+
+
+def _dsign(x: np.ndarray) -> np.ndarray:
+    """+1 where ``x >= 0``, else -1 (OpenSim's DSIGN)."""
+    return np.where(x >= 0.0, 1.0, -1.0)
+
+
+def _quadrant_side(px: np.ndarray, py: np.ndarray, qx: np.ndarray, qy: np.ndarray,
+                   tp_ang: np.ndarray, tq_ang: np.ndarray, ap: np.ndarray, aq: np.ndarray,
+                   r: np.ndarray, quadrant: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """For a quadrant-constrained cylinder wrap (see :func:`wrap_cylinder`), seen along the
+    axis: the way round ``s`` [F] (+1 counter-clockwise) and whether the leg wraps [F]."""
+    axis, sign = quadrant
+    pa, qa = (px, qx) if axis == 0 else (py, qy)
+    dx, dy = qx - px, qy - py
+    t = -(px * dx + py * dy) / np.maximum(dx * dx + dy * dy, _EPS)
+    nx, ny = px + t * dx, py + t * dy
+    cuts = (nx * nx + ny * ny < r * r) & (t > 0.0) & (t < 1.0)
+    near_a = nx if axis == 0 else ny
+    one_on = (_dsign(pa) == sign) | (_dsign(qa) == sign)
+    wrong_half = (_dsign(pa) != _dsign(qa)) & (_dsign(near_a) != sign)
+    wrapped = np.where(one_on, cuts | wrong_half, True)
+    trig = np.cos if axis == 0 else np.sin
+
+    def on(angle: np.ndarray) -> np.ndarray:
+        return _dsign(trig(angle)) == sign
+
+    a1, b1 = on(tp_ang + ap), on(tp_ang - ap)          # P's ccw / cw tangent point
+    a2, b2 = on(tq_ang + aq), on(tq_ang - aq)          # Q's cw / ccw tangent point
+    alpha = np.abs(np.angle(np.exp(1j * ((tq_ang - aq) - (tp_ang + ap)))))
+    beta = np.abs(np.angle(np.exp(1j * ((tq_ang + aq) - (tp_ang - ap)))))
+    ccw = np.where(a1 & b1, ~a2, np.where(a1, True, np.where(
+        b1, False, np.where(a2, False, np.where(b2, True, alpha > beta)))))
+    return np.where(ccw, 1.0, -1.0), wrapped
 
 
 def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
