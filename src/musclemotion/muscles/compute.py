@@ -383,21 +383,25 @@ def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, p: np.n
     re-wraps each object on the path the others left); every piece has the same points in
     every frame (straight samples where it does not wrap)."""
     s_n = len(chain[0])
-    arcs: list[np.ndarray | None] = [None] * len(chain)
-    for _ in range(_CHAIN_ITERATIONS if len(chain) > 1 else 1):
-        for k, wraps in enumerate(chain):
+
+    def one(k: int, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+        wraps = chain[k]
+        if len(set(wraps)) == 1:
+            surf = tuple(_tile(a, s_n) for a in surface(wraps[0].surface))
+            return _wrap_leg(comp, wraps[0], surf, start, end, wrap_samples, lazy=False)
+        # segments over different surfaces: one call each
+        return np.concatenate([
+            _wrap_leg(comp, wr, surface(wr.surface), start[j * f:(j + 1) * f],
+                      end[j * f:(j + 1) * f], wrap_samples, lazy=False)
+            for j, wr in enumerate(wraps)])
+
+    # each surface alone on the straight leg first, then each between its neighbours
+    arcs = [one(k, p, q) for k in range(len(chain))]
+    for _ in range(_CHAIN_ITERATIONS if len(chain) > 1 else 0):
+        for k in range(len(chain)):
             start = p if k == 0 else arcs[k - 1][:, -1]
-            nxt = arcs[k + 1] if k + 1 < len(chain) else None
-            end = q if nxt is None else nxt[:, 0]
-            if len(set(wraps)) == 1:
-                surf = tuple(_tile(a, s_n) for a in surface(wraps[0].surface))
-                arcs[k] = _wrap_leg(comp, wraps[0], surf, start, end, wrap_samples,
-                                    lazy=False)
-            else:                   # segments over different surfaces: one call each
-                arcs[k] = np.concatenate([
-                    _wrap_leg(comp, wr, surface(wr.surface), start[j * f:(j + 1) * f],
-                              end[j * f:(j + 1) * f], wrap_samples, lazy=False)
-                    for j, wr in enumerate(wraps)])
+            end = q if k + 1 == len(chain) else arcs[k + 1][:, 0]
+            arcs[k] = one(k, start, end)
     return arcs
 
 
