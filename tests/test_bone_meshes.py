@@ -221,10 +221,12 @@ def _forearm(meshes, scale=1.0, mirror=None):
 def test_every_table_attachment_point_within_1cm_of_its_procedural_bone():
     pts = _table_points()
     assert len(pts) >= 30
-    meshes = {b: model_bone_mesh(b) for b in PROCEDURAL_BONES}
+    meshes = {b: model_bone_mesh(b) for b in M.BONES}
     fore = _forearm(meshes)
     worst = 0.0
     for name, seg, role, bone, p in pts:
+        if (name, role) == ("psoas", "origin"):
+            continue        # on the lumbar spine, which OpenSim's pelvis body carries
         mesh = fore if bone == "ulna" else meshes[bone]
         d = ref_distance(p, mesh)[0]
         worst = max(worst, d)
@@ -264,9 +266,11 @@ def test_attachments_on_subject_sized_bones_in_every_frame(subject):
     frames = [0, anat.n_frames // 2, anat.n_frames - 1]
     for side in SIDES:
         mir = M.MIRROR if side == "left" else np.eye(3)
-        local = {b: meshes[cal.key(side, b)] for b in PROCEDURAL_BONES}
+        local = {b: meshes[cal.key(side, b)] for b in M.BONES}
         local["forearm"] = _forearm(local, cal.scale(side, "ulna"), mir)
-        for _, _, _, bone, p in pts:
+        for name, _, role, bone, p in pts:
+            if (name, role) == ("psoas", "origin"):
+                continue    # on the lumbar spine, which OpenSim's pelvis body carries
             mesh = local["forearm" if bone == "ulna" else bone]
             w = anat.to_world(side, bone, p)                       # [F, 3]
             o, r = anat.origin(side, bone), anat.rotation(side, bone)
@@ -353,8 +357,15 @@ def test_bone_parts_follow_their_joints(subject):
     parts = bone_parts(sk, poses)
     names = [p.name for p in parts]
     assert len(names) == len(set(names))
-    assert {"bone/thorax", "bone/right/humerus", "bone/left/scapula", "bone/lfemur",
-            "bone/root", "bone/spine/0", "bone/spine/16"} <= set(names)
+    assert {"bone/thorax", "bone/right/humerus", "bone/left/scapula", "bone/spine/0",
+            "bone/spine/16"} <= set(names)
+    cal = calibrate(sk)
+    # an anatomical femur and pelvis (when the anatomy has them) replace the mocap ones
+    for side, bone, mocap in (("left", "femur", "bone/lfemur"), ("", "pelvis", "bone/root")):
+        if (side, bone) in cal.mounts:
+            assert f"bone/{side}/{bone}".replace("//", "/") in names and mocap not in names
+        else:
+            assert mocap in names
     anat = pose_anatomy(sk, poses)
     for p in parts:
         assert p.layer == "bones" and p.tissue == "bone"
@@ -506,8 +517,8 @@ def test_a_new_bone_gets_a_mesh_from_the_table(monkeypatch):
 
 
 def test_anatomical_leg_bones_replace_the_mocap_ones():
-    """A femur frame riding on rfemur and a pelvis: their meshes are drawn, the mocap
-    femur and pelvis (root) meshes are not; the left femur keeps its mocap mesh."""
+    """The leg frames' meshes are drawn, the mocap femur, tibia, foot, toes and pelvis
+    (root) meshes are not; the skull (no anatomical bone) keeps its mocap mesh."""
     from musclemotion.acclaim import read_amc, read_asf
     from musclemotion.geometry.bones import bone_parts
     from musclemotion.kinematics import forward_kinematics
@@ -517,14 +528,13 @@ def test_anatomical_leg_bones_replace_the_mocap_ones():
     sk = read_asf(asf)
     poses = forward_kinematics(sk, read_amc(amc, sk).select(slice(0, 5)), units="m")
     cal = calibrate(sk)
-    thorax = cal.mounts[("", "thorax")]
-    cal = _with_mounts(cal, {("right", "femur"): _mount_like(cal.mounts[("right", "humerus")],
-                                                             "rfemur"),
-                             ("", "pelvis"): _mount_like(thorax, "root")})
     parts = bone_parts(sk, poses, pose_anatomy(sk, poses, cal))
     names = {p.name for p in parts}
-    assert {"bone/right/femur", "bone/pelvis", "bone/lfemur"} <= names
-    assert "bone/rfemur" not in names and "bone/root" not in names
+    want = {"bone/pelvis"} | {f"bone/{s}/{b}" for s in ("left", "right")
+                              for b in LEG_BONES if b != "pelvis"}
+    assert want <= names and "bone/head" in names
+    for mocap in ("root", "lfemur", "rfemur", "ltibia", "rtibia", "lfoot", "rfoot"):
+        assert f"bone/{mocap}" not in names
     femur = next(p for p in parts if p.name == "bone/right/femur")
     assert femur.joint == "rfemur"
     np.testing.assert_allclose(femur.mesh.vertices,

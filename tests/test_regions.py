@@ -47,9 +47,14 @@ def test_shipped_arms_are_arms():
     assert {m.region for m in t.muscles} <= set(REGIONS)
     for name in ("deltoid", "pectoralis_major", "biceps_long"):
         assert t.muscle(name).region == "arms"
-    assert t.in_regions(["arms"]) == t.names
+    assert t.in_regions(list(REGIONS)) == t.names
+    assert t.in_regions(["arms"]) == tuple(m.name for m in t.muscles if m.region == "arms")
     assert t.in_regions(["legs", "trunk"]) == tuple(m.name for m in t.muscles
                                                     if m.region != "arms")
+    # every leg muscle of the table lies on a leg bone (what the inference would say)
+    for m in t.muscles:
+        if m.region == "legs":
+            assert infer_region({p.bone for sg in m.segments for p in sg.points}) == "legs"
 
 
 def test_region_inferred_from_the_bones_when_absent():
@@ -89,7 +94,9 @@ def test_states_and_table_carry_the_region(trunk_pectoralis):
     cols = st.to_columns()
     region = cols["region"].reshape(10, -1)
     assert np.all(region[:, pec] == "trunk")
-    assert np.all(np.delete(region, pec, axis=1) == "arms")
+    table = load_muscle_table()
+    want = np.array([table.muscle(m).region for _, m, _ in st.keys], dtype=object)
+    np.testing.assert_array_equal(region, np.broadcast_to(want, region.shape))
     assert st.select(slice(2, 4)).regions == st.regions
 
 
@@ -114,19 +121,24 @@ def test_muscles_region_filter_keeps_exactly_that_region(tmp_path, trunk_pectora
     both = tmp_path / "both.csv"
     assert main(["muscles", ASF, AMC, "-o", str(both), "--frames", "0:20",
                  "--region", "arms,trunk"]) == 0
-    assert _csv(both)[1] == rows_all
+    assert _csv(both)[1] == [row for row in rows_all if row[r] in ("arms", "trunk")]
 
 
-def test_region_errors_are_one_line(tmp_path, capsys, trunk_pectoralis):
+def test_region_errors_are_one_line(tmp_path, capsys, trunk_pectoralis, monkeypatch):
     out = tmp_path / "m.csv"
+    only_arms = tmp_path / "arms.toml"             # every muscle tagged "arms": no legs
+    only_arms.write_text(re.sub(r'\nregion = "[a-z]+"\n', '\nregion = "arms"\n',
+                                trunk_pectoralis.read_text()))
+    monkeypatch.setattr(table_mod, "DEFAULT_TABLE", only_arms)
     assert main(["muscles", ASF, AMC, "-o", str(out), "--region", "legs"]) == 2
     err = capsys.readouterr().err.strip()
     assert "no muscle there" in err and len(err.splitlines()) == 1
+    monkeypatch.setattr(table_mod, "DEFAULT_TABLE", trunk_pectoralis)
     assert main(["plot", ASF, AMC, "-o", str(tmp_path / "p.png"), "--region", "trunk",
                  "--muscles", "deltoid"]) == 2
     err = capsys.readouterr().err.strip()
     assert "unknown muscle(s) deltoid in region trunk" in err and len(err.splitlines()) == 1
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["muscles.toml"]  # nothing written
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["arms.toml", "muscles.toml"]
 
 
 def test_plot_region(tmp_path, trunk_pectoralis, monkeypatch):
@@ -144,3 +156,4 @@ def test_plot_region(tmp_path, trunk_pectoralis, monkeypatch):
     assert main(["plot", ASF, AMC, "-o", str(tmp_path / "p.png"), "--frames", "0:20",
                  "--region", "arms"]) == 0
     assert "pectoralis_major" not in drawn["muscles"] and "deltoid" in drawn["muscles"]
+    assert set(drawn["muscles"]) == set(load_muscle_table().in_regions(["arms"]))

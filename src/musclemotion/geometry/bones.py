@@ -776,7 +776,11 @@ def bone_parts(skeleton: Skeleton, poses: object, anatomy: object | None = None,
         mount = anat.calibration.mounts[key]
         j = names.index(mount.joint)
         expected = poses.rotations[:, j] @ mount.rotation
-        rigid = np.allclose(anat.rotations[key], expected, atol=1e-9)
+        # rigid: rotation and origin fixed to the joint (the walker knee's tibia and the
+        # patella translate against their mocap bones)
+        origin = poses.starts[:, j] + poses.rotations[:, j] @ mount.offset_m
+        rigid = (np.allclose(anat.rotations[key], expected, atol=1e-9)
+                 and np.allclose(anat.origins[key], origin, atol=1e-9))
         parts.append(Part(name=f"bone/{side}/{bone}" if side else f"bone/{bone}",
                           layer="bones", tissue="bone", mesh=mesh,
                           translation=anat.origins[key], rotation=anat.rotations[key],

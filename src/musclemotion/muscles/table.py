@@ -21,12 +21,16 @@ try:
 except ModuleNotFoundError:  # Python 3.10: the tomli backport (a dependency there)
     import tomli as tomllib  # type: ignore[no-redef]
 
-from ..anatomy.model import BONES
+from ..anatomy.model import BONES, MIDLINE_BONES
 from ..errors import MusclemotionError
 from .states import KINDS, MUSCLE_NAMES
 
-#: bones a point may be attached to: every anatomical bone (``musclemotion.anatomy``)
-__all__ = ["BONES"]
+#: bones a point may be attached to: every anatomical bone (``musclemotion.anatomy``);
+#: the midline bones (thorax, pelvis) have one frame for both sides (side ``""``), and
+#: left-side points on them are mirrored (z -> -z) in that one frame
+__all__ = ["BONES", "MIDLINE_BONES"]
+#: OpenSim wrap-cylinder quadrants: the local axis and the side the path must wrap on
+QUADRANTS = {"+x": (0, 1), "-x": (0, -1), "+y": (1, 1), "-y": (1, -1)}
 #: wrap surface types
 SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
 #: body regions a muscle belongs to (``region`` in the table; the shoulder muscles, deltoid
@@ -35,18 +39,18 @@ SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
 REGIONS = ("arms", "legs", "trunk")
 #: bones that make a muscle without an explicit ``region`` a leg muscle (the pelvis does
 #: not: the trunk muscles attach to it too) ...
-LEG_BONES = ("femur", "patella", "tibia", "talus", "calcaneus", "toes")
+REGION_LEG_BONES = ("femur", "patella", "tibia", "talus", "calcaneus", "toes")
 #: ... or an arm muscle; a muscle touching neither is a trunk muscle
-ARM_BONES = ("humerus", "ulna", "radius")
+REGION_ARM_BONES = ("humerus", "ulna", "radius")
 
 
 def infer_region(bones: set[str] | frozenset[str]) -> str:
     """The region of a muscle whose table entry gives none, from the bones its points lie
-    on: "legs" if any is a :data:`LEG_BONES`, else "arms" if any is an :data:`ARM_BONES`,
-    else "trunk"."""
-    if bones & set(LEG_BONES):
+    on: "legs" if any is a :data:`REGION_LEG_BONES`, else "arms" if any is one of
+    :data:`REGION_ARM_BONES`, else "trunk"."""
+    if bones & set(REGION_LEG_BONES):
         return "legs"
-    if bones & set(ARM_BONES):
+    if bones & set(REGION_ARM_BONES):
         return "arms"
     return "trunk"
 
@@ -78,7 +82,9 @@ class PathPoint:
 @dataclass(frozen=True)
 class Surface:
     """A wrap surface fixed to ``bone``: ``centre`` ``[3]`` m, ``axes`` ``[3, 3]`` (columns =
-    local x, y, z in the bone frame), ``radii_m`` ``[3]`` (cylinder/sphere: all = radius)."""
+    local x, y, z in the bone frame), ``radii_m`` ``[3]`` (cylinder/sphere: all = radius);
+    ``length_m``: a cylinder's length along its axis (wrapping stops when both tangent
+    points lie beyond its ends, as OpenSim's WrapCylinder; ``inf`` = unbounded)."""
 
     name: str
     type: str
@@ -87,16 +93,21 @@ class Surface:
     axes: np.ndarray
     radii_m: np.ndarray
     source: str = ""
+    length_m: float = math.inf
 
 
 @dataclass(frozen=True)
 class Wrap:
     """Use of ``surface`` on leg ``leg`` (between points ``leg`` and ``leg + 1``);
-    ``direction`` +1/-1 forces counter-clockwise/clockwise about a cylinder axis, 0 = shorter."""
+    ``direction`` +1/-1 forces counter-clockwise/clockwise about a cylinder axis, 0 = shorter;
+    ``quadrant`` (cylinders, instead of a direction): ``(axis, sign)`` of the cylinder's
+    local x (0) or y (1) half the path must wrap over, as OpenSim's quadrant ``"-y"`` etc.
+    Several wraps on one leg are taken in the order listed (origin to insertion)."""
 
     surface: str
     leg: int
     direction: int = 0
+    quadrant: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -121,7 +132,6 @@ class MuscleSpec:
     kind: str
     source: str
     segments: tuple[SegmentSpec, ...]
-    region: str = "arms"
     height_to_width: float = 1.0
     proximal_tendon_share: float = 0.5
     outward_bone: str = "humerus"
@@ -131,6 +141,21 @@ class MuscleSpec:
     max_isometric_force_N: float | None = None
     optimal_fibre_length_m: float | None = None
     note: str = ""
+    region: str = "arms"
+    inner_bone: str = "humerus"
+    inner_point: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def bones(self) -> frozenset[str]:
+        """Every bone the muscle's points and orientation (fusiform: outward vector;
+        multi-belly: inner point; cones: GH and AC) need (not its wrap surfaces: see
+        :meth:`MuscleTable.bones_of`)."""
+        used = {self.outward_bone} if self.kind == "fusiform" else set()
+        if self.kind == "multi_belly":
+            used.add(self.inner_bone)
+        if self.kind == "multi_attachment":     # cones are oriented by the GH and AC centres
+            used |= {"humerus", "scapula"}
+        return frozenset({p.bone for sg in self.segments for p in sg.points} | used)
 
 
 @dataclass(frozen=True)
@@ -163,6 +188,18 @@ class MuscleTable:
             raise MusclemotionError(f"unknown region(s) {', '.join(sorted(unknown))}; "
                                     f"choose from {', '.join(REGIONS)}")
         return tuple(m.name for m in self.muscles if m.region in regions)
+
+    def bones_of(self, name: str) -> frozenset[str]:
+        """Every bone muscle ``name`` needs posed (points, wrap and control surfaces)."""
+        m = self.muscle(name)
+        surf = {w.surface for sg in m.segments for w in sg.wraps}
+        if m.control_surface:
+            surf.add(m.control_surface)
+        return m.bones | {self.surfaces[s].bone for s in surf}
+
+    def region(self, region: str) -> tuple[str, ...]:
+        """Names of the muscles of ``region`` (one of :data:`REGIONS`), in table order."""
+        return tuple(m.name for m in self.muscles if m.region == region)
 
     def only(self, names: tuple[str, ...] | list[str]) -> MuscleTable:
         """A table with only the muscles ``names`` (in table order)."""
@@ -218,6 +255,10 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         centre = _vec(s.get("centre"), 3, f"surface {name} centre", path, text, where)
         axes = rotation_xyz_body(_vec(s.get("rotation_xyz_rad", [0.0, 0.0, 0.0]), 3,
                                       f"surface {name} rotation", path, text, where))
+        length = s.get("length_m", math.inf)
+        if not isinstance(length, int | float) or not length > 0:
+            raise MusclemotionError(f"surface {name}: length_m must be a positive number",
+                                    file=path, line=_line_of(text, where))
         if stype == "ellipsoid":
             radii = _vec(s.get("radii_m"), 3, f"surface {name} radii_m", path, text, where)
         else:
@@ -227,7 +268,7 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
                                         file=path, line=_line_of(text, where))
             radii = np.full(3, float(r))
         surfaces[name] = Surface(name, stype, s["bone"], centre, axes, radii,
-                                 s.get("source", ""))
+                                 s.get("source", ""), float(length))
     muscles: list[MuscleSpec] = []
     for m in data.get("muscle", []):
         name = m.get("name", "")
@@ -269,7 +310,14 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
                 if not 0 <= leg < len(points) - 1:
                     raise MusclemotionError(f"muscle {name}: wrap leg {leg} out of range",
                                             file=path, line=line)
-                wraps.append(Wrap(w["surface"], leg, int(w.get("direction", 0))))
+                quad = w.get("quadrant")
+                if quad is not None and (quad not in QUADRANTS
+                                         or surfaces[w["surface"]].type != "cylinder"):
+                    raise MusclemotionError(f"muscle {name}: quadrant must be one of "
+                                            f"{', '.join(QUADRANTS)} on a cylinder",
+                                            file=path, line=line)
+                wraps.append(Wrap(w["surface"], leg, int(w.get("direction", 0)),
+                                  QUADRANTS[quad] if quad is not None else None))
             vol = float(sg.get("volume_m3", 0.0))
             tfrac = float(sg.get("tendon_fraction", 0.0))
             if not vol > 0 or not 0 <= tfrac < 1:
@@ -279,12 +327,12 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if not segs:
             raise MusclemotionError(f"muscle {name}: no [[muscle.segment]]", file=path,
                                     line=line)
-        shape0 = (len(segs[0].points), [(w.surface, w.leg) for w in segs[0].wraps])
+        shape0 = (len(segs[0].points), [w.leg for w in segs[0].wraps])
         for sg in segs[1:]:
-            if (len(sg.points), [(w.surface, w.leg) for w in sg.wraps]) != shape0:
+            if (len(sg.points), [w.leg for w in sg.wraps]) != shape0:
                 raise MusclemotionError(f"muscle {name}: every segment must have the same "
-                                        "number of points and the same wraps (legs and "
-                                        "surfaces)", file=path, line=line)
+                                        "number of points and wraps on the same legs",
+                                        file=path, line=line)
         outward = m.get("outward", {"bone": "humerus", "vector": [1.0, 0.0, 0.0]})
         if outward.get("bone", "humerus") not in BONES:
             raise MusclemotionError(f"muscle {name}: outward bone must be one of "
@@ -296,9 +344,12 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if int(m.get("control_points", 0)) > 0 and not cs:
             raise MusclemotionError(f"muscle {name}: control_points needs a control_surface",
                                     file=path, line=line)
+        inner = m.get("inner", {"bone": "humerus", "at": [0.0, 0.0, 0.0]})
+        if inner.get("bone") not in BONES:
+            raise MusclemotionError(f"muscle {name}: inner bone must be one of "
+                                    f"{', '.join(BONES)}", file=path, line=line)
         muscles.append(MuscleSpec(
             name=name, kind=kind, source=m.get("source", ""), segments=tuple(segs),
-            region=region,
             height_to_width=float(m.get("height_to_width", 1.0)),
             proximal_tendon_share=float(m.get("proximal_tendon_share", 0.5)),
             outward_bone=outward.get("bone", "humerus"),
@@ -306,7 +357,9 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
                                 text, where),
             control_points=int(m.get("control_points", 0)), control_surface=cs,
             max_isometric_force_N=m.get("max_isometric_force_N"),
-            optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", "")))
+            optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", ""),
+            region=region, inner_bone=inner["bone"],
+            inner_point=_vec(inner.get("at"), 3, f"muscle {name} inner", path, text, where)))
     if not muscles:
         raise MusclemotionError("no [[muscle]] in the table", file=path)
     return MuscleTable(tuple(muscles), surfaces,
