@@ -115,6 +115,33 @@ def main() -> None:
     print(f"  scene: {len(scene.parts)} parts {counts}; drawn as "
           f"{len(frames['none'].meshes)} instanced meshes, {tris} triangles per frame")
 
+    # the same take with the arm muscles alone (the table before the legs and trunk)
+    from musclemotion.muscles import load_muscle_table
+    table = load_muscle_table()
+    arms = table.only(table.in_regions(["arms"]))
+    if arms.names != table.names:
+        def run_build_arms():
+            c = Clock()
+            build_scene(skeleton, motion, times_s=times, layers=DEFAULT_LAYERS, muscles=arms)
+            return c.stop(n)
+        arm_fps = line("pose + meshes, arm muscles only", best(run_build_arms, args.repeat))
+        print(f"    every muscle ({len(table.names)}) costs {arm_fps / build_fps:4.2f}x the "
+              f"arm muscles' ({len(arms.names)}) build time")
+        arm_scene = build_scene(skeleton, motion, times_s=times, layers=DEFAULT_LAYERS,
+                                muscles=arms)
+        arm_frames = SceneFrames(arm_scene, replace(base, aa="fxaa"))
+        r = GLRenderer(args.width, args.height, aa="fxaa")
+        list(render_frames(arm_frames, [0], r))
+
+        def run_render_arms():
+            c = Clock()
+            for _ in render_frames(arm_frames, range(n), r, channels=4):
+                pass
+            return c.stop(n)
+        arm_render = best(run_render_arms, args.repeat)
+        r.close()
+        line(f"render, aa=fxaa, arm muscles only ({len(arm_scene.parts)} parts)", arm_render)
+
     print("renderer alone (caption overlay, no encoding):")
     result = {}
     for aa in ("none", "fxaa", "msaa"):

@@ -15,6 +15,7 @@ from ..kinematics import forward_kinematics, resample
 from ..kinematics.poses import Poses
 from ..motion import Motion
 from ..muscles.states import MuscleStates
+from ..muscles.table import MuscleTable
 from ..skeleton import Skeleton
 from .primitives import frame_from_z, unit_cone, unit_cylinder, unit_sphere
 from .scene import LAYERS, Mesh, Part, Scene
@@ -179,17 +180,19 @@ def _side_of(bone: str) -> str:
 
 def layered_muscle_states(skeleton: Skeleton, poses: Poses, times_s: np.ndarray, *,
                           activation: dict[str, float] | None = None,
-                          anatomy: AnatomyPoses | None = None) -> MuscleStates:
+                          anatomy: AnatomyPoses | None = None,
+                          table: MuscleTable | None = None) -> MuscleStates:
     """Muscle states on already computed poses (metres): anatomy calibrated to the subject
     (``anatomy``, computed here when not given), its anatomical rest pose, then the muscle
-    model (the poses' feet give the gait cues of the activation)."""
+    model (the poses' feet give the gait cues of the activation) with ``table`` (default:
+    the package's muscle table)."""
     from ..anatomy import anatomical_rest_pose, pose_anatomy
     from ..muscles import compute_muscle_states
     from ..muscles.gait import feet_from_poses
 
     anatomy = anatomy if anatomy is not None else pose_anatomy(skeleton, poses)
     rest = anatomical_rest_pose(skeleton, anatomy.calibration)
-    return compute_muscle_states(anatomy, rest, activation=activation, fps=poses.fps,
+    return compute_muscle_states(anatomy, rest, table, activation=activation, fps=poses.fps,
                                  times_s=times_s, frame_numbers=poses.frame_numbers,
                                  feet=feet_from_poses(poses))
 
@@ -197,7 +200,8 @@ def layered_muscle_states(skeleton: Skeleton, poses: Poses, times_s: np.ndarray,
 def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = LAYERS,
                 frames: slice | None = None, times_s: np.ndarray | None = None,
                 activation: dict[str, float] | None = None, title: str = "",
-                bone_meshes: Mapping[str, Mesh] | None = None) -> Scene:
+                bone_meshes: Mapping[str, Mesh] | None = None,
+                muscles: MuscleTable | None = None) -> Scene:
     """The layered body for ``motion`` on ``skeleton``.
 
     Args:
@@ -211,6 +215,8 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
             :func:`~musclemotion.geometry.obj.load_obj`) by bone name, each the RIGHT bone at
             model size in its anatomical frame (see
             :func:`~musclemotion.geometry.bones.bone_meshes`); sized and mirrored per side.
+        muscles: the muscle table (default the package's; e.g. ``table.only(
+            table.in_regions(["legs"]))`` for the leg muscles alone).
     Returns:
         A :class:`Scene` in metres, Y up.
     """
@@ -241,7 +247,7 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = L
         parts += bone_parts(skeleton, poses, anatomy, model_meshes=bone_meshes)
     if "muscles" in layers or "tendons" in layers:
         states = layered_muscle_states(skeleton, poses, times, activation=activation,
-                                       anatomy=anatomy)
+                                       anatomy=anatomy, table=muscles)
         parts += muscle_parts(states, layers, poses)
     return Scene(parts=tuple(parts), times_s=times, fps=motion.fps,
                  joint_names=poses.joint_names, joint_parents=poses.parents,
