@@ -308,6 +308,13 @@ def test_demo_writes_its_files(tmp_path: Path) -> None:
     for name in expected:
         assert (out / name).is_file(), name
         assert f"wrote {out / name}" in proc.stdout, name
+    from musclemotion.muscles import load_muscle_table
+    table = load_muscle_table()
+    if "demo.png" in proc.stdout:                         # rendering available
+        assert (out / "demo_legs.png").is_file()
+    for region in ("legs", "trunk"):                     # a plot per region the table has
+        assert (out / f"demo_muscles_{region}.png").is_file() == bool(
+            table.in_regions([region]))
     info = json.loads((out / "info.json").read_text())
     assert info["motion"]["frames"] == 960
     assert re.search(r"^Frames:\s+960$", (out / "demo.bvh").read_text(), re.M)

@@ -246,3 +246,32 @@ def test_locomotion_activation_follows_the_gait():
     # before the first strike and without feet: no gait activity
     np.testing.assert_array_equal(out[:g.strikes[0], 0], base[:g.strikes[0], 0])
     np.testing.assert_array_equal(locomotion_activation(base, keys, fps=fps), base)
+
+
+def test_leg_muscles_of_a_real_walk_work_in_their_phases(shared_dir):
+    """End to end on CMU 07_01 (a walk): the muscle states' soleus works in mid stance,
+    the tibialis anterior in mid swing, each side following its own foot (phases from
+    the foot contact computed here)."""
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.kinematics import forward_kinematics
+    from musclemotion.muscles import load_muscle_table, muscle_states
+
+    if not {"soleus", "tibialis_anterior"} <= set(load_muscle_table().names):
+        pytest.fail("the muscle table has no soleus / tibialis anterior (leg muscles)")
+    asf, amc = WALKS[0]
+    root_dir = shared_dir / "asfamc"
+    if not (root_dir / amc).exists():
+        pytest.skip(f"{amc} not in the shared data")
+    sk = read_asf(root_dir / asf)
+    mo = read_amc(root_dir / amc, sk)
+    st = muscle_states(sk, mo)
+    feet = gait.feet_from_poses(forward_kinematics(sk, mo, units="m"))
+    for side, pts in feet.items():
+        ph = gait.gait_of(pts, mo.fps).phase
+        stance = np.isfinite(ph) & (np.abs(ph - 0.3) < 0.1)
+        swing = np.isfinite(ph) & (np.abs(ph - 0.8) < 0.1)
+        assert stance.sum() > 10 and swing.sum() > 10
+        sol = st.activation[:, st.row(side, "soleus")]
+        ta = st.activation[:, st.row(side, "tibialis_anterior")]
+        assert sol[stance].mean() > sol[swing].mean() + 0.15
+        assert ta[swing].mean() > ta[stance].mean() + 0.1

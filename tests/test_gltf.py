@@ -403,3 +403,43 @@ def test_thousand_frames_full_body_synthetic_under_5_mb(tmp_path):
             got = (f.skinned_vertices(i, w) if f.doc.nodes[i].skin is not None
                    else f.mesh_vertices(i) @ w[i, :3, :3].T + w[i, :3, 3])
             assert np.abs(got - p.world_vertices(fr)).max() < TOL_M
+
+
+def test_parts_hang_under_an_animated_bone(tmp_path):
+    """A bone that slides against its joint (as the tibia on the walker knee) is animated;
+    a tendon piece fixed on it hangs under its node with no translation or rotation track
+    (only its changing length), and every frame is still reproduced."""
+    from musclemotion.geometry.scene import Part
+    from test_gltf_helpers import box, rot_xyz, unit_cylinder
+
+    scene = make_scene(n_frames=30)
+    n = scene.n_frames
+    t = scene.times_s
+    j = NAMES.index("rradius")
+    slide = 0.01 * np.sin(4 * t)[:, None] * np.array([1.0, 0.5, 0.0])
+    r_b = scene.joint_rotations[:, j] @ rot_xyz(np.array([0.2]), np.array([0.1]),
+                                                 np.array([0.0]))[0]
+    t_b = scene.joint_starts[:, j] + slide
+    bone = Part("bone/right/tibia", "bones", "bone", box((0.04, 0.3, 0.04)), t_b, r_b,
+                np.ones((n, 3)), side="right")
+    local_r = rot_xyz(np.array([0.4]), np.array([-0.3]), np.array([0.2]))[0]
+    local_t = np.array([0.01, -0.12, 0.02])
+    piece = Part("tendon/right/m0/1/0", "tendons", "tendon", unit_cylinder(),
+                 t_b + np.einsum("fij,j->fi", r_b, local_t), r_b @ local_r,
+                 np.stack([np.full(n, 0.003), np.full(n, 0.003), 0.05 + 0.01 * np.sin(3 * t)],
+                          -1), side="right", muscle="m0")
+    scene = dataclasses.replace(scene, parts=(*scene.parts, bone, piece))
+    out = tmp_path / "slide.glb"
+    write_gltf(scene, out)
+    worst = _check_round_trip(out, scene)
+    for key in ("starts", "positions", "centres", "axes", "verts"):
+        assert worst[key] < TOL_M, (key, worst[key])
+    f = GltfFile(out)
+    idx = {n.extras["part"]: i for i, n in enumerate(f.doc.nodes)
+           if isinstance(n.extras, dict) and "part" in n.extras}
+    node = f.doc.nodes[idx[piece.name]]
+    assert node.extras.get("parent_part") == bone.name
+    assert idx[piece.name] in (f.doc.nodes[idx[bone.name]].children or [])
+    paths = {ch.target.path for ch in f.doc.animations[0].channels
+             if ch.target.node == idx[piece.name]}
+    assert "translation" not in paths and "rotation" not in paths and paths

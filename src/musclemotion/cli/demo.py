@@ -87,7 +87,8 @@ def step_positions(ctx: DemoContext) -> None:
 
 
 def step_render(ctx: DemoContext) -> None:
-    """``demo.mp4`` (the whole sample, 30 fps, 1280x720) and ``demo.png`` (one frame)."""
+    """``demo.mp4`` (the whole sample, 30 fps, 1280x720), ``demo.png`` (one frame) and
+    ``demo_legs.png`` (the same frame from the ``legs`` camera, coloured by activation)."""
     from ..geometry.build import build_scene
     from ..geometry.scene import DEFAULT_LAYERS
     from ..render.video import RenderOptions, render_still, render_video, video_times
@@ -100,6 +101,10 @@ def step_render(ctx: DemoContext) -> None:
     ctx.wrote(out)
     out = ctx.path("demo.png")
     render_still(scene, out, frame=scene.n_frames // 2, options=RenderOptions())
+    ctx.wrote(out)
+    out = ctx.path("demo_legs.png")
+    render_still(scene, out, frame=scene.n_frames // 2,
+                 options=RenderOptions(camera="legs", color_by="activation"))
     ctx.wrote(out)
 
 
@@ -119,18 +124,25 @@ def step_gltf(ctx: DemoContext) -> None:
 
 def step_muscles(ctx: DemoContext) -> None:
     """``demo_muscles.csv`` (the muscle table) and ``demo_muscles.png`` (lengths and
-    activation over time)."""
+    activation over time of the arm muscles), ``demo_muscles_legs.png`` and
+    ``demo_muscles_trunk.png`` for the other regions the table has."""
     from ..export.tables import write_muscle_table
     from ..muscles import muscle_states
+    from ..muscles.table import REGIONS
     from ..render.plot import plot_muscles
 
     states = muscle_states(ctx.skeleton, ctx.motion)
     out = ctx.path("demo_muscles.csv")
     write_muscle_table(states, out)
     ctx.wrote(out)
-    out = ctx.path("demo_muscles.png")
-    plot_muscles(states, out, title=f"{ctx.motion_path.name} on {ctx.skeleton_path.name}")
-    ctx.wrote(out)
+    title = f"{ctx.motion_path.name} on {ctx.skeleton_path.name}"
+    for region in REGIONS:
+        names = states.muscles_in(region)
+        if not names:
+            continue
+        out = ctx.path("demo_muscles.png" if region == "arms" else f"demo_muscles_{region}.png")
+        plot_muscles(states, out, muscles=names, title=f"{title}: {region}")
+        ctx.wrote(out)
 
 
 #: the demo's steps, in order: (name, function)

@@ -412,6 +412,11 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     skinned_roots: list[int] = []
     joint_index = {n: i for i, n in enumerate(names)}
     jcomp = _UBYTE if len(skin_joints) < 256 else _USHORT
+    # animated bone nodes other parts may hang under: node index, world rotation [F, 3, 3]
+    # and translation [F, 3]
+    frame_nodes: list[int] = []
+    frame_rot: list[np.ndarray] = []
+    frame_t: list[np.ndarray] = []
 
     for part in parts:
         _check_finite(part.name, part.translation, part.rotation, part.scale,
@@ -456,10 +461,21 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             rot[mirrored] = rot[mirrored] * np.array([-1.0, 1.0, 1.0])  # R @ diag(-1, 1, 1)
             scl[mirrored, 0] *= -1.0
         t = np.asarray(part.translation, dtype=np.float64)
-        parent, rot, t = _best_parent(rot, t, rot_g, starts)
+        # an animated bone (e.g. a tibia that slides on the walker knee) is a frame other
+        # parts may hang under; its rotation stays float32 so theirs stays exact
+        is_frame = (part.layer == "bones" and not np.any(mirrored)
+                    and np.allclose(scl, 1.0, rtol=0.0, atol=1e-12))
+        world_rot, world_t = rot.copy(), t.copy()
+        extra = (np.stack(frame_rot, axis=1), np.stack(frame_t, axis=1)) if frame_rot \
+            else None
+        parent, rot, t = _best_parent(rot, t, rot_g, starts, extra)
+        if parent >= n_joints:                       # under an animated bone's node
+            parent_node = frame_nodes[parent - n_joints]
+        else:
+            parent_node = parent                     # joint j is node j (or -1: none)
         q = _quats(rot)
         q_out: np.ndarray = q
-        if quantize_m is not None and n_frames > 1:
+        if quantize_m is not None and n_frames > 1 and not is_frame:
             q16 = _quantized_rotations(q, rot, scl, verts, quantize_m)
             if q16 is not None:
                 q_out = q16
@@ -504,9 +520,16 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             add_track(idx, "scale", scl)
         else:
             add_track(idx, "weights", weights)
-        if parent >= 0:
-            gltf.nodes[parent].children.append(idx)  # joint j is node j
-            extras["parent_joint"] = names[parent]
+        if is_frame:
+            frame_nodes.append(idx)
+            frame_rot.append(world_rot)
+            frame_t.append(world_t)
+        if parent_node >= 0:
+            gltf.nodes[parent_node].children.append(idx)
+            if parent < n_joints:
+                extras["parent_joint"] = names[parent]
+            else:
+                extras["parent_part"] = gltf.nodes[parent_node].extras["part"]
             continue
         if part.layer not in group_nodes:
             gltf.nodes.append(g.Node(name=_node_name(f"layer-{part.layer}", used_names)))
@@ -577,7 +600,8 @@ def _rigid_offset(part: Part, rot_g: np.ndarray, starts: np.ndarray,
     return j, lin[0], off[0]
 
 
-def _best_parent(rot: np.ndarray, trans: np.ndarray, rot_g: np.ndarray, starts: np.ndarray
+def _best_parent(rot: np.ndarray, trans: np.ndarray, rot_g: np.ndarray, starts: np.ndarray,
+                 extra: tuple[np.ndarray, np.ndarray] | None = None
                  ) -> tuple[int, np.ndarray, np.ndarray]:
     """Where to hang an animated part so that the fewest bytes of tracks are needed.
 
@@ -585,8 +609,13 @@ def _best_parent(rot: np.ndarray, trans: np.ndarray, rot_g: np.ndarray, starts: 
     rotation and translation.  Returns ``(joint, local_rot, local_trans)``: ``joint`` -1
     for the scene root (local = world), else the joint whose node frame makes the part's
     rotation and/or translation constant (e.g. a tendon anchored on a bone: its
-    translation is then fixed in that bone's frame and its track is dropped).
+    translation is then fixed in that bone's frame and its track is dropped).  ``extra``:
+    more candidate frames, world rotations ``[F, E, 3, 3]`` and origins ``[F, E, 3]``
+    (animated bones), numbered after the J joints (``joint`` J + e).
     """
+    if extra is not None:
+        rot_g = np.concatenate([rot_g, extra[0]], axis=1)
+        starts = np.concatenate([starts, extra[1]], axis=1)
     def cost(r: np.ndarray, t: np.ndarray) -> int:
         return (16 * (not _is_constant(r.reshape(len(r), -1)))
                 + 12 * (not _is_constant(t)))

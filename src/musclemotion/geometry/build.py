@@ -144,7 +144,14 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
                                 region=regions[k]))
         if "tendons" not in layers:
             continue
-        for t, line in enumerate(states.tendons.get((side, muscle, segment), ())):
+        lines = states.tendons.get((side, muscle, segment), ())
+        for t, line in enumerate(lines):
+            if t == len(lines) - 1 and t > 0:
+                # a distal tendon runs from the belly to the insertion: drawn from the
+                # insertion, each piece starts at its end further from the sliding
+                # belly junction, which is more often fixed on a bone (glTF: a constant
+                # translation under that bone's joint)
+                line = line[:, ::-1]
             if line.shape[1] > MAX_TENDON_PIECES + 1:
                 keep = np.unique(np.round(np.linspace(0, line.shape[1] - 1,
                                                       MAX_TENDON_PIECES + 1)).astype(int))
