@@ -234,6 +234,8 @@ def test_rotated_skeleton_gives_same_anatomy(cmu55):
 
 # ------------------------------------------------------------------ mirroring
 def _swap(name: str) -> str:
+    if name.startswith("lower"):          # lowerback, lowerneck: midline bones
+        return name
     if name.startswith("l"):
         return "r" + name[1:]
     if name.startswith("r") and name != "root":

@@ -14,6 +14,7 @@ from .frames import (
     AnatomyPoses,
     anatomical_rest_pose,
     humeral_elevation_rad,
+    knee_angle_rad,
     knee_flexion_rad,
     pose_anatomy,
 )
@@ -22,5 +23,5 @@ from .spine import spine_frames
 
 __all__ = ["ARM_BONES", "BONES", "JOINTS", "LEG_BONES", "MIDLINE_BONES", "SIDES", "AnatomyPoses",
            "BoneMount", "Calibration", "anatomical_rest_pose", "calibrate", "das3_to_holzbaur",
-           "humeral_elevation_rad", "knee_flexion_rad", "minimal_rotation",
+           "humeral_elevation_rad", "knee_angle_rad", "knee_flexion_rad", "minimal_rotation",
            "pose_anatomy", "spine_frames"]

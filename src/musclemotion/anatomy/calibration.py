@@ -381,6 +381,26 @@ def _has_legs(skeleton: Skeleton) -> bool:
     return all(p + b in names for p in "lr" for b in LEG_ASF_BONES)
 
 
+def _aligned(skeleton: Skeleton, j: int, axes_rest: np.ndarray, model_dir: np.ndarray,
+             bone_dir: np.ndarray, model_axis: np.ndarray) -> np.ndarray:
+    """The minimal rotation taking ``model_dir`` onto ``bone_dir`` (world, rest pose), then
+    the twist about ``bone_dir`` that makes ``model_axis`` (a model axis, world, before the
+    rotation) parallel to the nearest of joint ``j``'s rotation-dof axes, so the
+    alignment follows the bone's own axes rather than its rest pose alone."""
+    q = minimal_rotation(model_dir, bone_dir)
+    rots = [d for d in skeleton.bones[j - 1].dof if d in ("rx", "ry", "rz")]
+    if not rots:
+        return q
+    u = q @ model_axis
+    dh = _unit(bone_dir)
+    cands = [axes_rest[:, "xyz".index(r[1])] for r in rots]
+    perp = [c - np.dot(c, dh) * dh for c in cands]
+    best = max(range(len(cands)), key=lambda i: abs(np.dot(_unit(u - np.dot(u, dh) * dh),
+                                                           perp[i])))
+    tw = _hinge_twist(u, dh, cands[best])
+    return axis_angle(dh, tw) @ q
+
+
 def _optional_joint(skeleton: Skeleton, name: str) -> tuple[int, str] | None:
     try:
         return _joint(skeleton, name)
@@ -402,9 +422,13 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
     * tibia on ``tibia``: the minimal rotation of the model's knee -> ankle vector (carried
       by the femur alignment) onto the bone; the model's knee centre at the bone's start;
     * talus and calcaneus on ``foot``: the minimal rotation of the model's ankle -> MTP
-      vector onto the bone (ankle -> ball); origin of the talus at the bone's start;
+      vector onto the bone (ankle -> ball), then the twist about it making the model's
+      mediolateral axis (z) parallel to the nearest of the foot's rotation-dof axes (CMU:
+      ``rx``, the hinge the ASF gives; the model's own ankle axis is 10 deg oblique);
+      origin of the talus at the bone's start;
     * toes on ``toes`` (origin at its start, the MTP; minimal rotation of the toes' +x
-      onto its direction; on ``foot`` when there is no toes bone); scaled as the foot;
+      onto its direction, twisted so the model's lateral axis lies along the nearest
+      rotation-dof axis; on ``foot`` when there is no toes bone); scaled as the foot;
     * patella: on the femur bone at knee angle 0 (the pose moves it with the knee).
     """
     rots, starts, ends, axes = (rest.rotations[0], rest.starts[0], rest.ends[0],
@@ -496,7 +520,7 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
         # talus and calcaneus on the foot bone (ankle -> ball of the foot)
         d_a = bone_vec(ja, na)
         m_a = model.foot_vector()
-        q_a = minimal_rotation(r_t @ d @ m_a, d_a)
+        q_a = _aligned(skeleton, ja, axes[ja], r_t @ d @ m_a, d_a, r_t[:, 2])
         r_a = q_a @ r_t
         s_a = float(np.linalg.norm(d_a) / np.linalg.norm(m_a))
         ankle_rest = o_t_rest + s_t * a_p @ d @ model.leg("ankle_in_tibia")
@@ -514,8 +538,8 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
         if toes is not None and skeleton.parents[toes[0] - 1] == ja - 1:
             jo, no = toes
             d_o = ends[jo] - starts[jo]
-            q_o = (minimal_rotation(r_a @ d @ model.leg("toe_direction_in_toes"), d_o)
-                   if np.linalg.norm(d_o) > 1e-9 else np.eye(3))
+            q_o = (_aligned(skeleton, jo, axes[jo], r_a @ d @ model.leg("toe_direction_in_toes"),
+                            d_o, r_a[:, 2]) if np.linalg.norm(d_o) > 1e-9 else np.eye(3))
             put("toes", jo, no, q_o @ r_a, starts[jo], s_a, mtp_rest, a_p)
             align[(side, "toes")] = _angle_deg(q_o @ q_a @ q_t @ q_f)
         else:

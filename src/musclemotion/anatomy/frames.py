@@ -211,7 +211,14 @@ def knee_flexion_rad(anat: AnatomyPoses, side: str) -> np.ndarray:
 
 
 def _knee_angle(rotations: dict[tuple[str, str], np.ndarray], side: str) -> np.ndarray:
-    rel = np.swapaxes(rotations[(side, "femur")], -1, -2) @ rotations[(side, "tibia")]
+    return knee_angle_rad(rotations[(side, "femur")], rotations[(side, "tibia")], side)
+
+
+def knee_angle_rad(r_femur: np.ndarray, r_tibia: np.ndarray, side: str) -> np.ndarray:
+    """``[F]`` knee angle (radians, flexion positive) between femur and tibia frames
+    ``[F, 3, 3]`` (world) of ``side``: the twist of the relative rotation about the
+    model's knee axis (the swing about the other axes is ignored)."""
+    rel = np.swapaxes(r_femur, -1, -2) @ r_tibia
     if side == "left":                   # in right-side terms: D rel D
         rel = MIRROR @ rel @ MIRROR
     # swing-twist: with the quaternion (w, v), w >= 0, the twist about a is

@@ -231,30 +231,14 @@ def arm_motion(skeleton: Skeleton, *, fps: float = 120.0, right: ArmAngles | Non
     """
     right = right or ArmAngles()
     left = left or ArmAngles()
-    sizes = {right.n_frames(), left.n_frames()}
-    if root_translation is not None:
-        root_translation = np.asarray(root_translation, dtype=float)
-        if root_translation.ndim != 2 or root_translation.shape[1] != 3:
-            raise ValueError(f"root_translation must be [F, 3], got {root_translation.shape}")
-        sizes.add(root_translation.shape[0])
-    sizes.discard(1)
-    if len(sizes) > 1:
-        raise ValueError(f"inputs have different frame counts {sorted(sizes)}")
-    n = sizes.pop() if sizes else 1
+    n, values, col = blank_values(skeleton, (right.n_frames(), left.n_frames()),
+                                  root_translation)
     for name in ("lhumerus", "lradius", "rhumerus", "rradius"):
         try:
             skeleton.index(name)
         except KeyError:
             raise MusclemotionError(f"skeleton has no bone {name} (arm_motion needs a "
                                     f"CMU-style arm)", file=skeleton.source) from None
-
-    channels = motion_channels(skeleton)
-    values = np.zeros((n, len(channels)))
-    col = {c: i for i, c in enumerate(channels)}
-    if root_translation is not None:
-        for k, t in enumerate(("tx", "ty", "tz")):
-            if ("root", t) in col:
-                values[:, col["root", t]] = np.broadcast_to(root_translation[:, k], (n,))
     for side, angles in (("r", right), ("l", left)):
         m_hum, m_rad = arm_local_rotations(skeleton, side, angles, n)
         for bone, m in ((f"{side}humerus", m_hum), (f"{side}radius", m_rad)):
@@ -262,8 +246,41 @@ def arm_motion(skeleton: Skeleton, *, fps: float = 120.0, right: ArmAngles | Non
             vals = dof_values(skeleton, b.name, m)
             for k, d in enumerate(b.dof):
                 values[:, col[b.name, d]] = vals[:, k]
-    return Motion(values=values, channels=channels,
-                  frame_numbers=np.arange(1, n + 1, dtype=np.int64),
+    return values_motion(skeleton, values, fps)
+
+
+def blank_values(skeleton: Skeleton, sizes: tuple[int, ...],
+                 root_translation: np.ndarray | None
+                 ) -> tuple[int, np.ndarray, dict[tuple[str, str], int]]:
+    """The frame count F (from the angle sets' ``sizes`` and ``root_translation``
+    ``[F, 3]``; 1 broadcasts), ``[F, C]`` zero values of every channel of ``skeleton``
+    (:func:`motion_channels`) with the root translation filled in, and each channel's
+    column."""
+    sizes_set = set(sizes)
+    if root_translation is not None:
+        root_translation = np.asarray(root_translation, dtype=float)
+        if root_translation.ndim != 2 or root_translation.shape[1] != 3:
+            raise ValueError(f"root_translation must be [F, 3], got {root_translation.shape}")
+        sizes_set.add(root_translation.shape[0])
+    sizes_set.discard(1)
+    if len(sizes_set) > 1:
+        raise ValueError(f"inputs have different frame counts {sorted(sizes_set)}")
+    n = sizes_set.pop() if sizes_set else 1
+    channels = motion_channels(skeleton)
+    values = np.zeros((n, len(channels)))
+    col = {c: i for i, c in enumerate(channels)}
+    if root_translation is not None:
+        for k, t in enumerate(("tx", "ty", "tz")):
+            if ("root", t) in col:
+                values[:, col["root", t]] = np.broadcast_to(root_translation[:, k], (n,))
+    return n, values, col
+
+
+def values_motion(skeleton: Skeleton, values: np.ndarray, fps: float) -> Motion:
+    """A fully specified :class:`Motion` of ``values`` ``[F, C]`` over
+    :func:`motion_channels`, frames numbered from 1 at ``fps``."""
+    return Motion(values=values, channels=motion_channels(skeleton),
+                  frame_numbers=np.arange(1, values.shape[0] + 1, dtype=np.int64),
                   angle_unit="deg" if skeleton.units.angle.lower().startswith("deg")
                   else "rad",
                   fps=float(fps), bone_order=("root", *(b.name for b in skeleton.bones if b.dof)),
