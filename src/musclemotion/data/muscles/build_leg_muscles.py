@@ -2,8 +2,9 @@
 ``../anatomy/laiuhlrich2022_leg.json`` from the shared LaiUhlrich2022 numbers (a maintenance
 script, not imported by the library).
 
-Usage: ``python build_leg_muscles.py SHARED/data/anatomy [--check]`` (writes both files;
-``--check``: exit 1 when the shipped files differ from what the data gives).
+Usage: ``python build_leg_muscles.py SHARED/data/anatomy [--check | --table]`` (writes both
+files; ``--check``: exit 1 when the shipped files differ from what the data gives;
+``--table``: print the model-space validation table against the OpenSim reference sweeps).
 
 Sources (shared/data/anatomy/lower_limb, see its README): LaiUhlrich2022.osim
 (stanfordnmbl/opencap-core, Apache-2.0; Rajagopal et al. 2016, IEEE TBME 63:2068; Lai et al.
@@ -419,11 +420,69 @@ def model_json_text(anatomy_dir: Path) -> str:
     return json.dumps(leg_model(anatomy_dir), indent=1) + "\n"
 
 
+def validation_table(anatomy_dir: Path) -> str:
+    """Markdown: per sweep and leg muscle (segment), our musculotendon length on the model
+    (:class:`~musclemotion.muscles.reference.ReferenceLeg`, shipped table) against
+    OpenSim's: the largest difference, the relative change over the sweep (from its 0 deg,
+    to each end) and -dL/dtheta at a quarter, half and three quarters of the sweep; muscles
+    OpenSim's length does not change over a sweep (by 0.1%) are left out of it."""
+    from musclemotion.muscles import compute_muscle_states, load_muscle_table
+    from musclemotion.muscles.reference import ReferenceLeg
+
+    table = load_muscle_table()
+    parts = {name: spec[0] for name, spec in MULTI.items()}
+    lines = []
+    for sweep, (ang, args) in _sweeps(anatomy_dir).items():
+        path = anatomy_dir / "reference" / f"lower_limb_{sweep}.csv"
+        with open(path, newline="") as fh:
+            rows = [r for r in csv.DictReader(x for x in fh if not x.startswith("#"))
+                    if r["source_model"] == MODEL]
+        col = next(k for k in rows[0] if k.endswith("_deg"))
+        ref = {(r["muscle_key"], float(r[col])): r for r in rows}
+        picks = [ang[len(ang) // 4], ang[len(ang) // 2], ang[3 * len(ang) // 4]]
+        st = compute_muscle_states(ReferenceLeg(**args), ReferenceLeg(), table,
+                                   sides=("right",), wrap_samples=12)
+        key_arg = next(iter(args))
+        h = 0.5
+        sign = -1.0 if sweep == "hip_abduction" else 1.0
+        fine = {k: (np.ravel([[a - h, a + h] for a in picks]) * sign if k == key_arg else v)
+                for k, v in args.items()}
+        st_d = compute_muscle_states(ReferenceLeg(**fine), ReferenceLeg(), table,
+                                     sides=("right",), wrap_samples=12)
+        i0 = 0 if sweep == "knee_flexion_hip90" else int(np.argmin(np.abs(ang)))
+        lines += [f"### {sweep.replace('_', ' ')} ({ang[0]:g} to {ang[-1]:g} deg)", "",
+                  "| muscle | max abs(L - L_OpenSim) mm | change to "
+                  f"{ang[0]:g} ours / OpenSim | change to {ang[-1]:g} ours / OpenSim | "
+                  + " | ".join(f"-dL/dθ at {a:g} ours / OpenSim mm" for a in picks) + " |",
+                  "| --- | ---: | ---: | ---: |" + " ---: |" * len(picks)]
+        for name in table.region("legs"):
+            for seg, key in enumerate(parts.get(name, (name,))):
+                k = st.row("right", name, seg)
+                ours = st.length_m[:, k]
+                theirs = np.array([float(ref[(key, a)]["mt_length_m"]) for a in ang])
+                d = st_d.length_m[:, k].reshape(-1, 2)
+                arm = -(d[:, 1] - d[:, 0]) / math.radians(2 * h)
+                cells = [f"{o * 1000:.1f} / {float(ref[(key, a)]['minus_dL_dtheta_m']) * 1000:.1f}"
+                         for o, a in zip(arm, picks, strict=True)]
+                c0 = (ours[0] / ours[i0] - 1, theirs[0] / theirs[i0] - 1)
+                c1 = (ours[-1] / ours[i0] - 1, theirs[-1] / theirs[i0] - 1)
+                if max(abs(c0[1]), abs(c1[1])) < 1e-3:      # does not cross the joint
+                    continue
+                lines.append(f"| {key} | {np.max(np.abs(ours - theirs)) * 1000:.2f} | "
+                             f"{c0[0]:+.1%} / {c0[1]:+.1%} | {c1[0]:+.1%} / {c1[1]:+.1%} | "
+                             + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0].startswith("-"):
         print(__doc__)
         return 2
     anatomy_dir = Path(argv[0])
+    if "--table" in argv:
+        print(validation_table(anatomy_dir))
+        return 0
     section = leg_section(anatomy_dir)
     toml_text = merged_toml(TOML.read_text(encoding="utf-8"), section)
     js = model_json_text(anatomy_dir)
