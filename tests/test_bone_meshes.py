@@ -200,14 +200,15 @@ def test_das3_meshes_in_our_frames_carry_the_holzbaur_attachments(anatomy_dir):
 
 # ------------------------------------------------------------------ the lead's test
 def _table_points():
-    """(muscle, segment, role, bone, point) of every origin/insertion in the muscle table
-    (our frames); arm26's forearm body is stored as 'ulna' and covers ulna + radius."""
+    """(muscle, segment, role, bone, point) of every origin/insertion on a bone with a
+    procedural mesh in the muscle table (our frames); arm26's forearm body is stored as
+    'ulna' and covers ulna + radius."""
     table = pytest.importorskip("musclemotion.muscles.table").load_muscle_table()
     out = []
     for m in table.muscles:
         for s in m.segments:
             for p in s.points:
-                if p.role in ("origin", "insertion"):
+                if p.role in ("origin", "insertion") and p.bone in PROCEDURAL_BONES:
                     out.append((m.name, s.index, p.role, p.bone, np.asarray(p.at, dtype=float)))
     return out
 
