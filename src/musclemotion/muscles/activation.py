@@ -48,16 +48,30 @@ def estimate_activation(strain: np.ndarray, fps: float, *, smooth_s: float = SMO
         if not np.all(np.diff(t) > 0):
             t = None
     sigma = max(smooth_s * float(fps), 0.0)
-    smooth = gaussian_filter1d(strain, sigma, axis=0, mode="nearest") if sigma > 0 else strain
+    known = np.isfinite(strain)
+
+    def smooth(x: np.ndarray) -> np.ndarray:
+        """Gaussian smoothing over frames that ignores missing (NaN) frames: the filtered
+        values over the filtered weights, so a take's NaN frames do not spread into the
+        frames beside them (every frame with a known neighbour gets a value)."""
+        if sigma <= 0:
+            return x
+        if known.all():
+            return gaussian_filter1d(x, sigma, axis=0, mode="nearest")
+        w = gaussian_filter1d(known.astype(float), sigma, axis=0, mode="nearest")
+        v = gaussian_filter1d(np.where(known, x, 0.0), sigma, axis=0, mode="nearest")
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(w > 1e-12, v / w, np.nan)
+
     if n >= 2:
-        rate = np.gradient(smooth, t if t is not None else 1.0 / float(fps), axis=0)
+        rate = np.gradient(smooth(strain), t if t is not None else 1.0 / float(fps), axis=0)
     else:
         rate = np.zeros_like(strain)
     act = BASE + GAIN_SHORT * np.maximum(0.0, -strain) + GAIN_SPEED_S * np.maximum(0.0, -rate)
     act = np.clip(act, 0.0, 1.0)
     if sigma > 0 and n >= 2:
-        act = np.clip(gaussian_filter1d(act, sigma, axis=0, mode="nearest"), 0.0, 1.0)
-    return act
+        act = np.clip(smooth(act), 0.0, 1.0)
+    return np.where(known, act, np.nan)
 
 
 def parse_activation_options(items: Iterable[str], muscles: Iterable[str],
