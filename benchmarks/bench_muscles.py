@@ -65,7 +65,7 @@ def main() -> int:
     t_mt, _ = best_time(tendons, 3)
 
     rows = [(side, m, seg) for side in ("right", "left") for m in table.muscles
-            for seg in m.segments]
+            if m.name in st.muscles for seg in m.segments]      # the muscles posed here
 
     def world(side, p):
         pts = np.asarray(p.at)[None]

@@ -204,6 +204,8 @@ def _table_points():
     table = pytest.importorskip("musclemotion.muscles.table").load_muscle_table()
     out = []
     for m in table.muscles:
+        if m.region != "arms":          # the procedural bones here are the arm's
+            continue
         for s in m.segments:
             for p in s.points:
                 if p.role in ("origin", "insertion"):

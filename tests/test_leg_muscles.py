@@ -341,3 +341,13 @@ WRAPS
     with pytest.raises(MusclemotionError, match="quadrant must be one of"):
         parse_muscle_table(base.replace("REGION", "").replace(
             "WRAPS", 'wraps = [{ surface = "s", leg = 0, quadrant = "-y" }]'))
+
+
+def test_an_anatomy_without_any_table_bone_is_an_error():
+    class Feet:
+        n_frames = 1
+        rotation = {("right", "toes"): np.eye(3)[None]}
+
+    table = load_muscle_table().only(["soleus", "brachialis"])
+    with pytest.raises(MusclemotionError, match="poses none of the bones"):
+        compute_muscle_states(Feet(), Feet(), table)

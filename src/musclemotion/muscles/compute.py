@@ -252,9 +252,14 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
 
     tiled: dict[tuple, tuple[np.ndarray, ...]] = {}
 
-    def surface_tiled(name: str, s_n: int) -> tuple[np.ndarray, ...]:
+    def surface_tiled(name: str, s_n: int) -> tuple[np.ndarray | None, ...]:
         if (name, s_n) not in tiled:
-            tiled[(name, s_n)] = tuple(_tile(a, s_n) for a in surface(name))
+            c, ax, radii = surface(name)
+            if comp.surfaces[name][0].type == "sphere":   # only the centre and mean radius
+                tiled[(name, s_n)] = (_tile(c, s_n), None,
+                                      _tile(radii.mean(axis=1, keepdims=True), s_n))
+            else:
+                tiled[(name, s_n)] = tuple(_tile(a, s_n) for a in (c, ax, radii))
         return tiled[(name, s_n)]
 
     # legs between the same two banked points over the same surface (the three triceps
@@ -341,22 +346,21 @@ def _posed_part(table: MuscleTable, *anatomies: Any) -> MuscleTable:
             have = b if have is None else have & b
     if have is None:
         return table
-    keep = tuple(n for n in table.names if table.bones_of(n) <= have)
-    if len(keep) == len(table.names):
-        return table
-    if not keep:
-        raise MusclemotionError("the anatomy poses none of the bones the muscle table needs "
-                                f"(it has {', '.join(sorted(have)) or 'none'})")
     key = (id(table), have)
     hit = _POSED.get(key)
     if hit is None or hit[0] is not table:
+        keep = tuple(n for n in table.names if table.bones_of(n) <= have)
+        if not keep:
+            raise MusclemotionError("the anatomy poses none of the bones the muscle table "
+                                    f"needs (it has {', '.join(sorted(have)) or 'none'})")
         if len(_POSED) > 16:
             _POSED.clear()
-        hit = _POSED[key] = (table, table.only(keep))
+        part = table if len(keep) == len(table.names) else table.only(keep)
+        hit = _POSED[key] = (table, part)
     return hit[1]
 
 
-def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray, ...], p: np.ndarray,
+def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray | None, ...], p: np.ndarray,
               q: np.ndarray, wrap_samples: int, *, lazy: bool) -> np.ndarray | None:
     """The points between ``p`` and ``q`` [N, 3] of one leg over the surface of ``wr``
     (``surf`` = its world centre [N, 3], unit axes [N, 3, 3] and radii [N, 3])."""
@@ -368,7 +372,7 @@ def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray, ...], p: np.nda
                              lazy=lazy, quadrant=wr.quadrant,
                              length_m=s.length_m * float(np.mean(radii[:, 0]))
                              / max(float(s.radii_m[0]), 1e-12))
-    if s.type == "sphere":          # needs only the centre and mean radius
+    if s.type == "sphere":          # needs only the centre and mean radius (ax may be None)
         return wrap_sphere(p, q, c, radii.mean(axis=1), max(wrap_samples - 2, 3), lazy=lazy)
     # an ellipsoid on a leg: push the leg's midpoint out of it
     return multi_attachment.control_points(p, q, 1, c, ax, radii)
