@@ -351,3 +351,28 @@ def test_an_anatomy_without_any_table_bone_is_an_error():
     table = load_muscle_table().only(["soleus", "brachialis"])
     with pytest.raises(MusclemotionError, match="poses none of the bones"):
         compute_muscle_states(Feet(), Feet(), table)
+
+
+def test_patella_rides_its_splines_of_the_knee_angle():
+    """At the spline knots the patella origin in the femur frame is the joint location plus
+    the knot translations exactly, and its rotation about z the knot angle; an explicit
+    patella coordinate equal to the knee angle changes nothing (the coupler)."""
+    from musclemotion.muscles.reference import leg_body_frames, load_leg_model
+
+    joint = next(j for j in load_leg_model()["joints"] if j["child"] == "patella_r")
+    fn = {(a["kind"], tuple(a["axis"])): a["function"] for a in joint["axes"]}
+    knots = np.array(fn[("translation", (1.0, 0.0, 0.0))]["x"])
+    tx = np.array(fn[("translation", (1.0, 0.0, 0.0))]["y"])
+    ty = np.array(fn[("translation", (0.0, 1.0, 0.0))]["y"])
+    rz = np.array(fn[("rotation", (0.0, 0.0, 1.0))]["y"])
+    fr = leg_body_frames({"knee_angle": knots})
+    r_f, o_f = fr["femur"]
+    r_p, o_p = fr["patella"]
+    local = np.einsum("fji,fj->fi", r_f, o_p - o_f)
+    want = np.asarray(joint["parent_location"]) + np.stack(
+        [tx, ty, np.full_like(tx, 0.00275)], axis=1)
+    np.testing.assert_allclose(local, want, atol=1e-12)
+    rel = np.einsum("fji,fjk->fik", r_f, r_p)
+    np.testing.assert_allclose(np.arctan2(rel[:, 1, 0], rel[:, 0, 0]), rz, atol=1e-12)
+    same = leg_body_frames({"knee_angle": knots, "knee_angle_beta": knots})
+    np.testing.assert_allclose(same["patella"][1], o_p, atol=0)

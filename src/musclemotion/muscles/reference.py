@@ -229,18 +229,33 @@ class ReferenceLeg(_PosedModel):
         self.model = model if model is not None else load_leg_model()
         right, lft, f = self._setup((hip_flexion_deg, hip_adduction_deg, hip_rotation_deg,
                                      knee_deg, ankle_deg, subtalar_deg, mtp_deg), left, fps)
-        body_of = {v: k for k, v in LEG_BODIES.items()}
         for side, ang in (("right", right), ("left", lft)):
             q = {name: np.deg2rad(np.broadcast_to(a, (f,)))
                  for name, a in zip(LEG_COORDINATES, ang, strict=True)}
-            q["knee_angle_beta"] = q["knee_angle"]          # the patella coupler
-            frames = {"pelvis": (np.broadcast_to(np.eye(3), (f, 3, 3)), np.zeros((f, 3)))}
-            for joint in self.model["joints"]:              # parents before children
-                r_par, o_par = frames[joint["parent"]]
-                r_rel, p_rel = _joint_transform(joint, q, f)
-                frames[joint["child"]] = (r_par @ r_rel, o_par + np.einsum("fij,fj->fi",
-                                                                           r_par, p_rel))
-            self._store(side, {body_of[b]: fr for b, fr in frames.items()})
+            self._store(side, leg_body_frames(q, self.model))
+
+
+def leg_body_frames(coordinates_rad: dict[str, np.ndarray], model: dict | None = None
+                    ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Frames of the right leg's bones in the pelvis frame: ``{bone: (R [F, 3, 3] columns =
+    the bone's axes, origin [F, 3] metres)}`` for the LaiUhlrich2022 coordinates
+    ``coordinates_rad`` (names of :data:`LEG_COORDINATES`, [F] radians; missing ones 0;
+    ``knee_angle_beta``, the patella's, defaults to ``knee_angle`` as the model's coupler
+    constraint sets it).  ``model``: the joints (default :func:`load_leg_model`).  The
+    patella rides its splines of the knee angle; the same function poses the model for
+    :class:`ReferenceLeg`."""
+    model = model if model is not None else load_leg_model()
+    arrays = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in coordinates_rad.items()}
+    f = max(len(v) for v in arrays.values()) if arrays else 1
+    q = {k: np.broadcast_to(arrays.get(k, np.zeros(1)), (f,)) for k in LEG_COORDINATES}
+    q["knee_angle_beta"] = np.broadcast_to(arrays.get("knee_angle_beta", q["knee_angle"]), (f,))
+    frames = {"pelvis": (np.broadcast_to(np.eye(3), (f, 3, 3)), np.zeros((f, 3)))}
+    for joint in model["joints"]:                       # parents before children
+        r_par, o_par = frames[joint["parent"]]
+        r_rel, p_rel = _joint_transform(joint, q, f)
+        frames[joint["child"]] = (r_par @ r_rel, o_par + np.einsum("fij,fj->fi", r_par, p_rel))
+    body_of = {v: k for k, v in LEG_BODIES.items()}
+    return {body_of[b]: fr for b, fr in frames.items()}
 
 
 def _joint_transform(joint: dict, q: dict[str, np.ndarray], f: int
