@@ -435,10 +435,12 @@ def validation_table(anatomy_dir: Path) -> str:
     for sweep, (ang, args) in _sweeps(anatomy_dir).items():
         path = anatomy_dir / "reference" / f"lower_limb_{sweep}.csv"
         with open(path, newline="") as fh:
-            rows = [r for r in csv.DictReader(x for x in fh if not x.startswith("#"))
-                    if r["source_model"] == MODEL]
+            both = list(csv.DictReader(x for x in fh if not x.startswith("#")))
+        rows = [r for r in both if r["source_model"] == MODEL]
         col = next(k for k in rows[0] if k.endswith("_deg"))
         ref = {(r["muscle_key"], float(r[col])): r for r in rows}
+        g23 = {(r["muscle_key"], float(r[col])): float(r["mt_length_m"]) for r in both
+               if r["source_model"] == "gait2392"}
         picks = [ang[len(ang) // 4], ang[len(ang) // 2], ang[3 * len(ang) // 4]]
         st = compute_muscle_states(ReferenceLeg(**args), ReferenceLeg(), table,
                                    sides=("right",), wrap_samples=12)
@@ -453,8 +455,9 @@ def validation_table(anatomy_dir: Path) -> str:
         lines += [f"### {sweep.replace('_', ' ')} ({ang[0]:g} to {ang[-1]:g} deg)", "",
                   "| muscle | max abs(L - L_OpenSim) mm | change to "
                   f"{ang[0]:g} ours / OpenSim | change to {ang[-1]:g} ours / OpenSim | "
-                  + " | ".join(f"-dL/dθ at {a:g} ours / OpenSim mm" for a in picks) + " |",
-                  "| --- | ---: | ---: | ---: |" + " ---: |" * len(picks)]
+                  + " | ".join(f"-dL/dθ at {a:g} ours / OpenSim mm" for a in picks)
+                  + f" | gait2392 change to {ang[0]:g} / {ang[-1]:g} |",
+                  "| --- | ---: | ---: | ---: |" + " ---: |" * (len(picks) + 1)]
         for name in table.region("legs"):
             for seg, key in enumerate(parts.get(name, (name,))):
                 k = st.row("right", name, seg)
@@ -468,9 +471,14 @@ def validation_table(anatomy_dir: Path) -> str:
                 c1 = (ours[-1] / ours[i0] - 1, theirs[-1] / theirs[i0] - 1)
                 if max(abs(c0[1]), abs(c1[1])) < 1e-3:      # does not cross the joint
                     continue
+                if all((key, a) in g23 for a in (ang[0], ang[i0], ang[-1])):
+                    g0, gz, g1 = (g23[(key, a)] for a in (ang[0], ang[i0], ang[-1]))
+                    gait = f"{g0 / gz - 1:+.1%} / {g1 / gz - 1:+.1%}"
+                else:
+                    gait = "(not in gait2392)"
                 lines.append(f"| {key} | {np.max(np.abs(ours - theirs)) * 1000:.2f} | "
                              f"{c0[0]:+.1%} / {c0[1]:+.1%} | {c1[0]:+.1%} / {c1[1]:+.1%} | "
-                             + " | ".join(cells) + " |")
+                             + " | ".join(cells) + f" | {gait} |")
         lines.append("")
     return "\n".join(lines)
 
