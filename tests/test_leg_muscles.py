@@ -376,3 +376,29 @@ def test_patella_rides_its_splines_of_the_knee_angle():
     np.testing.assert_allclose(np.arctan2(rel[:, 1, 0], rel[:, 0, 0]), rz, atol=1e-12)
     same = leg_body_frames({"knee_angle": knots, "knee_angle_beta": knots})
     np.testing.assert_allclose(same["patella"][1], o_p, atol=0)
+
+
+def test_multi_belly_leg_segments_bulge_away_from_the_hip():
+    """Gluteus maximus / medius and adductor magnus segments are oriented from their
+    neighbours (the deltoid's rule): rotations, the height axis away from the hip centre
+    (their ``inner`` point) in the rest pose, and never flipping over hip flexion and
+    abduction sweeps in 5 deg steps."""
+    table = load_muscle_table()
+    for name in PARTS:
+        assert table.muscle(name).inner_bone == "femur"
+        assert not table.muscle(name).inner_point.any()
+    for leg in (ReferenceLeg(hip_flexion_deg=np.arange(0, 101, 5.0)),
+                ReferenceLeg(hip_adduction_deg=-np.arange(0, 41, 5.0))):
+        st = compute_muscle_states(leg, ReferenceLeg(), table, sides=("right",))
+        hip = leg.origin[("right", "femur")]
+        for name in PARTS:
+            for k in st.rows("right", name):
+                r = st.rotation[:, k]
+                np.testing.assert_allclose(np.einsum("fji,fjk->fik", r, r),
+                                           np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
+                assert np.dot(r[0, :, 1], st.centre[0, k] - hip[0]) > 0, (name, k)
+                turn = np.einsum("fi,fi->f", r[1:, :, 1], r[:-1, :, 1])
+                # no flip (cos -1); the ischial part of the adductor magnus turns fastest,
+                # 32 deg per 5 deg step at hip 80-90 deg, where its neighbours' vectors
+                # (whose cross product is its height axis) come close to parallel
+                assert np.all(turn > 0.8), (name, k, turn.min())

@@ -78,13 +78,16 @@ FUSIFORM = {
     "adductor_longus": (0.7, 0.3, "femur", (0, 0, -1)),
     "adductor_brevis": (0.7, 0.3, "femur", (0, 0, -1)),
 }
-# multi-belly: name -> (model parts side by side, height_to_width, proximal_tendon_share)
+# multi-belly: name -> (model parts side by side, height_to_width, proximal_tendon_share,
+# the femur point the segments' height axes point away from in the rest pose: the hip centre)
 MULTI = {
     "gluteus_maximus": (("gluteus_maximus_1", "gluteus_maximus_2", "gluteus_maximus_3"),
-                        0.5, 0.3),
-    "gluteus_medius": (("gluteus_medius_1", "gluteus_medius_2", "gluteus_medius_3"), 0.5, 0.3),
+                        0.5, 0.3, (0.0, 0.0, 0.0)),
+    "gluteus_medius": (("gluteus_medius_1", "gluteus_medius_2", "gluteus_medius_3"), 0.5, 0.3,
+                       (0.0, 0.0, 0.0)),
     "adductor_magnus": (("adductor_magnus_proximal", "adductor_magnus_middle",
-                         "adductor_magnus_distal", "adductor_magnus_ischial"), 0.6, 0.3),
+                         "adductor_magnus_distal", "adductor_magnus_ischial"), 0.6, 0.3,
+                        (0.0, 0.0, 0.0)),
 }
 QUADRANT = {"x": "+x", "-x": "-x", "y": "+y", "-y": "-y", "all": None}
 
@@ -354,8 +357,9 @@ def leg_section(anatomy_dir: Path) -> str:
            "the anatomy.",
            "# Estimates (not from the model): height_to_width, proximal_tendon_share, outward "
            "vectors,",
-           "#   and the inner point multi-belly segments' height axes point away from (the hip "
-           "centre).",
+           "#   and the inner point multi-belly segments' height axes point away from at rest "
+           "(the hip",
+           "#   centre).",
            "# Regenerate: python src/musclemotion/data/muscles/build_leg_muscles.py "
            "SHARED/data/anatomy", ""]
     body: list[str] = []
@@ -379,7 +383,7 @@ def leg_section(anatomy_dir: Path) -> str:
                  f'outward = {{ bone = "{ob}", vector = {_vec(ov)} }}', "",
                  "[[muscle.segment]]", f"volume_m3 = {vol:.6e}",
                  f"tendon_fraction = {tfrac:.6f}", *lines, ""]
-    for name, (parts, ratio, share) in MULTI.items():
+    for name, (parts, ratio, share, inner) in MULTI.items():
         segs = [part(k) for k in parts]
         notes = [n for s in segs for n in s[1]]
         body += ["[[muscle]]", f'name = "{name}"', 'kind = "multi_belly"', 'region = "legs"',
@@ -390,7 +394,7 @@ def leg_section(anatomy_dir: Path) -> str:
         if notes:
             body.append("note = " + json.dumps("; ".join(notes)))
         body += [f"height_to_width = {ratio}", f"proximal_tendon_share = {share}",
-                 'inner = { bone = "femur", at = [0.000000, 0.000000, 0.000000] }', ""]
+                 f'inner = {{ bone = "femur", at = {_vec(inner)} }}', ""]
         for k, (lines, _, vol, tfrac) in zip(parts, segs, strict=True):
             p = par[k]
             body += ["[[muscle.segment]]", f'model_part = "{p["model_muscle"]}"',
