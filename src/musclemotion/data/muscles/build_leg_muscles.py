@@ -78,13 +78,16 @@ FUSIFORM = {
     "adductor_longus": (0.7, 0.3, "femur", (0, 0, -1)),
     "adductor_brevis": (0.7, 0.3, "femur", (0, 0, -1)),
 }
-# multi-belly: name -> (model parts side by side, height_to_width, proximal_tendon_share)
+# multi-belly: name -> (model parts side by side, height_to_width, proximal_tendon_share,
+# the femur point the segments' height axes point away from in the rest pose: the hip centre)
 MULTI = {
     "gluteus_maximus": (("gluteus_maximus_1", "gluteus_maximus_2", "gluteus_maximus_3"),
-                        0.5, 0.3),
-    "gluteus_medius": (("gluteus_medius_1", "gluteus_medius_2", "gluteus_medius_3"), 0.5, 0.3),
+                        0.5, 0.3, (0.0, 0.0, 0.0)),
+    "gluteus_medius": (("gluteus_medius_1", "gluteus_medius_2", "gluteus_medius_3"), 0.5, 0.3,
+                       (0.0, 0.0, 0.0)),
     "adductor_magnus": (("adductor_magnus_proximal", "adductor_magnus_middle",
-                         "adductor_magnus_distal", "adductor_magnus_ischial"), 0.6, 0.3),
+                         "adductor_magnus_distal", "adductor_magnus_ischial"), 0.6, 0.3,
+                        (0.0, 0.0, 0.0)),
 }
 QUADRANT = {"x": "+x", "-x": "-x", "y": "+y", "-y": "-y", "all": None}
 
@@ -354,8 +357,9 @@ def leg_section(anatomy_dir: Path) -> str:
            "the anatomy.",
            "# Estimates (not from the model): height_to_width, proximal_tendon_share, outward "
            "vectors,",
-           "#   and the inner point multi-belly segments' height axes point away from (the hip "
-           "centre).",
+           "#   and the inner point multi-belly segments' height axes point away from at rest "
+           "(the hip",
+           "#   centre).",
            "# Regenerate: python src/musclemotion/data/muscles/build_leg_muscles.py "
            "SHARED/data/anatomy", ""]
     body: list[str] = []
@@ -379,7 +383,7 @@ def leg_section(anatomy_dir: Path) -> str:
                  f'outward = {{ bone = "{ob}", vector = {_vec(ov)} }}', "",
                  "[[muscle.segment]]", f"volume_m3 = {vol:.6e}",
                  f"tendon_fraction = {tfrac:.6f}", *lines, ""]
-    for name, (parts, ratio, share) in MULTI.items():
+    for name, (parts, ratio, share, inner) in MULTI.items():
         segs = [part(k) for k in parts]
         notes = [n for s in segs for n in s[1]]
         body += ["[[muscle]]", f'name = "{name}"', 'kind = "multi_belly"', 'region = "legs"',
@@ -390,7 +394,7 @@ def leg_section(anatomy_dir: Path) -> str:
         if notes:
             body.append("note = " + json.dumps("; ".join(notes)))
         body += [f"height_to_width = {ratio}", f"proximal_tendon_share = {share}",
-                 'inner = { bone = "femur", at = [0.000000, 0.000000, 0.000000] }', ""]
+                 f'inner = {{ bone = "femur", at = {_vec(inner)} }}', ""]
         for k, (lines, _, vol, tfrac) in zip(parts, segs, strict=True):
             p = par[k]
             body += ["[[muscle.segment]]", f'model_part = "{p["model_muscle"]}"',
@@ -435,10 +439,12 @@ def validation_table(anatomy_dir: Path) -> str:
     for sweep, (ang, args) in _sweeps(anatomy_dir).items():
         path = anatomy_dir / "reference" / f"lower_limb_{sweep}.csv"
         with open(path, newline="") as fh:
-            rows = [r for r in csv.DictReader(x for x in fh if not x.startswith("#"))
-                    if r["source_model"] == MODEL]
+            both = list(csv.DictReader(x for x in fh if not x.startswith("#")))
+        rows = [r for r in both if r["source_model"] == MODEL]
         col = next(k for k in rows[0] if k.endswith("_deg"))
         ref = {(r["muscle_key"], float(r[col])): r for r in rows}
+        g23 = {(r["muscle_key"], float(r[col])): float(r["mt_length_m"]) for r in both
+               if r["source_model"] == "gait2392"}
         picks = [ang[len(ang) // 4], ang[len(ang) // 2], ang[3 * len(ang) // 4]]
         st = compute_muscle_states(ReferenceLeg(**args), ReferenceLeg(), table,
                                    sides=("right",), wrap_samples=12)
@@ -453,8 +459,9 @@ def validation_table(anatomy_dir: Path) -> str:
         lines += [f"### {sweep.replace('_', ' ')} ({ang[0]:g} to {ang[-1]:g} deg)", "",
                   "| muscle | max abs(L - L_OpenSim) mm | change to "
                   f"{ang[0]:g} ours / OpenSim | change to {ang[-1]:g} ours / OpenSim | "
-                  + " | ".join(f"-dL/dθ at {a:g} ours / OpenSim mm" for a in picks) + " |",
-                  "| --- | ---: | ---: | ---: |" + " ---: |" * len(picks)]
+                  + " | ".join(f"-dL/dθ at {a:g} ours / OpenSim mm" for a in picks)
+                  + f" | gait2392 change to {ang[0]:g} / {ang[-1]:g} |",
+                  "| --- | ---: | ---: | ---: |" + " ---: |" * (len(picks) + 1)]
         for name in table.region("legs"):
             for seg, key in enumerate(parts.get(name, (name,))):
                 k = st.row("right", name, seg)
@@ -468,9 +475,14 @@ def validation_table(anatomy_dir: Path) -> str:
                 c1 = (ours[-1] / ours[i0] - 1, theirs[-1] / theirs[i0] - 1)
                 if max(abs(c0[1]), abs(c1[1])) < 1e-3:      # does not cross the joint
                     continue
+                if all((key, a) in g23 for a in (ang[0], ang[i0], ang[-1])):
+                    g0, gz, g1 = (g23[(key, a)] for a in (ang[0], ang[i0], ang[-1]))
+                    gait = f"{g0 / gz - 1:+.1%} / {g1 / gz - 1:+.1%}"
+                else:
+                    gait = "(not in gait2392)"
                 lines.append(f"| {key} | {np.max(np.abs(ours - theirs)) * 1000:.2f} | "
                              f"{c0[0]:+.1%} / {c0[1]:+.1%} | {c1[0]:+.1%} / {c1[1]:+.1%} | "
-                             + " | ".join(cells) + " |")
+                             + " | ".join(cells) + f" | {gait} |")
         lines.append("")
     return "\n".join(lines)
 
