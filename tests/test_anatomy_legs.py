@@ -52,10 +52,16 @@ def _has_body(sk) -> bool:
     return {"thorax", "rclavicle", "rhumerus", "rradius", "rfemur", "rfoot"} <= names
 
 
-def _knee_reference(anat, side: str) -> np.ndarray:
+def _mocap_tibia(anat, poses, side: str) -> np.ndarray:
+    """The tibia frame as its mount carries it on the mocap bone (before the coupled turn)."""
+    m = anat.calibration.mount(side, "tibia")
+    return poses.rotations[:, poses.index(m.joint)] @ m.rotation
+
+
+def _knee_reference(anat, side: str, r_tibia: np.ndarray) -> np.ndarray:
     """Knee angle from scipy's quaternion of the femur -> tibia rotation (twist about the
     model's knee axis)."""
-    rel = np.swapaxes(anat.rotation(side, "femur"), 1, 2) @ anat.rotation(side, "tibia")
+    rel = np.swapaxes(anat.rotation(side, "femur"), 1, 2) @ r_tibia
     if side == "left":
         rel = D @ rel @ D
     ok = np.isfinite(rel).all(axis=(1, 2))
@@ -78,7 +84,7 @@ def _check_riding(sk, poses, anat) -> None:
             np.testing.assert_allclose(np.swapaxes(r, 1, 2) @ r,
                                        np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
             np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-9)
-            if bone == "patella":
+            if bone in ("patella", "tibia"):
                 continue
             j = poses.index(cal.mount(side, bone).joint)
             k = np.swapaxes(poses.rotations[ok, j], 1, 2) @ r       # fixed on the bone
@@ -93,10 +99,19 @@ def _check_riding(sk, poses, anat) -> None:
                                    atol=1e-9)
         np.testing.assert_allclose(anat.joint_centre(side, "knee")[ok], poses.ends[ok, jf],
                                    atol=1e-9)
-        # the tibia's own knee and ankle points: the mocap's plus the walker knee shift
-        q = _knee_reference(anat, side)[ok]
-        t = np.stack([np.polyval(c, q) for c in M.leg_table()["knee_translation_poly"]], -1)
+        # the tibia: the mocap's turned about its knee -> ankle line by the walker knee's
+        # coupled rotation; its own knee and ankle points: the mocap's plus the knee shift
+        r_mo = _mocap_tibia(anat, poses, side)
+        q = _knee_reference(anat, side, r_mo)[ok]
+        r_mo = r_mo[ok]
+        c3 = M.leg_table()["knee_rotation3_poly"]
+        up = -(M.leg("ankle_in_tibia") - M.leg("knee_in_tibia"))
+        turn = Rotation.from_rotvec((np.polyval(c3, q) - np.polyval(c3, 0.0))[:, None]
+                                    * (up / np.linalg.norm(up))).as_matrix()
         dm = D if side == "left" else np.eye(3)
+        np.testing.assert_allclose(anat.rotation(side, "tibia")[ok], r_mo @ (dm @ turn @ dm),
+                                   atol=1e-9)
+        t = np.stack([np.polyval(c, q) for c in M.leg_table()["knee_translation_poly"]], -1)
         shift = anat.scale(side, "femur") * np.einsum(
             "fij,fj->fi", anat.rotation(side, "femur")[ok],
             t @ (dm @ M.leg("knee_offset_rotation")).T)
@@ -362,7 +377,8 @@ def _check_leg_motion(sk, roll_deg: float) -> None:
                    np.linspace(0, 120, n), np.linspace(-40, 25, n))
     la = LegAngles(np.linspace(30, 0, n), 10.0, -5.0, np.linspace(90, 0, n), 10.0)
     mo = leg_motion(sk, right=ra, left=la)
-    anat = pose_anatomy(sk, forward_kinematics(sk, mo, units="m"))
+    poses = forward_kinematics(sk, mo, units="m")
+    anat = pose_anatomy(sk, poses)
     for side, ang in (("right", ra), ("left", la)):
         dm = D if side == "left" else np.eye(3)
         rel = dm @ np.swapaxes(anat.rotation("", "pelvis"), 1, 2) @ anat.rotation(
@@ -372,12 +388,13 @@ def _check_leg_motion(sk, roll_deg: float) -> None:
                                 (ang.hip_flexion_deg, -np.asarray(ang.hip_abduction_deg),
                                  ang.hip_rotation_deg)])
         np.testing.assert_allclose(eul, want, atol=1e-9)
-        np.testing.assert_allclose(np.degrees(_knee_reference(anat, side)),
+        np.testing.assert_allclose(np.degrees(_knee_reference(anat, side, _mocap_tibia(
+                                       anat, poses, side))),
                                    np.broadcast_to(ang.knee_flexion_deg, (n,)), atol=1e-8)
         ank = dm @ Rotation.from_rotvec(
             np.radians(np.broadcast_to(ang.ankle_dorsiflexion_deg, (n,)))[:, None]
             * M.leg("ankle_axis_in_tibia")).as_matrix() @ dm
-        target = anat.rotation(side, "tibia") @ ank
+        target = _mocap_tibia(anat, poses, side) @ ank
         resid = Rotation.from_matrix(np.swapaxes(target, 1, 2) @ anat.rotation(side, "talus"))
         assert np.degrees(resid.magnitude()).max() < roll_deg
     # standing: the femur frames parallel to the pelvis, knees straight

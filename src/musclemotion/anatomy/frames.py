@@ -21,8 +21,10 @@ its mocap bone as :mod:`~musclemotion.anatomy.calibration` fixed it:
   ``rfoot``, toes on ``rtoes``.  The knee angle (:func:`knee_flexion_rad`: the twist of the
   tibia relative to the femur about the model's knee axis) drives the patella along the
   model's patellofemoral splines (so the quadriceps run over it) and the walker knee's
-  tibia translation (up to ~7 mm at 120 deg; the tibia's rotation stays the mocap's, the
-  model's coupled tibial rotation is not applied).
+  tibia translation (up to ~7 mm at 120 deg), and turns the tibia about its own knee ->
+  ankle line by the walker knee's coupled internal rotation (``rotation3``, 15 deg at 115
+  deg flexion; the mocap's 1-dof knee has none), so knee and ankle stay on the mocap
+  joints; the model's coupled adduction (``rotation2``, < 2 deg) is not applied.
 
 Points of a bone are given in the RIGHT-side frame (model size, metres); on the left they
 are mirrored (z -> -z) before the left frame (right-handed, columns x anterior,
@@ -31,7 +33,7 @@ y superior, z = x cross y) carries them into the world, scaled by the calibratio
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -61,6 +63,8 @@ class AnatomyPoses:
         times_s: ``[F]`` seconds from the first frame.
         frame_numbers: ``[F]`` mocap frame numbers.
         calibration: the :class:`Calibration` used.
+        knee_rad: ``{side: [F]}`` knee angles (radians) that placed the patella and the
+            coupled tibial rotation (empty without legs); see :func:`knee_flexion_rad`.
     """
 
     origins: dict[tuple[str, str], np.ndarray]
@@ -69,6 +73,7 @@ class AnatomyPoses:
     times_s: np.ndarray
     frame_numbers: np.ndarray
     calibration: Calibration
+    knee_rad: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def n_frames(self) -> int:
@@ -160,11 +165,11 @@ def pose_anatomy(skeleton: Skeleton, poses: Poses, calibration: Calibration | No
         scales[key] = m.scale
     if scapulohumeral_rhythm:
         _apply_rhythm(origins, rotations, scales)
-    if cal.has_legs:
-        _apply_knee(origins, rotations, scales)
+    knee = _apply_knee(origins, rotations, scales) if cal.has_legs else {}
     return AnatomyPoses(origins=origins, rotations=rotations, scales=scales,
                         times_s=poses.times_s,
-                        frame_numbers=np.asarray(poses.frame_numbers), calibration=cal)
+                        frame_numbers=np.asarray(poses.frame_numbers), calibration=cal,
+                        knee_rad=knee)
 
 
 def humeral_elevation_rad(anat: AnatomyPoses, side: str) -> np.ndarray:
@@ -203,10 +208,20 @@ def _apply_rhythm(origins: dict, rotations: dict, scales: dict) -> None:
         origins[key] = gh_w - scales[key] * r_new @ (d @ gh)
 
 
+def tibial_rotation_rad(knee_rad: np.ndarray) -> np.ndarray:
+    """``[F]`` the walker knee's coupled internal rotation of the tibia at knee angles
+    ``[F]`` (rad): its ``rotation3`` polynomial, less its value at 0 (0.26 rad at 2 rad)."""
+    c = model.leg_table()["knee_rotation3_poly"]
+    return np.polyval(c, knee_rad) - np.polyval(c, 0.0)
+
+
 def knee_flexion_rad(anat: AnatomyPoses, side: str) -> np.ndarray:
-    """``[F]`` knee angle, radians: the twist of the tibia frame relative to the femur frame
-    about the model's knee flexion axis (LaiUhlrich2022 walker knee, rotation1; positive =
-    flexion, 0 at the anatomical rest pose)."""
+    """``[F]`` knee angle, radians: the twist of the mocap-borne tibia frame relative to the
+    femur frame about the model's knee flexion axis (LaiUhlrich2022 walker knee,
+    rotation1; positive = flexion, 0 at the anatomical rest pose), as
+    :func:`pose_anatomy` measured it before turning the tibia by the coupled rotation."""
+    if side in anat.knee_rad:
+        return anat.knee_rad[side]
     return _knee_angle(anat.rotations, side)
 
 
@@ -230,20 +245,35 @@ def knee_angle_rad(r_femur: np.ndarray, r_tibia: np.ndarray, side: str) -> np.nd
     return (ang + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def _apply_knee(origins: dict, rotations: dict, scales: dict) -> None:
-    """Patella and walker-knee tibia translation from the knee angle (in place)."""
+def _apply_knee(origins: dict, rotations: dict, scales: dict) -> dict[str, np.ndarray]:
+    """Patella, the walker knee's coupled tibial rotation and its tibia translation from
+    the knee angle (in place; the angle is taken before the tibia turns: the turn about
+    the tibia's long axis changes it by the small misalignment of the two axes only).
+    Returns the knee angles ``{side: [F]}``."""
     r_off = model.leg("knee_offset_rotation")
+    knee = {}
+    p_knee = model.leg("knee_in_tibia")
+    up = -model.tibia_vector()            # ankle -> knee: about it, + = internal rotation
     for side in SIDES:
-        q = _knee_angle(rotations, side)
+        q = knee[side] = _knee_angle(rotations, side)
         d = MIRROR if side == "left" else np.eye(3)
         r_f, o_f, s_f = rotations[(side, "femur")], origins[(side, "femur")], \
             scales[(side, "femur")]
+        # the tibia turns about its own knee -> ankle line by the model's coupled axial
+        # rotation (knee and ankle stay on the mocap joints)
+        r_t, o_t, s_t = rotations[(side, "tibia")], origins[(side, "tibia")], \
+            scales[(side, "tibia")]
+        knee_w = o_t + s_t * r_t @ (d @ p_knee)
+        r_t = r_t @ (d @ axis_angle(up, tibial_rotation_rad(q)) @ d)
+        rotations[(side, "tibia")] = r_t
+        origins[(side, "tibia")] = knee_w - s_t * r_t @ (d @ p_knee)
         o_pat, r_pat = model.patella_in_femur(q)
         origins[(side, "patella")] = o_f + s_f * np.einsum("fij,fj->fi", r_f, o_pat @ d)
         rotations[(side, "patella")] = r_f @ (d @ r_pat @ d)
         shift = model.knee_translation(q) @ (d @ r_off).T                # [F, 3] femur
         origins[(side, "tibia")] = origins[(side, "tibia")] + s_f * np.einsum(
             "fij,fj->fi", r_f, shift)
+    return knee
 
 
 def anatomical_rest_pose(skeleton: Skeleton, calibration: Calibration | None = None

@@ -109,7 +109,8 @@ def build(anatomy_dir: Path) -> dict[str, object]:
             "polynomials of knee_angle_r (rad, highest order first); translations along "
             "the axes of the knee offset frame (knee_offset_rotation, columns in femur); "
             "rotation2 about offset z after rotation1 = knee angle about offset x, "
-            "rotation3 about y (not applied: our tibia rides on the mocap bone)"),
+            "rotation3 about y (applied as a turn of the tibia about its knee -> ankle line; "
+            "rotation2 not applied)"),
         "patella_in_femur": _floats(pat["location_in_parent_m"]),
         "patella_knots_rad": knots,
         "patella_rotation_z_rad": _floats(sp[("patellofemoral_r", "rotation1")]
