@@ -1,5 +1,6 @@
-"""Benchmark: muscle states for all 5003 frames of CMU 55_27 (both arms, every segment:
-40 rows), the issue's target being under 0.2 s.
+"""Benchmark: muscle states for all 5003 frames of CMU 55_27, the whole body (every row of
+the shipped table: arms, legs and whatever else it holds) beside the arms alone (40 rows);
+the targets: the whole body in at most 0.5 s, the arms under 0.2 s.
 
 Prints one table of CPU seconds (best of a few runs; CPU rather than wall time because the
 machine may be shared) and frames/s, beside baselines run here on the same take:
@@ -29,7 +30,8 @@ import numpy as np
 
 from common import SUBDIR, best_time, shared_dir
 
-TARGET_S = 0.2
+TARGET_S = 0.5
+TARGET_ARMS_S = 0.2
 
 
 
@@ -55,8 +57,11 @@ def main() -> int:
     t_an, anat = best_time(lambda: pose_anatomy(sk, poses, cal), 3)
     rest = anatomical_rest_pose(sk, cal)
     table = load_muscle_table()
+    arms = table.only(table.region("arms"))
     compute_muscle_states(anat, rest, table)                      # warm-up (table compiled)
+    compute_muscle_states(anat, rest, arms)
     t_mu, st = best_time(lambda: compute_muscle_states(anat, rest, table), 11)
+    t_arms, st_arms = best_time(lambda: compute_muscle_states(anat, rest, arms), 11)
 
     def tendons() -> int:
         s = compute_muscle_states(anat, rest, table)
@@ -69,8 +74,8 @@ def main() -> int:
 
     def world(side, p):
         pts = np.asarray(p.at)[None]
-        if p.bone == "thorax":
-            return anat.to_world("", "thorax", pts @ MIRROR if side == "left" else pts)[:, 0]
+        if p.bone in ("thorax", "pelvis"):            # midline: one frame for both sides
+            return anat.to_world("", p.bone, pts @ MIRROR if side == "left" else pts)[:, 0]
         return anat.to_world(side, p.bone, pts)[:, 0]
 
     def floor() -> float:
@@ -97,22 +102,27 @@ def main() -> int:
     t_loop, _ = best_time(loop, 2)
     t_loop *= f / n_loop
     print(f"muscle states, CMU 55_27: {f} frames x {len(st.keys)} rows "
-          f"(both arms, every segment); CPU seconds, best of several runs")
+          f"(whole body, both sides, every segment; arms alone: {len(st_arms.keys)} rows); "
+          f"CPU seconds, best of several runs")
     print(f"{'step':58s} {'seconds':>9s} {'frames/s':>10s}")
     for name, t in (("forward kinematics (baseline: step before)", t_fk),
                     ("anatomy frames (baseline: step before)", t_an),
                     ("floor: straight-line lengths, vectorised per row", t_floor),
                     (f"naive per-frame loop, straight lines ({n_loop} frames, scaled)", t_loop),
-                    ("compute_muscle_states (tendon polylines lazy)", t_mu),
-                    ("compute_muscle_states + every tendon polyline", t_mt)):
+                    ("compute_muscle_states, arms only (baseline)", t_arms),
+                    ("compute_muscle_states, whole body (tendon polylines lazy)", t_mu),
+                    ("whole body + every tendon polyline", t_mt)):
         print(f"{name:58s} {t:9.3f} {f / t:10.0f}")
     threads = {k: os.environ[k] for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
                                           "OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")
                if k in os.environ}
     print(f"machine: {os.cpu_count()} cores, load average (1 min) {load0:.2f} before, "
           f"{os.getloadavg()[0]:.2f} after; thread variables: {threads or 'none set'}")
-    verdict = "meets" if t_mu < TARGET_S else "MISSES"
-    print(f"target: under {TARGET_S} s -> {verdict} ({t_mu:.3f} s; with tendons {t_mt:.3f} s)")
+    verdict = "meets" if t_mu <= TARGET_S else "MISSES"
+    print(f"target, whole body: at most {TARGET_S} s -> {verdict} ({t_mu:.3f} s, "
+          f"{t_mu / t_arms:.2f} x the arms; with tendons {t_mt:.3f} s)")
+    verdict = "meets" if t_arms < TARGET_ARMS_S else "MISSES"
+    print(f"target, arms: under {TARGET_ARMS_S} s -> {verdict} ({t_arms:.3f} s)")
     return 0
 
 

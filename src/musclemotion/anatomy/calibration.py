@@ -414,8 +414,10 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
 
     * pelvis on the root: z = from the left to the right hip centre (the ends of
       ``lhipjoint``/``rhipjoint``), y = the ``lowerback`` direction (else the root's rest
-      y axis) made perpendicular to z, x = y x z; scale = hip-centre width over the
-      model's; origin placed so the model's hip centres' midpoint is the subject's;
+      y axis) made perpendicular to z, x = y x z; scale = the geometric mean of the
+      hip-centre width over the model's and the mean femur length over the model's (see
+      the comment in the code); origin placed so the model's hip centres' midpoint is the
+      subject's;
     * femur on ``{l,r}femur``, origin at the hip centre: the minimal rotation taking the
       model's hip -> knee vector onto the bone's direction, then the twist making the
       model's knee axis parallel to the knee hinge (``tibia``'s single rotation dof);
@@ -452,7 +454,17 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
     y = _unit(y)
     a_p = np.column_stack([np.cross(y, z), y, z])
     hip_m = model.leg("hip_in_pelvis")
-    s_p = width / (2.0 * abs(hip_m[2]))
+    # the pelvis scale: the geometric mean of the hip-centre width ratio and the femur
+    # length ratio.  Mocap hip centres are regression estimates (their width is 0.77-1.38
+    # of the model's on the shared CMU/HDM05 subjects, the femur 0.85-1.07): the mean halves
+    # that scatter's effect on the hip muscles' moment arms (the leg fidelity's misses at
+    # +-30%: 72 -> 49 of 1219); the femur still starts at the mocap hip centre, the model's
+    # acetabulum within 1.6 cm of it
+    femurs = [_joint(skeleton, _PREFIX[s] + "femur")[0] for s in SIDES]
+    s_femur = float(np.mean([np.linalg.norm(ends[j] - starts[j]) for j in femurs])) \
+        / model.femur_length_m()
+    s_width = width / (2.0 * abs(hip_m[2]))
+    s_p = float(np.sqrt(s_width * s_femur)) if s_femur > 0 else s_width
     o_p = 0.5 * (hip["right"] + hip["left"]) - s_p * a_p @ np.array([hip_m[0], hip_m[1], 0.0])
     mounts[("", "pelvis")] = _mount(rots, starts, 0, root, a_p, o_p, s_p, False, o_p, a_p)
     align[("", "pelvis")] = 0.0
@@ -492,7 +504,7 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
         twist[side] = float(np.degrees(tw))
         r_f = q_f @ a_p
         s_f = float(np.linalg.norm(d_f) / model.femur_length_m())
-        hip_rest = o_p + s_p * a_p @ d @ hip_m
+        hip_rest = hip[side]                    # the femur starts at the mocap hip centre
         put("femur", jf, nf, r_f, starts[jf], s_f, hip_rest, a_p)
         align[(side, "femur")] = _angle_deg(q_f)
         subj[(side, "femur")] = float(np.linalg.norm(d_f))

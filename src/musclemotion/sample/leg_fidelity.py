@@ -105,7 +105,8 @@ def sweep_states(skeleton: Skeleton, angles_deg: np.ndarray, sweep: str,
 class Comparison:
     """One (muscle row, sweep) on one skeleton: ``changes`` = ((ours, OpenSim) to the
     sweep's first angle, (ours, OpenSim) to its last), ``arms`` = ((angle, ours, OpenSim)
-    -dL/dtheta in metres at three angles)."""
+    -dL/dtheta in metres at three angles), ``size`` = the row's subject rest length over
+    its model rest length (moment arms scale with it)."""
 
     muscle: str
     segment: int
@@ -113,15 +114,18 @@ class Comparison:
     sweep: str
     changes: tuple[tuple[float, float], tuple[float, float]]
     arms: tuple[tuple[float, float, float], ...]
+    size: float = 1.0
 
 
 def compare(skeleton: Skeleton, anatomy_dir: Path, table: object | None = None,
             side: str = "right") -> list[Comparison]:
     """Every leg row of ``table`` over the five sweeps on ``skeleton`` (see the module)."""
-    from ..muscles import load_muscle_table
+    from ..muscles import compute_muscle_states, load_muscle_table
+    from ..muscles.reference import ReferenceLeg
 
     table = table if table is not None else load_muscle_table()
     rows = rows_of(table)
+    model = compute_muscle_states(ReferenceLeg(), ReferenceLeg(), table, wrap_samples=12)
     out = []
     for sweep in SWEEPS:
         ref = read_reference(anatomy_dir, sweep)
@@ -141,10 +145,21 @@ def compare(skeleton: Skeleton, anatomy_dir: Path, table: object | None = None,
                        for j in (0, n - 1))
             pair = ell[n:].reshape(-1, 2)
             d_ours = -(pair[:, 1] - pair[:, 0]) / math.radians(2 * h)
-            arms = tuple((float(a), float(o), float(ref.minus_dl_m[key][int(np.argmin(
-                np.abs(ang - a)))])) for a, o in zip(picks, d_ours, strict=True))
-            out.append(Comparison(m, seg, key, sweep, ch, arms))
+            arms = tuple((float(a), float(o), _reference_arm(ref, key, a))
+                         for a, o in zip(picks, d_ours, strict=True))
+            k = st.row(side, m, seg)
+            size = float(st.rest_length_m[k] / model.rest_length_m[model.row("right", m, seg)])
+            out.append(Comparison(m, seg, key, sweep, ch, arms, size))
     return out
+
+
+def _reference_arm(ref: Reference, key: str, angle: float) -> float:
+    """OpenSim's -dL/dtheta of ``key`` at ``angle``, or its ``computeMomentArm`` where the
+    two differ by more than 30% (over the gastrocnemii's double wrap the length derivative
+    is irregular: reference README), metres."""
+    i = int(np.argmin(np.abs(ref.angles_deg - angle)))
+    t, arm = float(ref.minus_dl_m[key][i]), float(ref.moment_arm_m[key][i])
+    return arm if abs(arm - t) > 0.3 * abs(arm) else t
 
 
 def change_misses(c: Comparison, tol: float) -> list[tuple[float, float]]:
@@ -153,10 +168,14 @@ def change_misses(c: Comparison, tol: float) -> list[tuple[float, float]]:
     return [(o, t) for o, t in c.changes if abs(t) >= MIN_CHANGE and abs(o - t) > tol * abs(t)]
 
 
-def arm_misses(c: Comparison, tol: float) -> list[tuple[float, float, float]]:
+def arm_misses(c: Comparison, tol: float, *, sized: bool = True
+               ) -> list[tuple[float, float, float]]:
     """The -dL/dtheta of ``c`` off by more than ``tol`` (relative; absolutely ``tol *``
-    :data:`MIN_ARM_M` for smaller ones)."""
-    return [(a, o, t) for a, o, t in c.arms if abs(o - t) > tol * max(abs(t), MIN_ARM_M)]
+    :data:`MIN_ARM_M` for smaller ones); ``sized``: ours divided by the row's size first
+    (the moment arm the model would have at the subject's proportions)."""
+    k = c.size if sized else 1.0
+    return [(a, o, t) for a, o, t in c.arms
+            if abs(o / k - t) > tol * max(abs(t), MIN_ARM_M)]
 
 
 def markdown(results: dict[str, list[Comparison]]) -> str:
@@ -169,10 +188,10 @@ def markdown(results: dict[str, list[Comparison]]) -> str:
         lines += [f"### {sweep.replace('_', ' ')}", "",
                   f"| muscle | change to first angle: {names[0]} / all skeletons / OpenSim "
                   f"| change to last angle: {names[0]} / all / OpenSim | -dL/dθ mm at three "
-                  f"angles: {names[0]} / OpenSim | within ±10% |",
+                  f"angles: {names[0]} / OpenSim | skeletons within ±10% |",
                   "| --- | ---: | ---: | ---: | :---: |"]
         for i, c in enumerate(first):
-            if c.sweep != sweep:
+            if c.sweep != sweep or max(abs(t) for _, t in c.changes) < 0.01:
                 continue
             cells = []
             for e in (0, 1):
@@ -180,9 +199,9 @@ def markdown(results: dict[str, list[Comparison]]) -> str:
                 cells.append(f"{100 * c.changes[e][0]:+.1f}% / {100 * min(every):+.1f}.."
                              f"{100 * max(every):+.1f}% / {100 * c.changes[e][1]:+.1f}%")
             arms = ", ".join(f"{a:g}°: {1000 * o:.1f} / {1000 * t:.1f}" for a, o, t in c.arms)
-            ok = all(not change_misses(results[n][i], 0.10) for n in names)
+            n_ok = sum(not change_misses(results[n][i], 0.10) for n in names)
             lines.append(f"| {c.key} | {cells[0]} | {cells[1]} | {arms} | "
-                         f"{'yes' if ok else 'no'} |")
+                         f"{n_ok}/{len(names)} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -200,7 +219,8 @@ def main(argv: list[str]) -> int:
         names = {b.lower() for b in sk.bone_names}
         if not {"thorax", "rhumerus", "rfemur", "rfoot"} <= names:
             continue
-        results[asf.stem] = compare(sk, shared / "data" / "anatomy")
+        name = "sample" if asf == sample_paths()[0] else asf.stem
+        results[name] = compare(sk, shared / "data" / "anatomy")
     print(markdown(results))
     return 0
 
