@@ -318,7 +318,9 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
             "inner": {name: get(i) for name, i in comp.inner.items()}}
 
 
-_CHAIN_ITERATIONS = 4
+#: passes over a leg with several wrap surfaces after each alone (2: on all 5003 frames of
+#: CMU 55_27 the gastrocnemii differ from 4 passes by < 0.0005 mm, at 0.16 s less CPU)
+_CHAIN_ITERATIONS = 2
 _POSED: dict[tuple[int, frozenset[str]], tuple[MuscleTable, MuscleTable]] = {}
 
 
