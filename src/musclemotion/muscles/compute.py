@@ -318,7 +318,9 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
             "inner": {name: get(i) for name, i in comp.inner.items()}}
 
 
-_CHAIN_ITERATIONS = 4
+#: passes over a leg wrapped by several surfaces (the gastrocnemii: 1 pass leaves 0.008 mm,
+#: 2 passes 0.0003 mm from the converged length over knee and ankle sweeps)
+_CHAIN_ITERATIONS = 2
 _POSED: dict[tuple[int, frozenset[str]], tuple[MuscleTable, MuscleTable]] = {}
 
 
@@ -399,9 +401,10 @@ def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, p: np.n
                       end[j * f:(j + 1) * f], wrap_samples, lazy=False)
             for j, wr in enumerate(wraps)])
 
-    # each surface alone on the straight leg first, then each between its neighbours
-    arcs = [one(k, p, q) for k in range(len(chain))]
-    for _ in range(_CHAIN_ITERATIONS if len(chain) > 1 else 0):
+    # each surface but the first alone on the straight leg (the first pass starts with the
+    # first between the leg's start and the second), then each between its neighbours
+    arcs = [None] + [one(k, p, q) for k in range(1, len(chain))]
+    for _ in range(_CHAIN_ITERATIONS if len(chain) > 1 else 1):
         for k in range(len(chain)):
             start = p if k == 0 else arcs[k - 1][:, -1]
             end = q if k + 1 == len(chain) else arcs[k + 1][:, 0]
