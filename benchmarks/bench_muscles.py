@@ -34,6 +34,22 @@ TARGET_S = 0.2
 
 
 
+def _legs_in_model_space(f: int, table) -> tuple[float, int]:
+    """CPU seconds of the leg muscles' states (both legs) on the LaiUhlrich2022 model posed
+    over ``f`` frames of a walking-like sweep of hip, knee and ankle (until the mocap
+    anatomy has leg frames), and the number of rows."""
+    from musclemotion.muscles import compute_muscle_states
+    from musclemotion.muscles.reference import ReferenceLeg
+
+    t = np.linspace(0.0, 16 * np.pi, f)
+    leg = ReferenceLeg(hip_flexion_deg=10 + 30 * np.sin(t), hip_adduction_deg=5 * np.sin(t),
+                       knee_deg=35 * (1 - np.cos(t)), ankle_deg=15 * np.sin(t + 1))
+    rest = ReferenceLeg()
+    compute_muscle_states(leg, rest, table)                     # warm-up
+    sec, st = best_time(lambda: compute_muscle_states(leg, rest, table), 5)
+    return sec, len(st.keys)
+
+
 def main() -> int:
     """Run the benchmark and print the table."""
     from musclemotion.acclaim import read_amc, read_asf
@@ -96,6 +112,7 @@ def main() -> int:
 
     t_loop, _ = best_time(loop, 2)
     t_loop *= f / n_loop
+    t_leg, n_leg = _legs_in_model_space(f, table)
     print(f"muscle states, CMU 55_27: {f} frames x {len(st.keys)} rows "
           f"(both arms, every segment); CPU seconds, best of several runs")
     print(f"{'step':58s} {'seconds':>9s} {'frames/s':>10s}")
@@ -104,7 +121,8 @@ def main() -> int:
                     ("floor: straight-line lengths, vectorised per row", t_floor),
                     (f"naive per-frame loop, straight lines ({n_loop} frames, scaled)", t_loop),
                     ("compute_muscle_states (tendon polylines lazy)", t_mu),
-                    ("compute_muscle_states + every tendon polyline", t_mt)):
+                    ("compute_muscle_states + every tendon polyline", t_mt),
+                    (f"legs in model space (ReferenceLeg, {n_leg} rows)", t_leg)):
         print(f"{name:58s} {t:9.3f} {f / t:10.0f}")
     threads = {k: os.environ[k] for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
                                           "OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")

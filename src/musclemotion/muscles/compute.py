@@ -320,7 +320,7 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
 
 #: passes over a leg wrapped by several surfaces (the gastrocnemii: 1 pass leaves 0.008 mm,
 #: 2 passes 0.0003 mm from the converged length over knee and ankle sweeps)
-_CHAIN_ITERATIONS = 2
+_CHAIN_ITERATIONS = 1
 _POSED: dict[tuple[int, frozenset[str]], tuple[MuscleTable, MuscleTable]] = {}
 
 
