@@ -223,6 +223,8 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
         w = w[(np.abs(h1) <= half) | (np.abs(h2) <= half)]
     if len(w) == 0:
         return None if lazy else _straight(p, q, n)
+    if len(w) == len(p):                # every frame wraps: views, not gathered copies
+        w = slice(None)
     out = _straight_block(p, q, n)                        # [n, F, 3]; w rows replaced
     phi, r, s, ap = np.maximum(phi[w], 0.0), r[w], s[w], ap[w]
     tl_p = np.sqrt(np.maximum(dp[w] ** 2 - r ** 2, 0.0))
