@@ -1,4 +1,5 @@
-"""Muscles of both arms (Scheepers 1996/97), driven by the anatomical bone frames.
+"""Muscles of both arms and both legs (Scheepers 1996/97), driven by the anatomical bone
+frames (a leg muscle gets rows where the anatomy poses the leg bones).
 
 * :func:`load_muscle_table` -- the data (``data/muscles/muscles.toml``).
 * :func:`compute_muscle_states` -- states from posed anatomy + the rest pose.

@@ -2,19 +2,22 @@
 frame at once (loops run over muscles and segments only).
 
 The anatomy object (``musclemotion.anatomy.AnatomyPoses``, or
-:class:`~musclemotion.muscles.reference.ReferenceArm`) must offer
+:class:`~musclemotion.muscles.reference.ReferenceArm` /
+:class:`~musclemotion.muscles.reference.ReferenceLeg`) must offer
 ``to_world(side, bone, points[P, 3]) -> [F, P, 3]`` (world metres of points given in the
-right-side Holzbaur frame of ``bone``, mirrored for the left side; the thorax is asked for
-as side ``""``, one frame for both sides, and left-side thorax points are mirrored here)
-and ``n_frames``; its
-``times_s``, ``frame_numbers`` and ``fps`` are used when present.
+right-side model frame of ``bone``: Holzbaur for the arm, LaiUhlrich2022 for the leg,
+mirrored for the left side; the mid-line bones, thorax and pelvis, are asked for as side
+``""``, one frame for both sides, and left-side points on them are mirrored here) and
+``n_frames``; its ``times_s``, ``frame_numbers`` and ``fps`` are used when present.  Only
+the muscles whose bones the anatomy poses get rows (:func:`posed_bones`).
 
 Per row (side, muscle, segment):
 
 1. path = origin, via points and wrap arcs, insertion (cones: origin, control points on
    the chest, insertion); ``length_m`` = its polyline length; rest length from the
    anatomical rest pose; ``strain = length / rest - 1``.
-2. size: ``s = rest length / the same path's length on the Holzbaur model at rest``;
+2. size: ``s = rest length / the same path's length on the model at rest`` (Holzbaur arm,
+   LaiUhlrich2022 leg: :class:`~musclemotion.muscles.reference.ReferenceBody`);
    volume ``v = table volume * s^3``; tendon length = ``tendon_fraction * rest length``.
 3. belly length = length - tendon length (at least ``min_belly_fraction`` of its rest
    value); fusiform / deltoid: ellipsoid semi-axes from :mod:`.fusiform` with the
@@ -418,7 +421,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                           times_s: np.ndarray | None = None,
                           frame_numbers: np.ndarray | None = None,
                           wrap_samples: int = 6) -> MuscleStates:
-    """Muscle states of both arms over all frames of ``anatomy``.
+    """Muscle states of both sides over all frames of ``anatomy``.
 
     Args:
         anatomy: posed anatomical frames, F frames (see the module docstring).
@@ -500,7 +503,7 @@ def _shapes(table: MuscleTable, comp: _Compiled, sides: tuple[str, ...], length:
     ``radius_b_m``, ``half_length_m``, ``volume_m3`` (metres, cubic metres); plus each
     row's rest tendon length and rest belly length ``[K]`` (metres).
 
-    ``model_rest`` [K]: each row's path length on the Holzbaur model at rest; the row's size
+    ``model_rest`` [K]: each row's path length on the model at rest; the row's size
     factor is ``rest_len / model_rest`` (see the module docstring)."""
     rows = [(m, sg) for _ in sides for m, sg, _ in comp.rows]
     cone = np.flatnonzero([m.kind == "multi_attachment" for m, _ in rows])

@@ -1,8 +1,9 @@
 """The muscle table: which muscles exist, where they attach and how big they are (data,
 not code; the file is ``musclemotion/data/muscles/muscles.toml``).
 
-Every point is in the right-side anatomical (Holzbaur) frame of its bone, metres; the
-left side is the mirror image (the anatomy layer's ``to_world`` mirrors it).
+Every point is in the right-side anatomical frame of its bone, metres: the Holzbaur frames
+for the arm bones, the LaiUhlrich2022 body frames for the leg bones; the left side is the
+mirror image (the anatomy layer's ``to_world`` mirrors it).
 """
 
 from __future__ import annotations
