@@ -18,7 +18,16 @@ path points and wrap cylinders are written as the model gives them.  What the sc
 
 * volumes: PCSA x optimal fibre length, PCSA = max isometric force / sigma (sigma from the
   table's [model]), as for the arm;
-* tendon_fraction = tendon slack length / musculotendon length at the model default pose;
+* the belly/tendon split of the shape: the visible belly's rest length is the muscle length
+  of Ward et al. 2009 (Clin Orthop Relat Res 467:1074, cadaver means, unscaled; an estimate
+  here), at most MAX_BELLY_FRACTION of the model's musculotendon length at its default pose
+  (broad origins put Ward's length beyond the model's single origin point) and ending, on
+  a path over the patella, at its first point there (the quadriceps tendon), and
+  tendon_fraction = 1 - belly / that length (muscles Ward did not measure keep the model's
+  tendon slack length / musculotendon length).  OpenSim's tendon slack length includes the
+  aponeuroses inside a pennate belly, so as a shape it gave bellies of a fifth of their real
+  length (soleus 4 cm long, 20 cm wide).  Only the shape uses the split: lengths and strains
+  are the whole path's, so the model-space fidelity does not depend on it;
 * each wrap cylinder goes on the leg (pair of consecutive points, within the model's
   PathWrap range) that OpenSim's rule picks most often over the reference sweeps (a leg that
   cuts the cylinder first, else the wrapped leg of least length change), evaluated on
@@ -90,6 +99,23 @@ MULTI = {
                         (0.0, 0.0, 0.0)),
 }
 QUADRANT = {"x": "+x", "-x": "-x", "y": "+y", "-y": "-y", "all": None}
+#: muscle length (cm; from the most proximal to the most distal fibres), Ward et al. 2009,
+#: Clin Orthop Relat Res 467:1074 (21 cadaver limbs, means; PMC2650051): the rest length of
+#: the visible belly, an estimate for our bodies (used unscaled; multi-belly muscles: the
+#: whole muscle's, for each segment).  Ward did not measure the tensor fasciae latae.
+WARD2009_MUSCLE_LENGTH_CM = {
+    "psoas": 24.25, "iliacus": 20.61, "gluteus_maximus": 26.95, "gluteus_medius": 19.99,
+    "sartorius": 44.81, "rectus_femoris": 36.28, "vastus_lateralis": 27.34,
+    "vastus_intermedius": 41.20, "vastus_medialis": 43.90, "gracilis": 28.69,
+    "adductor_longus": 21.84, "adductor_brevis": 15.39, "adductor_magnus": 37.90,
+    "biceps_femoris_long": 34.73, "biceps_femoris_short": 22.39, "semitendinosus": 29.67,
+    "semimembranosus": 29.34, "tibialis_anterior": 25.98, "peroneus_longus": 27.08,
+    "gastrocnemius_medial": 26.94, "gastrocnemius_lateral": 22.35, "soleus": 40.54,
+    "tibialis_posterior": 31.03,
+}
+#: the belly covers at most this fraction of the musculotendon path at rest (an estimate:
+#: at least 15% is free tendon, e.g. the patellar tendon of the vasti, ~4 cm of their ~28)
+MAX_BELLY_FRACTION = 0.85
 
 
 def _rows(anatomy_dir: Path, name: str, model: str = MODEL) -> list[dict[str, str]]:
@@ -244,6 +270,21 @@ def _choose_legs(points: list[tuple[str, list[float]]], wraps: list[dict], rng: 
     return chosen, note
 
 
+def _to_first_patella_point(points: list[tuple[str, list[float]]], model: dict) -> float | None:
+    """Straight-line path length (m) from the origin to the first point on the patella at
+    the model default pose (``None``: no such point): the quadriceps tendon's insertion, so
+    the belly ends there and the quadriceps and patellar tendons lie beyond."""
+    from musclemotion.muscles.reference import ReferenceLeg
+
+    bones = [b for b, _ in points]
+    if "patella" not in bones:
+        return None
+    leg = ReferenceLeg(model=model)
+    world = np.array([leg.to_world("right", b, np.array([at]))[0, 0] for b, at in points])
+    k = bones.index("patella")
+    return float(np.linalg.norm(np.diff(world[:k + 1], axis=0), axis=1).sum())
+
+
 def _fmt(v: float) -> str:
     return f"{v:.6f}"
 
@@ -282,9 +323,9 @@ def leg_section(anatomy_dir: Path) -> str:
         surfaces.setdefault(name, s)
         return s
 
-    def part(key: str) -> tuple[list[str], list[str], float, float]:
-        """TOML lines of one segment's points and wraps, its volume and tendon fraction,
-        plus notes."""
+    def part(key: str, muscle: str) -> tuple[list[str], list[str], float]:
+        """TOML lines of one segment's rest belly length, tendon fraction, points and
+        wraps, its notes and its volume (``muscle``: our name, for the belly length)."""
         rows = sorted(pts[key], key=lambda r: int(r["point_index"]))
         points = [(BODY_BONE[r["body"]], _floats(f"{r['x_m']} {r['y_m']} {r['z_m']}"))
                   for r in rows]
@@ -308,8 +349,27 @@ def leg_section(anatomy_dir: Path) -> str:
         p = par[key]
         f_max, l_opt = float(p["max_isometric_force_N"]), float(p["optimal_fiber_length_m"])
         vol = f_max / SIGMA_PA * l_opt
-        tfrac = float(p["tendon_slack_length_m"]) / float(p["mt_length_at_model_default_pose_m"])
-        lines = ["points = ["]
+        mt = float(p["mt_length_at_model_default_pose_m"])
+        if muscle in WARD2009_MUSCLE_LENGTH_CM:
+            ward = WARD2009_MUSCLE_LENGTH_CM[muscle] / 100.0
+            belly = min(ward, MAX_BELLY_FRACTION * mt)
+            why = (f"Ward 2009 muscle length {ward:.4f} m" + (
+                f", capped at {MAX_BELLY_FRACTION} of the path" if belly < ward else ""))
+            on_patella = _to_first_patella_point(points, model)
+            if on_patella is not None:
+                share = FUSIFORM[muscle][1] if muscle in FUSIFORM else MULTI[muscle][2]
+                # prox + belly <= on_patella, prox = share * (mt - belly)
+                end = (on_patella - share * mt) / (1.0 - share)
+                if end < belly:
+                    belly = end
+                    why = (f"Ward 2009 muscle length {ward:.4f} m, ending at the path's "
+                           "first point on the patella")
+        else:
+            belly = mt - float(p["tendon_slack_length_m"])
+            why = "not in Ward 2009: path - LaiUhlrich2022 tendon slack length"
+        tfrac = 1.0 - belly / mt
+        lines = [f"belly_length_estimate_m = {belly:.6f}   # {why}",
+                 f"tendon_fraction = {tfrac:.6f}", "points = ["]
         lines += [f'  {{ bone = "{b}", at = {_vec(at)}, role = "{role}" }},'
                   for (b, at), role in zip(points, roles, strict=True)]
         lines.append("]")
@@ -318,7 +378,7 @@ def leg_section(anatomy_dir: Path) -> str:
             extra = f', quadrant = "{s["quadrant"]}"' if s["quadrant"] else ", direction = 0"
             ws.append(f'{{ surface = "{s["name"]}", leg = {leg}{extra} }}')
         lines.append("wraps = [" + ", ".join(ws) + "]")
-        return lines, notes, vol, tfrac
+        return lines, notes, vol
 
     out = [BEGIN,
            "# Leg muscles of both legs (right side given; left = mirror z -> -z), region \"legs\".",
@@ -340,13 +400,25 @@ def leg_section(anatomy_dir: Path) -> str:
            "#   fibre lengths printed by the script); none of its numbers is used.",
            "# Volumes: PCSA x l_opt, PCSA = max_isometric_force_N / [model] specific_tension_Pa "
            "(as the arm;",
-           "#   Rajagopal 2016 derived the forces from MRI volumes with the same 0.6 MPa). "
-           "tendon_fraction =",
-           "#   tendon slack length / musculotendon length at the model default pose; the "
-           "quadriceps'",
-           "#   distal tendon (over the patella to the tibial tuberosity) is the patellar "
-           "tendon, the",
-           "#   triceps surae's (to the calcaneus) the Achilles tendon.",
+           "#   Rajagopal 2016 derived the forces from MRI volumes with the same 0.6 MPa).",
+           "# Belly and tendons (the shape only; lengths and strains are the whole path's): "
+           "belly_length_estimate_m",
+           "#   (informational, not read by the library) is the visible belly's rest length "
+           "at model size, an",
+           "#   ESTIMATE: the muscle length of Ward et al. 2009 (Clin Orthop Relat Res "
+           "467:1074, its",
+           "#   architecture table, cadaver means, unscaled; multi-belly: the whole muscle's), at "
+           f"most {MAX_BELLY_FRACTION} of",
+           "#   model_default_length_m (the musculotendon length at the model default pose) "
+           "and ending,",
+           "#   on a path over the patella, at its first point there; tendon_fraction",
+           "#   = 1 - belly_length_estimate_m / that length.  (OpenSim's tendon slack length "
+           "includes the",
+           "#   aponeuroses inside pennate bellies: as a shape it made bellies a fifth as "
+           "long and far too",
+           "#   wide.)  The quadriceps' distal tendon (over the patella to the tibial "
+           "tuberosity) is the",
+           "#   patellar tendon, the triceps surae's (to the calcaneus) the Achilles tendon.",
            "# Wraps: the model's cylinders; each on the leg OpenSim's rule picks most often over "
            "the",
            "#   reference sweeps (the script says when it would switch legs); quadrant = the "
@@ -365,7 +437,7 @@ def leg_section(anatomy_dir: Path) -> str:
     body: list[str] = []
     checks = []
     for name, (ratio, share, ob, ov) in FUSIFORM.items():
-        lines, notes, vol, tfrac = part(name)
+        lines, notes, vol = part(name, name)
         p = par[name]
         if name in g2392:
             checks.append((name, float(p["optimal_fiber_length_m"]),
@@ -381,10 +453,9 @@ def leg_section(anatomy_dir: Path) -> str:
                  f"model_default_length_m = {float(p['mt_length_at_model_default_pose_m']):.6f}",
                  f"height_to_width = {ratio}", f"proximal_tendon_share = {share}",
                  f'outward = {{ bone = "{ob}", vector = {_vec(ov)} }}', "",
-                 "[[muscle.segment]]", f"volume_m3 = {vol:.6e}",
-                 f"tendon_fraction = {tfrac:.6f}", *lines, ""]
+                 "[[muscle.segment]]", f"volume_m3 = {vol:.6e}", *lines, ""]
     for name, (parts, ratio, share, inner) in MULTI.items():
-        segs = [part(k) for k in parts]
+        segs = [part(k, name) for k in parts]
         notes = [n for s in segs for n in s[1]]
         body += ["[[muscle]]", f'name = "{name}"', 'kind = "multi_belly"', 'region = "legs"',
                  "source = " + json.dumps(
@@ -395,12 +466,15 @@ def leg_section(anatomy_dir: Path) -> str:
             body.append("note = " + json.dumps("; ".join(notes)))
         body += [f"height_to_width = {ratio}", f"proximal_tendon_share = {share}",
                  f'inner = {{ bone = "femur", at = {_vec(inner)} }}', ""]
-        for k, (lines, _, vol, tfrac) in zip(parts, segs, strict=True):
+        for k, (lines, _, vol) in zip(parts, segs, strict=True):
             p = par[k]
             body += ["[[muscle.segment]]", f'model_part = "{p["model_muscle"]}"',
                      f"max_isometric_force_N = {float(p['max_isometric_force_N']):.4f}",
                      f"optimal_fibre_length_m = {float(p['optimal_fiber_length_m']):.6f}",
-                     f"volume_m3 = {vol:.6e}", f"tendon_fraction = {tfrac:.6f}", *lines, ""]
+                     f"tendon_slack_length_m = {float(p['tendon_slack_length_m']):.6f}",
+                     "model_default_length_m = "
+                     f"{float(p['mt_length_at_model_default_pose_m']):.6f}",
+                     f"volume_m3 = {vol:.6e}", *lines, ""]
     for s in surfaces.values():
         out += [f"[surface.{s['name']}]", 'type = "cylinder"', f'bone = "{s["bone"]}"',
                 f"centre = {_vec(s['centre'])}", f"rotation_xyz_rad = {_vec(s['rotation'])}",
