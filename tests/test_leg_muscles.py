@@ -202,6 +202,51 @@ def test_leg_volumes_are_constant_and_sized_for_the_model():
     assert set(st.muscles) == set(LEG_MUSCLES)
 
 
+def _toml():
+    try:
+        import tomllib
+    except ModuleNotFoundError:     # Python 3.10
+        import tomli as tomllib
+    path = resources.files("musclemotion").joinpath("data/muscles/muscles.toml")
+    return tomllib.loads(path.read_text(encoding="utf-8"))
+
+
+def test_leg_bellies_have_their_estimated_rest_lengths_and_plausible_widths():
+    """At the model's rest pose each leg belly is as long as the table's
+    ``belly_length_estimate_m`` (Ward et al. 2009 muscle lengths; scaled by our path over
+    OpenSim's default length, 2% for the gastrocnemii), shorter than its path; no rest belly
+    is wider than 12 cm (semi-axes <= 6 cm; OpenSim's tendon slack split gave the soleus a
+    20 cm wide, 4 cm long belly); and a belly on a path over the patella ends before the
+    path's first point on the patella (the quadriceps tendon's insertion)."""
+    raw = {m["name"]: m for m in _toml()["muscle"] if m.get("region") == "legs"}
+    table = load_muscle_table()
+    st = compute_muscle_states(ReferenceLeg(), ReferenceLeg(), table, sides=("right",),
+                               wrap_samples=12)
+    rest = ReferenceLeg()
+    for name in LEG_MUSCLES:
+        spec = table.muscle(name)
+        for seg, sg in enumerate(raw[name]["segment"]):
+            k = st.row("right", name, seg)
+            belly, path_len = st.belly_length_m[0, k], st.length_m[0, k]
+            want = sg["belly_length_estimate_m"]
+            mt = sg.get("model_default_length_m", raw[name].get("model_default_length_m"))
+            assert belly == pytest.approx(want * path_len / mt, rel=1e-5), (name, seg)
+            assert abs(belly / want - 1) < 0.025 and belly < 0.9 * path_len, (name, seg)
+            assert max(st.radius_a_m[0, k], st.radius_b_m[0, k]) <= 0.06, (name, seg)
+            pts = sg["points"]
+            if not any(p["bone"] == "patella" for p in pts):
+                continue
+            first = next(p for p in pts if p["bone"] == "patella")
+            at = rest.to_world("right", "patella", np.array([first["at"]]))[0, 0]
+            path = st.paths[("right", name, seg)][0]
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0),
+                                                                  axis=1))])
+            v = int(np.argmin(np.linalg.norm(path - at, axis=1)))
+            assert np.linalg.norm(path[v] - at) < 1e-9
+            prox = spec.proximal_tendon_share * st.tendon_length_m[0, k]
+            assert prox + belly <= arc[v] + 1e-4, name          # 0.1 mm
+
+
 def test_an_anatomy_of_the_arms_gets_the_arm_muscles_only():
     table = load_muscle_table()
     st = compute_muscle_states(ReferenceArm(), ReferenceArm(), table)
