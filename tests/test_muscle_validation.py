@@ -111,6 +111,15 @@ def test_real_trial(pair):
         step = np.abs(np.diff(st.length_m[:, k]))
         assert np.all(step[both] <= 3.0 * moved[both] + 1e-9), (side, muscle, seg)
     assert n_rows == sum(len(m.segments) for m in table.muscles)
+    # no length jumps more than 2 cm between frames at 120 fps, except where the mocap
+    # itself jumps (a bone frame turning more than 10 deg between two frames: 1200 deg/s)
+    calm = both.copy()
+    for r in anat.rotations.values():
+        tr = np.einsum("fij,fij->f", r[1:], r[:-1])
+        calm &= np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))) <= 10.0
+    step = np.abs(np.diff(st.length_m, axis=0)) * (mo.fps / 120.0)
+    assert calm.sum() > 0.5 * both.sum()
+    assert np.max(step[calm], initial=0.0) <= 0.02, float(np.max(step[calm]))
 
 
 # ------------------------------------------------------------------ generated sweeps
