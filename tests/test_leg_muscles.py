@@ -202,6 +202,51 @@ def test_leg_volumes_are_constant_and_sized_for_the_model():
     assert set(st.muscles) == set(LEG_MUSCLES)
 
 
+def _toml():
+    try:
+        import tomllib
+    except ModuleNotFoundError:     # Python 3.10
+        import tomli as tomllib
+    path = resources.files("musclemotion").joinpath("data/muscles/muscles.toml")
+    return tomllib.loads(path.read_text(encoding="utf-8"))
+
+
+def test_leg_bellies_have_their_estimated_rest_lengths_and_plausible_widths():
+    """At the model's rest pose each leg belly is as long as the table's
+    ``belly_length_estimate_m`` (Ward et al. 2009 muscle lengths; scaled by our path over
+    OpenSim's default length, 2% for the gastrocnemii), shorter than its path; no rest belly
+    is wider than 12 cm (semi-axes <= 6 cm; OpenSim's tendon slack split gave the soleus a
+    20 cm wide, 4 cm long belly); and a belly on a path over the patella ends before the
+    path's first point on the patella (the quadriceps tendon's insertion)."""
+    raw = {m["name"]: m for m in _toml()["muscle"] if m.get("region") == "legs"}
+    table = load_muscle_table()
+    st = compute_muscle_states(ReferenceLeg(), ReferenceLeg(), table, sides=("right",),
+                               wrap_samples=12)
+    rest = ReferenceLeg()
+    for name in LEG_MUSCLES:
+        spec = table.muscle(name)
+        for seg, sg in enumerate(raw[name]["segment"]):
+            k = st.row("right", name, seg)
+            belly, path_len = st.belly_length_m[0, k], st.length_m[0, k]
+            want = sg["belly_length_estimate_m"]
+            mt = sg.get("model_default_length_m", raw[name].get("model_default_length_m"))
+            assert belly == pytest.approx(want * path_len / mt, rel=1e-5), (name, seg)
+            assert abs(belly / want - 1) < 0.025 and belly < 0.9 * path_len, (name, seg)
+            assert max(st.radius_a_m[0, k], st.radius_b_m[0, k]) <= 0.06, (name, seg)
+            pts = sg["points"]
+            if not any(p["bone"] == "patella" for p in pts):
+                continue
+            first = next(p for p in pts if p["bone"] == "patella")
+            at = rest.to_world("right", "patella", np.array([first["at"]]))[0, 0]
+            path = st.paths[("right", name, seg)][0]
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0),
+                                                                  axis=1))])
+            v = int(np.argmin(np.linalg.norm(path - at, axis=1)))
+            assert np.linalg.norm(path[v] - at) < 1e-9
+            prox = spec.proximal_tendon_share * st.tendon_length_m[0, k]
+            assert prox + belly <= arc[v] + 1e-4, name          # 0.1 mm
+
+
 def test_an_anatomy_of_the_arms_gets_the_arm_muscles_only():
     table = load_muscle_table()
     st = compute_muscle_states(ReferenceArm(), ReferenceArm(), table)
@@ -341,3 +386,64 @@ WRAPS
     with pytest.raises(MusclemotionError, match="quadrant must be one of"):
         parse_muscle_table(base.replace("REGION", "").replace(
             "WRAPS", 'wraps = [{ surface = "s", leg = 0, quadrant = "-y" }]'))
+
+
+def test_an_anatomy_without_any_table_bone_is_an_error():
+    class Feet:
+        n_frames = 1
+        rotation = {("right", "toes"): np.eye(3)[None]}
+
+    table = load_muscle_table().only(["soleus", "brachialis"])
+    with pytest.raises(MusclemotionError, match="poses none of the bones"):
+        compute_muscle_states(Feet(), Feet(), table)
+
+
+def test_patella_rides_its_splines_of_the_knee_angle():
+    """At the spline knots the patella origin in the femur frame is the joint location plus
+    the knot translations exactly, and its rotation about z the knot angle; an explicit
+    patella coordinate equal to the knee angle changes nothing (the coupler)."""
+    from musclemotion.muscles.reference import leg_body_frames, load_leg_model
+
+    joint = next(j for j in load_leg_model()["joints"] if j["child"] == "patella_r")
+    fn = {(a["kind"], tuple(a["axis"])): a["function"] for a in joint["axes"]}
+    knots = np.array(fn[("translation", (1.0, 0.0, 0.0))]["x"])
+    tx = np.array(fn[("translation", (1.0, 0.0, 0.0))]["y"])
+    ty = np.array(fn[("translation", (0.0, 1.0, 0.0))]["y"])
+    rz = np.array(fn[("rotation", (0.0, 0.0, 1.0))]["y"])
+    fr = leg_body_frames({"knee_angle": knots})
+    r_f, o_f = fr["femur"]
+    r_p, o_p = fr["patella"]
+    local = np.einsum("fji,fj->fi", r_f, o_p - o_f)
+    want = np.asarray(joint["parent_location"]) + np.stack(
+        [tx, ty, np.full_like(tx, 0.00275)], axis=1)
+    np.testing.assert_allclose(local, want, atol=1e-12)
+    rel = np.einsum("fji,fjk->fik", r_f, r_p)
+    np.testing.assert_allclose(np.arctan2(rel[:, 1, 0], rel[:, 0, 0]), rz, atol=1e-12)
+    same = leg_body_frames({"knee_angle": knots, "knee_angle_beta": knots})
+    np.testing.assert_allclose(same["patella"][1], o_p, atol=0)
+
+
+def test_multi_belly_leg_segments_bulge_away_from_the_hip():
+    """Gluteus maximus / medius and adductor magnus segments are oriented from their
+    neighbours (the deltoid's rule): rotations, the height axis away from the hip centre
+    (their ``inner`` point) in the rest pose, and never flipping over hip flexion and
+    abduction sweeps in 5 deg steps."""
+    table = load_muscle_table()
+    for name in PARTS:
+        assert table.muscle(name).inner_bone == "femur"
+        assert not table.muscle(name).inner_point.any()
+    for leg in (ReferenceLeg(hip_flexion_deg=np.arange(0, 101, 5.0)),
+                ReferenceLeg(hip_adduction_deg=-np.arange(0, 41, 5.0))):
+        st = compute_muscle_states(leg, ReferenceLeg(), table, sides=("right",))
+        hip = leg.origin[("right", "femur")]
+        for name in PARTS:
+            for k in st.rows("right", name):
+                r = st.rotation[:, k]
+                np.testing.assert_allclose(np.einsum("fji,fjk->fik", r, r),
+                                           np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
+                assert np.dot(r[0, :, 1], st.centre[0, k] - hip[0]) > 0, (name, k)
+                turn = np.einsum("fi,fi->f", r[1:, :, 1], r[:-1, :, 1])
+                # no flip (cos -1); the ischial part of the adductor magnus turns fastest,
+                # 32 deg per 5 deg step at hip 80-90 deg, where its neighbours' vectors
+                # (whose cross product is its height axis) come close to parallel
+                assert np.all(turn > 0.8), (name, k, turn.min())

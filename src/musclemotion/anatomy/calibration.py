@@ -381,6 +381,26 @@ def _has_legs(skeleton: Skeleton) -> bool:
     return all(p + b in names for p in "lr" for b in LEG_ASF_BONES)
 
 
+def _aligned(skeleton: Skeleton, j: int, axes_rest: np.ndarray, model_dir: np.ndarray,
+             bone_dir: np.ndarray, model_axis: np.ndarray) -> np.ndarray:
+    """The minimal rotation taking ``model_dir`` onto ``bone_dir`` (world, rest pose), then
+    the twist about ``bone_dir`` that makes ``model_axis`` (a model axis, world, before the
+    rotation) parallel to the nearest of joint ``j``'s rotation-dof axes, so the
+    alignment follows the bone's own axes rather than its rest pose alone."""
+    q = minimal_rotation(model_dir, bone_dir)
+    rots = [d for d in skeleton.bones[j - 1].dof if d in ("rx", "ry", "rz")]
+    if not rots:
+        return q
+    u = q @ model_axis
+    dh = _unit(bone_dir)
+    cands = [axes_rest[:, "xyz".index(r[1])] for r in rots]
+    perp = [c - np.dot(c, dh) * dh for c in cands]
+    best = max(range(len(cands)), key=lambda i: abs(np.dot(_unit(u - np.dot(u, dh) * dh),
+                                                           perp[i])))
+    tw = _hinge_twist(u, dh, cands[best])
+    return axis_angle(dh, tw) @ q
+
+
 def _optional_joint(skeleton: Skeleton, name: str) -> tuple[int, str] | None:
     try:
         return _joint(skeleton, name)
@@ -394,17 +414,23 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
 
     * pelvis on the root: z = from the left to the right hip centre (the ends of
       ``lhipjoint``/``rhipjoint``), y = the ``lowerback`` direction (else the root's rest
-      y axis) made perpendicular to z, x = y x z; scale = hip-centre width over the
-      model's; origin placed so the model's hip centres' midpoint is the subject's;
+      y axis) made perpendicular to z, x = y x z; scale = the geometric mean of the
+      hip-centre width over the model's and the mean femur length over the model's (see
+      the comment in the code); origin placed so the model's hip centres' midpoint is the
+      subject's;
     * femur on ``{l,r}femur``, origin at the hip centre: the minimal rotation taking the
       model's hip -> knee vector onto the bone's direction, then the twist making the
       model's knee axis parallel to the knee hinge (``tibia``'s single rotation dof);
     * tibia on ``tibia``: the minimal rotation of the model's knee -> ankle vector (carried
       by the femur alignment) onto the bone; the model's knee centre at the bone's start;
     * talus and calcaneus on ``foot``: the minimal rotation of the model's ankle -> MTP
-      vector onto the bone (ankle -> ball); origin of the talus at the bone's start;
+      vector onto the bone (ankle -> ball), then the twist about it making the model's
+      mediolateral axis (z) parallel to the nearest of the foot's rotation-dof axes (CMU:
+      ``rx``, the hinge the ASF gives; the model's own ankle axis is 10 deg oblique);
+      origin of the talus at the bone's start;
     * toes on ``toes`` (origin at its start, the MTP; minimal rotation of the toes' +x
-      onto its direction; on ``foot`` when there is no toes bone); scaled as the foot;
+      onto its direction, twisted so the model's lateral axis lies along the nearest
+      rotation-dof axis; on ``foot`` when there is no toes bone); scaled as the foot;
     * patella: on the femur bone at knee angle 0 (the pose moves it with the knee).
     """
     rots, starts, ends, axes = (rest.rotations[0], rest.starts[0], rest.ends[0],
@@ -428,7 +454,17 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
     y = _unit(y)
     a_p = np.column_stack([np.cross(y, z), y, z])
     hip_m = model.leg("hip_in_pelvis")
-    s_p = width / (2.0 * abs(hip_m[2]))
+    # the pelvis scale: the geometric mean of the hip-centre width ratio and the femur
+    # length ratio.  Mocap hip centres are regression estimates (their width is 0.77-1.38
+    # of the model's on the shared CMU/HDM05 subjects, the femur 0.85-1.07): the mean halves
+    # that scatter's effect on the hip muscles' moment arms (the leg fidelity's misses at
+    # +-30%: 72 -> 49 of 1219); the femur still starts at the mocap hip centre, the model's
+    # acetabulum within 1.6 cm of it
+    femurs = [_joint(skeleton, _PREFIX[s] + "femur")[0] for s in SIDES]
+    s_femur = float(np.mean([np.linalg.norm(ends[j] - starts[j]) for j in femurs])) \
+        / model.femur_length_m()
+    s_width = width / (2.0 * abs(hip_m[2]))
+    s_p = float(np.sqrt(s_width * s_femur)) if s_femur > 0 else s_width
     o_p = 0.5 * (hip["right"] + hip["left"]) - s_p * a_p @ np.array([hip_m[0], hip_m[1], 0.0])
     mounts[("", "pelvis")] = _mount(rots, starts, 0, root, a_p, o_p, s_p, False, o_p, a_p)
     align[("", "pelvis")] = 0.0
@@ -468,7 +504,7 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
         twist[side] = float(np.degrees(tw))
         r_f = q_f @ a_p
         s_f = float(np.linalg.norm(d_f) / model.femur_length_m())
-        hip_rest = o_p + s_p * a_p @ d @ hip_m
+        hip_rest = hip[side]                    # the femur starts at the mocap hip centre
         put("femur", jf, nf, r_f, starts[jf], s_f, hip_rest, a_p)
         align[(side, "femur")] = _angle_deg(q_f)
         subj[(side, "femur")] = float(np.linalg.norm(d_f))
@@ -496,7 +532,7 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
         # talus and calcaneus on the foot bone (ankle -> ball of the foot)
         d_a = bone_vec(ja, na)
         m_a = model.foot_vector()
-        q_a = minimal_rotation(r_t @ d @ m_a, d_a)
+        q_a = _aligned(skeleton, ja, axes[ja], r_t @ d @ m_a, d_a, r_t[:, 2])
         r_a = q_a @ r_t
         s_a = float(np.linalg.norm(d_a) / np.linalg.norm(m_a))
         ankle_rest = o_t_rest + s_t * a_p @ d @ model.leg("ankle_in_tibia")
@@ -514,8 +550,8 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
         if toes is not None and skeleton.parents[toes[0] - 1] == ja - 1:
             jo, no = toes
             d_o = ends[jo] - starts[jo]
-            q_o = (minimal_rotation(r_a @ d @ model.leg("toe_direction_in_toes"), d_o)
-                   if np.linalg.norm(d_o) > 1e-9 else np.eye(3))
+            q_o = (_aligned(skeleton, jo, axes[jo], r_a @ d @ model.leg("toe_direction_in_toes"),
+                            d_o, r_a[:, 2]) if np.linalg.norm(d_o) > 1e-9 else np.eye(3))
             put("toes", jo, no, q_o @ r_a, starts[jo], s_a, mtp_rest, a_p)
             align[(side, "toes")] = _angle_deg(q_o @ q_a @ q_t @ q_f)
         else:

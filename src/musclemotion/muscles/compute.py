@@ -2,21 +2,22 @@
 frame at once (loops run over muscles and segments only).
 
 The anatomy object (``musclemotion.anatomy.AnatomyPoses``, or
-:class:`~musclemotion.muscles.reference.ReferenceArm`) must offer
+:class:`~musclemotion.muscles.reference.ReferenceArm` /
+:class:`~musclemotion.muscles.reference.ReferenceLeg`) must offer
 ``to_world(side, bone, points[P, 3]) -> [F, P, 3]`` (world metres of points given in the
-right-side anatomical frame of ``bone``, mirrored for the left side; the thorax and the
-pelvis are asked for as side ``""``, one frame for both sides, and their left-side points
-are mirrored here)
-and ``n_frames``; its
-``times_s``, ``frame_numbers`` and ``fps`` are used when present.
+right-side model frame of ``bone``: Holzbaur for the arm, LaiUhlrich2022 for the leg,
+mirrored for the left side; the mid-line bones, thorax and pelvis, are asked for as side
+``""``, one frame for both sides, and left-side points on them are mirrored here) and
+``n_frames``; its ``times_s``, ``frame_numbers`` and ``fps`` are used when present.  Only
+the muscles whose bones the anatomy poses get rows (:func:`posed_bones`).
 
 Per row (side, muscle, segment):
 
 1. path = origin, via points and wrap arcs, insertion (cones: origin, control points on
    the chest, insertion); ``length_m`` = its polyline length; rest length from the
    anatomical rest pose; ``strain = length / rest - 1``.
-2. size: ``s = rest length / the same path's length on the model at rest``
-   (:class:`~musclemotion.muscles.reference.ReferenceBody`);
+2. size: ``s = rest length / the same path's length on the model at rest`` (Holzbaur arm,
+   LaiUhlrich2022 leg: :class:`~musclemotion.muscles.reference.ReferenceBody`);
    volume ``v = table volume * s^3``; tendon length = ``tendon_fraction * rest length``.
 3. belly length = length - tendon length (at least ``min_belly_fraction`` of its rest
    value); fusiform / deltoid: ellipsoid semi-axes from :mod:`.fusiform` with the
@@ -190,16 +191,11 @@ def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]
         if mirror:                                          # s R diag(1, 1, -1)
             cols = cols * np.array([1.0, 1.0, -1.0])[:, None, None]
         return o, cols
-    try:
-        if bone in MIDLINE_BONES:   # one thorax/pelvis for both sides: mirror left points
-            four = np.asarray(anatomy.to_world("", bone, _BASIS @ MIRROR if mirror
-                                               else _BASIS), dtype=float)
-        else:
-            four = np.asarray(anatomy.to_world(side, bone, _BASIS), dtype=float)  # [F, 4, 3]
-    except KeyError:
-        raise MusclemotionError(f"the anatomy has no {bone} frame, which the muscle table "
-                                f"needs (a skeleton without CMU-style legs has no pelvis "
-                                f"or leg frames)") from None
+    if bone in MIDLINE_BONES:   # one thorax/pelvis for both sides: mirror left points here
+        four = np.asarray(anatomy.to_world("", bone, _BASIS @ MIRROR if mirror else _BASIS),
+                          dtype=float)
+    else:
+        four = np.asarray(anatomy.to_world(side, bone, _BASIS), dtype=float)  # [F, 4, 3]
     o = four[:, 0]
     return o, np.moveaxis(four[:, 1:] - o[:, None, :], 1, 0)
 
@@ -242,7 +238,7 @@ def _tile(a: np.ndarray, s: int) -> np.ndarray:
 def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int = 6) -> dict:
     """World paths of one side, per muscle.  Batches are segment-major: ``path``
     [S, F, P, 3], ``cum`` [S, F, P]; ``length`` [F, S], ``first``/``second`` [F, S, 3] (views);
-    plus each muscle's joint centres (:attr:`_Compiled.joint`) and outward vector, [F, 3]."""
+    plus the GH and AC centres and each muscle's outward vector, [F, 3]."""
     w = comp.world(anatomy, side)                    # [P, F, 3]
 
     def get(i: Id) -> np.ndarray:
@@ -259,9 +255,14 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
 
     tiled: dict[tuple, tuple[np.ndarray, ...]] = {}
 
-    def surface_tiled(name: str, s_n: int) -> tuple[np.ndarray, ...]:
+    def surface_tiled(name: str, s_n: int) -> tuple[np.ndarray | None, ...]:
         if (name, s_n) not in tiled:
-            tiled[(name, s_n)] = tuple(_tile(a, s_n) for a in surface(name))
+            c, ax, radii = surface(name)
+            if comp.surfaces[name][0].type == "sphere":   # only the centre and mean radius
+                tiled[(name, s_n)] = (_tile(c, s_n), None,
+                                      _tile(radii.mean(axis=1, keepdims=True), s_n))
+            else:
+                tiled[(name, s_n)] = tuple(_tile(a, s_n) for a in (c, ax, radii))
         return tiled[(name, s_n)]
 
     # legs between the same two banked points over the same surface (the three triceps
@@ -320,7 +321,9 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
             "inner": {name: get(i) for name, i in comp.inner.items()}}
 
 
-_CHAIN_ITERATIONS = 4
+#: passes over a leg wrapped by several surfaces (the gastrocnemii: 1 pass leaves 0.008 mm,
+#: 2 passes 0.0003 mm from the converged length over knee and ankle sweeps)
+_CHAIN_ITERATIONS = 1
 _POSED: dict[tuple[int, frozenset[str]], tuple[MuscleTable, MuscleTable]] = {}
 
 
@@ -348,22 +351,21 @@ def _posed_part(table: MuscleTable, *anatomies: Any) -> MuscleTable:
             have = b if have is None else have & b
     if have is None:
         return table
-    keep = tuple(n for n in table.names if table.bones_of(n) <= have)
-    if len(keep) == len(table.names):
-        return table
-    if not keep:
-        raise MusclemotionError("the anatomy poses none of the bones the muscle table needs "
-                                f"(it has {', '.join(sorted(have)) or 'none'})")
     key = (id(table), have)
     hit = _POSED.get(key)
     if hit is None or hit[0] is not table:
+        keep = tuple(n for n in table.names if table.bones_of(n) <= have)
+        if not keep:
+            raise MusclemotionError("the anatomy poses none of the bones the muscle table "
+                                    f"needs (it has {', '.join(sorted(have)) or 'none'})")
         if len(_POSED) > 16:
             _POSED.clear()
-        hit = _POSED[key] = (table, table.only(keep))
+        part = table if len(keep) == len(table.names) else table.only(keep)
+        hit = _POSED[key] = (table, part)
     return hit[1]
 
 
-def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray, ...], p: np.ndarray,
+def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray | None, ...], p: np.ndarray,
               q: np.ndarray, wrap_samples: int, *, lazy: bool) -> np.ndarray | None:
     """The points between ``p`` and ``q`` [N, 3] of one leg over the surface of ``wr``
     (``surf`` = its world centre [N, 3], unit axes [N, 3, 3] and radii [N, 3])."""
@@ -375,7 +377,7 @@ def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray, ...], p: np.nda
                              lazy=lazy, quadrant=wr.quadrant,
                              length_m=s.length_m * float(np.mean(radii[:, 0]))
                              / max(float(s.radii_m[0]), 1e-12))
-    if s.type == "sphere":          # needs only the centre and mean radius
+    if s.type == "sphere":          # needs only the centre and mean radius (ax may be None)
         return wrap_sphere(p, q, c, radii.mean(axis=1), max(wrap_samples - 2, 3), lazy=lazy)
     # an ellipsoid on a leg: push the leg's midpoint out of it
     return multi_attachment.control_points(p, q, 1, c, ax, radii)
@@ -402,9 +404,10 @@ def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, p: np.n
                       end[j * f:(j + 1) * f], wrap_samples, lazy=False)
             for j, wr in enumerate(wraps)])
 
-    # each surface alone on the straight leg first, then each between its neighbours
-    arcs = [one(k, p, q) for k in range(len(chain))]
-    for _ in range(_CHAIN_ITERATIONS if len(chain) > 1 else 0):
+    # each surface but the first alone on the straight leg (the first pass starts with the
+    # first between the leg's start and the second), then each between its neighbours
+    arcs = [None] + [one(k, p, q) for k in range(1, len(chain))]
+    for _ in range(_CHAIN_ITERATIONS if len(chain) > 1 else 1):
         for k in range(len(chain)):
             start = p if k == 0 else arcs[k - 1][:, -1]
             end = q if k + 1 == len(chain) else arcs[k + 1][:, 0]
@@ -419,7 +422,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                           frame_numbers: np.ndarray | None = None,
                           wrap_samples: int = 6,
                           feet: Mapping[str, np.ndarray] | None = None) -> MuscleStates:
-    """Muscle states of both arms over all frames of ``anatomy``.
+    """Muscle states of both sides over all frames of ``anatomy``.
 
     Args:
         anatomy: posed anatomical frames, F frames (see the module docstring).

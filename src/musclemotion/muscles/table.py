@@ -1,10 +1,9 @@
 """The muscle table: which muscles exist, where they attach and how big they are (data,
 not code; the file is ``musclemotion/data/muscles/muscles.toml``).
 
-Every point is in the right-side anatomical frame of its bone, metres (Holzbaur-family
-frames for the arm and thorax, LaiUhlrich2022 frames for the pelvis and leg bones; see
-:mod:`musclemotion.anatomy.model`); the left side is the mirror image (the anatomy layer's
-``to_world`` mirrors it).
+Every point is in the right-side anatomical frame of its bone, metres: the Holzbaur frames
+for the arm bones, the LaiUhlrich2022 body frames for the leg bones; the left side is the
+mirror image (the anatomy layer's ``to_world`` mirrors it).
 """
 
 from __future__ import annotations
@@ -21,18 +20,17 @@ try:
 except ModuleNotFoundError:  # Python 3.10: the tomli backport (a dependency there)
     import tomli as tomllib  # type: ignore[no-redef]
 
-from ..anatomy.model import BONES, MIDLINE_BONES
 from ..errors import MusclemotionError
 from .states import KINDS, MUSCLE_NAMES
 
-#: bones a point may be attached to: every anatomical bone (``musclemotion.anatomy``);
-#: the midline bones (thorax, pelvis) have one frame for both sides (side ``""``), and
-#: left-side points on them are mirrored (z -> -z) in that one frame
-__all__ = ["BONES", "MIDLINE_BONES"]
-#: OpenSim wrap-cylinder quadrants: the local axis and the side the path must wrap on
-QUADRANTS = {"+x": (0, 1), "-x": (0, -1), "+y": (1, 1), "-y": (1, -1)}
-#: wrap surface types
-SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
+#: arm bones (Holzbaur frames) and leg bones (LaiUhlrich2022 body frames)
+ARM_BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
+LEG_BONES = ("pelvis", "femur", "patella", "tibia", "talus", "calcaneus", "toes")
+#: bones a point may be attached to
+BONES = ARM_BONES + LEG_BONES
+#: bones on the mid-sagittal plane: one frame for both sides (side ``""``); left-side points
+#: on them are mirrored (z -> -z) in that one frame
+MIDLINE_BONES = ("thorax", "pelvis")
 #: body regions a muscle belongs to (``region`` in the table; the shoulder muscles, deltoid
 #: and pectoralis major included, count as "arms"); filters for ``plot``/``muscles`` and
 #: the viewer's toggles
@@ -53,6 +51,10 @@ def infer_region(bones: set[str] | frozenset[str]) -> str:
     if bones & set(REGION_ARM_BONES):
         return "arms"
     return "trunk"
+#: OpenSim wrap-cylinder quadrants: the local axis and the side the path must wrap on
+QUADRANTS = {"+x": (0, 1), "-x": (0, -1), "+y": (1, 1), "-y": (1, -1)}
+#: wrap surface types
+SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
 
 DEFAULT_TABLE = Path(__file__).resolve().parents[1] / "data" / "muscles" / "muscles.toml"
 
@@ -181,14 +183,6 @@ class MuscleTable:
                 return m
         raise KeyError(name)
 
-    def in_regions(self, regions: tuple[str, ...] | list[str]) -> tuple[str, ...]:
-        """Names of the muscles in any of ``regions`` (of :data:`REGIONS`), table order."""
-        unknown = set(regions) - set(REGIONS)
-        if unknown:
-            raise MusclemotionError(f"unknown region(s) {', '.join(sorted(unknown))}; "
-                                    f"choose from {', '.join(REGIONS)}")
-        return tuple(m.name for m in self.muscles if m.region in regions)
-
     def bones_of(self, name: str) -> frozenset[str]:
         """Every bone muscle ``name`` needs posed (points, wrap and control surfaces)."""
         m = self.muscle(name)
@@ -200,6 +194,14 @@ class MuscleTable:
     def region(self, region: str) -> tuple[str, ...]:
         """Names of the muscles of ``region`` (one of :data:`REGIONS`), in table order."""
         return tuple(m.name for m in self.muscles if m.region == region)
+
+    def in_regions(self, regions: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+        """Names of the muscles in any of ``regions`` (of :data:`REGIONS`), table order."""
+        unknown = set(regions) - set(REGIONS)
+        if unknown:
+            raise MusclemotionError(f"unknown region(s) {', '.join(sorted(unknown))}; "
+                                    f"choose from {', '.join(REGIONS)}")
+        return tuple(m.name for m in self.muscles if m.region in regions)
 
     def only(self, names: tuple[str, ...] | list[str]) -> MuscleTable:
         """A table with only the muscles ``names`` (in table order)."""
@@ -281,13 +283,6 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if kind not in KINDS:
             raise MusclemotionError(f"muscle {name}: kind must be one of {', '.join(KINDS)}",
                                     file=path, line=line)
-        region = m.get("region")
-        if region is None:
-            region = infer_region({p.get("bone") for sg in m.get("segment", [])
-                                   for p in sg.get("points", [])})
-        if region not in REGIONS:
-            raise MusclemotionError(f"muscle {name}: region must be one of "
-                                    f"{', '.join(REGIONS)}", file=path, line=line)
         segs: list[SegmentSpec] = []
         for i, sg in enumerate(m.get("segment", [])):
             points = []
@@ -344,6 +339,13 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if int(m.get("control_points", 0)) > 0 and not cs:
             raise MusclemotionError(f"muscle {name}: control_points needs a control_surface",
                                     file=path, line=line)
+        region = m.get("region")
+        if region is None:
+            region = infer_region({p.get("bone") for sg in m.get("segment", [])
+                                   for p in sg.get("points", [])})
+        if region not in REGIONS:
+            raise MusclemotionError(f"muscle {name}: region must be one of "
+                                    f"{', '.join(REGIONS)}", file=path, line=line)
         inner = m.get("inner", {"bone": "humerus", "at": [0.0, 0.0, 0.0]})
         if inner.get("bone") not in BONES:
             raise MusclemotionError(f"muscle {name}: inner bone must be one of "

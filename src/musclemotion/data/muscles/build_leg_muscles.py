@@ -2,8 +2,9 @@
 ``../anatomy/laiuhlrich2022_leg.json`` from the shared LaiUhlrich2022 numbers (a maintenance
 script, not imported by the library).
 
-Usage: ``python build_leg_muscles.py SHARED/data/anatomy [--check]`` (writes both files;
-``--check``: exit 1 when the shipped files differ from what the data gives).
+Usage: ``python build_leg_muscles.py SHARED/data/anatomy [--check | --table]`` (writes both
+files; ``--check``: exit 1 when the shipped files differ from what the data gives;
+``--table``: print the model-space validation table against the OpenSim reference sweeps).
 
 Sources (shared/data/anatomy/lower_limb, see its README): LaiUhlrich2022.osim
 (stanfordnmbl/opencap-core, Apache-2.0; Rajagopal et al. 2016, IEEE TBME 63:2068; Lai et al.
@@ -17,7 +18,16 @@ path points and wrap cylinders are written as the model gives them.  What the sc
 
 * volumes: PCSA x optimal fibre length, PCSA = max isometric force / sigma (sigma from the
   table's [model]), as for the arm;
-* tendon_fraction = tendon slack length / musculotendon length at the model default pose;
+* the belly/tendon split of the shape: the visible belly's rest length is the muscle length
+  of Ward et al. 2009 (Clin Orthop Relat Res 467:1074, cadaver means, unscaled; an estimate
+  here), at most MAX_BELLY_FRACTION of the model's musculotendon length at its default pose
+  (broad origins put Ward's length beyond the model's single origin point) and ending, on
+  a path over the patella, at its first point there (the quadriceps tendon), and
+  tendon_fraction = 1 - belly / that length (muscles Ward did not measure keep the model's
+  tendon slack length / musculotendon length).  OpenSim's tendon slack length includes the
+  aponeuroses inside a pennate belly, so as a shape it gave bellies of a fifth of their real
+  length (soleus 4 cm long, 20 cm wide).  Only the shape uses the split: lengths and strains
+  are the whole path's, so the model-space fidelity does not depend on it;
 * each wrap cylinder goes on the leg (pair of consecutive points, within the model's
   PathWrap range) that OpenSim's rule picks most often over the reference sweeps (a leg that
   cuts the cylinder first, else the wrapped leg of least length change), evaluated on
@@ -77,15 +87,35 @@ FUSIFORM = {
     "adductor_longus": (0.7, 0.3, "femur", (0, 0, -1)),
     "adductor_brevis": (0.7, 0.3, "femur", (0, 0, -1)),
 }
-# multi-belly: name -> (model parts side by side, height_to_width, proximal_tendon_share)
+# multi-belly: name -> (model parts side by side, height_to_width, proximal_tendon_share,
+# the femur point the segments' height axes point away from in the rest pose: the hip centre)
 MULTI = {
     "gluteus_maximus": (("gluteus_maximus_1", "gluteus_maximus_2", "gluteus_maximus_3"),
-                        0.5, 0.3),
-    "gluteus_medius": (("gluteus_medius_1", "gluteus_medius_2", "gluteus_medius_3"), 0.5, 0.3),
+                        0.5, 0.3, (0.0, 0.0, 0.0)),
+    "gluteus_medius": (("gluteus_medius_1", "gluteus_medius_2", "gluteus_medius_3"), 0.5, 0.3,
+                       (0.0, 0.0, 0.0)),
     "adductor_magnus": (("adductor_magnus_proximal", "adductor_magnus_middle",
-                         "adductor_magnus_distal", "adductor_magnus_ischial"), 0.6, 0.3),
+                         "adductor_magnus_distal", "adductor_magnus_ischial"), 0.6, 0.3,
+                        (0.0, 0.0, 0.0)),
 }
 QUADRANT = {"x": "+x", "-x": "-x", "y": "+y", "-y": "-y", "all": None}
+#: muscle length (cm; from the most proximal to the most distal fibres), Ward et al. 2009,
+#: Clin Orthop Relat Res 467:1074 (21 cadaver limbs, means; PMC2650051): the rest length of
+#: the visible belly, an estimate for our bodies (used unscaled; multi-belly muscles: the
+#: whole muscle's, for each segment).  Ward did not measure the tensor fasciae latae.
+WARD2009_MUSCLE_LENGTH_CM = {
+    "psoas": 24.25, "iliacus": 20.61, "gluteus_maximus": 26.95, "gluteus_medius": 19.99,
+    "sartorius": 44.81, "rectus_femoris": 36.28, "vastus_lateralis": 27.34,
+    "vastus_intermedius": 41.20, "vastus_medialis": 43.90, "gracilis": 28.69,
+    "adductor_longus": 21.84, "adductor_brevis": 15.39, "adductor_magnus": 37.90,
+    "biceps_femoris_long": 34.73, "biceps_femoris_short": 22.39, "semitendinosus": 29.67,
+    "semimembranosus": 29.34, "tibialis_anterior": 25.98, "peroneus_longus": 27.08,
+    "gastrocnemius_medial": 26.94, "gastrocnemius_lateral": 22.35, "soleus": 40.54,
+    "tibialis_posterior": 31.03,
+}
+#: the belly covers at most this fraction of the musculotendon path at rest (an estimate:
+#: at least 15% is free tendon, e.g. the patellar tendon of the vasti, ~4 cm of their ~28)
+MAX_BELLY_FRACTION = 0.85
 
 
 def _rows(anatomy_dir: Path, name: str, model: str = MODEL) -> list[dict[str, str]]:
@@ -240,6 +270,21 @@ def _choose_legs(points: list[tuple[str, list[float]]], wraps: list[dict], rng: 
     return chosen, note
 
 
+def _to_first_patella_point(points: list[tuple[str, list[float]]], model: dict) -> float | None:
+    """Straight-line path length (m) from the origin to the first point on the patella at
+    the model default pose (``None``: no such point): the quadriceps tendon's insertion, so
+    the belly ends there and the quadriceps and patellar tendons lie beyond."""
+    from musclemotion.muscles.reference import ReferenceLeg
+
+    bones = [b for b, _ in points]
+    if "patella" not in bones:
+        return None
+    leg = ReferenceLeg(model=model)
+    world = np.array([leg.to_world("right", b, np.array([at]))[0, 0] for b, at in points])
+    k = bones.index("patella")
+    return float(np.linalg.norm(np.diff(world[:k + 1], axis=0), axis=1).sum())
+
+
 def _fmt(v: float) -> str:
     return f"{v:.6f}"
 
@@ -278,9 +323,9 @@ def leg_section(anatomy_dir: Path) -> str:
         surfaces.setdefault(name, s)
         return s
 
-    def part(key: str) -> tuple[list[str], list[str], float, float]:
-        """TOML lines of one segment's points and wraps, its volume and tendon fraction,
-        plus notes."""
+    def part(key: str, muscle: str) -> tuple[list[str], list[str], float]:
+        """TOML lines of one segment's rest belly length, tendon fraction, points and
+        wraps, its notes and its volume (``muscle``: our name, for the belly length)."""
         rows = sorted(pts[key], key=lambda r: int(r["point_index"]))
         points = [(BODY_BONE[r["body"]], _floats(f"{r['x_m']} {r['y_m']} {r['z_m']}"))
                   for r in rows]
@@ -304,8 +349,27 @@ def leg_section(anatomy_dir: Path) -> str:
         p = par[key]
         f_max, l_opt = float(p["max_isometric_force_N"]), float(p["optimal_fiber_length_m"])
         vol = f_max / SIGMA_PA * l_opt
-        tfrac = float(p["tendon_slack_length_m"]) / float(p["mt_length_at_model_default_pose_m"])
-        lines = ["points = ["]
+        mt = float(p["mt_length_at_model_default_pose_m"])
+        if muscle in WARD2009_MUSCLE_LENGTH_CM:
+            ward = WARD2009_MUSCLE_LENGTH_CM[muscle] / 100.0
+            belly = min(ward, MAX_BELLY_FRACTION * mt)
+            why = (f"Ward 2009 muscle length {ward:.4f} m" + (
+                f", capped at {MAX_BELLY_FRACTION} of the path" if belly < ward else ""))
+            on_patella = _to_first_patella_point(points, model)
+            if on_patella is not None:
+                share = FUSIFORM[muscle][1] if muscle in FUSIFORM else MULTI[muscle][2]
+                # prox + belly <= on_patella, prox = share * (mt - belly)
+                end = (on_patella - share * mt) / (1.0 - share)
+                if end < belly:
+                    belly = end
+                    why = (f"Ward 2009 muscle length {ward:.4f} m, ending at the path's "
+                           "first point on the patella")
+        else:
+            belly = mt - float(p["tendon_slack_length_m"])
+            why = "not in Ward 2009: path - LaiUhlrich2022 tendon slack length"
+        tfrac = 1.0 - belly / mt
+        lines = [f"belly_length_estimate_m = {belly:.6f}   # {why}",
+                 f"tendon_fraction = {tfrac:.6f}", "points = ["]
         lines += [f'  {{ bone = "{b}", at = {_vec(at)}, role = "{role}" }},'
                   for (b, at), role in zip(points, roles, strict=True)]
         lines.append("]")
@@ -314,7 +378,7 @@ def leg_section(anatomy_dir: Path) -> str:
             extra = f', quadrant = "{s["quadrant"]}"' if s["quadrant"] else ", direction = 0"
             ws.append(f'{{ surface = "{s["name"]}", leg = {leg}{extra} }}')
         lines.append("wraps = [" + ", ".join(ws) + "]")
-        return lines, notes, vol, tfrac
+        return lines, notes, vol
 
     out = [BEGIN,
            "# Leg muscles of both legs (right side given; left = mirror z -> -z), region \"legs\".",
@@ -336,13 +400,25 @@ def leg_section(anatomy_dir: Path) -> str:
            "#   fibre lengths printed by the script); none of its numbers is used.",
            "# Volumes: PCSA x l_opt, PCSA = max_isometric_force_N / [model] specific_tension_Pa "
            "(as the arm;",
-           "#   Rajagopal 2016 derived the forces from MRI volumes with the same 0.6 MPa). "
-           "tendon_fraction =",
-           "#   tendon slack length / musculotendon length at the model default pose; the "
-           "quadriceps'",
-           "#   distal tendon (over the patella to the tibial tuberosity) is the patellar "
-           "tendon, the",
-           "#   triceps surae's (to the calcaneus) the Achilles tendon.",
+           "#   Rajagopal 2016 derived the forces from MRI volumes with the same 0.6 MPa).",
+           "# Belly and tendons (the shape only; lengths and strains are the whole path's): "
+           "belly_length_estimate_m",
+           "#   (informational, not read by the library) is the visible belly's rest length "
+           "at model size, an",
+           "#   ESTIMATE: the muscle length of Ward et al. 2009 (Clin Orthop Relat Res "
+           "467:1074, its",
+           "#   architecture table, cadaver means, unscaled; multi-belly: the whole muscle's), at "
+           f"most {MAX_BELLY_FRACTION} of",
+           "#   model_default_length_m (the musculotendon length at the model default pose) "
+           "and ending,",
+           "#   on a path over the patella, at its first point there; tendon_fraction",
+           "#   = 1 - belly_length_estimate_m / that length.  (OpenSim's tendon slack length "
+           "includes the",
+           "#   aponeuroses inside pennate bellies: as a shape it made bellies a fifth as "
+           "long and far too",
+           "#   wide.)  The quadriceps' distal tendon (over the patella to the tibial "
+           "tuberosity) is the",
+           "#   patellar tendon, the triceps surae's (to the calcaneus) the Achilles tendon.",
            "# Wraps: the model's cylinders; each on the leg OpenSim's rule picks most often over "
            "the",
            "#   reference sweeps (the script says when it would switch legs); quadrant = the "
@@ -353,14 +429,15 @@ def leg_section(anatomy_dir: Path) -> str:
            "the anatomy.",
            "# Estimates (not from the model): height_to_width, proximal_tendon_share, outward "
            "vectors,",
-           "#   and the inner point multi-belly segments' height axes point away from (the hip "
-           "centre).",
+           "#   and the inner point multi-belly segments' height axes point away from at rest "
+           "(the hip",
+           "#   centre).",
            "# Regenerate: python src/musclemotion/data/muscles/build_leg_muscles.py "
            "SHARED/data/anatomy", ""]
     body: list[str] = []
     checks = []
     for name, (ratio, share, ob, ov) in FUSIFORM.items():
-        lines, notes, vol, tfrac = part(name)
+        lines, notes, vol = part(name, name)
         p = par[name]
         if name in g2392:
             checks.append((name, float(p["optimal_fiber_length_m"]),
@@ -376,10 +453,9 @@ def leg_section(anatomy_dir: Path) -> str:
                  f"model_default_length_m = {float(p['mt_length_at_model_default_pose_m']):.6f}",
                  f"height_to_width = {ratio}", f"proximal_tendon_share = {share}",
                  f'outward = {{ bone = "{ob}", vector = {_vec(ov)} }}', "",
-                 "[[muscle.segment]]", f"volume_m3 = {vol:.6e}",
-                 f"tendon_fraction = {tfrac:.6f}", *lines, ""]
-    for name, (parts, ratio, share) in MULTI.items():
-        segs = [part(k) for k in parts]
+                 "[[muscle.segment]]", f"volume_m3 = {vol:.6e}", *lines, ""]
+    for name, (parts, ratio, share, inner) in MULTI.items():
+        segs = [part(k, name) for k in parts]
         notes = [n for s in segs for n in s[1]]
         body += ["[[muscle]]", f'name = "{name}"', 'kind = "multi_belly"', 'region = "legs"',
                  "source = " + json.dumps(
@@ -389,13 +465,16 @@ def leg_section(anatomy_dir: Path) -> str:
         if notes:
             body.append("note = " + json.dumps("; ".join(notes)))
         body += [f"height_to_width = {ratio}", f"proximal_tendon_share = {share}",
-                 'inner = { bone = "femur", at = [0.000000, 0.000000, 0.000000] }', ""]
-        for k, (lines, _, vol, tfrac) in zip(parts, segs, strict=True):
+                 f'inner = {{ bone = "femur", at = {_vec(inner)} }}', ""]
+        for k, (lines, _, vol) in zip(parts, segs, strict=True):
             p = par[k]
             body += ["[[muscle.segment]]", f'model_part = "{p["model_muscle"]}"',
                      f"max_isometric_force_N = {float(p['max_isometric_force_N']):.4f}",
                      f"optimal_fibre_length_m = {float(p['optimal_fiber_length_m']):.6f}",
-                     f"volume_m3 = {vol:.6e}", f"tendon_fraction = {tfrac:.6f}", *lines, ""]
+                     f"tendon_slack_length_m = {float(p['tendon_slack_length_m']):.6f}",
+                     "model_default_length_m = "
+                     f"{float(p['mt_length_at_model_default_pose_m']):.6f}",
+                     f"volume_m3 = {vol:.6e}", *lines, ""]
     for s in surfaces.values():
         out += [f"[surface.{s['name']}]", 'type = "cylinder"', f'bone = "{s["bone"]}"',
                 f"centre = {_vec(s['centre'])}", f"rotation_xyz_rad = {_vec(s['rotation'])}",
@@ -419,11 +498,77 @@ def model_json_text(anatomy_dir: Path) -> str:
     return json.dumps(leg_model(anatomy_dir), indent=1) + "\n"
 
 
+def validation_table(anatomy_dir: Path) -> str:
+    """Markdown: per sweep and leg muscle (segment), our musculotendon length on the model
+    (:class:`~musclemotion.muscles.reference.ReferenceLeg`, shipped table) against
+    OpenSim's: the largest difference, the relative change over the sweep (from its 0 deg,
+    to each end) and -dL/dtheta at a quarter, half and three quarters of the sweep; muscles
+    OpenSim's length does not change over a sweep (by 0.1%) are left out of it."""
+    from musclemotion.muscles import compute_muscle_states, load_muscle_table
+    from musclemotion.muscles.reference import ReferenceLeg
+
+    table = load_muscle_table()
+    parts = {name: spec[0] for name, spec in MULTI.items()}
+    lines = []
+    for sweep, (ang, args) in _sweeps(anatomy_dir).items():
+        path = anatomy_dir / "reference" / f"lower_limb_{sweep}.csv"
+        with open(path, newline="") as fh:
+            both = list(csv.DictReader(x for x in fh if not x.startswith("#")))
+        rows = [r for r in both if r["source_model"] == MODEL]
+        col = next(k for k in rows[0] if k.endswith("_deg"))
+        ref = {(r["muscle_key"], float(r[col])): r for r in rows}
+        g23 = {(r["muscle_key"], float(r[col])): float(r["mt_length_m"]) for r in both
+               if r["source_model"] == "gait2392"}
+        picks = [ang[len(ang) // 4], ang[len(ang) // 2], ang[3 * len(ang) // 4]]
+        st = compute_muscle_states(ReferenceLeg(**args), ReferenceLeg(), table,
+                                   sides=("right",), wrap_samples=12)
+        key_arg = next(iter(args))
+        h = 0.5
+        sign = -1.0 if sweep == "hip_abduction" else 1.0
+        fine = {k: (np.ravel([[a - h, a + h] for a in picks]) * sign if k == key_arg else v)
+                for k, v in args.items()}
+        st_d = compute_muscle_states(ReferenceLeg(**fine), ReferenceLeg(), table,
+                                     sides=("right",), wrap_samples=12)
+        i0 = 0 if sweep == "knee_flexion_hip90" else int(np.argmin(np.abs(ang)))
+        lines += [f"### {sweep.replace('_', ' ')} ({ang[0]:g} to {ang[-1]:g} deg)", "",
+                  "| muscle | max abs(L - L_OpenSim) mm | change to "
+                  f"{ang[0]:g} ours / OpenSim | change to {ang[-1]:g} ours / OpenSim | "
+                  + " | ".join(f"-dL/dθ at {a:g} ours / OpenSim mm" for a in picks)
+                  + f" | gait2392 change to {ang[0]:g} / {ang[-1]:g} |",
+                  "| --- | ---: | ---: | ---: |" + " ---: |" * (len(picks) + 1)]
+        for name in table.region("legs"):
+            for seg, key in enumerate(parts.get(name, (name,))):
+                k = st.row("right", name, seg)
+                ours = st.length_m[:, k]
+                theirs = np.array([float(ref[(key, a)]["mt_length_m"]) for a in ang])
+                d = st_d.length_m[:, k].reshape(-1, 2)
+                arm = -(d[:, 1] - d[:, 0]) / math.radians(2 * h)
+                cells = [f"{o * 1000:.1f} / {float(ref[(key, a)]['minus_dL_dtheta_m']) * 1000:.1f}"
+                         for o, a in zip(arm, picks, strict=True)]
+                c0 = (ours[0] / ours[i0] - 1, theirs[0] / theirs[i0] - 1)
+                c1 = (ours[-1] / ours[i0] - 1, theirs[-1] / theirs[i0] - 1)
+                if max(abs(c0[1]), abs(c1[1])) < 1e-3:      # does not cross the joint
+                    continue
+                if all((key, a) in g23 for a in (ang[0], ang[i0], ang[-1])):
+                    g0, gz, g1 = (g23[(key, a)] for a in (ang[0], ang[i0], ang[-1]))
+                    gait = f"{g0 / gz - 1:+.1%} / {g1 / gz - 1:+.1%}"
+                else:
+                    gait = "(not in gait2392)"
+                lines.append(f"| {key} | {np.max(np.abs(ours - theirs)) * 1000:.2f} | "
+                             f"{c0[0]:+.1%} / {c0[1]:+.1%} | {c1[0]:+.1%} / {c1[1]:+.1%} | "
+                             + " | ".join(cells) + f" | {gait} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0].startswith("-"):
         print(__doc__)
         return 2
     anatomy_dir = Path(argv[0])
+    if "--table" in argv:
+        print(validation_table(anatomy_dir))
+        return 0
     section = leg_section(anatomy_dir)
     toml_text = merged_toml(TOML.read_text(encoding="utf-8"), section)
     js = model_json_text(anatomy_dir)
