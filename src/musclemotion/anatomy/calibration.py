@@ -9,7 +9,14 @@ Two steps, as the source presentation names them:
    * forearm (ulna, radius): subject elbow -> wrist over 0.258 m.  CMU splits the
      forearm into ``rradius`` and ``rwrist`` (whose only dof, ``ry``, is the forearm
      twist), so the subject's wrist is the END of ``rwrist`` when that bone exists and
-     continues ``rradius``; otherwise the end of ``rradius``;
+     continues ``rradius``; otherwise the end of ``rradius``.  The forearm *tapers*
+     (:meth:`BoneMount.shape`): its scale runs from the humerus scale at the elbow to
+     this one at the wrist.  CMU's elbow centre splits the arm unevenly (forearm /
+     humerus scale 0.75 to 1.30 over the shared skeletons, against 0.89 +- ~0.05 in
+     adults), so a forearm scaled as a whole put the elbow muscles' insertions 3-5 cm
+     from the elbow too far or too near for the humerus they belong to: relative
+     length changes over elbow flexion were up to 24 % off OpenSim's; with the taper
+     all six elbow muscles are within 9 % on every shared skeleton;
    * shoulder girdle (clavicle, scapula): the subject's jugular notch -> GH distance over
      the model's (0.171 m); CMU's ``rclavicle`` runs from the neck base to the shoulder
      joint, so GH is that bone's end;
@@ -116,6 +123,10 @@ class BoneMount:
         mirror: True on the left side (local points are mirrored z -> -z).
         rest_origin_m: ``[3]`` origin at the anatomical rest pose, world metres.
         rest_rotation: ``[3, 3]`` rotation at the anatomical rest pose.
+        near_scale: the scale at the frame's origin when the bone is *tapered* (the
+            forearm: see :meth:`shape`); ``None`` = uniform ``scale``.
+        far_point: ``[3]`` the model point (right-side frame, metres) where a taper
+            reaches ``scale`` (the forearm: the wrist).
     """
 
     joint: str
@@ -125,6 +136,50 @@ class BoneMount:
     mirror: bool
     rest_origin_m: np.ndarray
     rest_rotation: np.ndarray
+    near_scale: float | None = None
+    far_point: np.ndarray | None = None
+    taper_origin: np.ndarray | None = None
+
+    def _taper(self, p: np.ndarray) -> np.ndarray:
+        w = np.asarray(self.far_point, dtype=float)
+        t = np.clip(p @ w / float(w @ w), 0.0, 1.0)
+        a = self.near_scale / self.scale
+        return p * (a + (1.0 - a) * t)[..., None]
+
+    def shape(self, points: np.ndarray) -> np.ndarray:
+        """Right-side model points ``[..., 3]`` (metres) as the frame's uniform ``scale``
+        must carry them: world = origin + ``scale * R @ shape(p)``.
+
+        Uniform bones: ``p``.  A tapered bone (the forearm) scales each point ``q`` of the
+        taper's frame (``q = p + taper_origin``; the ulna's frame for both forearm bones)
+        by ``near_scale + (scale - near_scale) * t`` about that frame's origin, ``t`` =
+        the point's fraction of the way to ``far_point`` (clipped to 0..1): the elbow's
+        neighbourhood takes ``near_scale`` and the wrist lands where ``scale`` puts it.
+        """
+        p = np.asarray(points, dtype=float)
+        if self.near_scale is None or self.far_point is None:
+            return p
+        c = np.zeros(3) if self.taper_origin is None else np.asarray(self.taper_origin)
+        return self._taper(p + c) - self._taper(c)
+
+    def unshape(self, points: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`shape` (``[..., 3]`` metres)."""
+        q = np.asarray(points, dtype=float)
+        if self.near_scale is None or self.far_point is None:
+            return q
+        c = np.zeros(3) if self.taper_origin is None else np.asarray(self.taper_origin)
+        q = q + self._taper(c)
+        w = np.asarray(self.far_point, dtype=float)
+        a = self.near_scale / self.scale
+        b = 1.0 - a
+        tau = q @ w / float(w @ w)              # = t (a + b t) on 0 <= t <= 1
+        if abs(b) < 1e-12:
+            t = tau / a
+        else:
+            t = 2.0 * tau / (a + np.sqrt(np.maximum(a * a + 4.0 * b * tau, 0.0)))
+        t = np.where(tau <= 0.0, tau / a, np.where(tau >= 1.0, tau, t))
+        f = a + b * np.clip(t, 0.0, 1.0)
+        return q / f[..., None] - c
 
 
 @dataclass(frozen=True)
@@ -240,12 +295,18 @@ def calibrate(skeleton: Skeleton) -> Calibration:
     mod: dict[tuple[str, str], float] = {("", "thorax"): float(abs(gh_model[2]))}
 
     def mount(key: tuple[str, str], j: int, name: str, rot: np.ndarray, origin: np.ndarray,
-              scale: float, mirror: bool, rest_o: np.ndarray, rest_r: np.ndarray) -> None:
+              scale: float, mirror: bool, rest_o: np.ndarray, rest_r: np.ndarray,
+              near: float | None = None, far: np.ndarray | None = None,
+              taper_origin: np.ndarray | None = None) -> None:
         r_j = rots[j]
         mounts[key] = BoneMount(joint=name, rotation=r_j.T @ rot,
                                 offset_m=r_j.T @ (origin - starts[j]), scale=float(scale),
                                 mirror=mirror, rest_origin_m=np.array(rest_o, dtype=float),
-                                rest_rotation=np.array(rest_r, dtype=float))
+                                rest_rotation=np.array(rest_r, dtype=float),
+                                near_scale=None if near is None else float(near),
+                                far_point=None if far is None else np.array(far, dtype=float),
+                                taper_origin=None if taper_origin is None
+                                else np.array(taper_origin, dtype=float))
 
     mount(("", "thorax"), j_thorax, n_thorax, a_thorax, o_thorax, s_thorax, False,
           o_thorax, a_thorax)
@@ -321,10 +382,14 @@ def calibrate(skeleton: Skeleton) -> Calibration:
         r_u = q_f @ r_h
         s_f = float(np.linalg.norm(d_f) / np.linalg.norm(m_f))
         elbow_rest = gh[side] + s_h * a_thorax @ m_h
-        mount((side, "ulna"), jr, nr, r_u, starts[jr], s_f, mirror, elbow_rest, a_thorax)
-        o_rad = starts[jr] + s_f * r_u @ d @ model.radius_in_ulna()
-        o_rad_rest = elbow_rest + s_f * a_thorax @ d @ model.radius_in_ulna()
-        mount((side, "radius"), jr, nr, r_u, o_rad, s_f, mirror, o_rad_rest, a_thorax)
+        # the forearm tapers from the humerus scale at the elbow to s_f at the wrist
+        mount((side, "ulna"), jr, nr, r_u, starts[jr], s_f, mirror, elbow_rest, a_thorax,
+              s_h, model.wrist_in_ulna())
+        rad = mounts[(side, "ulna")].shape(model.radius_in_ulna())
+        o_rad = starts[jr] + s_f * r_u @ d @ rad
+        o_rad_rest = elbow_rest + s_f * a_thorax @ d @ rad
+        mount((side, "radius"), jr, nr, r_u, o_rad, s_f, mirror, o_rad_rest, a_thorax,
+              s_h, model.wrist_in_ulna(), model.radius_in_ulna())
         ang_f = float(np.degrees(np.arccos(np.clip((np.trace(q_f @ q_h) - 1) / 2, -1, 1))))
         align[(side, "ulna")] = align[(side, "radius")] = ang_f
         subj[(side, "forearm")] = float(np.linalg.norm(d_f))

@@ -79,6 +79,9 @@ class AnatomyPoses:
     def to_world(self, side: str, bone: str, points: np.ndarray) -> np.ndarray:
         """Points in the RIGHT-side Holzbaur frame of ``bone`` (metres, model size) to world.
 
+        The forearm bones taper (:meth:`~musclemotion.anatomy.calibration.BoneMount.shape`):
+        near the elbow they take the humerus scale, at the wrist the forearm's.
+
         ``points`` ``[P, 3]`` -> ``[F, P, 3]`` world metres; a single point ``[3]`` gives
         ``[F, 3]``.  Left side: mirrored z -> -z in the local frame, then carried by the
         (right-handed) left frame; all sides scaled by the calibration scale.
@@ -86,7 +89,8 @@ class AnatomyPoses:
         key = bone_key(side, bone)
         p = np.asarray(points, dtype=float)
         single = p.ndim == 1
-        p2 = p.reshape(-1, 3)
+        p2 = self.calibration.mounts[key].shape(p.reshape(-1, 3)) if key in \
+            self.calibration.mounts else p.reshape(-1, 3)
         if key[0] == "left":
             p2 = p2 @ MIRROR
         out = (self.origins[key][:, None, :]
@@ -104,6 +108,8 @@ class AnatomyPoses:
         p = np.einsum("fji,fpj->fpi", self.rotations[key], rel) / self.scales[key]
         if key[0] == "left":
             p = p @ MIRROR
+        if key in self.calibration.mounts:
+            p = self.calibration.mounts[key].unshape(p)
         return p[:, 0] if single else p
 
     def joint_centre(self, side: str, name: str) -> np.ndarray:

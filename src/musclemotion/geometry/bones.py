@@ -494,6 +494,8 @@ def bone_meshes(calibration: Calibration, model_meshes: Mapping[str, Mesh] | Non
     for key, mount in calibration.mounts.items():
         side, bone = key
         m = cache[bone]
+        if mount.near_scale is not None:        # the tapered forearm (BoneMount.shape)
+            m = Mesh(vertices=mount.shape(m.vertices), faces=m.faces, normals=m.normals)
         r = MIRROR if side == "left" else np.eye(3)
         out[key] = transform_mesh(m, r, np.zeros(3), mount.scale)
     return out

@@ -106,15 +106,20 @@ class _Compiled:
         """World positions ``[P, F, 3]`` (point-major) of every banked point (global index,
         see :meth:`index`).
 
-        ``to_world`` is affine (rotation, mirror, uniform scale, translation), so it is asked
+        ``to_world`` is affine (rotation, mirror, uniform scale, translation) once a tapered
+        bone's points are shaped (``calibration.mounts[...].shape``), so it is asked
         only for the bone origin and the three unit points; the map is then applied to all
         of a bone's points with one 2-D product of homogeneous points ``[n, 4]`` and the
         map's rows ``[4, F * 3]``.  The product is an einsum, not ``matmul``: with a
         3-long inner axis BLAS gains nothing, and its threads cost 2-3 times the CPU time
         on a shared machine."""
         out = None
+        cal = getattr(anatomy, "calibration", None)
         for b, pts in self.homogeneous.items():
             o, cols = _affine(anatomy, side, b)     # [F, 3], [3, F, 3]: image of unit j
+            mount = getattr(cal, "mounts", {}).get(("", b) if b == "thorax" else (side, b))
+            if mount is not None and mount.near_scale is not None:   # a tapered forearm
+                pts = np.hstack([mount.shape(pts[:, :3]), pts[:, 3:]])
             f = o.shape[0]
             if out is None:
                 out = np.empty((self.n_points, f, 3))
