@@ -301,7 +301,10 @@ def test_attachment_points_ride_rigidly_on_their_bones(cmu55):
             np.testing.assert_allclose(dist, np.broadcast_to(dist[0], dist.shape), atol=1e-12)
             pair = np.linalg.norm(w[:, 0] - w[:, 2], axis=-1)
             np.testing.assert_allclose(pair, pair[0], atol=1e-12)
-            # fixed in the mocap bone's own axis frame, too
+            # fixed in the mocap bone's own axis frame, too (not the radius: it rolls
+            # about the forearm with the wrist's twist, tests/test_forearm_twist.py)
+            if bone == "radius":
+                continue
             j = poses.index(sk.bone(side[0] + mocap).name)
             loc = np.einsum("fji,fpj->fpi", poses.axes[:, j], w - poses.starts[:, j, None])
             np.testing.assert_allclose(loc, np.broadcast_to(loc[0], loc.shape), atol=1e-9)

@@ -50,8 +50,9 @@ skin-motion and marker-placement error of a centimetre or more; the CMU clavicle
 at the neck base rather than at the SC joint, so the anatomical SC joint slides over the
 thorax by up to ~2 cm when the clavicle elevates (GH is kept exactly at the mocap
 shoulder, which matters more for the shoulder muscles); the hands are coarse (a few
-rigid segments; forearm pronation/supination is not applied to the radius, which keeps
-the model's fixed offset from the ulna, palm forward relative to the elbow).
+rigid segments); forearm pronation/supination rolls the radius about an axis from its
+head to the wrist centre (:mod:`~musclemotion.anatomy.frames`), not the anatomical
+radial-head-to-ulnar-head axis.
 """
 
 from __future__ import annotations

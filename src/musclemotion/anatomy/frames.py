@@ -14,7 +14,13 @@ its mocap bone as :mod:`~musclemotion.anatomy.calibration` fixed it:
   lateral end by up to ~2 cm at full elevation: the clavicle keeps riding on the mocap);
 * humerus on ``rhumerus`` (origin at GH = the bone's start);
 * ulna on ``rradius`` (origin at the elbow = the bone's start); radius = the ulna frame
-  plus the model's fixed offset (no pronation/supination).
+  plus the model's fixed offset, rolled about the forearm by the mocap's forearm twist
+  (pronation/supination): CMU's ``rwrist`` (child of ``rradius``, dof ``ry``) turns
+  about the forearm's long axis, and the radius turns with it by the same angle
+  (:func:`forearm_twist_rad`) about the line from its head (the radius origin) to the
+  wrist centre, so it carries the biceps insertion while the wrist -- and with it the
+  hand, which rides on ``rwrist`` -- stays where the mocap puts it (the anatomical axis
+  runs to the ulnar head, ~2 cm medial of that wrist centre: a simplification).
 
 Points of a bone are given in the RIGHT-side frame (model size, metres); on the left they
 are mirrored (z -> -z) before the left frame (right-handed, columns x anterior,
@@ -151,11 +157,60 @@ def pose_anatomy(skeleton: Skeleton, poses: Poses, calibration: Calibration | No
         rotations[key] = r_j @ m.rotation
         origins[key] = poses.starts[:, j] + r_j @ m.offset_m
         scales[key] = m.scale
+    _roll_radii(skeleton, poses, cal, rotations)
     if scapulohumeral_rhythm:
         _apply_rhythm(origins, rotations, scales)
     return AnatomyPoses(origins=origins, rotations=rotations, scales=scales,
                         times_s=poses.times_s,
                         frame_numbers=np.asarray(poses.frame_numbers), calibration=cal)
+
+
+def forearm_twist_rad(skeleton: Skeleton, poses: Poses, side: str) -> np.ndarray | None:
+    """``[F]`` forearm twist of ``side`` (radians, in (-pi, pi]; 0 at the ASF rest pose):
+    the turn of the mocap wrist bone relative to the radius bone about the wrist bone's
+    rest direction (the twist part of their relative rotation), signed about the
+    direction elbow -> wrist.  ``None`` when no ``rwrist``/``lwrist`` continues
+    ``rradius``/``lradius``."""
+    from ..kinematics import rest_pose
+
+    names = [n.lower() for n in poses.joint_names]
+    p = "r" if side == "right" else "l"
+    if p + "radius" not in names or p + "wrist" not in names:
+        return None
+    jr, jw = names.index(p + "radius"), names.index(p + "wrist")
+    if int(poses.parents[jw]) != jr:
+        return None
+    rest = rest_pose(skeleton)
+    r0, w0 = rest.rotations[0, jr], rest.rotations[0, jw]
+    d = rest.ends[0, jw] - rest.starts[0, jw]
+    if np.linalg.norm(d) < 1e-12:
+        return None
+    a = r0.T @ (d / np.linalg.norm(d))                 # twist axis in the radius bone
+    rel = np.einsum("fji,fjk->fik", poses.rotations[:, jr], poses.rotations[:, jw])
+    delta = rel @ (r0.T @ w0).T                         # [F, 3, 3] in the radius bone
+    # twist of delta about a: with the quaternion (w, v) of delta, 2 atan2(v . a, w);
+    # 4 w v = (R32 - R23, R13 - R31, R21 - R12) and 4 w^2 = 1 + trace
+    v = np.stack([delta[:, 2, 1] - delta[:, 1, 2], delta[:, 0, 2] - delta[:, 2, 0],
+                  delta[:, 1, 0] - delta[:, 0, 1]], axis=1)
+    phi = 2.0 * np.arctan2(v @ a, 1.0 + np.trace(delta, axis1=1, axis2=2))
+    return np.mod(phi + np.pi, 2.0 * np.pi) - np.pi
+
+
+def _roll_radii(skeleton: Skeleton, poses: Poses, cal: Calibration,
+                rotations: dict) -> None:
+    """Turn each radius frame by its forearm twist about the axis from its origin to the
+    wrist centre (in place; the origin lies on the axis and stays)."""
+    for side in SIDES:
+        key = (side, "radius")
+        if key not in rotations:
+            continue
+        phi = forearm_twist_rad(skeleton, poses, side)
+        if phi is None:
+            continue
+        axis = cal.mounts[key].shape(model.wrist_in_radius())
+        if side == "left":
+            axis = MIRROR @ axis
+        rotations[key] = rotations[key] @ axis_angle(axis, phi)
 
 
 def humeral_elevation_rad(anat: AnatomyPoses, side: str) -> np.ndarray:

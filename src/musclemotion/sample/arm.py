@@ -65,12 +65,16 @@ class ArmAngles:
         elbow_flexion_deg: brings the forearm forward and up (90 = forearm
             perpendicular to the humerus, pointing forward when the arm hangs).
         humeral_rotation_deg: rotation about the humerus' long axis, positive internal.
+        forearm_pronation_deg: forearm twist about its long axis, positive = pronation
+            (0 = palm forward with the arm hanging); set on the ``{l,r}wrist`` bone,
+            whose ``ry`` carries the twist in CMU skeletons.
     """
 
     shoulder_abduction_deg: np.ndarray | float = 0.0
     shoulder_flexion_deg: np.ndarray | float = 0.0
     elbow_flexion_deg: np.ndarray | float = 0.0
     humeral_rotation_deg: np.ndarray | float = 0.0
+    forearm_pronation_deg: np.ndarray | float = 0.0
 
     def arrays(self, n_frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The four angles broadcast to ``[n_frames]``, radians (abd, flex, elbow, rot)."""
@@ -88,7 +92,8 @@ class ArmAngles:
         sizes = {np.asarray(v).size for v in (self.shoulder_abduction_deg,
                                               self.shoulder_flexion_deg,
                                               self.elbow_flexion_deg,
-                                              self.humeral_rotation_deg)
+                                              self.humeral_rotation_deg,
+                                              self.forearm_pronation_deg)
                  if np.asarray(v).ndim == 1}
         if len(sizes) > 1:
             raise ValueError(f"arm angle arrays have different lengths {sorted(sizes)}")
@@ -214,6 +219,44 @@ def arm_local_rotations(skeleton: Skeleton, side: str, angles: ArmAngles,
     return m_hum, m_rad
 
 
+def wrist_twist_values(skeleton: Skeleton, side: str, pronation_deg: np.ndarray
+                       ) -> tuple[str, np.ndarray] | None:
+    """``(wrist bone, channel values [F, len(dof)])`` that twist ``side``'s forearm by
+    ``pronation_deg`` [F] (degrees, + = pronation): a turn of ``{side}wrist`` about its
+    rest direction (elbow -> wrist), by ``-pronation`` on the right and ``+pronation`` on
+    the left (the right forearm pronates turning counter-clockwise seen from the elbow
+    looking towards the hand, i.e. positively about the proximal direction; the left
+    mirrors it).  ``None`` when the skeleton has no wrist
+    bone continuing ``{side}radius``.  Raises :class:`MusclemotionError` when the wrist's
+    dofs cannot turn about its length."""
+    try:
+        iw, ir = skeleton.index(f"{side}wrist"), skeleton.index(f"{side}radius")
+    except KeyError:
+        return None
+    if skeleton.parents[iw] != ir:
+        return None
+    b = skeleton.bones[iw]
+    d = np.asarray(b.direction, dtype=float)
+    ang = np.deg2rad(np.asarray(pronation_deg, dtype=float)) * (-1.0 if side == "r" else 1.0)
+    c = axis_matrices(skeleton)[iw]
+    rot = [k for k, dof in enumerate(b.dof) if dof in _ROT]
+    if len(rot) == 1:           # CMU: one dof (ry), about an axis along the bone to ~1e-3 deg
+        e = c[:, "xyz".index(b.dof[rot[0]][1])]
+        cos = float(e @ d) / float(np.linalg.norm(d))
+        if abs(cos) < np.cos(np.deg2rad(5.0)):
+            raise MusclemotionError(f"bone {b.name} turns about an axis "
+                                    f"{np.rad2deg(np.arccos(min(abs(cos), 1.0))):.3g} deg "
+                                    "off its length: cannot carry the forearm twist",
+                                    file=skeleton.source, line=b.line or None)
+        out = np.zeros((len(ang), len(b.dof)))
+        out[:, rot[0]] = np.sign(cos) * ang
+        if skeleton.units.angle.lower().startswith("deg"):
+            out = np.rad2deg(out)
+        return b.name, out
+    local = _axis_angle(c.T @ d, ang)                 # R = R_parent C M C^-1, R_parent = I
+    return b.name, dof_values(skeleton, b.name, local)
+
+
 def arm_motion(skeleton: Skeleton, *, fps: float = 120.0, right: ArmAngles | None = None,
                left: ArmAngles | None = None,
                root_translation: np.ndarray | None = None) -> Motion:
@@ -224,7 +267,8 @@ def arm_motion(skeleton: Skeleton, *, fps: float = 120.0, right: ArmAngles | Non
     length units (the root's tx, ty, tz channels; default 0).  F comes from the arrays
     given (scalars broadcast; 1 frame if there are none).  Frames are numbered from 1
     at ``fps`` frames per second.  Channels: every dof of the skeleton (fully specified),
-    all zero except the humerus and radius rotations and the root translation.
+    all zero except the humerus and radius rotations, the wrist's twist (when
+    ``forearm_pronation_deg`` is not zero) and the root translation.
 
     Raises :class:`MusclemotionError` if the skeleton lacks ``{l,r}humerus``/``{l,r}radius``
     or their dofs cannot make the rotation.
@@ -262,6 +306,15 @@ def arm_motion(skeleton: Skeleton, *, fps: float = 120.0, right: ArmAngles | Non
             vals = dof_values(skeleton, b.name, m)
             for k, d in enumerate(b.dof):
                 values[:, col[b.name, d]] = vals[:, k]
+        pron = np.broadcast_to(np.asarray(angles.forearm_pronation_deg, dtype=float), (n,))
+        if np.any(pron != 0.0):
+            twist = wrist_twist_values(skeleton, side, pron)
+            if twist is None:
+                raise MusclemotionError(f"skeleton has no {side}wrist continuing "
+                                        f"{side}radius to carry the forearm twist",
+                                        file=skeleton.source)
+            for k, d in enumerate(skeleton.bone(twist[0]).dof):
+                values[:, col[twist[0], d]] = twist[1][:, k]
     return Motion(values=values, channels=channels,
                   frame_numbers=np.arange(1, n + 1, dtype=np.int64),
                   angle_unit="deg" if skeleton.units.angle.lower().startswith("deg")

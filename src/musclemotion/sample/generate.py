@@ -11,12 +11,15 @@ the bone lengths of a 1.75 m adult chosen here (humerus 0.29 m, forearm 0.26 m =
 ``radius`` 0.173 m + ``wrist`` 0.087 m, as CMU splits the forearm in two bones, femur
 0.44 m, tibia 0.43 m).  Each arm bone's local axes are ``axis 0 0 -90`` (left) /
 ``0 0 90`` (right): local x vertical in the T-pose, so ``radius rx`` is elbow flexion
-(positive = flexion), local y along the bone (``wrist ry`` = pronation), local z forward.
+(positive = flexion), local y along the bone (``wrist ry`` = the forearm twist:
+pronation is ``-ry`` on the right, ``+ry`` on the left), local z forward.
 
 The motion (8 s at 120 fps, frames numbered from 1, angles in degrees):
 
 * 0.0-1.0 s   arms lowered from the T-pose to hanging (left a little later),
-* 1.0-3.25 s  two elbow curls per arm to 130 deg (palms up), left 0.25 s behind,
+* 1.0-3.25 s  two elbow curls per arm to 130 deg, left 0.25 s behind: the first palms
+  up, the second a reverse curl (the forearm pronated 80 deg, palm down, from 2.0 s,
+  back by 3.0 s; the twist is on ``wrist ry``),
 * 3.0-4.5 s   shoulder abduction to 120 deg (left 0.3 s behind),
 * 4.4-5.8 s   shoulder flexion to 120 deg (left 0.2 s behind),
 * 5.8-8.0 s   a little walking forward (hips, knees, ankles, arm swing; root moving
@@ -232,6 +235,7 @@ def sample_arm_angles(t: np.ndarray) -> tuple[ArmAngles, ArmAngles]:
     abd_r = [(0.0, 90.0), (0.9, 0.0), (3.0, 0.0), (3.6, 120.0), (4.2, 0.0)]
     abd_l = [(0.1, 90.0), (1.0, 0.0), (3.3, 0.0), (3.9, 120.0), (4.5, 0.0)]
     curl = [(1.0, 0.0), (1.5, 130.0), (2.0, 0.0), (2.5, 130.0), (3.0, 0.0)]
+    pron = [(1.9, 0.0), (2.2, 80.0), (2.7, 80.0), (3.0, 0.0)]       # the reverse curl
     flex_r = [(4.4, 0.0), (5.0, 120.0), (5.6, 0.0)]
     flex_l = _shift(flex_r, 0.2)
     # walking: each arm swings with the opposite leg (right arm with the left hip)
@@ -239,11 +243,13 @@ def sample_arm_angles(t: np.ndarray) -> tuple[ArmAngles, ArmAngles]:
     swing_l = w * (5.0 + 15.0 * np.sin(phase + np.pi))
     right = ArmAngles(shoulder_abduction_deg=_keyed(t, abd_r) + 8.0 * w,
                       shoulder_flexion_deg=_keyed(t, flex_r) + swing_r,
-                      elbow_flexion_deg=_keyed(t, curl) + w * (20.0 + 10.0 * np.sin(phase)))
+                      elbow_flexion_deg=_keyed(t, curl) + w * (20.0 + 10.0 * np.sin(phase)),
+                      forearm_pronation_deg=_keyed(t, pron))
     left = ArmAngles(shoulder_abduction_deg=_keyed(t, abd_l) + 8.0 * w,
                      shoulder_flexion_deg=_keyed(t, flex_l) + swing_l,
                      elbow_flexion_deg=_keyed(t, _shift(curl, 0.25))
-                     + w * (20.0 + 10.0 * np.sin(phase + np.pi)))
+                     + w * (20.0 + 10.0 * np.sin(phase + np.pi)),
+                     forearm_pronation_deg=_keyed(t, _shift(pron, 0.25)))
     return right, left
 
 
