@@ -46,10 +46,10 @@ def _pipeline(sk, mo):
 
 
 def _world(anat, side, bone, pts):
-    """Independent evaluation through the anatomy API (thorax: one for both sides)."""
+    """Independent evaluation through the anatomy API (thorax, pelvis: one for both sides)."""
     pts = np.asarray(pts, dtype=float).reshape(-1, 3)
-    if bone == "thorax":
-        return anat.to_world("", "thorax", pts @ MIRROR if side == "left" else pts)
+    if bone in ("thorax", "pelvis"):          # midline bones: one frame for both sides
+        return anat.to_world("", bone, pts @ MIRROR if side == "left" else pts)
     return anat.to_world(side, bone, pts)
 
 
@@ -99,7 +99,7 @@ def test_real_trial(pair):
             moved = moved + np.linalg.norm(np.diff(c, axis=0), axis=-1)
         step = np.abs(np.diff(st.length_m[:, k]))
         assert np.all(step[both] <= 3.0 * moved[both] + 1e-9), (side, muscle, seg)
-    assert n_rows == 20
+    assert n_rows == sum(len(m.segments) for m in table.muscles)
 
 
 # ------------------------------------------------------------------ generated sweeps
@@ -190,6 +190,8 @@ def test_hanging_arm_is_near_the_rest_pose(which):
 
 # ------------------------------------------------------------------ mirroring
 def _swap(name):
+    if name in ("lowerback", "lowerneck"):      # midline bones that merely start with "l"
+        return name
     if name.startswith("l"):
         return "r" + name[1:]
     if name.startswith("r") and name != "root":

@@ -50,7 +50,9 @@ def test_muscles_csv_matches_the_api(tmp_path, sample, capsys):
     muscles = {r[3] for r in rows}
     assert sides == {"left", "right"}
     assert muscles == {"brachialis", "biceps_long", "biceps_short", "triceps_long",
-                       "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major"}
+                       "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major",
+                       "trapezius", "latissimus_dorsi", "serratus_anterior", "erector_spinae",
+                       "external_oblique", "internal_oblique", "rectus_abdominis"}
 
 
 def test_muscles_parquet_and_activation(tmp_path):
@@ -66,7 +68,10 @@ def test_muscles_parquet_and_activation(tmp_path):
     assert np.all(act[muscle == "biceps_long"] == 0.7)
     assert np.all(act[(muscle == "deltoid") & (side == "left")] == 0.2)
     assert not np.all(act[(muscle == "deltoid") & (side == "right")] == 0.2)
-    assert len(act) == 20 * 40
+    from musclemotion.muscles import load_muscle_table
+
+    rows = 2 * sum(len(m.segments) for m in load_muscle_table().muscles)    # both sides
+    assert len(act) == 20 * rows
 
 
 @pytest.mark.parametrize("args, needle", [

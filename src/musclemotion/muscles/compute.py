@@ -271,7 +271,8 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
             c, ax, radii = surface(m.control_surface)       # [F, ...], shared by segments
             ctrl = multi_attachment.control_points(pts[0].reshape(s_n, f, 3),
                                                    pts[-1].reshape(s_n, f, 3),
-                                                   m.control_points, c, ax, radii)
+                                                   m.control_points, c, ax, radii,
+                                                   m.control_push)
             pieces.append(ctrl.reshape(s_n * f, m.control_points, 3))
             pieces.append(pts[-1][:, None])
         else:

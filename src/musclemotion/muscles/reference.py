@@ -37,7 +37,9 @@ class ReferenceArm:
     or scalars; the left arm takes the same anatomical angles unless given its own).
 
     Offers the part of the anatomy interface the muscles use: ``to_world(side, bone,
-    points[P, 3]) -> [F, P, 3]``, ``rotation``/``origin`` per (side, bone), ``n_frames``.
+    points[P, 3]) -> [F, P, 3]`` (the pelvis and leg bones stand still at the model's rest,
+    :class:`ModelRestBody`, so trunk lines to the pelvis follow the thorax alone),
+    ``rotation``/``origin`` per (side, bone), ``n_frames``.
     """
 
     def __init__(self, abduction_deg: np.ndarray | float = 0.0,
@@ -84,6 +86,9 @@ class ReferenceArm:
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         if bone == "thorax" or side == "":   # one thorax for both sides, never mirrored
             side = "right"
+        if (side, bone) not in self.rotation:   # pelvis and legs: the model's, at rest
+            rest = ModelRestBody().to_world(side, bone, pts)
+            return np.broadcast_to(rest, (self.n_frames, *rest.shape[1:])).copy()
         if side == "left":
             pts = pts @ MIRROR
         r, o = self.rotation[(side, bone)], self.origin[(side, bone)]

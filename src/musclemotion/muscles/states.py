@@ -28,7 +28,10 @@ import numpy as np
 
 #: muscle names as the tables and the command line spell them
 MUSCLE_NAMES = ("brachialis", "biceps_long", "biceps_short", "triceps_long",
-                "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major")
+                "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major",
+                # trunk (issue 11)
+                "trapezius", "latissimus_dorsi", "serratus_anterior", "erector_spinae",
+                "external_oblique", "internal_oblique", "rectus_abdominis")
 #: the row kinds
 KINDS = ("fusiform", "multi_belly", "multi_attachment")
 #: the columns of the muscle table (CSV/Parquet), in order

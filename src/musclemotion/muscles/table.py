@@ -110,6 +110,8 @@ class MuscleSpec:
     max_isometric_force_N: float | None = None
     optimal_fibre_length_m: float | None = None
     note: str = ""
+    region: str = "arms"
+    control_push: str = "radial"
 
 
 @dataclass(frozen=True)
@@ -257,6 +259,10 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if cs and (cs not in surfaces or surfaces[cs].type != "ellipsoid"):
             raise MusclemotionError(f"muscle {name}: control_surface {cs!r} must name an "
                                     "ellipsoid [surface.*]", file=path, line=line)
+        push = m.get("control_push", "radial")
+        if push not in ("radial", "side"):
+            raise MusclemotionError(f"muscle {name}: control_push must be radial or side",
+                                    file=path, line=line)
         if int(m.get("control_points", 0)) > 0 and not cs:
             raise MusclemotionError(f"muscle {name}: control_points needs a control_surface",
                                     file=path, line=line)
@@ -269,7 +275,8 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
                                 text, where),
             control_points=int(m.get("control_points", 0)), control_surface=cs,
             max_isometric_force_N=m.get("max_isometric_force_N"),
-            optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", "")))
+            optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", ""),
+            region=str(m.get("region", "arms")), control_push=push))
     if not muscles:
         raise MusclemotionError("no [[muscle]] in the table", file=path)
     return MuscleTable(tuple(muscles), surfaces,
