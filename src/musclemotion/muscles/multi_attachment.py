@@ -44,27 +44,32 @@ def control_points(origin: np.ndarray, insertion: np.ndarray, n: int, centre: np
     passes near the centre goes round one side instead of zig-zagging through it (the
     trunk fans, whose chords cross the chest from the spine or the ribs)."""
     t = np.arange(1, n + 1) / (n + 1)
+    if push != "radial":
+        return push_aside_of_ellipsoid(origin, insertion, t, centre, axes, radii)
     chord = np.multiply.outer(t, insertion - origin)          # [n, ..., F, 3]: one pass each
     chord += origin
-    chord = np.moveaxis(chord, 0, -2)                          # [..., F, n, 3]
-    if push == "radial":
-        return push_out_of_ellipsoid(chord, centre, axes, radii)
-    return push_aside_of_ellipsoid(chord, origin, insertion, centre, axes, radii)
+    return push_out_of_ellipsoid(np.moveaxis(chord, 0, -2), centre, axes, radii)
 
 
-def push_aside_of_ellipsoid(x: np.ndarray, origin: np.ndarray, insertion: np.ndarray,
+def _apply(m: np.ndarray, v: np.ndarray, transpose: bool) -> np.ndarray:
+    """``m @ v`` (or ``m^T @ v``) for ``m`` [F, 3, 3] and ``v`` [..., F, P, 3], as three
+    broadcast multiply-adds (einsum with these leading axes takes a slow path)."""
+    mt = np.swapaxes(m, 1, 2) if transpose else m
+    out = v[..., 0, None] * mt[:, None, :, 0]
+    out += v[..., 1, None] * mt[:, None, :, 1]
+    out += v[..., 2, None] * mt[:, None, :, 2]
+    return out
+
+
+def push_aside_of_ellipsoid(origin: np.ndarray, insertion: np.ndarray, t: np.ndarray,
                             centre: np.ndarray, axes: np.ndarray, radii: np.ndarray
                             ) -> np.ndarray:
-    """Points ``x`` [..., F, P, 3] of the chords ``origin`` -> ``insertion`` [..., F, 3]
-    moved onto the ellipsoid's surface along one direction per chord (see
-    :func:`control_points`, ``push="side"``) when inside it; others stay."""
-    def local(v: np.ndarray, extra: str) -> np.ndarray:
-        d = v - (centre[:, None, :] if extra else centre)
-        sub = "...fpi,fij->...fpj" if extra else "...fi,fij->...fj"
-        return np.einsum(sub, d, axes) / (radii[:, None, :] if extra else radii)
-
-    a, b, u = local(origin, ""), local(insertion, ""), local(x, "p")
-    ab = b - a
+    """``[..., F, n, 3]``: the points at fractions ``t`` [n] of the chords ``origin`` ->
+    ``insertion`` [..., F, 3], those inside the ellipsoid moved onto its surface along
+    one direction per chord (see :func:`control_points`, ``push="side"``)."""
+    ends = np.stack([origin, insertion], axis=-2) - centre[:, None, :]   # [..., F, 2, 3]
+    loc = _apply(axes, ends, transpose=True) / radii[:, None, :]        # unit-sphere coords
+    a, ab = loc[..., 0, :], loc[..., 1, :] - loc[..., 0, :]
     s = np.clip(-np.einsum("...i,...i->...", a, ab)
                 / np.maximum(np.einsum("...i,...i->...", ab, ab), 1e-24), 0.0, 1.0)
     m = a + s[..., None] * ab                                   # nearest chord point
@@ -74,10 +79,12 @@ def push_aside_of_ellipsoid(x: np.ndarray, origin: np.ndarray, insertion: np.nda
     alt = np.cross(ab, np.cross(np.array([1.0, 0.0, 0.0]), ab))
     alt /= np.maximum(np.linalg.norm(alt, axis=-1, keepdims=True), 1e-12)
     d = np.where(mn > 1e-9, m / np.maximum(mn, 1e-12), alt)[..., None, :]   # [..., F, 1, 3]
+    u = a[..., None, :] + t[:, None] * ab[..., None, :]          # [..., F, n, 3] chord
     ud = np.einsum("...i,...i->...", u, d)
     uu = np.einsum("...i,...i->...", u, u)
-    inside = uu < 1.0
-    step = -ud + np.sqrt(np.maximum(ud * ud - uu + 1.0, 0.0))  # u + step d on the sphere
-    on = u + np.where(inside, step, 0.0)[..., None] * d
-    world = np.einsum("...fpj,fij->...fpi", on * radii[:, None, :], axes) + centre[:, None, :]
-    return np.where(inside[..., None], world, x)
+    step = np.where(uu < 1.0, -ud + np.sqrt(np.maximum(ud * ud - uu + 1.0, 0.0)), 0.0)
+    u += step[..., None] * d                                     # on the sphere, or as was
+    u *= radii[:, None, :]
+    out = _apply(axes, u, transpose=False)
+    out += centre[:, None, :]
+    return out

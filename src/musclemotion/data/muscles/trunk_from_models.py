@@ -59,14 +59,14 @@ LUMBAR_IN_GAIT_PELVIS = np.array([-0.1007, 0.0815, 0.0])      # trunk/joints_and
 
 #: (muscle, control points, [(model key, note)], outward bone and vector for the note)
 FANS = (
-    ("trapezius", 6, [("trapezius_clavicular", "TSM2019 TrapeziusClavicle_S (descending)"),
+    ("trapezius", 3, [("trapezius_clavicular", "TSM2019 TrapeziusClavicle_S (descending)"),
                       ("trapezius_scapular_superior", "TSM2019 TrapeziusScapula_S"),
                       ("trapezius_scapular_middle", "TSM2019 TrapeziusScapula_M (transverse)"),
                       ("trapezius_scapular_inferior", "TSM2019 TrapeziusScapula_I (ascending)")]),
-    ("latissimus_dorsi", 8, [("latissimus_dorsi_superior", "TSM2019 LatissimusDorsi_S"),
+    ("latissimus_dorsi", 7, [("latissimus_dorsi_superior", "TSM2019 LatissimusDorsi_S"),
                              ("latissimus_dorsi_middle", "TSM2019 LatissimusDorsi_M"),
                              ("latissimus_dorsi_inferior", "TSM2019 LatissimusDorsi_I")]),
-    ("serratus_anterior", 8, [("serratus_anterior_superior", "TSM2019 SerratusAnterior_S"),
+    ("serratus_anterior", 4, [("serratus_anterior_superior", "TSM2019 SerratusAnterior_S"),
                               ("serratus_anterior_middle", "TSM2019 SerratusAnterior_M"),
                               ("serratus_anterior_inferior", "TSM2019 SerratusAnterior_I")]),
 )
