@@ -200,11 +200,15 @@ def test_das3_meshes_in_our_frames_carry_the_holzbaur_attachments(anatomy_dir):
 
 # ------------------------------------------------------------------ the lead's test
 def _table_points():
-    """(muscle, segment, role, bone, point) of every origin/insertion in the muscle table
-    (our frames); arm26's forearm body is stored as 'ulna' and covers ulna + radius."""
+    """(muscle, segment, role, bone, point) of every origin/insertion of the arm muscles in
+    the muscle table (our frames); arm26's forearm body is stored as 'ulna' and covers
+    ulna + radius.  Not the trunk muscles: their spinal, costal-cartilage, pelvic and
+    lumbar attachments lie on no procedural mesh (ribs and sternum only)."""
     table = pytest.importorskip("musclemotion.muscles.table").load_muscle_table()
     out = []
     for m in table.muscles:
+        if m.region != "arms":
+            continue
         for s in m.segments:
             for p in s.points:
                 if p.role in ("origin", "insertion"):

@@ -49,7 +49,8 @@ def test_trunk_muscles_in_the_table():
     for name in LINES:
         m = table.muscle(name)
         assert m.kind == "fusiform" and m.region == "trunk"
-        assert {p.bone for p in m.segments[0].points} == {"pelvis", "thorax"}
+        want = {"pelvis", "thorax" if name == "rectus_abdominis" else "torso"}
+        assert {p.bone for p in m.segments[0].points} == want
     ra = table.muscle("rectus_abdominis")
     assert "ESTIMATE" in ra.source and "ESTIMATE" in ra.note
     assert table.muscle("biceps_long").region == "arms"
@@ -72,25 +73,25 @@ def _ry(a):
 
 
 class _Lumbar:
-    """Our pelvis fixed at the world origin; our thorax turned about gait2392's lumbar joint
-    (carried into our pelvis frame: ``k lumbar + t``) by ``rot[F]`` (the back joint's
-    body-fixed rotation), standing ``pelvis_in_thorax`` above the pelvis at 0."""
+    """Our pelvis fixed at the world origin; our torso turned about its origin (gait2392's
+    lumbar joint, ``model.lumbar_in_pelvis()``) by ``rot[F]`` (the back joint's body-fixed
+    rotation)."""
 
-    def __init__(self, rot: np.ndarray, centre: np.ndarray, below: np.ndarray) -> None:
+    def __init__(self, rot: np.ndarray) -> None:
+        from musclemotion.anatomy import model
+
         self.n_frames = len(rot)
         self.fps = 120.0
         self.rot = rot
-        self.origin = centre + np.einsum("fij,j->fi", rot, -below - centre)
+        self.origin = model.lumbar_in_pelvis()
 
     def to_world(self, side, bone, points):
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
-        if side == "left" and bone not in ("thorax", "pelvis"):
+        if side == "left" and bone not in ("thorax", "pelvis", "torso"):
             pts = pts @ MIRROR
-        if bone == "pelvis":
-            return np.broadcast_to(pts, (self.n_frames, *pts.shape)).copy()
-        if bone == "thorax":
-            return np.einsum("fij,pj->fpi", self.rot, pts) + self.origin[:, None]
-        # other bones (the table's wrap surfaces on the arm): anywhere, unused here
+        if bone == "torso":
+            return np.einsum("fij,pj->fpi", self.rot, pts) + self.origin
+        # the pelvis, and other bones (the table's wrap surfaces on the arm, unused here)
         return np.broadcast_to(pts, (self.n_frames, *pts.shape)).copy()
 
 
@@ -104,26 +105,33 @@ def _lumbar_reference(anatomy_dir):
     return out
 
 
+def test_shipped_lumbar_joint_is_the_fit(anatomy_dir):
+    from musclemotion.anatomy import model
+
+    gen = _generator()
+    k, t, _ = gen.pelvis_fit(anatomy_dir)
+    np.testing.assert_array_equal(model.lumbar_in_pelvis(), gen.lumbar_in_pelvis(k, t))
+    np.testing.assert_array_equal(model.lumbar_in_pelvis(), gen.shipped_lumbar_in_pelvis())
+
+
 @pytest.mark.parametrize("coordinate", ["lumbar_extension", "lumbar_bending",
                                         "lumbar_rotation"])
 def test_trunk_lines_reproduce_gait2392_lumbar_sweeps(coordinate, anatomy_dir):
-    gen = _generator()
-    k, t, _ = gen.pelvis_fit(anatomy_dir)
-    centre = k * gen.LUMBAR_IN_GAIT_PELVIS + t
+    """In model space (pelvis still, torso turned about the lumbar joint as gait2392's
+    back joint turns it) our erector spinae and obliques change length as gait2392's:
+    the points are gait2392's carried by one similarity (and the lumbar joint's z set to
+    the midline, 0.9 mm: 1.5e-3 in bending), so the ratios agree to 2e-3."""
     ref = _lumbar_reference(anatomy_dir)
     angles = sorted(ref[(coordinate, "erector_spinae")])
     axis = {"lumbar_extension": _rz, "lumbar_bending": _rx, "lumbar_rotation": _ry}[coordinate]
     rot = np.stack([axis(np.deg2rad(a)) for a in angles])
-    below = gen.pelvis_in_thorax()
     table = load_muscle_table().only(["erector_spinae", "external_oblique", "internal_oblique"])
-    anat = _Lumbar(rot, centre, below)
-    rest = _Lumbar(np.eye(3)[None], centre, below)
-    st = compute_muscle_states(anat, rest, table, sides=("right",))
+    st = compute_muscle_states(_Lumbar(rot), _Lumbar(np.eye(3)[None]), table, sides=("right",))
     i0 = angles.index(0.0)
     for m in ("erector_spinae", "external_oblique", "internal_oblique"):
         L = st.length_m[:, st.row("right", m, 0)]
         want = np.array([ref[(coordinate, m)][a] for a in angles])
-        np.testing.assert_allclose(L / L[i0], want, atol=2e-4, err_msg=m)
+        np.testing.assert_allclose(L / L[i0], want, atol=2e-3, err_msg=m)
 
 
 # ------------------------------------------------------------------ on motion

@@ -499,6 +499,14 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
     o_p = 0.5 * (hip["right"] + hip["left"]) - s_p * a_p @ np.array([hip_m[0], hip_m[1], 0.0])
     mounts[("", "pelvis")] = _mount(rots, starts, 0, root, a_p, o_p, s_p, False, o_p, a_p)
     align[("", "pelvis")] = 0.0
+    if back is not None:
+        # torso (gait2392's lumbar body): parallel to the pelvis at rest, origin at the
+        # lumbar joint, scaled as the pelvis, riding on lowerback (the lumbar spine's turn
+        # relative to the root is the torso's turn relative to the pelvis)
+        o_t = o_p + s_p * a_p @ model.lumbar_in_pelvis()
+        mounts[("", "torso")] = _mount(rots, starts, back[0], back[1], a_p, o_t, s_p, False,
+                                       o_t, a_p)
+        align[("", "torso")] = 0.0
     subj[("", "pelvis")] = width / 2.0
     mod[("", "pelvis")] = float(abs(hip_m[2]))
 

@@ -35,14 +35,15 @@ ARM_BONES = ("clavicle", "scapula", "humerus", "ulna", "radius")
 #: the leg bones (one per side)
 LEG_BONES = ("femur", "patella", "tibia", "talus", "calcaneus", "toes")
 #: bones on the mid-sagittal plane, one frame for both sides (side ``""``)
-MIDLINE_BONES = ("thorax", "pelvis")
-#: the anatomical bones with a frame; ``thorax`` and ``pelvis`` have side ``""``
-BONES = ("thorax", *ARM_BONES, "pelvis", *LEG_BONES)
+MIDLINE_BONES = ("thorax", "pelvis", "torso")
+#: the anatomical bones with a frame; ``thorax``, ``pelvis`` and ``torso`` have side ``""``
+#: (``torso``: gait2392's lumbar body, riding on CMU ``lowerback``; no mesh)
+BONES = ("thorax", *ARM_BONES, "pelvis", *LEG_BONES, "torso")
 #: each bone's parent in the model chain (the bone its proximal joint connects to)
 PARENT = {"thorax": "pelvis", "clavicle": "thorax", "scapula": "clavicle",
           "humerus": "scapula", "ulna": "humerus", "radius": "ulna", "pelvis": "",
           "femur": "pelvis", "patella": "femur", "tibia": "femur", "talus": "tibia",
-          "calcaneus": "talus", "toes": "calcaneus"}
+          "calcaneus": "talus", "toes": "calcaneus", "torso": "pelvis"}
 #: joint centres :meth:`~musclemotion.anatomy.frames.AnatomyPoses.joint_centre` knows
 JOINTS = ("sc", "ac", "gh", "elbow", "wrist", "hip", "knee", "ankle", "subtalar", "mtp")
 #: the mirror taking right-side local coordinates to left-side ones (z -> -z)
@@ -257,6 +258,14 @@ def patella_in_femur(knee_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return o, r
 
 
+def lumbar_in_pelvis() -> np.ndarray:
+    """gait2392's lumbar (back) joint in our pelvis frame, metres: the origin of the
+    ``torso`` frame (gait2392's torso body, parallel to the pelvis at rest, scaled as the
+    pelvis).  gait2392 gives (-0.1007, 0.0815, 0) in its pelvis, carried into ours by the
+    fit of data/muscles/trunk_from_models.py."""
+    return _vec("lumbar_in_pelvis")
+
+
 def model_rest_frames() -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{bone: (origin [3], rotation [3, 3])}`` of the pelvis and the right leg at the
     model's rest pose (standing, knee straight, foot flat), in the thorax frame, metres
@@ -268,6 +277,7 @@ def model_rest_frames() -> dict[str, tuple[np.ndarray, np.ndarray]]:
     o_t = o_f + tibia_in_femur()
     o_a = o_t + leg("ankle_in_tibia")
     o_c = o_a + leg("subtalar_in_talus")
-    return {"pelvis": (o_p, eye), "femur": (o_f, eye), "patella": (o_f + o_pat[0], r_pat[0]),
+    return {"pelvis": (o_p, eye), "torso": (o_p + lumbar_in_pelvis(), eye),
+            "femur": (o_f, eye), "patella": (o_f + o_pat[0], r_pat[0]),
             "tibia": (o_t, eye), "talus": (o_a, eye), "calcaneus": (o_c, eye),
             "toes": (o_c + leg("mtp_in_calcaneus"), eye)}

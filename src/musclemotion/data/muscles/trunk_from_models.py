@@ -22,15 +22,14 @@ Frames (OpenSim: x anterior, y superior, z right; metres):
 * gait2392 ``pelvis`` -> our ``pelvis`` (= LaiUhlrich2022's pelvis frame): the frames are
   parallel (README); the scale ``k`` and translation ``t`` of ``p_ours = k p_gait + t``
   are the least-squares fit of the pelvis origins the two models share (printed).
-* gait2392 ``torso`` -> our ``thorax`` (origin at the jugular notch), a fixed transform,
-  documented: the torso origin is gait2392's lumbar joint at (-0.1007, 0.0815, 0) in its
-  pelvis, parallel to it at the default pose; carried into our pelvis by the fit above
-  and into our thorax by the pelvis's place below the thorax that the model's rest body
-  uses (``pelvis_in_thorax_estimate`` of ``data/anatomy/lower_limb_frames.json``, an
-  ESTIMATE: 0.5 m below the jugular notch, frames parallel).  So
-  ``p_thorax = k (p_torso + lumbar) + t + pelvis_in_thorax``; the trunk lines then ride on
-  the mocap's thorax (CMU ``thorax`` bone) and pelvis (CMU ``root``), the lumbar spine's
-  bending between them changing their lengths.
+* gait2392 ``torso`` -> our ``torso`` frame (``anatomy.model``: origin at gait2392's
+  lumbar joint, (-0.1007, 0.0815, 0) in its pelvis, carried into ours by the fit above:
+  ``model.lumbar_in_pelvis()``; parallel to the pelvis at rest, scaled as the pelvis,
+  riding on CMU ``lowerback``): ``p_torso_ours = k p_torso``.  (Not the thorax: on CMU
+  subjects the calibrated jugular notch stands only ~0.34 m above and ~8 cm behind the
+  pelvis origin, so torso points hung from the thorax by a fixed model offset land near
+  the pelvis; the torso frame keeps gait2392's pelvis-to-torso geometry and takes the
+  lumbar spine's turn from the mocap.)
 * rectus abdominis (no permissive model has one): pubic crest and 5th-7th costal
   cartilages/xiphoid as ESTIMATES on our own bones (see :func:`rectus_abdominis`).
 
@@ -105,10 +104,17 @@ def pelvis_fit(anatomy_dir: Path) -> tuple[float, np.ndarray, float]:
     return k, t, rms
 
 
-def pelvis_in_thorax() -> np.ndarray:
-    """Our model rest body's pelvis origin in the thorax frame (metres, an estimate)."""
-    data = json.loads((HERE.parent / "anatomy" / "lower_limb_frames.json").read_text())
-    return np.array(data["pelvis_in_thorax_estimate"], dtype=float)
+def lumbar_in_pelvis(k: float, t: np.ndarray) -> np.ndarray:
+    """gait2392's lumbar joint in our pelvis (metres, z on the midline): the value
+    ``data/anatomy/model_frames.json`` must hold as ``lumbar_in_pelvis``."""
+    v = k * LUMBAR_IN_GAIT_PELVIS + t
+    return np.round(np.array([v[0], v[1], 0.0]), 6) + 0.0
+
+
+def shipped_lumbar_in_pelvis() -> np.ndarray:
+    """``lumbar_in_pelvis`` as ``data/anatomy/model_frames.json`` ships it."""
+    data = json.loads((HERE.parent / "anatomy" / "model_frames.json").read_text())
+    return np.array(data["lumbar_in_pelvis"], dtype=float)
 
 
 def _num(v: float) -> str:
@@ -162,7 +168,7 @@ def trunk_section(anatomy_dir: str | Path) -> str:
         pts.setdefault(r["muscle_key"], []).append(r)
     par = {r["muscle_key"]: r for r in _rows(d / "trunk" / "muscle_parameters.csv")}
     k, t, rms = pelvis_fit(d)
-    below = pelvis_in_thorax()
+    lumbar = lumbar_in_pelvis(k, t)
     out = [BEGIN,
            "# Trunk muscles (region \"trunk\"), numbers from ../shared/data/anatomy/trunk/ and",
            "# lower_limb/ as trunk_from_models.py (its docstring: frames, fits, estimates) reads",
@@ -172,10 +178,10 @@ def trunk_section(anatomy_dir: str | Path) -> str:
            "# erector spinae, external and internal oblique; its pelvis -> ours by",
            f"# p = {k:.4f} q + ({_num(t[0])}, {_num(t[1])}, {_num(t[2])}) (least squares over "
            f"the pelvis origins",
-           f"# LaiUhlrich2022 shares, rms {rms * 1000:.1f} mm); its torso -> our thorax by "
-           "p = k (q + lumbar joint) + t",
-           f"# + pelvis_in_thorax ({_num(below[0])}, {_num(below[1])}, {_num(below[2])}), "
-           "an ESTIMATE (lower_limb_frames.json).",
+           f"# LaiUhlrich2022 shares, rms {rms * 1000:.1f} mm); its torso -> our torso frame by "
+           "p = k q (origin",
+           f"# at the lumbar joint, ({_num(lumbar[0])}, {_num(lumbar[1])}, "
+           f"{_num(lumbar[2])}) in our pelvis, riding on CMU lowerback).",
            "# Rectus abdominis: no permissive model has one; origin, insertion and volume are",
            "# ESTIMATES on our own bones (notes below).  Fans: cones through control points",
            "# pushed out of the TSM2019 thorax ellipsoid (where TSM2019 wraps them)."]
@@ -212,11 +218,11 @@ def trunk_section(anatomy_dir: str | Path) -> str:
             if r["body"] == "pelvis":
                 ends.append(_point("pelvis", k * q + t, role))
             else:
-                ends.append(_point("thorax", k * (q + LUMBAR_IN_GAIT_PELVIS) + t + below, role))
+                ends.append(_point("torso", k * q, role))
         out += ["", "[[muscle]]", f'name = "{name}"', 'kind = "fusiform"', 'region = "trunk"',
                 f'source = "gait2392 {model_name} (Delp et al. 1990; Anderson & Pandy 1999, '
                 '2001; opensim-models Gait2392, CC BY 3.0), pelvis and torso carried into our '
-                'pelvis and thorax (see the section head)"',
+                'pelvis and torso frames (see the section head)"',
                 f"max_isometric_force_N = {float(p['max_isometric_force_N']):.2f}",
                 f"optimal_fibre_length_m = {float(p['optimal_fiber_length_m']):.4f}",
                 f"tendon_slack_length_m = {float(p['tendon_slack_length_m']):.4f}",
