@@ -19,6 +19,7 @@ import pytest
 
 from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.anatomy import anatomical_rest_pose, calibrate, pose_anatomy
+from musclemotion.anatomy.model import MIDLINE_BONES
 from musclemotion.errors import MusclemotionError
 from musclemotion.kinematics import forward_kinematics
 from musclemotion.muscles import compute_muscle_states, load_muscle_table, muscle_states
@@ -46,9 +47,9 @@ def _pipeline(sk, mo):
 
 
 def _world(anat, side, bone, pts):
-    """Independent evaluation through the anatomy API (thorax, pelvis: one for both sides)."""
+    """Independent evaluation through the anatomy API (midline bones: one for both sides)."""
     pts = np.asarray(pts, dtype=float).reshape(-1, 3)
-    if bone in ("thorax", "pelvis"):          # midline bones: one frame for both sides
+    if bone in MIDLINE_BONES:                 # one frame for both sides
         return anat.to_world("", bone, pts @ MIRROR if side == "left" else pts)
     return anat.to_world(side, bone, pts)
 
