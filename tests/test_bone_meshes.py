@@ -211,7 +211,7 @@ def _table_points():
             continue
         for s in m.segments:
             for p in s.points:
-                if p.role in ("origin", "insertion"):
+                if p.role in ("origin", "insertion") and p.bone in PROCEDURAL_BONES:
                     out.append((m.name, s.index, p.role, p.bone, np.asarray(p.at, dtype=float)))
     return out
 

@@ -10,6 +10,7 @@ import pytest
 from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.cli.main import main
 from musclemotion.muscles import TABLE_COLUMNS, muscle_states
+from musclemotion.muscles.states import ARM_MUSCLES, LEG_MUSCLES, TRUNK_MUSCLES
 from musclemotion.sample import sample_paths
 
 ASF, AMC = (str(p) for p in sample_paths())
@@ -49,10 +50,7 @@ def test_muscles_csv_matches_the_api(tmp_path, sample, capsys):
     sides = {r[2] for r in rows}
     muscles = {r[3] for r in rows}
     assert sides == {"left", "right"}
-    assert muscles == {"brachialis", "biceps_long", "biceps_short", "triceps_long",
-                       "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major",
-                       "trapezius", "latissimus_dorsi", "serratus_anterior", "erector_spinae",
-                       "external_oblique", "internal_oblique", "rectus_abdominis"}
+    assert muscles == set(ARM_MUSCLES) | set(LEG_MUSCLES) | set(TRUNK_MUSCLES)
 
 
 def test_muscles_parquet_and_activation(tmp_path):

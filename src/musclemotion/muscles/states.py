@@ -27,11 +27,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 #: muscle names as the tables and the command line spell them
-MUSCLE_NAMES = ("brachialis", "biceps_long", "biceps_short", "triceps_long",
-                "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major",
-                # trunk (issue 11)
-                "trapezius", "latissimus_dorsi", "serratus_anterior", "erector_spinae",
-                "external_oblique", "internal_oblique", "rectus_abdominis")
+ARM_MUSCLES = ("brachialis", "biceps_long", "biceps_short", "triceps_long",
+               "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major")
+LEG_MUSCLES = ("rectus_femoris", "vastus_lateralis", "vastus_medialis", "vastus_intermedius",
+               "biceps_femoris_long", "biceps_femoris_short", "semitendinosus",
+               "semimembranosus", "gastrocnemius_medial", "gastrocnemius_lateral", "soleus",
+               "tibialis_anterior", "tibialis_posterior", "peroneus_longus", "sartorius",
+               "gracilis", "iliacus", "psoas", "tensor_fasciae_latae", "adductor_longus",
+               "adductor_brevis", "gluteus_maximus", "gluteus_medius", "adductor_magnus")
+TRUNK_MUSCLES = ("trapezius", "latissimus_dorsi", "serratus_anterior", "erector_spinae",
+                 "external_oblique", "internal_oblique", "rectus_abdominis")
+MUSCLE_NAMES = ARM_MUSCLES + LEG_MUSCLES + TRUNK_MUSCLES
 #: the row kinds
 KINDS = ("fusiform", "multi_belly", "multi_attachment")
 #: the columns of the muscle table (CSV/Parquet), in order
