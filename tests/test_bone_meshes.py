@@ -200,17 +200,24 @@ def test_das3_meshes_in_our_frames_carry_the_holzbaur_attachments(anatomy_dir):
 
 # ------------------------------------------------------------------ the lead's test
 def _table_points():
-    """(muscle, segment, role, bone, point) of every origin/insertion on a bone with a
-    procedural mesh in the muscle table (our frames); arm26's forearm body is stored as
-    'ulna' and covers ulna + radius."""
+    """(muscle, segment, role, bone, point) of every origin/insertion of the arm and leg
+    muscles in the muscle table (our frames) on a bone with a procedural mesh; arm26's
+    forearm body is stored as 'ulna' and covers ulna + radius.  Not the trunk muscles:
+    their spinal, costal-cartilage, pelvic and lumbar attachments lie on no procedural
+    mesh (ribs and sternum only); nor the psoas origin, on the lumbar spine, which
+    OpenSim's pelvis body carries."""
+    from musclemotion.geometry.bones import has_model_mesh
+
     table = pytest.importorskip("musclemotion.muscles.table").load_muscle_table()
     out = []
     for m in table.muscles:
-        if m.region != "arms":          # the procedural bones here are the arm's
+        if m.region == "trunk":
             continue
         for s in m.segments:
             for p in s.points:
-                if p.role in ("origin", "insertion") and p.bone in PROCEDURAL_BONES:
+                if (m.name, p.role) == ("psoas", "origin"):
+                    continue
+                if p.role in ("origin", "insertion") and has_model_mesh(p.bone):
                     out.append((m.name, s.index, p.role, p.bone, np.asarray(p.at, dtype=float)))
     return out
 
@@ -224,12 +231,10 @@ def _forearm(meshes, scale=1.0, mirror=None):
 def test_every_table_attachment_point_within_1cm_of_its_procedural_bone():
     pts = _table_points()
     assert len(pts) >= 30
-    meshes = {b: model_bone_mesh(b) for b in M.BONES}
+    meshes = {b: model_bone_mesh(b) for b in {bone for *_, bone, _ in pts} | {"radius"}}
     fore = _forearm(meshes)
     worst = 0.0
     for name, seg, role, bone, p in pts:
-        if (name, role) == ("psoas", "origin"):
-            continue        # on the lumbar spine, which OpenSim's pelvis body carries
         mesh = fore if bone == "ulna" else meshes[bone]
         d = ref_distance(p, mesh)[0]
         worst = max(worst, d)
@@ -269,11 +274,9 @@ def test_attachments_on_subject_sized_bones_in_every_frame(subject):
     frames = [0, anat.n_frames // 2, anat.n_frames - 1]
     for side in SIDES:
         mir = M.MIRROR if side == "left" else np.eye(3)
-        local = {b: meshes[cal.key(side, b)] for b in M.BONES}
+        local = {b: meshes[cal.key(side, b)] for b in M.BONES if cal.key(side, b) in meshes}
         local["forearm"] = _forearm(local, cal.scale(side, "ulna"), mir)
-        for name, _, role, bone, p in pts:
-            if (name, role) == ("psoas", "origin"):
-                continue    # on the lumbar spine, which OpenSim's pelvis body carries
+        for _, _, _, bone, p in pts:
             mesh = local["forearm" if bone == "ulna" else bone]
             w = anat.to_world(side, bone, p)                       # [F, 3]
             o, r = anat.origin(side, bone), anat.rotation(side, bone)

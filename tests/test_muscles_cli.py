@@ -10,6 +10,7 @@ import pytest
 from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.cli.main import main
 from musclemotion.muscles import TABLE_COLUMNS, muscle_states
+from musclemotion.muscles.states import ARM_MUSCLES, LEG_MUSCLES, TRUNK_MUSCLES
 from musclemotion.sample import sample_paths
 
 ASF, AMC = (str(p) for p in sample_paths())
@@ -53,9 +54,7 @@ def test_muscles_csv_matches_the_api(tmp_path, sample, capsys):
     sides = {r[2] for r in rows}
     muscles = {r[3] for r in rows}
     assert sides == {"left", "right"}
-    assert {"brachialis", "biceps_long", "biceps_short", "triceps_long", "triceps_lateral",
-            "triceps_medial", "deltoid", "pectoralis_major"} <= muscles
-    assert muscles == set(st.muscles)
+    assert muscles == set(ARM_MUSCLES) | set(LEG_MUSCLES) | set(TRUNK_MUSCLES)
 
 
 def test_muscles_parquet_and_activation(tmp_path):
@@ -71,7 +70,10 @@ def test_muscles_parquet_and_activation(tmp_path):
     assert np.all(act[muscle == "biceps_long"] == 0.7)
     assert np.all(act[(muscle == "deltoid") & (side == "left")] == 0.2)
     assert not np.all(act[(muscle == "deltoid") & (side == "right")] == 0.2)
-    assert len(act) == 20 * len(muscle_states(*_sample(), frames=slice(0, 1)).keys)
+    from musclemotion.muscles import load_muscle_table
+
+    rows = 2 * sum(len(m.segments) for m in load_muscle_table().muscles)    # both sides
+    assert len(act) == 20 * rows
 
 
 @pytest.mark.parametrize("args, needle", [

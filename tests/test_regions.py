@@ -85,16 +85,20 @@ def test_states_and_table_carry_the_region(trunk_pectoralis):
 
     sk = read_asf(ASF)
     mo = read_amc(AMC, sk)
-    st = muscle_states(sk, mo, frames=slice(0, 10), table=load_muscle_table())
+    table = load_muscle_table()                  # the retagged one
+    st = muscle_states(sk, mo, frames=slice(0, 10), table=table)
     pec = [k for k, key in enumerate(st.keys) if key[1] == "pectoralis_major"]
-    assert st.rows(region="trunk") == pec
-    assert st.rows(side="left", region="trunk") == [k for k in pec if st.keys[k][0] == "left"]
-    assert st.muscles_in("trunk") == ("pectoralis_major",)
+    trunk = [k for k, key in enumerate(st.keys) if table.muscle(key[1]).region == "trunk"]
+    assert set(pec) <= set(trunk)
+    assert st.rows(region="trunk") == trunk
+    assert st.rows(side="left", region="trunk") == [k for k in trunk
+                                                    if st.keys[k][0] == "left"]
+    assert st.muscles_in("trunk") == tuple(dict.fromkeys(st.keys[k][1] for k in trunk))
+    assert "pectoralis_major" in st.muscles_in("trunk")
     assert "pectoralis_major" not in st.muscles_in("arms")
     cols = st.to_columns()
     region = cols["region"].reshape(10, -1)
     assert np.all(region[:, pec] == "trunk")
-    table = load_muscle_table()
     want = np.array([table.muscle(m).region for _, m, _ in st.keys], dtype=object)
     np.testing.assert_array_equal(region, np.broadcast_to(want, region.shape))
     assert st.select(slice(2, 4)).regions == st.regions
@@ -116,7 +120,9 @@ def test_muscles_region_filter_keeps_exactly_that_region(tmp_path, trunk_pectora
     r = header.index("region")
     m = header.index("muscle")
     expected = [row for row in rows_all if row[r] == "trunk"]
-    assert expected and {row[m] for row in expected} == {"pectoralis_major"}
+    assert expected and {row[m] for row in expected} == set(
+        load_muscle_table().in_regions(["trunk"])) and "pectoralis_major" in {
+        row[m] for row in expected}
     assert rows_trunk == expected                   # same rows, same numbers
     both = tmp_path / "both.csv"
     assert main(["muscles", ASF, AMC, "-o", str(both), "--frames", "0:20",
@@ -152,7 +158,8 @@ def test_plot_region(tmp_path, trunk_pectoralis, monkeypatch):
     monkeypatch.setattr(plot_mod, "plot_muscles", fake_plot)
     assert main(["plot", ASF, AMC, "-o", str(tmp_path / "p.png"), "--frames", "0:20",
                  "--region", "trunk"]) == 0
-    assert drawn["muscles"] == ("pectoralis_major",)
+    assert set(drawn["muscles"]) == set(load_muscle_table().in_regions(["trunk"]))
+    assert "pectoralis_major" in drawn["muscles"]
     assert main(["plot", ASF, AMC, "-o", str(tmp_path / "p.png"), "--frames", "0:20",
                  "--region", "arms"]) == 0
     assert "pectoralis_major" not in drawn["muscles"] and "deltoid" in drawn["muscles"]

@@ -35,7 +35,9 @@ LEG_MUSCLES = ("rectus_femoris", "vastus_lateralis", "vastus_medialis", "vastus_
                "tibialis_anterior", "tibialis_posterior", "peroneus_longus", "sartorius",
                "gracilis", "iliacus", "psoas", "tensor_fasciae_latae", "adductor_longus",
                "adductor_brevis", "gluteus_maximus", "gluteus_medius", "adductor_magnus")
-MUSCLE_NAMES = ARM_MUSCLES + LEG_MUSCLES
+TRUNK_MUSCLES = ("trapezius", "latissimus_dorsi", "serratus_anterior", "erector_spinae",
+                 "external_oblique", "internal_oblique", "rectus_abdominis")
+MUSCLE_NAMES = ARM_MUSCLES + LEG_MUSCLES + TRUNK_MUSCLES
 #: the row kinds
 KINDS = ("fusiform", "multi_belly", "multi_attachment")
 #: the columns of the muscle table (CSV/Parquet), in order

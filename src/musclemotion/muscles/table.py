@@ -26,11 +26,13 @@ from .states import KINDS, MUSCLE_NAMES
 #: arm bones (Holzbaur frames) and leg bones (LaiUhlrich2022 body frames)
 ARM_BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
 LEG_BONES = ("pelvis", "femur", "patella", "tibia", "talus", "calcaneus", "toes")
+#: trunk bones: the torso (gait2392's lumbar body, riding on CMU lowerback)
+TRUNK_BONES = ("torso",)
 #: bones a point may be attached to
-BONES = ARM_BONES + LEG_BONES
+BONES = ARM_BONES + LEG_BONES + TRUNK_BONES
 #: bones on the mid-sagittal plane: one frame for both sides (side ``""``); left-side points
 #: on them are mirrored (z -> -z) in that one frame
-MIDLINE_BONES = ("thorax", "pelvis")
+MIDLINE_BONES = ("thorax", "pelvis", "torso")
 #: body regions a muscle belongs to (``region`` in the table; the shoulder muscles, deltoid
 #: and pectoralis major included, count as "arms"); filters for ``plot``/``muscles`` and
 #: the viewer's toggles
@@ -144,6 +146,7 @@ class MuscleSpec:
     optimal_fibre_length_m: float | None = None
     note: str = ""
     region: str = "arms"
+    control_push: str = "radial"
     inner_bone: str = "humerus"
     inner_point: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
@@ -336,6 +339,10 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if cs and (cs not in surfaces or surfaces[cs].type != "ellipsoid"):
             raise MusclemotionError(f"muscle {name}: control_surface {cs!r} must name an "
                                     "ellipsoid [surface.*]", file=path, line=line)
+        push = m.get("control_push", "radial")
+        if push not in ("radial", "side"):
+            raise MusclemotionError(f"muscle {name}: control_push must be radial or side",
+                                    file=path, line=line)
         if int(m.get("control_points", 0)) > 0 and not cs:
             raise MusclemotionError(f"muscle {name}: control_points needs a control_surface",
                                     file=path, line=line)
@@ -360,7 +367,7 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
             control_points=int(m.get("control_points", 0)), control_surface=cs,
             max_isometric_force_N=m.get("max_isometric_force_N"),
             optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", ""),
-            region=region, inner_bone=inner["bone"],
+            region=region, control_push=push, inner_bone=inner["bone"],
             inner_point=_vec(inner.get("at"), 3, f"muscle {name} inner", path, text, where)))
     if not muscles:
         raise MusclemotionError("no [[muscle]] in the table", file=path)
