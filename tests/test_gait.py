@@ -196,8 +196,14 @@ def test_window_profile():
 
 
 def test_shipped_windows_name_contract_muscles():
+    from musclemotion.muscles import load_muscle_table
+
     w = gait.default_gait_windows()
     assert set(w.windows) <= CONTRACT
+    # and the table has them all, as leg or trunk muscles (a misspelt name would never act)
+    table = load_muscle_table()
+    assert set(w.windows) <= set(table.names)
+    assert all(table.muscle(m).region in ("legs", "trunk") for m in w.windows)
     assert {"soleus", "tibialis_anterior", "gluteus_medius", "vastus_lateralis",
             "biceps_femoris_long"} <= set(w.windows)
     # the calf muscles work in stance, the tibialis anterior in swing
