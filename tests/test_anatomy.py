@@ -234,6 +234,8 @@ def test_rotated_skeleton_gives_same_anatomy(cmu55):
 
 # ------------------------------------------------------------------ mirroring
 def _swap(name: str) -> str:
+    if name.startswith("lower"):          # lowerback, lowerneck: midline bones
+        return name
     if name.startswith("l"):
         return "r" + name[1:]
     if name.startswith("r") and name != "root":
@@ -301,7 +303,10 @@ def test_attachment_points_ride_rigidly_on_their_bones(cmu55):
             np.testing.assert_allclose(dist, np.broadcast_to(dist[0], dist.shape), atol=1e-12)
             pair = np.linalg.norm(w[:, 0] - w[:, 2], axis=-1)
             np.testing.assert_allclose(pair, pair[0], atol=1e-12)
-            # fixed in the mocap bone's own axis frame, too
+            # fixed in the mocap bone's own axis frame, too (not the radius: it rolls
+            # about the forearm with the wrist's twist, tests/test_forearm_twist.py)
+            if bone == "radius":
+                continue
             j = poses.index(sk.bone(side[0] + mocap).name)
             loc = np.einsum("fji,fpj->fpi", poses.axes[:, j], w - poses.starts[:, j, None])
             np.testing.assert_allclose(loc, np.broadcast_to(loc[0], loc.shape), atol=1e-9)
@@ -352,10 +357,14 @@ def test_scapulohumeral_rhythm_one_third_of_elevation(cmu55):
 def test_bad_side_and_bone_are_errors():
     from musclemotion.anatomy.calibration import bone_key
     with pytest.raises(MusclemotionError, match="unknown anatomical bone"):
-        bone_key("right", "femur")
+        bone_key("right", "fibula")
     with pytest.raises(MusclemotionError, match="unknown side"):
         bone_key("middle", "humerus")
+    with pytest.raises(MusclemotionError, match="unknown side"):
+        bone_key("", "femur")
     assert bone_key("left", "thorax") == ("", "thorax")
+    assert bone_key("right", "pelvis") == ("", "pelvis")
+    assert bone_key("left", "femur") == ("left", "femur")
 
 
 def test_missing_bones_is_an_error():

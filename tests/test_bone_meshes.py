@@ -17,6 +17,7 @@ from musclemotion.anatomy import model as M
 from musclemotion.anatomy.das3 import DAS3_BODIES, DAS3_MESHES, das3_to_holzbaur
 from musclemotion.errors import MusclemotionError
 from musclemotion.geometry.bones import (
+    PROCEDURAL_BONES,
     bone_meshes,
     das3_bone_mesh,
     merge_meshes,
@@ -199,14 +200,24 @@ def test_das3_meshes_in_our_frames_carry_the_holzbaur_attachments(anatomy_dir):
 
 # ------------------------------------------------------------------ the lead's test
 def _table_points():
-    """(muscle, segment, role, bone, point) of every origin/insertion in the muscle table
-    (our frames); arm26's forearm body is stored as 'ulna' and covers ulna + radius."""
+    """(muscle, segment, role, bone, point) of every origin/insertion of the arm and leg
+    muscles in the muscle table (our frames) on a bone with a procedural mesh; arm26's
+    forearm body is stored as 'ulna' and covers ulna + radius.  Not the trunk muscles:
+    their spinal, costal-cartilage, pelvic and lumbar attachments lie on no procedural
+    mesh (ribs and sternum only); nor the psoas origin, on the lumbar spine, which
+    OpenSim's pelvis body carries."""
+    from musclemotion.geometry.bones import has_model_mesh
+
     table = pytest.importorskip("musclemotion.muscles.table").load_muscle_table()
     out = []
     for m in table.muscles:
+        if m.region == "trunk":
+            continue
         for s in m.segments:
             for p in s.points:
-                if p.role in ("origin", "insertion"):
+                if (m.name, p.role) == ("psoas", "origin"):
+                    continue
+                if p.role in ("origin", "insertion") and has_model_mesh(p.bone):
                     out.append((m.name, s.index, p.role, p.bone, np.asarray(p.at, dtype=float)))
     return out
 
@@ -220,7 +231,7 @@ def _forearm(meshes, scale=1.0, mirror=None):
 def test_every_table_attachment_point_within_1cm_of_its_procedural_bone():
     pts = _table_points()
     assert len(pts) >= 30
-    meshes = {b: model_bone_mesh(b) for b in M.BONES}
+    meshes = {b: model_bone_mesh(b) for b in {bone for *_, bone, _ in pts} | {"radius"}}
     fore = _forearm(meshes)
     worst = 0.0
     for name, seg, role, bone, p in pts:
@@ -263,7 +274,7 @@ def test_attachments_on_subject_sized_bones_in_every_frame(subject):
     frames = [0, anat.n_frames // 2, anat.n_frames - 1]
     for side in SIDES:
         mir = M.MIRROR if side == "left" else np.eye(3)
-        local = {b: meshes[cal.key(side, b)] for b in M.BONES}
+        local = {b: meshes[cal.key(side, b)] for b in M.BONES if cal.key(side, b) in meshes}
         local["forearm"] = _forearm(local, cal.scale(side, "ulna"), mir)
         for _, _, _, bone, p in pts:
             mesh = local["forearm" if bone == "ulna" else bone]
@@ -288,7 +299,7 @@ def _signed_volume(m):
     return np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() / 6
 
 
-@pytest.mark.parametrize("bone", M.BONES)
+@pytest.mark.parametrize("bone", PROCEDURAL_BONES)
 def test_procedural_bones_are_closed_outward_smooth(bone):
     m = model_bone_mesh(bone)
     assert _signed_volume(m) > 0
@@ -352,8 +363,15 @@ def test_bone_parts_follow_their_joints(subject):
     parts = bone_parts(sk, poses)
     names = [p.name for p in parts]
     assert len(names) == len(set(names))
-    assert {"bone/thorax", "bone/right/humerus", "bone/left/scapula", "bone/lfemur",
-            "bone/root", "bone/spine/0", "bone/spine/16"} <= set(names)
+    assert {"bone/thorax", "bone/right/humerus", "bone/left/scapula", "bone/spine/0",
+            "bone/spine/16"} <= set(names)
+    cal = calibrate(sk)
+    # an anatomical femur and pelvis (when the anatomy has them) replace the mocap ones
+    for side, bone, mocap in (("left", "femur", "bone/lfemur"), ("", "pelvis", "bone/root")):
+        if (side, bone) in cal.mounts:
+            assert f"bone/{side}/{bone}".replace("//", "/") in names and mocap not in names
+        else:
+            assert mocap in names
     anat = pose_anatomy(sk, poses)
     for p in parts:
         assert p.layer == "bones" and p.tissue == "bone"
@@ -395,7 +413,9 @@ def test_das3_table_is_what_the_fit_script_gives(anatomy_dir, bone):
 def test_profile_table_is_what_the_measurement_gives(anatomy_dir):
     from musclemotion.geometry.bones import bone_profiles, measure_das3_profiles
     got = measure_das3_profiles(anatomy_dir)["bones"]
-    for bone, prof in bone_profiles()["bones"].items():
+    assert set(got) <= set(bone_profiles()["bones"])
+    for bone in got:                 # (the leg bones' "pieces" are not measured)
+        prof = bone_profiles()["bones"][bone]
         np.testing.assert_allclose(got[bone]["radii_m"], prof["radii_m"], atol=2e-5)
         np.testing.assert_allclose(got[bone]["t_m"], prof["t_m"], atol=2e-5)
 
@@ -415,3 +435,114 @@ def test_scapula_lies_on_the_back_of_the_rib_cage():
              - np.linalg.norm(v[:, [0, 2]] - cen, axis=1))
     assert depth.max() < 0.008
     assert np.mean(v[:, 0]) < -0.03                      # on the back
+
+
+# ------------------------------------------------------------------ leg bones, any new bone
+LEG_BONES = ("pelvis", "femur", "patella", "tibia", "talus", "calcaneus", "toes")
+#: LaiUhlrich2022 bodies and our bones
+LAI_BODIES = {"pelvis": "pelvis", "femur_r": "femur", "patella_r": "patella",
+              "tibia_r": "tibia", "talus_r": "talus", "calcn_r": "calcaneus", "toes_r": "toes"}
+
+
+@pytest.mark.parametrize("bone", LEG_BONES)
+def test_leg_bones_have_closed_outward_meshes(bone):
+    from musclemotion.geometry.bones import has_model_mesh
+
+    assert has_model_mesh(bone)
+    m = model_bone_mesh(bone)
+    assert _signed_volume(m) > 0 and len(m.faces) > 100
+    assert m.faces.min() >= 0 and m.faces.max() < len(m.vertices)
+    np.testing.assert_allclose(np.linalg.norm(m.normals, axis=1), 1.0, atol=1e-9)
+
+
+def test_pelvis_is_whole_and_symmetric():
+    v = model_bone_mesh("pelvis").vertices
+    assert v[:, 2].max() > 0.1 and v[:, 2].min() < -0.1            # both iliac wings
+    mirrored = v * np.array([1.0, 1.0, -1.0])
+    d = surface_distance(mirrored[::7], model_bone_mesh("pelvis"))
+    assert d.max() < 1e-9
+
+
+@pytest.mark.shared
+def test_leg_attachments_near_the_leg_bones(anatomy_dir):
+    """LaiUhlrich2022's origins and insertions (its frames are the leg bones' frames)
+    lie on or near our estimated bones: 90 % within 9 mm, all within 12 mm, except the
+    psoas origin on the lumbar spine (on OpenSim's pelvis body, not the pelvic bone)."""
+    meshes = {b: model_bone_mesh(b) for b in LEG_BONES}
+    d = []
+    with open(anatomy_dir / "lower_limb" / "muscle_path_points.csv", newline="") as fh:
+        for r in csv.DictReader(fh):
+            if r["source_model"] != "laiuhlrich2022" or r["path_kind"] not in (
+                    "origin", "insertion") or (r["muscle_key"], r["path_kind"]) == (
+                    "psoas", "origin"):
+                continue
+            p = np.array([float(r["x_m"]), float(r["y_m"]), float(r["z_m"])])
+            d.append(ref_distance(p, meshes[LAI_BODIES[r["body"]]])[0])
+    d = np.array(d)
+    assert len(d) >= 70
+    assert np.quantile(d, 0.9) < 0.009 and d.max() < 0.012
+
+
+def _with_mounts(cal, extra):
+    from dataclasses import replace
+    return replace(cal, mounts={**cal.mounts, **extra})
+
+
+def _mount_like(mount, joint, **kw):
+    from dataclasses import replace
+    return replace(mount, joint=joint, **kw)
+
+
+def test_a_new_bone_gets_a_mesh_from_the_table(monkeypatch):
+    """Data-driven: a bone only the profile table knows gets a mesh, sized and mirrored
+    per side; a mounted bone without any mesh is left out."""
+    import musclemotion.geometry.bones as B
+    from musclemotion.acclaim import read_asf
+    from musclemotion.sample import sample_paths
+
+    table = B.bone_profiles()
+    piece = {"type": "ellipsoid", "centre": [0.01, -0.05, 0.02],
+             "axes_m": [[0.01, 0, 0], [0, 0.03, 0], [0, 0, 0.015]]}
+    fake = {**table, "bones": {**table["bones"], "hyoid": {"pieces": [piece]}}}
+    monkeypatch.setattr(B, "bone_profiles", lambda: fake)
+    sk = read_asf(sample_paths()[0])
+    cal = calibrate(sk)
+    hum_r, hum_l = cal.mounts[("right", "humerus")], cal.mounts[("left", "humerus")]
+    cal = _with_mounts(cal, {("right", "hyoid"): _mount_like(hum_r, hum_r.joint, scale=1.5),
+                             ("left", "hyoid"): _mount_like(hum_l, hum_l.joint, scale=1.5),
+                             ("right", "mystery"): hum_r})
+    meshes = bone_meshes(cal)
+    assert ("right", "mystery") not in meshes
+    right, left = meshes[("right", "hyoid")], meshes[("left", "hyoid")]
+    np.testing.assert_allclose(right.vertices.mean(0), 1.5 * np.array([0.01, -0.05, 0.02]),
+                               atol=1e-4)
+    np.testing.assert_allclose(left.vertices, right.vertices * [1.0, 1.0, -1.0], atol=1e-12)
+    assert _signed_volume(left) > 0 and _signed_volume(right) > 0
+    with pytest.raises(MusclemotionError, match="unknown type"):
+        B.pieces_mesh([{"type": "cone"}])
+
+
+def test_anatomical_leg_bones_replace_the_mocap_ones():
+    """The leg frames' meshes are drawn, the mocap femur, tibia, foot, toes and pelvis
+    (root) meshes are not; the skull (no anatomical bone) keeps its mocap mesh."""
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.geometry.bones import bone_parts
+    from musclemotion.kinematics import forward_kinematics
+    from musclemotion.sample import sample_paths
+
+    asf, amc = sample_paths()
+    sk = read_asf(asf)
+    poses = forward_kinematics(sk, read_amc(amc, sk).select(slice(0, 5)), units="m")
+    cal = calibrate(sk)
+    parts = bone_parts(sk, poses, pose_anatomy(sk, poses, cal))
+    names = {p.name for p in parts}
+    want = {"bone/pelvis"} | {f"bone/{s}/{b}" for s in ("left", "right")
+                              for b in LEG_BONES if b != "pelvis"}
+    assert want <= names and "bone/head" in names
+    for mocap in ("root", "lfemur", "rfemur", "ltibia", "rtibia", "lfoot", "rfoot"):
+        assert f"bone/{mocap}" not in names
+    femur = next(p for p in parts if p.name == "bone/right/femur")
+    assert femur.joint == "rfemur"
+    np.testing.assert_allclose(femur.mesh.vertices,
+                               model_bone_mesh("femur").vertices
+                               * cal.mounts[("right", "femur")].scale, atol=1e-12)

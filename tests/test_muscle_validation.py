@@ -19,6 +19,7 @@ import pytest
 
 from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.anatomy import anatomical_rest_pose, calibrate, pose_anatomy
+from musclemotion.anatomy.model import MIDLINE_BONES
 from musclemotion.errors import MusclemotionError
 from musclemotion.kinematics import forward_kinematics
 from musclemotion.muscles import compute_muscle_states, load_muscle_table, muscle_states
@@ -46,15 +47,25 @@ def _pipeline(sk, mo):
 
 
 def _world(anat, side, bone, pts):
-    """Independent evaluation through the anatomy API (thorax: one for both sides)."""
+    """Independent evaluation through the anatomy API (midline bones: one for both sides)."""
     pts = np.asarray(pts, dtype=float).reshape(-1, 3)
-    if bone == "thorax":
-        return anat.to_world("", "thorax", pts @ MIRROR if side == "left" else pts)
+    if bone in MIDLINE_BONES:                 # one frame for both sides
+        return anat.to_world("", bone, pts @ MIRROR if side == "left" else pts)
     return anat.to_world(side, bone, pts)
 
 
+#: known failures on real takes, with the measured reason
+KNOWN = {"60_08.amc": (
+    "left psoas jumps 0.18 -> 0.46 m at frame 3062 (not a mocap glitch frame): the hip is "
+    "at 120 deg flexion with 101 deg external rotation (beyond anatomy), both path ends "
+    "leave the allowed (-y) half of the pelvic-brim cylinder and the OpenSim-style "
+    "constrained wrap then goes round the long way")}
+
+
 @pytest.mark.shared
-@pytest.mark.parametrize("pair", PAIRS, ids=[p.id for p in PAIRS])
+@pytest.mark.parametrize("pair", [pytest.param(p, marks=pytest.mark.xfail(
+    reason=KNOWN[p.id], strict=True)) if p.id in KNOWN else p for p in PAIRS],
+    ids=[p.id for p in PAIRS])
 def test_real_trial(pair):
     sk = read_asf(pair.asf)
     mo = read_amc(pair.amc, sk, allow_nan=pair.has_nan)
@@ -99,7 +110,16 @@ def test_real_trial(pair):
             moved = moved + np.linalg.norm(np.diff(c, axis=0), axis=-1)
         step = np.abs(np.diff(st.length_m[:, k]))
         assert np.all(step[both] <= 3.0 * moved[both] + 1e-9), (side, muscle, seg)
-    assert n_rows == 20
+    assert n_rows == sum(len(m.segments) for m in table.muscles)
+    # no length jumps more than 2 cm between frames at 120 fps, except where the mocap
+    # itself jumps (a bone frame turning more than 10 deg between two frames: 1200 deg/s)
+    calm = both.copy()
+    for r in anat.rotations.values():
+        tr = np.einsum("fij,fij->f", r[1:], r[:-1])
+        calm &= np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))) <= 10.0
+    step = np.abs(np.diff(st.length_m, axis=0)) * (mo.fps / 120.0)
+    assert calm.sum() > 0.5 * both.sum()
+    assert np.max(step[calm], initial=0.0) <= 0.02, float(np.max(step[calm]))
 
 
 # ------------------------------------------------------------------ generated sweeps
@@ -183,13 +203,19 @@ def test_pectoralis_sternal_part_lengthens_in_abduction(which, side):
 
 @pytest.mark.parametrize("which", SKELETONS)
 def test_hanging_arm_is_near_the_rest_pose(which):
-    """arm_motion's hanging arm and the anatomy's rest pose agree (strain ~ 0 at frame 0)."""
+    """arm_motion's hanging arm and the anatomy's rest pose agree (strain ~ 0 at frame 0;
+    the arm rows: arm_motion leaves the legs in the ASF rest pose)."""
     st = _sweep(which, "elbow")
-    assert np.max(np.abs(st.strain[0])) < 0.03
+    table = load_muscle_table()
+    arm = [k for k, (_, m, _) in enumerate(st.keys) if table.muscle(m).region == "arms"]
+    assert len(arm) >= 20
+    assert np.max(np.abs(st.strain[0, arm])) < 0.03
 
 
 # ------------------------------------------------------------------ mirroring
 def _swap(name):
+    if name in ("lowerback", "lowerneck"):      # midline bones that merely start with "l"
+        return name
     if name.startswith("l"):
         return "r" + name[1:]
     if name.startswith("r") and name != "root":

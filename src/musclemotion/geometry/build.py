@@ -15,6 +15,7 @@ from ..kinematics import forward_kinematics, resample
 from ..kinematics.poses import Poses
 from ..motion import Motion
 from ..muscles.states import MuscleStates
+from ..muscles.table import MuscleTable
 from ..skeleton import Skeleton
 from .primitives import frame_from_z, unit_cone, unit_cylinder, unit_sphere
 from .scene import LAYERS, PART_LAYERS, Mesh, Part, Scene
@@ -123,6 +124,7 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
     pieces: list[tuple] = []         # (row, tendon, piece, polyline, the row's values)
     f = states.n_frames
     sphere, cone, tube = unit_sphere(), unit_cone(), unit_cylinder()
+    regions = states.row_regions
     for k, (side, muscle, segment) in enumerate(states.keys):
         values = {"activation": states.activation[:, k], "strain": states.strain[:, k]}
         if "muscles" in layers:
@@ -138,10 +140,18 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
                                 tissue="muscle", mesh=mesh,
                                 translation=states.centre[:, k].copy(),
                                 rotation=states.rotation[:, k].copy(), scale=scale,
-                                side=side, muscle=muscle, segment=segment, values=values))
+                                side=side, muscle=muscle, segment=segment, values=values,
+                                region=regions[k]))
         if "tendons" not in layers:
             continue
-        for t, line in enumerate(states.tendons.get((side, muscle, segment), ())):
+        lines = states.tendons.get((side, muscle, segment), ())
+        for t, line in enumerate(lines):
+            if t == len(lines) - 1 and t > 0:
+                # a distal tendon runs from the belly to the insertion: drawn from the
+                # insertion, each piece starts at its end further from the sliding
+                # belly junction, which is more often fixed on a bone (glTF: a constant
+                # translation under that bone's joint)
+                line = line[:, ::-1]
             if line.shape[1] > MAX_TENDON_PIECES + 1:
                 keep = np.unique(np.round(np.linspace(0, line.shape[1] - 1,
                                                       MAX_TENDON_PIECES + 1)).astype(int))
@@ -162,7 +172,7 @@ def muscle_parts(states: MuscleStates, layers: tuple[str, ...] = LAYERS,
                             layer="tendons", tissue="tendon", mesh=tube,
                             translation=line[:, i].copy(), rotation=rotation, scale=scale,
                             side=side, joint=joint, muscle=muscle, segment=segment,
-                            values=values))
+                            values=values, region=regions[k]))
     return [p for row in rows for p in row]
 
 
@@ -177,24 +187,29 @@ def _side_of(bone: str) -> str:
 
 def layered_muscle_states(skeleton: Skeleton, poses: Poses, times_s: np.ndarray, *,
                           activation: dict[str, float] | None = None,
-                          anatomy: AnatomyPoses | None = None) -> MuscleStates:
+                          anatomy: AnatomyPoses | None = None,
+                          table: MuscleTable | None = None) -> MuscleStates:
     """Muscle states on already computed poses (metres): anatomy calibrated to the subject
     (``anatomy``, computed here when not given), its anatomical rest pose, then the muscle
-    model."""
+    model (the poses' feet give the gait cues of the activation) with ``table`` (default:
+    the package's muscle table)."""
     from ..anatomy import anatomical_rest_pose, pose_anatomy
     from ..muscles import compute_muscle_states
+    from ..muscles.gait import feet_from_poses
 
     anatomy = anatomy if anatomy is not None else pose_anatomy(skeleton, poses)
     rest = anatomical_rest_pose(skeleton, anatomy.calibration)
-    return compute_muscle_states(anatomy, rest, activation=activation, fps=poses.fps,
-                                 times_s=times_s, frame_numbers=poses.frame_numbers)
+    return compute_muscle_states(anatomy, rest, table, activation=activation, fps=poses.fps,
+                                 times_s=times_s, frame_numbers=poses.frame_numbers,
+                                 feet=feet_from_poses(poses))
 
 
 def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = PART_LAYERS,
                 frames: slice | None = None, times_s: np.ndarray | None = None,
                 activation: dict[str, float] | None = None, title: str = "",
                 bone_meshes: Mapping[str, Mesh] | None = None,
-                skin_quality: str = "fast") -> Scene:
+                skin_quality: str = "fast",
+                muscles: MuscleTable | None = None) -> Scene:
     """The layered body for ``motion`` on ``skeleton``.
 
     Args:
@@ -212,6 +227,8 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = P
             :func:`~musclemotion.geometry.bones.bone_meshes`); sized and mirrored per side.
         skin_quality: ``"fast"`` or ``"high"`` (joint and contact correction), for the
             ``skin`` layer (:func:`musclemotion.skin.deform_skin`).
+        muscles: the muscle table (default the package's; e.g. ``table.only(
+            table.in_regions(["legs"]))`` for the leg muscles alone).
     Returns:
         A :class:`Scene` in metres, Y up.
     """
@@ -242,7 +259,7 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = P
         parts += bone_parts(skeleton, poses, anatomy, model_meshes=bone_meshes)
     if {"muscles", "tendons", "skin"} & set(layers):   # the skin bulges with the muscles
         states = layered_muscle_states(skeleton, poses, times, activation=activation,
-                                       anatomy=anatomy)
+                                       anatomy=anatomy, table=muscles)
         parts += muscle_parts(states, layers, poses)
     skin = binding = None
     if "skin" in layers:
