@@ -9,7 +9,7 @@ import pytest
 
 from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.cli.main import main
-from musclemotion.muscles import TABLE_COLUMNS, muscle_states
+from musclemotion.muscles import TABLE_COLUMNS, load_muscle_table, muscle_states
 from musclemotion.sample import sample_paths
 
 ASF, AMC = (str(p) for p in sample_paths())
@@ -49,8 +49,9 @@ def test_muscles_csv_matches_the_api(tmp_path, sample, capsys):
     sides = {r[2] for r in rows}
     muscles = {r[3] for r in rows}
     assert sides == {"left", "right"}
-    assert muscles == {"brachialis", "biceps_long", "biceps_short", "triceps_long",
-                       "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major"}
+    # the sample has CMU-style arms and legs: every muscle of the table
+    assert muscles == set(load_muscle_table().names)
+    assert {"brachialis", "deltoid", "rectus_femoris", "gluteus_maximus"} <= muscles
 
 
 def test_muscles_parquet_and_activation(tmp_path):
@@ -66,7 +67,8 @@ def test_muscles_parquet_and_activation(tmp_path):
     assert np.all(act[muscle == "biceps_long"] == 0.7)
     assert np.all(act[(muscle == "deltoid") & (side == "left")] == 0.2)
     assert not np.all(act[(muscle == "deltoid") & (side == "right")] == 0.2)
-    assert len(act) == 20 * 40
+    rows = 2 * sum(len(m.segments) for m in load_muscle_table().muscles)   # both sides
+    assert len(act) == 20 * rows
 
 
 @pytest.mark.parametrize("args, needle", [
