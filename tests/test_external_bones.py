@@ -58,8 +58,8 @@ def test_unknown_bone_is_refused():
     sk = read_asf(asf)
     mo = read_amc(amc, sk).select(slice(0, 2))
     mesh = load_obj  # any object: the name is checked first
-    with pytest.raises(MusclemotionError, match="no anatomical bone called femur"):
-        build_scene(sk, mo, layers=("bones",), bone_meshes={"femur": mesh})
+    with pytest.raises(MusclemotionError, match="no anatomical bone called fibula"):
+        build_scene(sk, mo, layers=("bones",), bone_meshes={"fibula": mesh})
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
