@@ -318,13 +318,13 @@ def test_toggling_muscles_off_changes_the_picture(live_page, viewer, artifacts_d
     page = live_page
     on = _reset(page, viewer, 0, "muscles-on", artifacts_dir)
     assert _red(on) > 1000
-    page.get_by_role("checkbox", name="Muscles").click()
+    page.get_by_role("checkbox", name="Muscles", exact=True).click()
     _wait(lambda: not viewer._layer_boxes["muscles"].value, what="the muscles checkbox")
     off = _scene_when(page, lambda p: _red(p) < 50, "the muscles to disappear",
                       artifacts_dir / "viewer-muscles-off.png")
     assert _red(off) < 50
     assert np.abs(off - on).sum(axis=-1).astype(bool).mean() > 0.005
-    page.get_by_role("checkbox", name="Muscles").click()
+    page.get_by_role("checkbox", name="Muscles", exact=True).click()
     _scene_when(page, lambda p: _red(p) > 1000, "the muscles to come back")
 
 
