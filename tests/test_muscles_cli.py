@@ -15,10 +15,14 @@ from musclemotion.sample import sample_paths
 ASF, AMC = (str(p) for p in sample_paths())
 
 
-@pytest.fixture(scope="module")
-def sample():
+def _sample():
     sk = read_asf(ASF)
     return sk, read_amc(AMC, sk)
+
+
+@pytest.fixture(scope="module")
+def sample():
+    return _sample()
 
 
 def _read_csv(path):
@@ -42,15 +46,16 @@ def test_muscles_csv_matches_the_api(tmp_path, sample, capsys):
     for r in (0, 17, len(rows) - 1):
         f, k = divmod(r, len(st.keys))
         side, muscle, seg = st.keys[k]
-        assert rows[r][2:5] == [side, muscle, str(seg)]
-        for c, name in enumerate(TABLE_COLUMNS[5:], start=5):
+        assert rows[r][2:6] == [side, muscle, st.row_regions[k], str(seg)]
+        for c, name in enumerate(TABLE_COLUMNS[6:], start=6):
             assert float(rows[r][c]) == pytest.approx(getattr(st, name)[f, k], rel=1e-9,
                                                       abs=1e-15)
     sides = {r[2] for r in rows}
     muscles = {r[3] for r in rows}
     assert sides == {"left", "right"}
-    assert muscles == {"brachialis", "biceps_long", "biceps_short", "triceps_long",
-                       "triceps_lateral", "triceps_medial", "deltoid", "pectoralis_major"}
+    assert {"brachialis", "biceps_long", "biceps_short", "triceps_long", "triceps_lateral",
+            "triceps_medial", "deltoid", "pectoralis_major"} <= muscles
+    assert muscles == set(st.muscles)
 
 
 def test_muscles_parquet_and_activation(tmp_path):
@@ -66,7 +71,7 @@ def test_muscles_parquet_and_activation(tmp_path):
     assert np.all(act[muscle == "biceps_long"] == 0.7)
     assert np.all(act[(muscle == "deltoid") & (side == "left")] == 0.2)
     assert not np.all(act[(muscle == "deltoid") & (side == "right")] == 0.2)
-    assert len(act) == 20 * 40
+    assert len(act) == 20 * len(muscle_states(*_sample(), frames=slice(0, 1)).keys)
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import MusclemotionError
 from . import fusiform, multi_attachment, multi_belly
-from .activation import apply_overrides, estimate_activation
+from .activation import apply_overrides, estimate_activation, locomotion_activation
 from .reference import MIRROR, ReferenceBody
 from .states import Key, LazyTendons, MuscleStates
 from .table import (
@@ -191,11 +191,16 @@ def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]
         if mirror:                                          # s R diag(1, 1, -1)
             cols = cols * np.array([1.0, 1.0, -1.0])[:, None, None]
         return o, cols
-    if bone in MIDLINE_BONES:   # one thorax/pelvis for both sides: mirror left points here
-        four = np.asarray(anatomy.to_world("", bone, _BASIS @ MIRROR if mirror else _BASIS),
-                          dtype=float)
-    else:
-        four = np.asarray(anatomy.to_world(side, bone, _BASIS), dtype=float)  # [F, 4, 3]
+    try:
+        if bone in MIDLINE_BONES:   # one thorax/pelvis for both sides: mirror left points
+            four = np.asarray(anatomy.to_world("", bone, _BASIS @ MIRROR if mirror
+                                               else _BASIS), dtype=float)
+        else:
+            four = np.asarray(anatomy.to_world(side, bone, _BASIS), dtype=float)  # [F, 4, 3]
+    except KeyError:
+        raise MusclemotionError(f"the anatomy has no {bone} frame, which the muscle table "
+                                f"needs (a skeleton without CMU-style legs has no pelvis "
+                                f"or leg frames)") from None
     o = four[:, 0]
     return o, np.moveaxis(four[:, 1:] - o[:, None, :], 1, 0)
 
@@ -420,7 +425,8 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                           sides: tuple[str, ...] = SIDES, fps: float | None = None,
                           times_s: np.ndarray | None = None,
                           frame_numbers: np.ndarray | None = None,
-                          wrap_samples: int = 6) -> MuscleStates:
+                          wrap_samples: int = 6,
+                          feet: Mapping[str, np.ndarray] | None = None) -> MuscleStates:
     """Muscle states of both sides over all frames of ``anatomy``.
 
     Args:
@@ -436,6 +442,11 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
             (default 120 fps, frames numbered from 1); the activation rule uses
             ``times_s`` when given (frames need not be evenly spaced at ``fps``).
         wrap_samples: points per wrapped leg.
+        feet: per side, world points of the foot ``[F, P, 3]`` (metres, e.g.
+            :func:`~musclemotion.muscles.gait.feet_from_poses`); default: the origins of
+            the anatomy's ``talus``, ``calcaneus`` and ``toes`` frames when it has them.
+            Muscles with gait windows then also work in their parts of the gait cycle
+            (:func:`~musclemotion.muscles.activation.locomotion_activation`).
     Returns:
         :class:`MuscleStates`, rows ordered side, then table muscle, then segment; only
         the muscles whose bones both anatomies pose (an anatomy of the arms alone gives the
@@ -449,6 +460,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
     n_rows = len(comp.rows)
     keys: list[Key] = [(side, m.name, sg.index) for side in sides for m, sg, _ in comp.rows]
     kinds = [m.kind for _ in sides for m, _, _ in comp.rows]
+    regions = tuple(m.region for _ in sides for m, _, _ in comp.rows)
     per_side = {side: (_side_geometry(comp, anatomy, side, wrap_samples),
                        comp.rest_geometry(rest_anatomy, side, wrap_samples))
                 for side in sides}
@@ -467,8 +479,9 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
         times_s = getattr(anatomy, "times_s", None)
     if times_s is not None and len(times_s) != f:
         raise MusclemotionError(f"times_s has {len(times_s)} values for {f} frames")
-    act = apply_overrides(estimate_activation(strain, fps, times_s=times_s), tuple(keys),
-                          activation)
+    act = estimate_activation(strain, fps, times_s=times_s)
+    act = apply_overrides(locomotion_activation(act, tuple(keys), anatomy, feet, fps, times_s),
+                          tuple(keys), activation)
 
     out, tendon, belly_rest = _shapes(table, comp, sides, length, rest_len, act,
                                       np.tile(model_rest, len(sides)))
@@ -492,7 +505,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                         frame_numbers=frames, length_m=length, strain=strain,
                         activation=act, centre=centre, rotation=rotation,
                         rest_length_m=rest_len, tendons=LazyTendons(tendons), paths=paths,
-                        **out)
+                        regions=regions, **out)
 
 
 def _shapes(table: MuscleTable, comp: _Compiled, sides: tuple[str, ...], length: np.ndarray,
