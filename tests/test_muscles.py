@@ -329,6 +329,7 @@ def test_deltoid_passes_over_the_humeral_head():
 
 def test_tendons_have_their_length_and_end_at_the_belly():
     st = states_of(_mixed_motion())
+    table = load_muscle_table()
     for k, key in enumerate(st.keys):
         tend = st.tendons[key]
         if st.kinds[k] == "multi_attachment":
@@ -337,7 +338,14 @@ def test_tendons_have_their_length_and_end_at_the_belly():
         prox, dist = tend
         lp = cumulative_length(prox)[:, -1]
         ld = cumulative_length(dist)[:, -1]
-        np.testing.assert_allclose(lp + ld, st.tendon_length_m[:, k], rtol=1e-9, atol=1e-12)
+        off = table.muscle(key[1]).belly_offset
+        if off == 0:
+            np.testing.assert_allclose(lp + ld, st.tendon_length_m[:, k], rtol=1e-9,
+                                       atol=1e-12)
+        else:   # belly ends moved off the path by |off| a: each tendon bridges that much
+            slack = 2 * abs(off) * st.radius_a_m[:, k]
+            assert np.all(lp + ld >= st.tendon_length_m[:, k] - slack - 1e-12)
+            assert np.all(lp + ld <= st.tendon_length_m[:, k] + slack + 1e-12)
         np.testing.assert_allclose(prox[:, 0], st.paths[key][:, 0], atol=1e-12)
         np.testing.assert_allclose(dist[:, -1], st.paths[key][:, -1], atol=1e-12)
         # the belly spans the gap between the tendons: its centre is on the path halfway

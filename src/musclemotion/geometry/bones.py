@@ -178,6 +178,65 @@ def surface_distance(points: np.ndarray, mesh: Mesh, chunk: int = 2048) -> np.nd
     return best
 
 
+def winding_numbers(points: np.ndarray, mesh: Mesh, chunk: int = 4096) -> np.ndarray:
+    """``[P]`` generalised winding number of a closed, outward-wound mesh at each point
+    (solid angles of its triangles over 4 pi, Van Oosterom & Strackee 1983): 1 inside,
+    0 outside, 2 where two closed parts overlap."""
+    q = np.asarray(points, dtype=float).reshape(-1, 3)
+    v = np.asarray(mesh.vertices, dtype=float)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    total = np.zeros(len(q))
+    for s in range(0, len(f), chunk):
+        tri = v[f[s:s + chunk]]
+        a, b, c = (tri[None, :, i] - q[:, None] for i in range(3))     # [P, T, 3]
+        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
+        num = np.einsum("ptk,ptk->pt", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ptk,ptk->pt", a, b) * lc
+               + np.einsum("ptk,ptk->pt", b, c) * la + np.einsum("ptk,ptk->pt", c, a) * lb)
+        total += 2.0 * np.arctan2(num, den).sum(axis=1)
+    return total / (4.0 * np.pi)
+
+
+def closed_parts(mesh: Mesh) -> list[Mesh]:
+    """The mesh split into its connected parts (vertices shared by faces), each a mesh."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    n = len(mesh.vertices)
+    rows, cols = np.concatenate([f[:, 0], f[:, 1]]), np.concatenate([f[:, 1], f[:, 2]])
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    parts = []
+    face_label = label[f[:, 0]]
+    for lab in np.unique(face_label):
+        sub = f[face_label == lab]
+        used = np.unique(sub)
+        remap = np.full(n, -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        parts.append(Mesh(np.asarray(mesh.vertices)[used], remap[sub].astype(np.int32),
+                          np.asarray(mesh.normals)[used]))
+    return parts
+
+
+def depth_inside(points: np.ndarray, parts: list[Mesh]) -> np.ndarray:
+    """``[P]`` how deep (metres) each point lies inside a union of closed meshes: the
+    largest over the parts holding it (winding number > 1/2) of its distance to that
+    part's surface; 0 outside every part.  A lower bound of the depth in the union where
+    parts overlap.  Each part is tested only on the points inside its bounding box."""
+    q = np.asarray(points, dtype=float).reshape(-1, 3)
+    depth = np.zeros(len(q))
+    for part in parts:
+        v = np.asarray(part.vertices, dtype=float)
+        near = np.flatnonzero(np.all((q >= v.min(axis=0)) & (q <= v.max(axis=0)), axis=1))
+        if not len(near):
+            continue
+        inside = near[winding_numbers(q[near], part) > 0.5]
+        if len(inside):
+            depth[inside] = np.maximum(depth[inside], surface_distance(q[inside], part))
+    return depth
+
+
 def sample_surface(mesh: Mesh, n: int, seed: int = 0) -> np.ndarray:
     """``[n, 3]`` points spread uniformly by area over the mesh (fixed seed)."""
     v = np.asarray(mesh.vertices, dtype=float)

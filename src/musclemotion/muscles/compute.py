@@ -576,18 +576,6 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
     cum = g["cum"].reshape(s_n * f, p_n)
     marks = np.stack([prox.T, (prox + 0.5 * belly).T, (ell - dist).T], axis=-1).reshape(-1, 3)
     e0, mid, e1 = np.moveaxis(points_at(path, cum, marks), 1, 0)      # [S * F, 3] each
-    centre[:, cols] = mid.reshape(s_n, f, 3).transpose(1, 0, 2)
-    row_keys = [keys[k] for k in ks]
-
-    prox_flat, split_flat = prox.T.reshape(-1), (ell - dist).T.reshape(-1)
-
-    def make() -> dict[Key, tuple[np.ndarray, ...]]:
-        prox_t = _tendon_part(path, cum, prox_flat, e0, proximal=True).reshape(s_n, f, -1, 3)
-        dist_t = _tendon_part(path, cum, split_flat, e1, proximal=False).reshape(s_n, f, -1, 3)
-        return {key: (prox_t[j], dist_t[j]) for j, key in enumerate(row_keys)}
-
-    for key in row_keys:
-        tendons[key] = make
     if m.kind == "multi_belly":
         tp_rest = m.proximal_tendon_share * tendon_rest[cols]
         rest_mid = points_at(r["path"][:, 0], r["cum"][:, 0],
@@ -599,6 +587,23 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
         z_dir = (e1 - e0).reshape(s_n, f, 3).transpose(1, 0, 2)
         outward = np.broadcast_to(geo["outward"][m.name][:, None, :], (f, s_n, 3))
         fusiform.belly_frame(z_dir, outward, out=rotation[:, cols])
+    centre[:, cols] = mid.reshape(s_n, f, 3).transpose(1, 0, 2)
+    if m.belly_offset:      # the belly (and its tendons' belly ends) off the path
+        shift = (m.belly_offset * out["radius_a_m"][:, cols, None]) * rotation[:, cols, :, 1]
+        centre[:, cols] += shift
+        shift = shift.transpose(1, 0, 2).reshape(s_n * f, 3)
+        e0, e1 = e0 + shift, e1 + shift
+    row_keys = [keys[k] for k in ks]
+
+    prox_flat, split_flat = prox.T.reshape(-1), (ell - dist).T.reshape(-1)
+
+    def make() -> dict[Key, tuple[np.ndarray, ...]]:
+        prox_t = _tendon_part(path, cum, prox_flat, e0, proximal=True).reshape(s_n, f, -1, 3)
+        dist_t = _tendon_part(path, cum, split_flat, e1, proximal=False).reshape(s_n, f, -1, 3)
+        return {key: (prox_t[j], dist_t[j]) for j, key in enumerate(row_keys)}
+
+    for key in row_keys:
+        tendons[key] = make
 
 
 def _tendon_part(path: np.ndarray, cum: np.ndarray, split: np.ndarray, split_point: np.ndarray,

@@ -143,6 +143,11 @@ class MuscleSpec:
     region: str = "arms"
     inner_bone: str = "humerus"
     inner_point: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: the belly's centre off its path along its height axis (y, outward), in height
+    #: semi-axes: 1 lays a belly whose path runs on a bone's surface onto that surface
+    #: instead of half into the bone; its tendons end on the moved belly ends.  The path,
+    #: so length and strain, is unchanged.  Fusiform and multi-belly rows only
+    belly_offset: float = 0.0
 
     @property
     def bones(self) -> frozenset[str]:
@@ -347,6 +352,12 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if inner.get("bone") not in BONES:
             raise MusclemotionError(f"muscle {name}: inner bone must be one of "
                                     f"{', '.join(BONES)}", file=path, line=line)
+        offset = m.get("belly_offset", 0.0)
+        if (not isinstance(offset, (int, float)) or isinstance(offset, bool)
+                or not -3.0 <= offset <= 3.0 or (offset and kind == "multi_attachment")):
+            raise MusclemotionError(f"muscle {name}: belly_offset must be a number in "
+                                    "[-3, 3] (height semi-axes; not for cones)", file=path,
+                                    line=line)
         muscles.append(MuscleSpec(
             name=name, kind=kind, source=m.get("source", ""), segments=tuple(segs),
             height_to_width=float(m.get("height_to_width", 1.0)),
@@ -358,7 +369,8 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
             max_isometric_force_N=m.get("max_isometric_force_N"),
             optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", ""),
             region=region, inner_bone=inner["bone"],
-            inner_point=_vec(inner.get("at"), 3, f"muscle {name} inner", path, text, where)))
+            inner_point=_vec(inner.get("at"), 3, f"muscle {name} inner", path, text, where),
+            belly_offset=float(offset)))
     if not muscles:
         raise MusclemotionError("no [[muscle]] in the table", file=path)
     return MuscleTable(tuple(muscles), surfaces,

@@ -98,6 +98,14 @@ MULTI = {
                          "adductor_magnus_distal", "adductor_magnus_ischial"), 0.6, 0.3,
                         (0.0, 0.0, 0.0)),
 }
+#: muscles whose model path runs along a bone's surface (over the tibia's back, the femoral
+#: shaft, the pelvic brim and ilium): their bellies sit off the path by one height semi-axis
+#: along the outward axis (``belly_offset``), so they lie on the bone instead of half inside
+#: it; chosen where more than 1% of belly surface points sank > 5 mm into a bone mesh on
+#: shared CMU takes (tests/test_plausible_bodies.py)
+BELLY_ON_BONE = ("tibialis_posterior", "soleus", "biceps_femoris_short", "vastus_lateralis",
+                 "vastus_medialis", "iliacus", "psoas", "gluteus_maximus", "gluteus_medius",
+                 "adductor_magnus")
 QUADRANT = {"x": "+x", "-x": "-x", "y": "+y", "-y": "-y", "all": None}
 #: muscle length (cm; from the most proximal to the most distal fibres), Ward et al. 2009,
 #: Clin Orthop Relat Res 467:1074 (21 cadaver limbs, means; PMC2650051): the rest length of
@@ -428,7 +436,7 @@ def leg_section(anatomy_dir: Path) -> str:
            "#   model; points on the patella ride the patella, posed from the knee angle by "
            "the anatomy.",
            "# Estimates (not from the model): height_to_width, proximal_tendon_share, outward "
-           "vectors,",
+           "vectors, belly_offset,",
            "#   and the inner point multi-belly segments' height axes point away from at rest "
            "(the hip",
            "#   centre).",
@@ -452,7 +460,8 @@ def leg_section(anatomy_dir: Path) -> str:
                  f"tendon_slack_length_m = {float(p['tendon_slack_length_m']):.6f}",
                  f"model_default_length_m = {float(p['mt_length_at_model_default_pose_m']):.6f}",
                  f"height_to_width = {ratio}", f"proximal_tendon_share = {share}",
-                 f'outward = {{ bone = "{ob}", vector = {_vec(ov)} }}', "",
+                 f'outward = {{ bone = "{ob}", vector = {_vec(ov)} }}',
+                 *(["belly_offset = 1.0"] if name in BELLY_ON_BONE else []), "",
                  "[[muscle.segment]]", f"volume_m3 = {vol:.6e}", *lines, ""]
     for name, (parts, ratio, share, inner) in MULTI.items():
         segs = [part(k, name) for k in parts]
@@ -465,7 +474,8 @@ def leg_section(anatomy_dir: Path) -> str:
         if notes:
             body.append("note = " + json.dumps("; ".join(notes)))
         body += [f"height_to_width = {ratio}", f"proximal_tendon_share = {share}",
-                 f'inner = {{ bone = "femur", at = {_vec(inner)} }}', ""]
+                 f'inner = {{ bone = "femur", at = {_vec(inner)} }}',
+                 *(["belly_offset = 1.0"] if name in BELLY_ON_BONE else []), ""]
         for k, (lines, _, vol) in zip(parts, segs, strict=True):
             p = par[k]
             body += ["[[muscle.segment]]", f'model_part = "{p["model_muscle"]}"',
