@@ -250,7 +250,9 @@ def test_leg_bellies_have_their_estimated_rest_lengths_and_plausible_widths():
 def test_an_anatomy_of_the_arms_gets_the_arm_muscles_only():
     table = load_muscle_table()
     st = compute_muscle_states(ReferenceArm(), ReferenceArm(), table)
-    assert set(st.muscles) == set(table.region("arms"))
+    # and the trunk fans, which hang on the thorax, clavicle, scapula and humerus only
+    fans = {"trapezius", "latissimus_dorsi", "serratus_anterior"}
+    assert set(st.muscles) == set(table.region("arms")) | fans
     assert len(table.region("legs")) == len(LEG_MUSCLES)
 
 

@@ -1,6 +1,6 @@
-"""Plausible bodies: bellies that stay out of the bones, and on every shared real take no NaN,
-constant volumes, no length jumping more than 2 cm between frames at 120 fps, and fewer than
-1% of sampled belly surface points deeper than 5 mm inside a bone mesh (issue 11).
+"""Plausible bodies: bellies that stay out of the bones; on every shared real take no NaN,
+constant volumes and fewer than 1% of sampled belly surface points deeper than 5 mm inside a
+bone mesh (issue 11; the 2 cm length-jump check is in test_muscle_validation.test_real_trial).
 
 The inside test (generalised winding number, depth = distance to the part's surface) is
 checked against closed forms on spheres first; ``belly_offset`` (the belly off its path) is
@@ -35,7 +35,6 @@ PAIRS = amc_pairs_if_present()
 ARM_BONES = {"thorax", "lclavicle", "rclavicle", "lhumerus", "rhumerus", "lradius", "rradius"}
 DEEP_M = 0.005            # a belly point deeper than this inside a bone counts as sunk
 MAX_DEEP = 0.01           # ... and fewer than this fraction of the points may be
-JUMP_M = 0.02             # largest length change between two frames at 120 fps
 N_FRAMES = 3              # frames sampled per take for the bone test
 RNG = np.random.default_rng(11)
 
@@ -177,24 +176,6 @@ def _posed(sk, mo):
 
 
 # ------------------------------------------------------------------ every shared real take
-#: a mocap joint moving more than this between two frames at 120 fps (18 m/s) is a glitch
-#: of the recording, not motion: those frame pairs are left out of the jump check (counted)
-GLITCH_M = 0.15
-#: takes whose muscle lengths still jump > 2 cm between two frames, with the measured reason
-KNOWN_JUMPS = {
-    "60_08.amc": "43 frame pairs, every hip muscle, up to 29 cm (left psoas 0.18 -> 0.46 m at "
-                 "frame 3062): the hip at 120 deg flexion with 101 deg external rotation "
-                 "(beyond anatomy) sends the pelvic-brim wraps the long way "
-                 "(test_muscle_validation.KNOWN); the joints move < 3 cm there",
-    "90_30.amc": "acrobatics: 32 frame pairs up to 3.9 cm (tibialis anterior, soleus, "
-                 "gastrocnemius lateral) where the mocap foot and toes turn 20-60 deg per "
-                 "frame (2400-7000 deg/s, beyond a human ankle): the muscles follow the mocap",
-    "05_10.amc": "2 frame pairs at 2.0 cm (tensor fasciae latae at 384, tibialis anterior at "
-                 "293) beside 2 glitch frames (rfemur end moving 0.27-0.30 m, a channel "
-                 "flipping 179 deg): the limit is just missed",
-}
-
-
 def _states(pair):
     sk = read_asf(pair.asf)
     if not ARM_BONES <= {b.name.lower() for b in sk.bones}:
@@ -231,27 +212,3 @@ def test_bellies_out_of_bones_on_real_take(pair):
     print(f"{pair.id}: {100 * total:.2f} % of belly points > 5 mm in bone; worst "
           + ", ".join(f"{s} {m}[{g}] {100 * x:.1f} %" for (s, m, g), x in worst))
     assert total < MAX_DEEP, worst
-
-
-@pytest.mark.shared
-@pytest.mark.parametrize("pair", [pytest.param(p, marks=pytest.mark.xfail(
-    reason=KNOWN_JUMPS[p.id], strict=True)) if p.id in KNOWN_JUMPS else p for p in PAIRS],
-    ids=[p.id for p in PAIRS])
-def test_no_length_jumps_on_real_take(pair):
-    """No musculotendon length changes by more than 2 cm between two frames at 120 fps
-    (scaled to the take's rate), on frame pairs the file gives fully and without a mocap
-    glitch (a joint moving more than 15 cm)."""
-    sk, mo = _states(pair)
-    poses = forward_kinematics(sk, mo, units="m")
-    cal = calibrate(sk)
-    st = compute_muscle_states(pose_anatomy(sk, poses, cal), anatomical_rest_pose(sk, cal),
-                               fps=mo.fps)
-    good = np.all(np.isfinite(mo.values), axis=1)
-    both = good[1:] & good[:-1]
-    moved = np.linalg.norm(np.diff(poses.ends, axis=0), axis=-1).max(axis=1)
-    scale = 120.0 / mo.fps
-    ok = both & ~(moved > GLITCH_M * scale)
-    assert ok.sum() >= 0.99 * both.sum(), "more than 1 % glitch frames"
-    step = np.abs(np.diff(st.length_m, axis=0))[ok]
-    k = int(np.argmax(step.max(axis=0)))
-    assert step.max() <= JUMP_M * scale, (st.keys[k], float(step.max()))

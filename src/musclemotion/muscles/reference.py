@@ -282,8 +282,9 @@ def _joint_transform(joint: dict, q: dict[str, np.ndarray], f: int
 
 class ReferenceBody:
     """The model at rest as one anatomy: :class:`ReferenceArm` for the arm bones and
-    :class:`ReferenceLeg` for the leg bones (their worlds are the thorax and the pelvis
-    frames: no muscle of the table spans both).  Used for each row's model-size length."""
+    :class:`ReferenceLeg` for the leg bones, the pelvis placed below the thorax (and the
+    torso on it) by the model's estimate (:meth:`to_world`).  Used for each row's
+    model-size length."""
 
     def __init__(self, arm: ReferenceArm | None = None,
                  leg: ReferenceLeg | None = None) -> None:
@@ -292,6 +293,19 @@ class ReferenceBody:
         self.n_frames = self.arm.n_frames
 
     def to_world(self, side: str, bone: str, points: np.ndarray) -> np.ndarray:
-        """As :meth:`ReferenceArm.to_world` / :meth:`ReferenceLeg.to_world` by bone."""
-        model = self.leg if bone in LEG_BODIES else self.arm
-        return model.to_world(side, bone, points)
+        """As :meth:`ReferenceArm.to_world` / :meth:`ReferenceLeg.to_world` by bone, in the
+        thorax's world: the pelvis stands ``pelvis_in_thorax_estimate`` below the thorax
+        (frames parallel) and the ``torso`` (gait2392's lumbar body) at the lumbar joint,
+        parallel to the pelvis, so the trunk muscles joining pelvis, torso and thorax get
+        a model length (the leg muscles' lengths do not change: one shift for them all)."""
+        from ..anatomy.model import leg, lumbar_in_pelvis
+
+        below = leg("pelvis_in_thorax_estimate")
+        if bone == "torso":
+            pts = np.asarray(points, dtype=float).reshape(-1, 3)     # midline: no mirror
+            o, r = self.leg.origin[("right", "pelvis")], self.leg.rotation[("right", "pelvis")]
+            return (np.einsum("fij,pj->fpi", r, pts + lumbar_in_pelvis())
+                    + (o + below)[:, None, :])
+        if bone in LEG_BODIES:
+            return self.leg.to_world(side, bone, points) + below
+        return self.arm.to_world(side, bone, points)

@@ -20,18 +20,19 @@ try:
 except ModuleNotFoundError:  # Python 3.10: the tomli backport (a dependency there)
     import tomli as tomllib  # type: ignore[no-redef]
 
-from ..anatomy.model import BONES, MIDLINE_BONES
 from ..errors import MusclemotionError
 from .states import KINDS, MUSCLE_NAMES
 
-#: bones a point may be attached to: every anatomical bone (``musclemotion.anatomy``);
-#: the midline bones (thorax, pelvis) have one frame for both sides (side ``""``), and
-#: left-side points on them are mirrored (z -> -z) in that one frame
-__all__ = ["BONES", "MIDLINE_BONES"]
-#: OpenSim wrap-cylinder quadrants: the local axis and the side the path must wrap on
-QUADRANTS = {"+x": (0, 1), "-x": (0, -1), "+y": (1, 1), "-y": (1, -1)}
-#: wrap surface types
-SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
+#: arm bones (Holzbaur frames) and leg bones (LaiUhlrich2022 body frames)
+ARM_BONES = ("thorax", "clavicle", "scapula", "humerus", "ulna", "radius")
+LEG_BONES = ("pelvis", "femur", "patella", "tibia", "talus", "calcaneus", "toes")
+#: trunk bones: the torso (gait2392's lumbar body, riding on CMU lowerback)
+TRUNK_BONES = ("torso",)
+#: bones a point may be attached to
+BONES = ARM_BONES + LEG_BONES + TRUNK_BONES
+#: bones on the mid-sagittal plane: one frame for both sides (side ``""``); left-side points
+#: on them are mirrored (z -> -z) in that one frame
+MIDLINE_BONES = ("thorax", "pelvis", "torso")
 #: body regions a muscle belongs to (``region`` in the table; the shoulder muscles, deltoid
 #: and pectoralis major included, count as "arms"); filters for ``plot``/``muscles`` and
 #: the viewer's toggles
@@ -52,6 +53,10 @@ def infer_region(bones: set[str] | frozenset[str]) -> str:
     if bones & set(REGION_ARM_BONES):
         return "arms"
     return "trunk"
+#: OpenSim wrap-cylinder quadrants: the local axis and the side the path must wrap on
+QUADRANTS = {"+x": (0, 1), "-x": (0, -1), "+y": (1, 1), "-y": (1, -1)}
+#: wrap surface types
+SURFACE_TYPES = ("cylinder", "sphere", "ellipsoid")
 
 DEFAULT_TABLE = Path(__file__).resolve().parents[1] / "data" / "muscles" / "muscles.toml"
 
@@ -141,6 +146,7 @@ class MuscleSpec:
     optimal_fibre_length_m: float | None = None
     note: str = ""
     region: str = "arms"
+    control_push: str = "radial"
     inner_bone: str = "humerus"
     inner_point: np.ndarray = field(default_factory=lambda: np.zeros(3))
     #: the belly's centre off its path along its height axis (y, outward), in height
@@ -185,14 +191,6 @@ class MuscleTable:
                 return m
         raise KeyError(name)
 
-    def in_regions(self, regions: tuple[str, ...] | list[str]) -> tuple[str, ...]:
-        """Names of the muscles in any of ``regions`` (of :data:`REGIONS`), table order."""
-        unknown = set(regions) - set(REGIONS)
-        if unknown:
-            raise MusclemotionError(f"unknown region(s) {', '.join(sorted(unknown))}; "
-                                    f"choose from {', '.join(REGIONS)}")
-        return tuple(m.name for m in self.muscles if m.region in regions)
-
     def bones_of(self, name: str) -> frozenset[str]:
         """Every bone muscle ``name`` needs posed (points, wrap and control surfaces)."""
         m = self.muscle(name)
@@ -204,6 +202,14 @@ class MuscleTable:
     def region(self, region: str) -> tuple[str, ...]:
         """Names of the muscles of ``region`` (one of :data:`REGIONS`), in table order."""
         return tuple(m.name for m in self.muscles if m.region == region)
+
+    def in_regions(self, regions: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+        """Names of the muscles in any of ``regions`` (of :data:`REGIONS`), table order."""
+        unknown = set(regions) - set(REGIONS)
+        if unknown:
+            raise MusclemotionError(f"unknown region(s) {', '.join(sorted(unknown))}; "
+                                    f"choose from {', '.join(REGIONS)}")
+        return tuple(m.name for m in self.muscles if m.region in regions)
 
     def only(self, names: tuple[str, ...] | list[str]) -> MuscleTable:
         """A table with only the muscles ``names`` (in table order)."""
@@ -285,13 +291,6 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if kind not in KINDS:
             raise MusclemotionError(f"muscle {name}: kind must be one of {', '.join(KINDS)}",
                                     file=path, line=line)
-        region = m.get("region")
-        if region is None:
-            region = infer_region({p.get("bone") for sg in m.get("segment", [])
-                                   for p in sg.get("points", [])})
-        if region not in REGIONS:
-            raise MusclemotionError(f"muscle {name}: region must be one of "
-                                    f"{', '.join(REGIONS)}", file=path, line=line)
         segs: list[SegmentSpec] = []
         for i, sg in enumerate(m.get("segment", [])):
             points = []
@@ -345,9 +344,20 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
         if cs and (cs not in surfaces or surfaces[cs].type != "ellipsoid"):
             raise MusclemotionError(f"muscle {name}: control_surface {cs!r} must name an "
                                     "ellipsoid [surface.*]", file=path, line=line)
+        push = m.get("control_push", "radial")
+        if push not in ("radial", "side"):
+            raise MusclemotionError(f"muscle {name}: control_push must be radial or side",
+                                    file=path, line=line)
         if int(m.get("control_points", 0)) > 0 and not cs:
             raise MusclemotionError(f"muscle {name}: control_points needs a control_surface",
                                     file=path, line=line)
+        region = m.get("region")
+        if region is None:
+            region = infer_region({p.get("bone") for sg in m.get("segment", [])
+                                   for p in sg.get("points", [])})
+        if region not in REGIONS:
+            raise MusclemotionError(f"muscle {name}: region must be one of "
+                                    f"{', '.join(REGIONS)}", file=path, line=line)
         inner = m.get("inner", {"bone": "humerus", "at": [0.0, 0.0, 0.0]})
         if inner.get("bone") not in BONES:
             raise MusclemotionError(f"muscle {name}: inner bone must be one of "
@@ -368,7 +378,7 @@ def parse_muscle_table(text: str, path: str = "<string>") -> MuscleTable:
             control_points=int(m.get("control_points", 0)), control_surface=cs,
             max_isometric_force_N=m.get("max_isometric_force_N"),
             optimal_fibre_length_m=m.get("optimal_fibre_length_m"), note=m.get("note", ""),
-            region=region, inner_bone=inner["bone"],
+            region=region, control_push=push, inner_bone=inner["bone"],
             inner_point=_vec(inner.get("at"), 3, f"muscle {name} inner", path, text, where),
             belly_offset=float(offset)))
     if not muscles:
