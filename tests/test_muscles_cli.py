@@ -10,6 +10,7 @@ import pytest
 from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.cli.main import main
 from musclemotion.muscles import TABLE_COLUMNS, load_muscle_table, muscle_states
+from musclemotion.muscles.states import ARM_MUSCLES, LEG_MUSCLES, TRUNK_MUSCLES
 from musclemotion.sample import sample_paths
 
 ASF, AMC = (str(p) for p in sample_paths())
@@ -56,6 +57,7 @@ def test_muscles_csv_matches_the_api(tmp_path, sample, capsys):
     # the sample has CMU-style arms and legs: every muscle of the table
     assert muscles == set(load_muscle_table().names)
     assert {"brachialis", "deltoid", "rectus_femoris", "gluteus_maximus"} <= muscles
+    assert muscles == set(ARM_MUSCLES) | set(LEG_MUSCLES) | set(TRUNK_MUSCLES)
 
 
 def test_muscles_parquet_and_activation(tmp_path):
