@@ -449,3 +449,64 @@ def test_multi_belly_leg_segments_bulge_away_from_the_hip():
                 # 32 deg per 5 deg step at hip 80-90 deg, where its neighbours' vectors
                 # (whose cross product is its height axis) come close to parallel
                 assert np.all(turn > 0.8), (name, k, turn.min())
+
+
+def _quadrant_side_per_frame(px, py, qx, qy, tp, tq, ap, aq, r, axis, sign):
+    """One frame of OpenSim's constrained-cylinder choice, written out with scalars (the
+    reference for the vectorised :func:`~musclemotion.muscles.wrapping._quadrant_side`)."""
+    def dsign(x):
+        return 1.0 if x >= 0.0 else -1.0
+
+    pa, qa = (px, qx) if axis == 0 else (py, qy)
+    dx, dy = qx - px, qy - py
+    t = -(px * dx + py * dy) / max(dx * dx + dy * dy, 1e-12)
+    nx, ny = px + t * dx, py + t * dy
+    cuts = nx * nx + ny * ny < r * r and 0.0 < t < 1.0
+    near = nx if axis == 0 else ny
+    if dsign(pa) == sign or dsign(qa) == sign:
+        wrapped = cuts or (dsign(pa) != dsign(qa) and dsign(near) != sign)
+    else:
+        wrapped = True
+    trig = math.cos if axis == 0 else math.sin
+
+    def on(a):
+        return dsign(trig(a)) == sign
+
+    a1, b1, a2, b2 = on(tp + ap), on(tp - ap), on(tq + aq), on(tq - aq)
+    if a1 and b1:
+        ccw = not a2
+    elif a1:
+        ccw = True
+    elif b1:
+        ccw = False
+    elif a2:
+        ccw = False
+    elif b2:
+        ccw = True
+    else:
+        def wrapped_angle(x):
+            return abs(math.atan2(math.sin(x), math.cos(x)))
+        ccw = wrapped_angle((tq - aq) - (tp + ap)) > wrapped_angle((tq + aq) - (tp - ap))
+    return (1.0 if ccw else -1.0), wrapped
+
+
+@pytest.mark.parametrize("axis,sign", [(0, 1), (0, -1), (1, 1), (1, -1)])
+def test_quadrant_choice_matches_a_per_frame_reference(axis, sign):
+    """The vectorised quadrant rule (way round and whether it wraps) agrees frame by frame
+    with the scalar rules, over random ends all round a unit cylinder (every branch,
+    including ends with no tangent point on the allowed half)."""
+    from musclemotion.muscles.wrapping import _quadrant_side
+
+    rng = np.random.default_rng(11 + axis + sign)
+    n = 4000
+    px, py, qx, qy = rng.uniform(-3.0, 3.0, (4, n))
+    dp, dq = np.hypot(px, py), np.hypot(qx, qy)
+    r = np.minimum(1.0, np.minimum(dp, dq))
+    tp, tq = np.arctan2(py, px), np.arctan2(qy, qx)
+    ap, aq = np.arccos(np.clip(r / dp, -1, 1)), np.arccos(np.clip(r / dq, -1, 1))
+    s, wrapped = _quadrant_side(px, py, qx, qy, tp, tq, ap, aq, r, (axis, sign))
+    ref = [_quadrant_side_per_frame(*v, axis, sign)
+           for v in zip(px, py, qx, qy, tp, tq, ap, aq, r, strict=True)]
+    assert np.array_equal(s, [x[0] for x in ref])
+    assert np.array_equal(wrapped, [x[1] for x in ref])
+    assert 0 < np.count_nonzero(s > 0) < n and 0 < np.count_nonzero(wrapped) < n

@@ -310,8 +310,8 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                     if legs[leg_key] is not None:
                         pieces.append(legs[leg_key])
                 elif chain:
-                    pieces.extend(_wrap_chain(comp, chain, surface, pts[leg], pts[leg + 1],
-                                              f, wrap_samples))
+                    pieces.extend(_wrap_chain(comp, chain, surface, surface_tiled, pts[leg],
+                                              pts[leg + 1], f, wrap_samples))
                 pieces.append(pts[leg + 1][:, None])
         # one C-ordered buffer (np.concatenate would follow the pieces' memory order)
         path = np.empty((s_n * f, sum(pc.shape[1] for pc in pieces), 3))
@@ -394,21 +394,23 @@ def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray | None, ...], p:
     return multi_attachment.control_points(p, q, 1, c, ax, radii)
 
 
-def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, p: np.ndarray,
-                q: np.ndarray, f: int, wrap_samples: int) -> list[np.ndarray]:
+def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, surface_tiled,
+                p: np.ndarray, q: np.ndarray, f: int, wrap_samples: int) -> list[np.ndarray]:
     """A leg from ``p`` to ``q`` [S * F, 3] (segment-major) over several surfaces in turn,
     or over surfaces that differ between the segments: ``chain[k]`` = the k-th wrap, one
     per segment.  Each wrap runs between the end of the previous one and the start of the
     next (ends of the leg at either end), repeated a fixed number of times (as OpenSim
     re-wraps each object on the path the others left); every piece has the same points in
-    every frame (straight samples where it does not wrap)."""
+    every frame (straight samples where it does not wrap).  ``surface(name)``: a surface's
+    world centre, axes and radii [F, ...]; ``surface_tiled(name, S)``: the same tiled
+    segment-major [S * F, ...] (both remembered per side)."""
     s_n = len(chain[0])
 
     def one(k: int, start: np.ndarray, end: np.ndarray) -> np.ndarray:
         wraps = chain[k]
         if len(set(wraps)) == 1:
-            surf = tuple(_tile(a, s_n) for a in surface(wraps[0].surface))
-            return _wrap_leg(comp, wraps[0], surf, start, end, wrap_samples, lazy=False)
+            return _wrap_leg(comp, wraps[0], surface_tiled(wraps[0].surface, s_n), start, end,
+                             wrap_samples, lazy=False)
         # segments over different surfaces: one call each
         return np.concatenate([
             _wrap_leg(comp, wr, surface(wr.surface), start[j * f:(j + 1) * f],

@@ -155,9 +155,10 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
         beta = ap[:, None] + phi[:, None] * frac
         rr = r[:, None] * rad_f
         a, b = rr * np.cos(beta), rr * np.sin(beta)       # [W, n] along e1, e2
-        c = centre[rows]
-        for k in range(n):                                # the n samples (not frames)
-            out[k, rows] = c + a[:, k, None] * e1 + b[:, k, None] * e2
+        blk = np.multiply(a.T[:, :, None], e1)            # [n, W, 3]: c + a e1 + b e2
+        blk += centre[rows]
+        blk += b.T[:, :, None] * e2
+        out[:, rows] = blk
     return out.transpose(1, 0, 2)
 
 
@@ -223,9 +224,9 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
         w = w[(np.abs(h1) <= half) | (np.abs(h2) <= half)]
     if len(w) == 0:
         return None if lazy else _straight(p, q, n)
-    if len(w) == len(p):                # every frame wraps: views, not gathered copies
+    every = len(w) == len(p)
+    if every:                           # every frame wraps: views, not gathered copies
         w = slice(None)
-    out = _straight_block(p, q, n)                        # [n, F, 3]; w rows replaced
     phi, r, s, ap = np.maximum(phi[w], 0.0), r[w], s[w], ap[w]
     tl_p = np.sqrt(np.maximum(dp[w] ** 2 - r ** 2, 0.0))
     tl_q = np.sqrt(np.maximum(dq[w] ** 2 - r ** 2, 0.0))
@@ -236,15 +237,16 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     h = hp[w, None] + (hq - hp)[w, None] * along
     rr = r[:, None] * rad_f
     a, b = rr * np.cos(beta), rr * np.sin(beta)           # [W, n] along ex, ey
-    c, exw, eyw, ezw = centre[w], ex[w], ey[w], ez[w]
-    for k in range(n):                                    # the n samples (not frames)
-        out[k, w] = c + a[:, k, None] * exw + b[:, k, None] * eyw + h[:, k, None] * ezw
+    # [n, W, 3], sample-major, summed in the order c + a ex + b ey + h ez
+    blk = np.multiply(a.T[:, :, None], ex[w])
+    blk += centre[w]
+    blk += b.T[:, :, None] * ey[w]
+    blk += h.T[:, :, None] * ez[w]
+    if every:                           # no straight samples to keep
+        return blk.transpose(1, 0, 2)
+    out = _straight_block(p, q, n)                        # [n, F, 3]; w rows replaced
+    out[:, w] = blk
     return out.transpose(1, 0, 2)
-
-
-def _dsign(x: np.ndarray) -> np.ndarray:
-    """+1 where ``x >= 0``, else -1 (OpenSim's DSIGN)."""
-    return np.where(x >= 0.0, 1.0, -1.0)
 
 
 def _quadrant_side(px: np.ndarray, py: np.ndarray, qx: np.ndarray, qy: np.ndarray,
@@ -259,20 +261,27 @@ def _quadrant_side(px: np.ndarray, py: np.ndarray, qx: np.ndarray, qy: np.ndarra
     nx, ny = px + t * dx, py + t * dy
     cuts = (nx * nx + ny * ny < r * r) & (t > 0.0) & (t < 1.0)
     near_a = nx if axis == 0 else ny
-    one_on = (_dsign(pa) == sign) | (_dsign(qa) == sign)
-    wrong_half = (_dsign(pa) != _dsign(qa)) & (_dsign(near_a) != sign)
-    wrapped = np.where(one_on, cuts | wrong_half, True)
+    def on_side(x: np.ndarray) -> np.ndarray:          # DSIGN(x) == sign, no float temporary
+        return x >= 0.0 if sign > 0 else ~(x >= 0.0)
+
+    p_on, q_on = on_side(pa), on_side(qa)
+    wrong_half = (p_on != q_on) & ~on_side(near_a)
+    wrapped = cuts | wrong_half
+    wrapped |= ~(p_on | q_on)                          # neither end on the right half
     trig = np.cos if axis == 0 else np.sin
 
     def on(angle: np.ndarray) -> np.ndarray:
-        return _dsign(trig(angle)) == sign
+        return on_side(trig(angle))
 
     a1, b1 = on(tp_ang + ap), on(tp_ang - ap)          # P's ccw / cw tangent point
     a2, b2 = on(tq_ang + aq), on(tq_ang - aq)          # Q's cw / ccw tangent point
-    alpha = np.abs(np.angle(np.exp(1j * ((tq_ang - aq) - (tp_ang + ap)))))
-    beta = np.abs(np.angle(np.exp(1j * ((tq_ang + aq) - (tp_ang - ap)))))
-    ccw = np.where(a1 & b1, ~a2, np.where(a1, True, np.where(
-        b1, False, np.where(a2, False, np.where(b2, True, alpha > beta)))))
+    ccw = np.where(a1 & b1, ~a2, a1 | (~b1 & ~a2 & b2))
+    tie = np.flatnonzero(~(a1 | b1 | a2 | b2))         # no tangent point on the right half
+    if len(tie):
+        ta, tb = tp_ang[tie], tq_ang[tie]
+        alpha = np.abs(np.angle(np.exp(1j * ((tb - aq[tie]) - (ta + ap[tie])))))
+        beta = np.abs(np.angle(np.exp(1j * ((tb + aq[tie]) - (ta - ap[tie])))))
+        ccw[tie] = alpha > beta
     return np.where(ccw, 1.0, -1.0), wrapped
 
 
