@@ -252,6 +252,23 @@ def _template_digest() -> str:
     return hashlib.sha256(template_path().read_bytes()).hexdigest()
 
 
+@lru_cache(maxsize=1)
+def inputs_digest(root: Path | None = None) -> str:
+    """sha256 of everything else a default binding is computed from: the package's data
+    files (the muscle table, the anatomy tables, the template) and its Python sources,
+    under ``root`` (default the installed package).  Part of the disk cache key, so a
+    binding cached before the muscle table grew (the leg and trunk muscles) or the code
+    changed is never read back: the push-out must enclose the muscles there are now."""
+    base = root if root is not None else Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    files = sorted(q for q in base.rglob("*") if q.is_file() and "__pycache__" not in q.parts
+                   and q.suffix in (".py", ".toml", ".json", ".npz", ".md", ".asf", ".amc"))
+    for q in files:
+        h.update(str(q.relative_to(base)).encode())
+        h.update(hashlib.sha256(q.read_bytes()).digest())
+    return h.hexdigest()
+
+
 def compact_joints(joints: np.ndarray, weights: np.ndarray, n_joints: int
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Merge repeated joint indices in each row, keep the four largest, renormalise:
@@ -282,7 +299,7 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
 
 
 #: bump when the binding's computation changes (invalidates the disk cache)
-CACHE_VERSION = "7"
+CACHE_VERSION = "8"
 
 
 def cache_dir() -> Path | None:
@@ -326,7 +343,8 @@ def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
 
     Cached per skeleton (same bones, directions, lengths and axes): in this process for
     any table/calibration (by identity), and on disk (:func:`cache_dir`) for the default
-    ones.  A cold bind takes several seconds (the push-out), a cached one milliseconds."""
+    ones (keyed also by :func:`inputs_digest`: the muscle table, anatomy data and code).
+    A cold bind takes several seconds (the push-out), a cached one milliseconds."""
     key = _skeleton_key(skeleton, f"{id(table)}/{id(calibration)}/{push_out}/{clearance_m}")
     hit = _CACHE.get(key)
     if hit is not None:
@@ -334,7 +352,7 @@ def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
     disk = None
     if table is None and calibration is None and cache_dir() is not None:
         digest = _skeleton_key(skeleton, f"v{CACHE_VERSION}/{push_out}/{clearance_m}/"
-                                         f"{_template_digest()}")
+                                         f"{_template_digest()}/{inputs_digest()}")
         disk = cache_dir() / f"bind-{digest[:32]}.npz"
     fit = fit_vertices(skeleton)
     names = fit["names"]
@@ -385,7 +403,7 @@ def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
         both = merged(inner, *extra)
         verts, joints, weights, pushed, stats = push_out_skin(
             verts, np.asarray(tpl.faces), joints, weights, names, both, clearance_m,
-            cavity=tpl.cavity)
+            cavity=tpl.cavity, exact=inner)
         info.update(stats)
         anchors = anchor_muscles(verts, np.asarray(tpl.faces), inner)
     if disk is not None and cached is None:

@@ -1,7 +1,7 @@
 """What the skin is fitted over: bone and muscle meshes at the bind pose, the push-out
 that puts them all inside the skin, and the muscle anchors that make it bulge.
 
-Push-out (at bind, once per subject).  First the upper trunk is centred front to back on
+Push-out (at bind, once per subject).  First the trunk is centred front to back on
 the ribcage (:func:`centre_trunk`).  Inner points = every vertex of the bone and muscle
 meshes at the bind pose, and those of the ASF rest pose carried back to bind space
 through the LBS matrix of their nearest skin vertex (:func:`pulled_back`), so the skin
@@ -186,16 +186,18 @@ def merged(*parts: InnerParts) -> InnerParts:
                       states=parts[0].states)
 
 
-#: the skin joints that move together when the trunk is centred on the ribcage
-TRUNK_GROUP = ("upperback", "thorax", "lowerneck")
+#: the skin joints that move together when the trunk is centred on the ribcage (the lower
+#: back too: without it the erector spinae and the lower ribs stayed within 0.1 mm of the
+#: skin's back, the push-out stopped at its cap there)
+TRUNK_GROUP = ("lowerback", "upperback", "thorax", "lowerneck")
 
 
 def centre_trunk(verts: np.ndarray, joints: np.ndarray, weights: np.ndarray,
                  names: tuple[str, ...], inner: InnerParts) -> tuple[np.ndarray, dict]:
-    """Shift the upper trunk and the base of the neck front to back (z) so the thorax's skin is
-    centred on the ribcage (``bone/thorax``): mocap spines run at different depths in the
-    trunk than the template's.  Each vertex moves by the shift times its weight on
-    :data:`TRUNK_GROUP`, so the lower back and shoulders blend in."""
+    """Shift the trunk (lower back up) and the base of the neck front to back (z) so the
+    thorax's skin is centred on the ribcage (``bone/thorax``): mocap spines run at different
+    depths in the trunk than the template's.  Each vertex moves by the shift times its weight on
+    :data:`TRUNK_GROUP`, so the hips and shoulders blend in."""
     if "bone/thorax" not in inner.names or "thorax" not in names:
         return verts, {"trunk_shift_mm": 0.0}
     rib = inner.points[inner.part == inner.names.index("bone/thorax")]
@@ -295,14 +297,15 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
                   weights: np.ndarray, names: tuple[str, ...], inner: InnerParts,
                   clearance_m: float, max_iter: int = 60, step_m: float = 0.006,
                   max_push_m: float = 0.10,
-                  cavity: np.ndarray | None = None
+                  cavity: np.ndarray | None = None, exact: InnerParts | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
     """Move skin vertices out until every inner point is at least ``clearance_m`` inside
     (module docstring).  Each pass moves at most ``step_m`` along the normals of a
     smoothed copy of the skin (10 one-ring averaging passes), so the directions stay
     steady and no fold forms; no vertex moves more than ``max_push_m`` in all (where the
     asks do not settle, e.g. at the heels of some CMU subjects, the skin stops there and
-    the bone stays outside).  Returns the new vertices, joints and weights, the push
+    the bone stays outside).  ``exact``: the inner points the exact passes serve (default
+    ``inner``).  Returns the new vertices, joints and weights, the push
     ``[V]`` (metres) and figures of the fit."""
     from scipy.spatial import cKDTree
 
@@ -351,17 +354,19 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
         v += d[:, None] * n
         total += d
     # exact passes: each point's depth to the surface (faces, not vertices); the three
-    # vertices of its nearest face are asked for what is missing, mouth or not
+    # vertices of its nearest face are asked for what is missing, mouth or not.  Only the
+    # points of ``exact`` (the bind pose's own) ask here: the clearance is measured there
     vf = vertex_faces(faces, len(v))
     f64 = np.asarray(faces, dtype=np.int64)
-    exact = 0
-    for exact in range(1, 4):  # noqa: B007 - reported below
+    exact_pts = (exact if exact is not None else inner).points
+    n_exact = 0
+    for n_exact in range(1, 9):  # noqa: B007 - reported below
         vs = v
         for _ in range(10):
             vs = avg @ vs
         n = _normals(vs, faces)
-        _, _, vdepth = push_asks(v, n, inner.points, c, depths=True, side_m=None)
-        near_pts = inner.points[np.abs(vdepth) < 0.02]
+        _, _, vdepth = push_asks(v, n, exact_pts, c, depths=True, side_m=None)
+        near_pts = exact_pts[np.abs(vdepth) < 0.02]
         depth, face = surface_depth(near_pts, v, faces, vf, k=16)
         # a point more than 1 cm outside its nearest face is inside a neighbouring limb
         short = np.where(depth > -0.006, clearance_m + 0.0005 - depth, 0.0)
@@ -398,7 +403,7 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     n = _normals(v, faces)
     _, idx = cKDTree(v).query(inner.points)
     depth = np.einsum("pi,pi->p", v[idx] - inner.points, n[idx])
-    stats = {"push_iterations": iters, "exact_passes": exact,
+    stats = {"push_iterations": iters, "exact_passes": n_exact,
              "last_ask_mm": float(push.max() * 1000.0),
              "pushed_vertices": int((total > 1e-6).sum()),
              "max_push_mm": float(total.max() * 1000.0),
