@@ -188,10 +188,9 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
     assert rms <= 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="measured 2.6 mm max played back (RMS 0.02 mm; 32 "
-                   "targets leave 3.5 mm in rest space) on 1000 frames of the sample's real "
-                   "skin, whose correction reaches 67 mm")
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
+    """Measured on the whole-body bind: 0.688 mm max played back (RMS 0.008 mm, 30 targets)
+    on 1000 frames of the sample's real skin, whose correction reaches 37 mm."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 
