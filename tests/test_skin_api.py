@@ -104,3 +104,20 @@ def test_bad_quality_raises(binding):
     from musclemotion.errors import MusclemotionError
     with pytest.raises(MusclemotionError):
         deform_skin(binding, binding.bind_poses, quality="best")
+
+
+def test_disk_cache_key_follows_the_muscle_table(tmp_path):
+    """A binding cached over another muscle table (or code) is never read back: the key's
+    digest changes with any data or source file's contents."""
+    from musclemotion.skin.bind import tree_digest
+    (tmp_path / "data").mkdir()
+    table = tmp_path / "data" / "muscles.toml"
+    table.write_text("[arm]\n")
+    (tmp_path / "fit.py").write_text("x = 1\n")
+    before = tree_digest(tmp_path)
+    assert tree_digest(tmp_path) == before
+    table.write_text("[arm]\n[leg]\n")
+    after = tree_digest(tmp_path)
+    assert after != before
+    (tmp_path / "fit.py").write_text("x = 2\n")
+    assert tree_digest(tmp_path) not in (before, after)

@@ -253,13 +253,17 @@ def _template_digest() -> str:
 
 
 @lru_cache(maxsize=1)
-def inputs_digest(root: Path | None = None) -> str:
+def inputs_digest() -> str:
     """sha256 of everything else a default binding is computed from: the package's data
-    files (the muscle table, the anatomy tables, the template) and its Python sources,
-    under ``root`` (default the installed package).  Part of the disk cache key, so a
+    files (the muscle table, the anatomy tables, the template) and its Python sources
+    (:func:`tree_digest` of the installed package).  Part of the disk cache key, so a
     binding cached before the muscle table grew (the leg and trunk muscles) or the code
     changed is never read back: the push-out must enclose the muscles there are now."""
-    base = root if root is not None else Path(__file__).resolve().parents[1]
+    return tree_digest(Path(__file__).resolve().parents[1])
+
+
+def tree_digest(base: Path) -> str:
+    """sha256 of the names and contents of the source and data files under ``base``."""
     h = hashlib.sha256()
     files = sorted(q for q in base.rglob("*") if q.is_file() and "__pycache__" not in q.parts
                    and q.suffix in (".py", ".toml", ".json", ".npz", ".md", ".asf", ".amc"))
