@@ -443,3 +443,24 @@ def test_parts_hang_under_an_animated_bone(tmp_path):
     paths = {ch.target.path for ch in f.doc.animations[0].channels
              if ch.target.node == idx[piece.name]}
     assert "translation" not in paths and "rotation" not in paths and paths
+
+
+def test_key_frames_keep_a_kink_and_bound_the_linear_error():
+    """Thinning a track: a piecewise linear signal keeps exactly its ends and its kink;
+    a curved one is reproduced by LINEAR interpolation (np.interp, independent of the
+    exporter's own interpolation) within the budget at every frame, with fewer keys."""
+    from musclemotion.export.gltf import _key_frames, _lerp_keys
+    n = 200
+    times = np.arange(n) / 120.0
+    kink = np.where(np.arange(n) < 37, np.arange(n) * 0.01, 0.37 - (np.arange(n) - 37) * 0.002)
+    v = kink[:, None]
+    keys, worst = _key_frames(n, lambda k: np.abs(_lerp_keys(times, k, v) - v)[:, 0], 1e-6)
+    assert keys.tolist() == [0, 37, n - 1] and worst <= 1e-6  # (float32 key times)
+    curve = np.sin(times * 3.0)[:, None] * 0.1
+    keys, worst = _key_frames(n, lambda k: np.abs(_lerp_keys(times, k, curve) - curve)[:, 0],
+                              1e-5)
+    assert 2 < len(keys) < n
+    t32 = times.astype(np.float32).astype(np.float64)
+    played = np.interp(t32, t32[keys], curve[keys, 0])
+    assert np.abs(played - curve[:, 0]).max() <= 1e-5
+    assert worst == pytest.approx(np.abs(played - curve[:, 0]).max(), abs=1e-12)

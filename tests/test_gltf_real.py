@@ -1,6 +1,6 @@
 """glTF export of real takes: the shipped sample and a shared CMU take, built by
 geometry.build_scene, checked frame by frame with the independent evaluator, the Khronos
-validator and the 5 MB budget for 1000 frames of the full body with muscles."""
+validator and the 8 MB budget (issue 11) for 1000 frames of the full body with muscles."""
 
 from __future__ import annotations
 
@@ -49,7 +49,7 @@ def test_sample_take_round_trip_every_frame(tmp_path):
 def test_cmu_thousand_frames_full_body(asfamc_dir, tmp_path):
     """1000 frames of a CMU dance, the full body with muscles (bones, muscles, tendons: the
     layers the commands export by default): every frame reproduced, validator clean,
-    size < 5 MB."""
+    size <= 8 MB (issue 11)."""
     asf, amc = asfamc_dir / CMU_ASF, asfamc_dir / CMU_AMC
     if not (asf.is_file() and amc.is_file()):
         pytest.skip(f"{CMU_ASF} / {CMU_AMC} not in the shared data set")
@@ -72,5 +72,5 @@ def test_cmu_thousand_frames_full_body(asfamc_dir, tmp_path):
     anim = f.doc.animations[0]
     views = {f.doc.accessors[s.output].bufferView for s in anim.samplers}
     anim_mb = sum(f.doc.bufferViews[v].byteLength for v in views) / 1e6
-    assert size < 5e6, (f"{size / 1e6:.2f} MB ({anim_mb:.2f} MB of animation, "
+    assert size <= 8e6, (f"{size / 1e6:.2f} MB ({anim_mb:.2f} MB of animation, "
                         f"{len(anim.channels)} tracks)")

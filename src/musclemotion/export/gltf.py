@@ -15,13 +15,14 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   joint rotation the identity, every local offset its first-frame value (the root at its
   first-frame position); the inverse bind matrices are its inverses.
 * **Animation** -- one animation (named after the scene title, else ``"motion"``) with
-  one shared time accessor (the scene's ``times_s``, seconds), a rotation track per
+  a shared time accessor (the scene's ``times_s``, seconds), a rotation track per
   joint, a translation track on the root (and on any joint whose offset changes, e.g. an
   ``l`` channel), and translation / rotation / scale tracks on every animated part node.
-  Keys are the exported frames themselves (LINEAR), so sampling at a frame time gives
-  that frame exactly (to float32; the key times are float32 seconds too, so a client
-  asking for ``f / fps`` in float64 may land up to one float32 step, ~0.5 us at 8 s, past
-  the key).  Tracks whose value never changes are dropped
+  Keys are the exported frames themselves (LINEAR; part tracks may drop the frames
+  their neighbours interpolate within budget, see below), so sampling at a key time
+  gives that frame exactly (to float32; the key times are float32 seconds too, so a
+  client asking for ``f / fps`` in float64 may land up to one float32 step, ~0.5 us at
+  8 s, past the key).  Tracks whose value never changes are dropped
   (``keep_constant_tracks=False``) -- the node's default TRS carries the value.  Node
   defaults are the **first frame**, so a viewer that does not play the animation shows
   frame 0 consistently for all parts.
@@ -44,7 +45,13 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   a part's rotations are normalized int16 (8 bytes, not 16) when that moves none of its
   vertices by more than ``quantize_m`` (default :data:`QUANTIZE_BUDGET_M`, 8e-6 m) in
   any frame, even for a client that uses the quaternion without renormalising; identical
-  tracks share one accessor and sampler.  Joint rotations are always float32.
+  tracks share one accessor and sampler.  Joint rotations are always float32.  A part's
+  tracks keep only the frames LINEAR playback needs (:func:`_thin_part_tracks`): the
+  rotation (int16 rounding included) may move a vertex by :data:`ROTATION_SHARE` of
+  ``quantize_m``, translation and scale share the rest, each track with its own key
+  times (identical key times share one accessor) when that saves bytes; morph weights
+  are normalized uint16 where that fits.  (At 120 fps and 1e-5 m, translations of a
+  moving body keep nearly every frame; slow or resampled tracks lose most.)
 * **Skin** (the ``skin`` layer, when the scene has one) -- one mesh skinned to the SAME
   joint nodes with its own glTF ``skin`` (the binding's joints in its order, its inverse
   bind matrices; the joint node's world matrix is the contract's ``G_j = [R_j | start_j]``,
@@ -101,6 +108,9 @@ CONSTANT_TOLERANCE = 1e-9
 #: the export promises; the rest (measured at most ~1e-6 m on real takes) is float32
 #: rounding of the node chain
 QUANTIZE_BUDGET_M = 8e-6
+#: the share of that budget a part's rotation may take (int16 rounding and dropped keys);
+#: its translation and scale tracks share what it leaves
+ROTATION_SHARE = 0.9
 
 #: the skin's morph targets: the largest rest-space error (metres) the SVD truncation
 #: may leave (a client's float32 and 16-bit weights add a little more)
@@ -173,7 +183,7 @@ class _Buffer:
         self.gltf = gltf
         self.chunks: list[bytes] = []
         self.size = 0
-        self.shared: dict[tuple[bytes, str, int, bool], int] = {}
+        self.shared: dict[tuple[bytes, str, int, bool, bool], int] = {}
         self.pool: int | None = None
         self.pool_start = 0
 
@@ -213,7 +223,7 @@ class _Buffer:
                  _UINT: np.uint32, _SHORT: np.int16}[component]
         a = np.ascontiguousarray(array, dtype=dtype)
         data = a.tobytes()
-        key = (data, kind, component, normalized)
+        key = (data, kind, component, normalized, minmax)
         if shared and key in self.shared:
             return self.shared[key]
         count = a.shape[0]
@@ -248,6 +258,7 @@ class _Track:
     node: int
     path: str           # "translation" | "rotation" | "scale" | "weights"
     values: np.ndarray  # [F, 3], [F, 4] (rotation: float, or int16 normalized), [F, k]
+    keys: np.ndarray | None = None  # the frames kept as keys (None: every frame)
 
 
 @functools.lru_cache(maxsize=1)
@@ -344,9 +355,10 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     used_names: set[str] = set()
     tracks: list[_Track] = []
 
-    def add_track(node: int, prop: str, values: np.ndarray) -> None:
+    def add_track(node: int, prop: str, values: np.ndarray,
+                  keys: np.ndarray | None = None) -> None:
         if keep_constant or n_frames > 1 and not _is_constant(values.astype(np.float64)):
-            tracks.append(_Track(node, prop, values))
+            tracks.append(_Track(node, prop, values, keys))
 
     # ---- skeleton: joint nodes at each bone's start, with its global rotation ----------
     names = tuple(scene.joint_names)
@@ -511,8 +523,9 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             parent_node = parent                     # joint j is node j (or -1: none)
         q = _quats(rot)
         q_out: np.ndarray = q
-        if quantize_m is not None and n_frames > 1 and not is_frame:
-            q16 = _quantized_rotations(q, rot, scl, verts, quantize_m)
+        thin = quantize_m is not None and n_frames > 1 and not is_frame
+        if thin:
+            q16 = _quantized_rotations(q, rot, scl, verts, ROTATION_SHARE * quantize_m)
             if q16 is not None:
                 q_out = q16
         # a scale changing on one or two axes only (a tendon's length) -> morph targets
@@ -550,12 +563,16 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             scale=[float(x) for x in node_scale], extras=extras,
             weights=None if weights is None else [float(x) for x in weights[0]]))
         idx = len(gltf.nodes) - 1
-        add_track(idx, "translation", t)
-        add_track(idx, "rotation", q_out)
+        keys: dict[str, np.ndarray | None] = dict.fromkeys(("t", "r", "s"))
+        if thin:
+            keys, weights = _thin_part_tracks(times, t, rot, q_out, scl, weights, axes,
+                                              verts, quantize_m)
+        add_track(idx, "translation", t, keys["t"])
+        add_track(idx, "rotation", q_out, keys["r"])
         if weights is None:
-            add_track(idx, "scale", scl)
+            add_track(idx, "scale", scl, keys["s"])
         else:
-            add_track(idx, "weights", weights)
+            add_track(idx, "weights", weights, keys["s"])
         if is_frame:
             frame_nodes.append(idx)
             frame_rot.append(world_rot)
@@ -583,24 +600,30 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     if tracks:
         buf.start_pool()
         t32 = times.astype(np.float32)
-        time_acc = buf.accessor(t32, "SCALAR", minmax=True)
+        time_acc = buf.accessor(t32, "SCALAR", minmax=True, shared=True)
         anim = g.Animation(name=scene.title or "motion")
-        sampler_of: dict[int, int] = {}
+        sampler_of: dict[tuple[int, int], int] = {}
         for tr in tracks:
+            values, inp = tr.values, time_acc
+            if tr.keys is not None and len(tr.keys) < n_frames:  # thinned: its own keys
+                values = values[tr.keys]
+                inp = buf.accessor(t32[tr.keys], "SCALAR", minmax=True, shared=True)
             if tr.path == "weights":
-                out = buf.accessor(tr.values.reshape(-1), "SCALAR", shared=True)
-            elif tr.values.dtype == np.int16:
-                out = buf.accessor(tr.values, "VEC4", component=_SHORT, normalized=True,
+                out = buf.accessor(values.reshape(-1), "SCALAR", shared=True,
+                                   component=_USHORT if values.dtype == np.uint16
+                                   else _FLOAT, normalized=values.dtype == np.uint16)
+            elif values.dtype == np.int16:
+                out = buf.accessor(values, "VEC4", component=_SHORT, normalized=True,
                                    shared=True)
             else:
-                out = buf.accessor(tr.values, "VEC4" if tr.path == "rotation" else "VEC3",
+                out = buf.accessor(values, "VEC4" if tr.path == "rotation" else "VEC3",
                                    shared=True)
-            if out not in sampler_of:  # identical tracks share one sampler
-                anim.samplers.append(g.AnimationSampler(input=time_acc, output=out,
+            if (inp, out) not in sampler_of:  # identical tracks share one sampler
+                anim.samplers.append(g.AnimationSampler(input=inp, output=out,
                                                         interpolation="LINEAR"))
-                sampler_of[out] = len(anim.samplers) - 1
+                sampler_of[inp, out] = len(anim.samplers) - 1
             anim.channels.append(g.AnimationChannel(
-                sampler=sampler_of[out],
+                sampler=sampler_of[inp, out],
                 target=g.AnimationChannelTarget(node=tr.node, path=tr.path)))
         gltf.animations.append(anim)
 
@@ -990,3 +1013,131 @@ def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts:
     if float(np.max(err[frames, best] * reach)) > budget_m:
         return None
     return cand[frames, best].astype(np.int16)
+
+
+def _key_frames(n: int, error_of, budget: float) -> tuple[np.ndarray, float]:
+    """The frames to keep as LINEAR keys of a track over ``n`` frames so that
+    ``error_of(keys)`` (``[n]`` per-frame error, metres, of the track interpolated between
+    ``keys``) stays within ``budget``: starting from the first and last frame, each
+    segment still over budget gets its worst frame as a new key (and, after a few
+    rounds, its midpoint too, so the rounds are O(log n)); vectorised over frames.
+    Returns ``(keys, worst error)``; a frame over budget that is itself a key (the
+    stored value's own rounding) stops the refinement."""
+    keys = np.array([0, n - 1]) if n > 1 else np.array([0])
+    frames = np.arange(n)
+    for round_ in range(64):
+        e = error_of(keys)
+        if n < 3 or float(e.max()) <= budget:
+            break
+        seg = np.clip(np.searchsorted(keys, frames, side="right") - 1, 0, len(keys) - 2)
+        seg_max = np.maximum.reduceat(e, keys[:-1])
+        bad = (seg_max[seg] > budget) & (e == seg_max[seg])
+        _, first = np.unique(seg[bad], return_index=True)
+        new = frames[bad][first]
+        if round_ >= 4:
+            bad_seg = np.flatnonzero(seg_max > budget)
+            new = np.concatenate([new, (keys[bad_seg] + keys[bad_seg + 1]) // 2])
+        new = np.setdiff1d(new, keys)
+        if not len(new):
+            break
+        keys = np.union1d(keys, new)
+    return keys, float(e.max())
+
+
+def _between(times: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                           np.ndarray]:
+    """For every frame: the key before it, the key after it (indices into ``keys``) and
+    the interpolation parameter ``u`` ``[F, 1]``, as a client computes them from float32
+    key times."""
+    t = times.astype(np.float32).astype(np.float64)
+    i = np.clip(np.searchsorted(keys, np.arange(len(t)), side="right") - 1, 0,
+                max(len(keys) - 2, 0))
+    j = np.minimum(i + 1, len(keys) - 1)
+    span = np.where(j > i, t[keys[j]] - t[keys[i]], 1.0)
+    u = np.clip((t - t[keys[i]]) / span, 0.0, 1.0)[:, None]
+    return keys[i], keys[j], u
+
+
+def _lerp_keys(times: np.ndarray, keys: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` ``[F, k]`` sampled at every frame from its ``keys`` (LINEAR)."""
+    a, b, u = _between(times, keys)
+    return (1.0 - u) * values[a] + u * values[b]
+
+
+def _slerp_keys(times: np.ndarray, keys: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``q`` ``[F, 4]`` sampled at every frame from its ``keys`` by
+    shortest-path slerp (glTF LINEAR rotation)."""
+    a, b, u = _between(times, keys)
+    qa, qb = q[a], q[b]
+    d = np.sum(qa * qb, axis=1, keepdims=True)
+    qb = np.where(d < 0, -qb, qb)
+    th = np.arccos(np.clip(np.abs(d), 0.0, 1.0))
+    sin = np.sin(th)
+    small = sin < 1e-6
+    wa = np.where(small, 1 - u, np.sin((1 - u) * th) / np.where(small, 1.0, sin))
+    wb = np.where(small, u, np.sin(u * th) / np.where(small, 1.0, sin))
+    out = wa * qa + wb * qb
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: np.ndarray,
+                      scl: np.ndarray, weights: np.ndarray | None, axes: tuple[int, ...],
+                      verts: np.ndarray, budget_m: float
+                      ) -> tuple[dict[str, np.ndarray | None], np.ndarray | None]:
+    """Key frames of a part's translation ``"t"``, rotation ``"r"`` and scale / morph
+    weights ``"s"`` tracks such that LINEAR playback moves no vertex by more than
+    ``budget_m`` metres in any frame: the rotation gets half the budget (its stored value
+    against the true ``rot``, times the part's reach that frame, including the int16
+    rounding and a client that does not renormalise), the translation half of what the
+    rotation left, the scale the rest (per-axis error times the mesh's extent on it).
+    Morph weights become normalized uint16 when that fits the scale's share.  A track
+    keeps every frame (None) when its own key times would cost more bytes than the keys
+    it drops.  Returns ``(keys per track, the weights to write)``."""
+    n = len(t)
+    reach = np.linalg.norm(verts[None, :, :] * scl[:, None, :], axis=2).max(axis=1)  # [F]
+    extent = np.abs(verts).max(axis=0)                                           # [3]
+    if q_out.dtype == np.int16:
+        stored = q_out / 32767.0
+        unit = stored / np.linalg.norm(stored, axis=1, keepdims=True)
+        raw_dev = np.linalg.norm(_quat_to_matrix_raw(stored) - _quat_to_matrix_raw(unit),
+                                 axis=(1, 2)).max()
+    else:
+        unit = q_out.astype(np.float32).astype(np.float64)
+        raw_dev = 0.0
+
+    def rot_error(keys: np.ndarray) -> np.ndarray:
+        m = _quat_to_matrix_raw(_slerp_keys(times, keys, unit))
+        return (np.linalg.norm(m - rot, axis=(1, 2)) + raw_dev) * reach
+
+    keys_r, e_r = _key_frames(n, rot_error, ROTATION_SHARE * budget_m)
+    t32 = t.astype(np.float32).astype(np.float64)
+    keys_t, e_t = _key_frames(n, lambda k: np.linalg.norm(_lerp_keys(times, k, t32) - t,
+                                                          axis=1),
+                              max(budget_m - e_r, 0.0) / 2)
+    if weights is None:
+        s32 = scl.astype(np.float32).astype(np.float64)
+
+        def scale_error(keys: np.ndarray) -> np.ndarray:
+            return np.linalg.norm((_lerp_keys(times, keys, s32) - scl) * extent, axis=1)
+    else:
+        top = scl[:, list(axes)].max(axis=0)
+        w16 = np.round(np.clip(weights, 0.0, 1.0) * 65535.0).astype(np.uint16)
+        w32 = w16 / 65535.0
+        w_size = 2 * weights.shape[1]
+        if (np.linalg.norm((w32 - weights) * top * extent[list(axes)], axis=1).max()
+                > max(budget_m - e_r - e_t, 0.0) / 2):
+            w16, w32, w_size = weights, weights.astype(np.float32).astype(np.float64), \
+                4 * weights.shape[1]
+
+        def scale_error(keys: np.ndarray) -> np.ndarray:
+            d = (_lerp_keys(times, keys, w32) - weights) * top
+            return np.linalg.norm(d * extent[list(axes)], axis=1)
+
+        weights = w16
+    keys_s, _ = _key_frames(n, scale_error, max(budget_m - e_r - e_t, 0.0))
+
+    def worth(keys: np.ndarray, size: int) -> np.ndarray | None:
+        return keys if (size + 4) * len(keys) < size * n else None
+
+    return ({"t": worth(keys_t, 12), "r": worth(keys_r, 8 if q_out.dtype == np.int16 else 16),
+             "s": worth(keys_s, 12 if weights is None else w_size)}, weights)
