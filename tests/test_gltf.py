@@ -190,9 +190,16 @@ def test_compact_tracks_int16_rotations_morph_lengths_shared(tmp_path):
     rot = doc.accessors[anim.samplers[channel("tendon-right-biceps_0-proximal-0",
                                               "rotation").sampler].output]
     assert rot.componentType == 5122 and rot.normalized            # SHORT, normalized
-    big = doc.accessors[anim.samplers[channel("muscle-left-biceps_1-0",
-                                              "rotation").sampler].output]
-    assert big.componentType == 5126                              # too big for int16
+    # under a tight budget the big muscle's int16 rounding moves it too far: float32
+    tight = tmp_path / "tight.glb"
+    write_gltf(scene, tight, quantize_m=1e-6)
+    ft = GltfFile(tight)
+    i = ft.node_index("muscle-left-biceps_1-0")
+    big = next(ft.doc.accessors[ft.doc.animations[0].samplers[c.sampler].output]
+               for c in ft.doc.animations[0].channels
+               if c.target.node == i and c.target.path == "rotation")
+    assert big.componentType == 5126
+    assert _check_round_trip(tight, scene)["verts"] <= 1e-6 + 1e-7
     tendon = f.node_index("tendon-right-biceps_0-distal-0")
     assert doc.meshes[doc.nodes[tendon].mesh].primitives[0].targets
     paths = {c.target.path for c in anim.channels if c.target.node == tendon}

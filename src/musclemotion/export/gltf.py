@@ -996,9 +996,10 @@ def _quat_to_matrix_raw(q: np.ndarray) -> np.ndarray:
 def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts: np.ndarray,
                          budget_m: float) -> np.ndarray | None:
     """``[F, 4]`` int16 (normalized) quaternions for ``q``, or None if some vertex would
-    move by more than ``budget_m`` metres in some frame.  Each component is rounded down
-    or up, whichever of the 16 choices gives the rotation matrix (used un-normalized, the
-    worst a client may do; normalized too) nearest ``rot``."""
+    move by more than ``budget_m`` metres in some frame (the spectral norm of the matrix
+    error times the part's reach).  Each component is rounded down or up, whichever of
+    the 16 choices gives the rotation matrix (used un-normalized, the worst a client may
+    do; normalized too) nearest ``rot`` (Frobenius)."""
     lo = np.floor(q * 32767.0)
     bits = (np.arange(16)[:, None] >> np.arange(4)[None, :]) & 1          # [16, 4]
     cand = np.clip(lo[:, None, :] + bits[None], -32767, 32767)            # [F, 16, 4]
@@ -1010,7 +1011,11 @@ def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts:
     best = np.argmin(err, axis=1)
     frames = np.arange(len(q))
     reach = np.linalg.norm(verts[None, :, :] * scl[:, None, :], axis=2).max(axis=1)  # [F]
-    if float(np.max(err[frames, best] * reach)) > budget_m:
+    # the check: the spectral norm (the most any unit vector moves; the Frobenius norm
+    # ranks the candidates, ~sqrt(2) larger for a small rotation error)
+    moved = np.maximum(np.linalg.norm(raw[frames, best] - rot, ord=2, axis=(1, 2)),
+                       np.linalg.norm(unit[frames, best] - rot, ord=2, axis=(1, 2)))
+    if float(np.max(moved * reach)) > budget_m:
         return None
     return cand[frames, best].astype(np.int16)
 
@@ -1021,17 +1026,21 @@ def _key_frames(n: int, error_of, budget: float) -> tuple[np.ndarray, float]:
     ``keys``) stays within ``budget``: starting from the first and last frame, each
     segment still over budget gets its worst frame as a new key (and, after a few
     rounds, its midpoint too, so the rounds are O(log n)); vectorised over frames.
-    Returns ``(keys, worst error)``; a frame over budget that is itself a key (the
-    stored value's own rounding) stops the refinement."""
+    Returns ``(keys, worst error)`` (a key's own error, its stored value's rounding, is
+    not refined away: the worst error may exceed ``budget`` there)."""
     keys = np.array([0, n - 1]) if n > 1 else np.array([0])
     frames = np.arange(n)
     for round_ in range(64):
         e = error_of(keys)
-        if n < 3 or float(e.max()) <= budget:
+        off_key = np.ones(n, bool)
+        off_key[keys] = False
+        if n < 3 or not np.any(e[off_key] > budget):
             break
         seg = np.clip(np.searchsorted(keys, frames, side="right") - 1, 0, len(keys) - 2)
-        seg_max = np.maximum.reduceat(e, keys[:-1])
-        bad = (seg_max[seg] > budget) & (e == seg_max[seg])
+        between = e.copy()
+        between[keys] = -np.inf                   # a key's own error is its stored value's
+        seg_max = np.maximum.reduceat(between, keys[:-1])
+        bad = (seg_max[seg] > budget) & (between == seg_max[seg])
         _, first = np.unique(seg[bad], return_index=True)
         new = frames[bad][first]
         if round_ >= 4:
@@ -1100,14 +1109,14 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
         stored = q_out / 32767.0
         unit = stored / np.linalg.norm(stored, axis=1, keepdims=True)
         raw_dev = np.linalg.norm(_quat_to_matrix_raw(stored) - _quat_to_matrix_raw(unit),
-                                 axis=(1, 2)).max()
+                                 ord=2, axis=(1, 2)).max()
     else:
         unit = q_out.astype(np.float32).astype(np.float64)
         raw_dev = 0.0
 
     def rot_error(keys: np.ndarray) -> np.ndarray:
         m = _quat_to_matrix_raw(_slerp_keys(times, keys, unit))
-        return (np.linalg.norm(m - rot, axis=(1, 2)) + raw_dev) * reach
+        return (np.linalg.norm(m - rot, ord=2, axis=(1, 2)) + raw_dev) * reach
 
     keys_r, e_r = _key_frames(n, rot_error, ROTATION_SHARE * budget_m)
     t32 = t.astype(np.float32).astype(np.float64)
@@ -1129,8 +1138,10 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
             w16, w32, w_size = weights, weights.astype(np.float32).astype(np.float64), \
                 4 * weights.shape[1]
 
+        exact = weights
+
         def scale_error(keys: np.ndarray) -> np.ndarray:
-            d = (_lerp_keys(times, keys, w32) - weights) * top
+            d = (_lerp_keys(times, keys, w32) - exact) * top
             return np.linalg.norm(d * extent[list(axes)], axis=1)
 
         weights = w16
