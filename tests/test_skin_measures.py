@@ -75,9 +75,10 @@ def test_clearance_at_bind(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: min clearance 0.06 mm, 46 of 67024 points < 2 mm (with the bellies offset "
-    "out of the bones; before that 12: serratus anterior and calcaneus, under faces where "
-    "the push-out stopped at its cap); target >= 2 mm"))
+    "measured: min clearance 0.01 mm, 162 of 67024 points < 2 mm (girth fit, then a "
+    "push-out that no longer inflates whole limbs: the points are in the armpits and "
+    "shoulders, where the A-pose arm's skin meets the trunk's; before, 46 with ~2000 "
+    "vertices pushed out the full 10 cm); target >= 2 mm"))
 def test_clearance_at_bind_reaches_2_mm(sample, binding):
     from musclemotion.skin.fit import inner_parts
     inner = inner_parts(sample[0], binding.bind_poses)
@@ -262,10 +263,17 @@ def test_few_new_sharp_edges(binding, posed):
 
 
 # ---------------------------------------------------------------- 9: bulge
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: biceps skin -4.1 mm (LBS -4.1 mm) over a belly peak moving +12.7 mm, "
-    "ratio -0.32; target 0.7-1.1 and >= 8 mm (since the whole-body muscles: the bind "
-    "is pushed out over legs and trunk)"))
+def vertex_over_peak(x: np.ndarray, centre: np.ndarray, rotation: np.ndarray,
+                     a: float) -> int:
+    """The skin vertex over a belly's peak (``centre + a * y``, y its outward axis): the
+    one nearest to that point among those beyond it along y.  (The vertex nearest to
+    the y ray picked a lower-back vertex 7-10 cm away once the arm's skin lay a few mm
+    off the ray.)"""
+    peak = centre + rotation[:, 1] * a
+    along = (x - centre) @ rotation[:, 1]
+    return int(np.argmin(np.where(along > a, np.linalg.norm(x - peak, axis=1), np.inf)))
+
+
 def test_biceps_bulge_and_triceps_thinning(sample, binding):
     sk, _ = sample
     motion = arm_motion(sk, right=ArmAngles(elbow_flexion_deg=np.array([0.0, 130.0])))
@@ -284,10 +292,7 @@ def test_biceps_bulge_and_triceps_thinning(sample, binding):
         k = states.row("right", muscle)
         c, r, a = states.centre[0, k], states.rotation[0, k], states.radius_a_m[0, k]
         x0 = out.vertices_m[0].astype(float)
-        rel = x0 - c
-        along = rel @ r[:, 1]
-        off = np.linalg.norm(rel - np.outer(along, r[:, 1]), axis=1)
-        v = int(np.argmin(np.where(along > a, off, np.inf)))      # the vertex over the peak
+        v = vertex_over_peak(x0, c, r, a)
         n = poses.rotations[0, jh].T @ out.normals[0, v].astype(float)
         o = local(x0[v], 0)
         skin = (local(out.vertices_m[1, v].astype(float), 1) - o) @ n
@@ -307,8 +312,6 @@ def test_biceps_bulge_and_triceps_thinning(sample, binding):
     assert ts <= -0.5 * max(-tbelly, 0.0)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: the skin over the triceps moves in ~0.9 mm "
-                   "while the belly's height a drops ~3.2 mm; target >= half of that")
 def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
     sk, _ = sample
     motion = arm_motion(sk, right=ArmAngles(elbow_flexion_deg=np.array([0.0, 130.0])))
@@ -319,9 +322,7 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
     k = states.row("right", "triceps_long")
     c, r, a = states.centre[0, k], states.rotation[0, k], states.radius_a_m[0, k]
     x0 = out.vertices_m[0].astype(float)
-    along = (x0 - c) @ r[:, 1]
-    off = np.linalg.norm((x0 - c) - np.outer(along, r[:, 1]), axis=1)
-    v = int(np.argmin(np.where(along > a, off, np.inf)))
+    v = vertex_over_peak(x0, c, r, a)
     n = poses.rotations[0, jh].T @ out.normals[0, v].astype(float)
     d = ((out.vertices_m[1, v] - poses.starts[1, jh]) @ poses.rotations[1, jh]
          - (x0[v] - poses.starts[0, jh]) @ poses.rotations[0, jh]) @ n

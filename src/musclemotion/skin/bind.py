@@ -21,6 +21,9 @@ is no measure of its girth); the root scales by ``g`` about the pelvis.  Each jo
 points map to the same place from both of its bones, so the fitted surface stays
 continuous.
 
+Girth fit (:func:`musclemotion.skin.fit.girth_fit`): each part's cross-sections scaled
+about its bone's axis to hold its bones and muscles, before the push-out.
+
 Push-out (:func:`musclemotion.skin.fit.push_out_skin`): the bone and muscle meshes are posed
 at the bind pose;
 skin vertices closer than ``clearance_m`` (+ a margin) to them, or with them outside,
@@ -294,6 +297,38 @@ def reference_poses(skeleton: Skeleton) -> list[Poses]:
     return [rest_pose(skeleton, units="m")]
 
 
+def _skin_parents(bind: Poses, names: tuple[str, ...]) -> np.ndarray:
+    """``[J]`` each skin joint's nearest ancestor among the skin joints (-1 for none)."""
+    out = np.full(len(names), -1, dtype=np.int64)
+    for i, n in enumerate(names):
+        p = int(bind.parents[bind.index(n)])
+        while p >= 0 and bind.joint_names[p] not in names:
+            p = int(bind.parents[p])
+        if p >= 0:
+            out[i] = names.index(bind.joint_names[p])
+    return out
+
+
+#: skin joints the girth fit treats as one part (the trunk), on one axis from the first's
+#: start to the last's end
+GIRTH_TRUNK = ("lowerback", "upperback", "thorax")
+
+
+def girth_parts(bind: Poses, names: tuple[str, ...]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The girth fit's parts: segment starts and ends ``[J, 3]`` (world metres at bind)
+    and ``group [J]`` each skin joint's part (itself, or the first of
+    :data:`GIRTH_TRUNK` for the trunk's joints)."""
+    ji = np.array([bind.index(n) for n in names], dtype=np.int64)
+    starts, ends = bind.starts[0, ji].copy(), bind.ends[0, ji].copy()
+    group = np.arange(len(names))
+    trunk = [names.index(n) for n in GIRTH_TRUNK if n in names]
+    if len(trunk) > 1:
+        group[trunk] = trunk[0]
+        ends[trunk[0]] = ends[trunk[-1]]
+    return starts, ends, group
+
+
 def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
     out = np.zeros((len(rot), 4, 4))
     out[:, :3, :3] = rot
@@ -302,8 +337,11 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
     return out
 
 
+#: the girth fit leaves this much more than the clearance (the push-out evens it out)
+GIRTH_MARGIN_M = 0.004
+
 #: bump when the binding's computation changes (invalidates the disk cache)
-CACHE_VERSION = "8"
+CACHE_VERSION = "9"
 
 
 def cache_dir() -> Path | None:
@@ -384,12 +422,16 @@ def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
                                     alpha=cached["anchor_alpha"])
     elif push_out:
         from .fit import (
+            Reach,
             anchor_muscles,
             centre_trunk,
+            girth_fit,
+            home_joints,
             inner_parts,
             merged,
             pulled_back,
             push_out_skin,
+            reach_mask,
         )
         inner = inner_parts(skeleton, bind, table=table, calibration=calibration)
         verts, stats = centre_trunk(verts, joints, weights, names, inner)
@@ -405,9 +447,21 @@ def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
         extra = [pulled_back(skeleton, provisional, verts, p, table=table,
                              calibration=calibration) for p in reference_poses(skeleton)]
         both = merged(inner, *extra)
+        g_start, g_end, group = girth_parts(bind, names)
+        parents = _skin_parents(bind, names)
+        rigid = np.array([names.index(both.joint_name[j]) if j >= 0 and
+                          both.joint_name[j] in names else -1 for j in range(-1, len(
+                              both.joint_name))])[both.joint + 1]
+        home = home_joints(both.points, verts, joints, weights, g_start, g_end, group,
+                           rigid=rigid, parents=parents)
+        verts, stats = girth_fit(verts, np.asarray(tpl.faces), joints, weights, g_start,
+                                 g_end, both.points, clearance_m + GIRTH_MARGIN_M, group,
+                                 home=home)
+        info.update(stats)
         verts, joints, weights, pushed, stats = push_out_skin(
             verts, np.asarray(tpl.faces), joints, weights, names, both, clearance_m,
-            cavity=tpl.cavity, exact=inner)
+            cavity=tpl.cavity, exact=inner,
+            reach=Reach(home=home, ok=reach_mask(joints, weights, parents, group)))
         info.update(stats)
         anchors = anchor_muscles(verts, np.asarray(tpl.faces), inner)
     if disk is not None and cached is None:

@@ -1,19 +1,28 @@
 """What the skin is fitted over: bone and muscle meshes at the bind pose, the push-out
 that puts them all inside the skin, and the muscle anchors that make it bulge.
 
+Girth fit (at bind, before the push-out; :func:`girth_fit`).  The template's limbs and
+trunk are thinner than our bones and muscles (its trunk up to 9 cm inside the ribcage),
+so each part's cross-sections are first scaled about its bone's axis (the three spine
+joints one trunk), per bin along the axis and sector round it, by what its inner points
+need, blended across joints by the weights.  Each point belongs to one part
+(:func:`home_joints`) and, in the push-out, asks only the skin of that part and its
+neighbours (:func:`reach_mask`), so one limb never pushes another's skin.
+
 Push-out (at bind, once per subject).  First the trunk is centred front to back on
-the ribcage (:func:`centre_trunk`).  Inner points = every vertex of the bone and muscle
-meshes at the bind pose, and those of the ASF rest pose carried back to bind space
-through the LBS matrix of their nearest skin vertex (:func:`pulled_back`), so the skin
-encloses them skinned to that pose too.  Each inner point q asks the skin vertex v
-nearest to it (unit normal n; the mouth and eye sockets and two rings round them are
-never asked) for a push
-``c - (v - q) . n`` when that is positive and q lies near v's normal line, with ``c`` the
+the ribcage (:func:`centre_trunk`), then the girth fit.  Inner points = every vertex
+of the bone and muscle meshes at the bind pose, and those of the ASF rest pose
+carried back to bind space through the LBS matrix of their nearest skin vertex
+(:func:`pulled_back`), so the skin encloses them skinned to that pose too.  Each inner
+point q asks the skin vertex v of its part nearest to it (unit normal n; the mouth and
+eye sockets and two rings round them are never asked) for a push ``c - (v - q) . n``
+when that is positive and q lies near v's normal line, with ``c`` the
 clearance plus a margin (1.5 mm and a quarter of v's mean edge length) for the surface
 between vertices.  The push field is the largest ask per vertex, spread over its
-neighbours by max-then-mean passes (smooth, never smaller than asked), capped per pass
-and applied along the normals of a smoothed copy of the skin; this repeats, with fresh
-normals, until no vertex is asked to move.  Then up to three exact passes: each point's signed
+neighbours by :data:`SPREAD_RINGS` max-then-mean passes (smooth, never smaller than
+asked), capped per pass and applied along the normals of a smoothed copy of the skin;
+this repeats, with fresh normals, until no vertex is asked to move (a vertex whose ask
+stops shrinking is stuck and asks no more).  Then up to three exact passes: each point's signed
 depth to the surface itself (its nearest face, :func:`surface_depth`); the vertices of
 the face nearest to a point less than the clearance (+ 0.5 mm) inside are pushed by
 what is missing, the mouth's too.  A vertex moved by a rigid bone part blends
@@ -46,6 +55,14 @@ from ..skeleton import Skeleton
 #: an inner point asks its nearest skin vertex only if it lies within this distance (plus
 #: half its depth) of the vertex's normal line
 SIDE_M = 0.008
+#: at most this many exact passes (surface depth) after the push-out
+EXACT_PASSES = 8
+#: max-then-mean passes that spread each pass's push over the skin (15 before the girth
+#: fit: a stuck point then inflated a whole limb)
+SPREAD_RINGS = 5
+#: a vertex whose ask shrinks by less than STUCK_M over STUCK_ITER push passes stops asking
+STUCK_M = 0.001
+STUCK_ITER = 3
 #: extra push beyond the clearance, for the surface between vertices
 MARGIN_M = 0.0015
 #: anchor weight falls from 1 to 0 between these heights above the belly surface
@@ -125,17 +142,113 @@ def _normals(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return vertex_normals(v, faces)
 
 
+@dataclass(frozen=True)
+class Reach:
+    """Which skin vertices an inner point may ask: ``home [P]`` each point's skin joint
+    (the bone axis nearest to it, :func:`home_joints`), ``ok [J, V]`` the vertices joint
+    j's points may ask (:func:`reach_mask`)."""
+
+    home: np.ndarray
+    ok: np.ndarray
+
+    def subset(self, keep: np.ndarray) -> Reach:
+        return Reach(home=self.home[keep], ok=self.ok)
+
+
+#: a point's home is one of the parts its this many nearest skin vertices belong to
+HOME_CANDIDATES = 12
+#: how much a point beyond a part's ends counts against it (per median radius)
+HOME_BEYOND = 4.0
+
+
+def home_joints(points: np.ndarray, verts: np.ndarray, joints: np.ndarray,
+                weights: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                group: np.ndarray, rigid: np.ndarray | None = None,
+                parents: np.ndarray | None = None) -> np.ndarray:
+    """``[P]`` the part (``group``, :func:`dominant`) whose skin encloses each point
+    best.  Per part (the segment ``starts``/``ends`` ``[J, 3]`` of its joint): the
+    point's distance from the axis over the skin's outer radius in that direction
+    (:func:`_girth_grid`), plus :data:`HOME_BEYOND` times how far beyond the part's ends
+    it lies over its median radius; the smallest among the parts of the point's
+    :data:`HOME_CANDIDATES` nearest skin vertices wins.  (The nearest axis alone sent
+    the chest muscles under the A-pose arm to the upper arm.)"""
+    from scipy.spatial import cKDTree
+    grid = _girth_grid(verts, joints, weights, starts, ends, group)
+    dom = dominant(joints, weights, group)
+    _, near = cKDTree(verts).query(points, k=HOME_CANDIDATES)
+    cand = np.zeros((len(points), len(starts)), dtype=bool)
+    cand[np.arange(len(points))[:, None], dom[near]] = True
+    if rigid is not None and parents is not None:
+        # a bone's points: its own joint's part or its parent's, never a neighbour limb's
+        on = rigid >= 0
+        cand[on] = False
+        r = rigid[on]
+        cand[np.flatnonzero(on), group[r]] = True
+        par = parents[r]
+        has = par >= 0
+        cand[np.flatnonzero(on)[has], group[par[has]]] = True
+    best = np.full(len(points), np.inf)
+    home = dom[near[:, 0]]
+    for j in range(len(starts)):
+        if not np.isfinite(grid.r_med[j]) or not cand[:, j].any():
+            continue
+        jj = np.full(len(points), j)
+        a, _, r, th = grid.coords(points, jj)
+        beyond = np.maximum(np.maximum(grid.lo[j] - a, a - grid.lo[j] - grid.span[j]), 0.0)
+        score = r / grid.r_out[grid.cell(a, th, jj)] + HOME_BEYOND * beyond / grid.r_med[j]
+        better = cand[:, j] & (score < best)
+        best[better] = score[better]
+        home[better] = j
+    return home
+
+
+def reach_mask(joints: np.ndarray, weights: np.ndarray, parents: np.ndarray,
+               group: np.ndarray, min_weight: float = 0.1) -> np.ndarray:
+    """``[J, V]``: vertex v may be asked by the points of joint j when its weights on j,
+    j's parent and j's children (``parents [J]`` in the same numbering, -1 for none)
+    sum to at least ``min_weight``, joints taken by their part ``group [J]``: a point of
+    the left thigh never pushes the right thigh's skin, nor a rib the inside of the arm."""
+    n_j = len(parents)
+    dense = np.zeros((len(joints), n_j))
+    np.add.at(dense, (np.repeat(np.arange(len(joints)), joints.shape[1]),
+                      group[joints.reshape(-1).astype(np.int64)]), weights.reshape(-1))
+    near = np.eye(n_j, dtype=bool)
+    for j, p in enumerate(parents):
+        if p >= 0:
+            near[group[j], group[p]] = near[group[p], group[j]] = True
+    return (near.astype(float) @ dense.T) >= min_weight
+
+
+def nearest_allowed(v: np.ndarray, points: np.ndarray, askable: np.ndarray | None,
+                    reach: Reach | None) -> np.ndarray:
+    """``[P]`` the nearest ``askable`` skin vertex to each point, among those its
+    ``reach`` allows (all askable ones where it allows none)."""
+    from scipy.spatial import cKDTree
+    base = askable if askable is not None else np.ones(len(v), dtype=bool)
+    ids = np.flatnonzero(base)
+    _, near = cKDTree(v[ids]).query(points)
+    near = ids[near]
+    if reach is None:
+        return near
+    for j in np.unique(reach.home):
+        sel = np.flatnonzero(reach.home == j)
+        ids_j = np.flatnonzero(base & reach.ok[j])
+        if len(ids_j):
+            near[sel] = ids_j[cKDTree(v[ids_j]).query(points[sel])[1]]
+    return near
+
+
 def push_asks(v: np.ndarray, n: np.ndarray, points: np.ndarray, c: float | np.ndarray,
               askable: np.ndarray | None = None, *, depths: bool = False,
-              side_m: float | None = SIDE_M) -> tuple[np.ndarray, ...]:
+              side_m: float | None = SIDE_M, reach: Reach | None = None
+              ) -> tuple[np.ndarray, ...]:
     """Per skin vertex, the push ``[V]`` (metres, >= 0) the inner points nearest to it ask
     for (``c - depth``, depth = how far the point lies inside along the vertex normal),
     and the index of the point asking most (-1 if none).  Only ``askable`` vertices
-    (default all) are asked, and with ``side_m`` only by points near their normal line."""
-    from scipy.spatial import cKDTree
-    ids = np.flatnonzero(askable) if askable is not None else np.arange(len(v))
-    _, near = cKDTree(v[ids]).query(points)
-    near = ids[near]
+    (default all) are asked, and with ``side_m`` only by points near their normal line;
+    with ``reach`` only vertices of the point's own part of the body
+    (:func:`nearest_allowed`)."""
+    near = nearest_allowed(v, points, askable, reach)
     rel = v[near] - points
     depth = np.einsum("pi,pi->p", rel, n[near])
     # only a point lying along the vertex's normal line asks (one off to the side of a
@@ -297,7 +410,8 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
                   weights: np.ndarray, names: tuple[str, ...], inner: InnerParts,
                   clearance_m: float, max_iter: int = 60, step_m: float = 0.006,
                   max_push_m: float = 0.10,
-                  cavity: np.ndarray | None = None, exact: InnerParts | None = None
+                  cavity: np.ndarray | None = None, exact: InnerParts | None = None,
+                  reach: Reach | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
     """Move skin vertices out until every inner point is at least ``clearance_m`` inside
     (module docstring).  Each pass moves at most ``step_m`` along the normals of a
@@ -305,7 +419,8 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     steady and no fold forms; no vertex moves more than ``max_push_m`` in all (where the
     asks do not settle, e.g. at the heels of some CMU subjects, the skin stops there and
     the bone stays outside).  ``exact``: the inner points the exact passes serve (default
-    ``inner``).  Returns the new vertices, joints and weights, the push
+    ``inner``).  ``reach`` (of ``inner``'s points): each point asks only the skin of its
+    own part of the body (:class:`Reach`).  Returns the new vertices, joints and weights, the push
     ``[V]`` (metres) and figures of the fit."""
     from scipy.spatial import cKDTree
 
@@ -329,23 +444,35 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
         for _ in range(2):
             near_cavity = np.maximum(near_cavity, avg @ near_cavity)
         askable = near_cavity == 0
+    history: list[np.ndarray] = []
+    stuck = np.zeros(len(v), dtype=bool)
     for iters in range(1, max_iter + 1):  # noqa: B007 - reported below
         vs = v
         for _ in range(10):
             vs = avg @ vs
         n = _normals(vs, faces)
-        push, who, depth = push_asks(v, n, pts, c, askable, depths=True)
+        push, who, depth = push_asks(v, n, pts, c, askable, depths=True, reach=reach)
         if push.max() < 1e-4:
             break
         if iters == 1:                   # the skin only moves out: deep points stay deep
             keep = depth < c.max() + 0.01
             pts, pts_joint = pts[keep], pts_joint[keep]
-            push, who = push_asks(v, n, pts, c, askable)
+            reach = reach.subset(keep) if reach is not None else None
+            push, who = push_asks(v, n, pts, c, askable, reach=reach)
+        # a vertex whose ask has not shrunk by STUCK_M in STUCK_ITER passes is stuck (the
+        # point lies where its normal cannot reach, e.g. a bone end under a rim): it asks
+        # no more, or its spread would inflate the whole limb pass after pass
+        history.append(push.copy())
+        if len(history) > STUCK_ITER:
+            stuck |= (push > 0) & (push > history.pop(0) - STUCK_M)
+        push = np.where(stuck, 0.0, push)
+        if push.max() < 1e-4:
+            break
         rigid = np.where(who >= 0, pts_joint[np.maximum(who, 0)], -1)
         take = (push > 0) & (rigid >= 0)
         rigid_by[take] = rigid[take]
         d = push
-        for _ in range(15):
+        for _ in range(SPREAD_RINGS):
             d = np.maximum(push, avg @ d)
         d = np.minimum(d, step_m)
         for _ in range(4):
@@ -360,7 +487,7 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     f64 = np.asarray(faces, dtype=np.int64)
     exact_pts = (exact if exact is not None else inner).points
     n_exact = 0
-    for n_exact in range(1, 9):  # noqa: B007 - reported below
+    for n_exact in range(1, EXACT_PASSES + 1):  # noqa: B007 - reported below
         vs = v
         for _ in range(10):
             vs = avg @ vs
@@ -404,6 +531,7 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     _, idx = cKDTree(v).query(inner.points)
     depth = np.einsum("pi,pi->p", v[idx] - inner.points, n[idx])
     stats = {"push_iterations": iters, "exact_passes": n_exact,
+             "stuck_vertices": int(stuck.sum()),
              "last_ask_mm": float(push.max() * 1000.0),
              "pushed_vertices": int((total > 1e-6).sum()),
              "max_push_mm": float(total.max() * 1000.0),
@@ -513,3 +641,185 @@ def muscle_correction(binding: Any, poses: Poses, states: Any, x_lbs: np.ndarray
                                shape=(x_lbs.shape[1], len(vert)))
     amount = (gather @ d.T).T                                         # [F, V]
     return amount[..., None] * n_lbs
+
+
+#: girth fit grid per segment: bins along the bone axis and round it
+GIRTH_AXIAL_BINS = 8
+GIRTH_SECTORS = 16
+#: the largest cross-section scale the girth fit applies (the push-out does the rest)
+GIRTH_MAX_SCALE = 2.0
+
+
+def _segment_frames(starts: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Unit axis ``u [J, 3]`` of each segment (world +y for a zero-length one, the root)
+    and two unit vectors ``e1, e2`` across it."""
+    u = ends - starts
+    ln = np.linalg.norm(u, axis=1)
+    u = np.where(ln[:, None] > 1e-6, u / np.maximum(ln, 1e-12)[:, None], [0.0, 1.0, 0.0])
+    ref = np.where((np.abs(u[:, 2]) < 0.9)[:, None], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+    e1 = np.cross(u, ref)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return u, e1, np.cross(u, e1)
+
+
+def dominant(joints: np.ndarray, weights: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """``[V]`` each vertex's girth part: ``group`` of the joint with its largest weight
+    summed over the group (``group [J]``: each joint's part, e.g. the three spine joints
+    one trunk)."""
+    n_j = len(group)
+    dense = np.zeros((len(joints), n_j))
+    np.add.at(dense, (np.repeat(np.arange(len(joints)), joints.shape[1]),
+                      group[joints.reshape(-1).astype(np.int64)]), weights.reshape(-1))
+    return np.argmax(dense, axis=1)
+
+
+@dataclass(frozen=True)
+class _GirthGrid:
+    """Cylindrical bins of each segment's skin: ``GIRTH_AXIAL_BINS`` along the axis (the
+    span ``lo .. lo + span`` of the vertices the joint dominates) by ``GIRTH_SECTORS``
+    round it; ``r_in`` the mean vertex distance from the axis in each bin (an empty bin
+    its neighbours', :func:`_fill_empty`), ``r_out`` the largest (the part's largest
+    where a bin is empty), ``r_med [J]`` the median."""
+
+    starts: np.ndarray
+    u: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    lo: np.ndarray
+    span: np.ndarray
+    r_in: np.ndarray
+    r_out: np.ndarray
+    r_med: np.ndarray
+
+    def coords(self, x: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Axial place, radial offset ``[P, 3]``, its length and angle in segment j."""
+        rel = x - self.starts[j]
+        a = np.einsum("pi,pi->p", rel, self.u[j])
+        rad = rel - a[:, None] * self.u[j]
+        th = np.arctan2(np.einsum("pi,pi->p", rad, self.e2[j]),
+                        np.einsum("pi,pi->p", rad, self.e1[j]))
+        return a, rad, np.linalg.norm(rad, axis=1), th
+
+    def cell(self, a: np.ndarray, th: np.ndarray, j: np.ndarray) -> np.ndarray:
+        nb, ns = GIRTH_AXIAL_BINS, GIRTH_SECTORS
+        ia = np.clip(((a - self.lo[j]) / self.span[j] * nb).astype(np.int64), 0, nb - 1)
+        it = ((th + np.pi) / (2 * np.pi) * ns).astype(np.int64) % ns
+        return (j * nb + ia) * ns + it
+
+
+def _fill_empty(r: np.ndarray, full: np.ndarray) -> np.ndarray:
+    """``[J, A, S]`` bins ``r`` where ``full``; each empty bin takes the mean of its full
+    neighbours (round the axis, then along it), repeatedly; inf where none is found."""
+    r = np.where(full, r, 0.0)
+    full = full.copy()
+    for _ in range(GIRTH_SECTORS):
+        if full.all():
+            break
+        tot = np.zeros_like(r)
+        cnt = np.zeros_like(r)
+        for axis, shift in ((2, 1), (2, -1), (1, 1), (1, -1)):
+            rs, fs = np.roll(r, shift, axis=axis), np.roll(full, shift, axis=axis)
+            if axis == 1:                                  # no wrap along the axis
+                edge = 0 if shift == 1 else -1
+                fs[:, edge] = False
+            tot += np.where(fs, rs, 0.0)
+            cnt += fs
+        new = ~full & (cnt > 0)
+        r[new] = tot[new] / cnt[new]
+        full |= new
+    return np.where(full, r, np.inf)
+
+
+def _girth_grid(verts: np.ndarray, joints: np.ndarray, weights: np.ndarray,
+                starts: np.ndarray, ends: np.ndarray, group: np.ndarray) -> _GirthGrid:
+    n_j = len(starts)
+    u, e1, e2 = _segment_frames(starts, ends)
+    dom = dominant(joints, weights, group)
+    g = _GirthGrid(starts=starts, u=u, e1=e1, e2=e2, lo=np.zeros(n_j), span=np.ones(n_j),
+                   r_in=np.empty(0), r_out=np.empty(0), r_med=np.full(n_j, np.nan))
+    a_v, _, r_v, th_v = g.coords(verts, dom)
+    lo = np.full(n_j, np.inf)
+    hi = np.full(n_j, -np.inf)
+    np.minimum.at(lo, dom, a_v)
+    np.maximum.at(hi, dom, a_v)
+    lo = np.where(np.isfinite(lo), lo, 0.0)
+    span = np.maximum(np.where(np.isfinite(hi), hi, 0.0) - lo, 1e-6)
+    r_med = np.array([np.median(r_v[dom == j]) if np.any(dom == j) else np.nan
+                      for j in range(n_j)])
+    g = _GirthGrid(starts=starts, u=u, e1=e1, e2=e2, lo=lo, span=span, r_in=np.empty(0),
+                   r_out=np.empty(0), r_med=r_med)
+    cells = g.cell(a_v, th_v, dom)
+    size = n_j * GIRTH_AXIAL_BINS * GIRTH_SECTORS
+    cnt = np.bincount(cells, minlength=size).astype(float)
+    r_in = np.bincount(cells, weights=r_v, minlength=size) / np.maximum(cnt, 1.0)
+    r_in = _fill_empty(r_in.reshape(n_j, GIRTH_AXIAL_BINS, GIRTH_SECTORS),
+                       cnt.reshape(n_j, GIRTH_AXIAL_BINS, GIRTH_SECTORS) > 0).reshape(-1)
+    r_out = np.zeros(size)
+    np.maximum.at(r_out, cells, r_v)
+    r_max = np.zeros(n_j)
+    np.maximum.at(r_max, dom, r_v)
+    owner = np.repeat(np.arange(n_j), GIRTH_AXIAL_BINS * GIRTH_SECTORS)
+    r_out = np.where(r_out > 0, r_out, np.maximum(r_max[owner], 1e-3))
+    return _GirthGrid(starts=starts, u=u, e1=e1, e2=e2, lo=lo, span=span, r_in=r_in,
+                      r_out=r_out, r_med=r_med)
+
+
+def girth_fit(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
+              weights: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+              points: np.ndarray, c: float, group: np.ndarray,
+              home: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+    """Scale the skin's cross-sections about each bone's axis so that it encloses the
+    inner ``points`` with ``c`` (metres) to spare, before the push-out.
+
+    Each skin vertex belongs to its part (:func:`dominant`; ``group [J]`` each joint's
+    part, whose segment ``starts``/``ends`` ``[J, 3]`` world metres at bind is its
+    axis), each inner point to its ``home`` segment (default
+    :func:`home_joints`).  In a grid of :data:`GIRTH_AXIAL_BINS` bins along the
+    segment's axis by :data:`GIRTH_SECTORS` sectors round it, the scale a bin needs is
+    ``max (r_point + c) / mean r_vertex`` (distances from the axis), at least 1 and at most
+    :data:`GIRTH_MAX_SCALE`; the grid is spread to its neighbours (max, then two means).
+    A vertex moves by ``sum_k w_k (s_k - 1) r_k``, its radial offset ``r_k`` from each of
+    its joints' axes scaled by that segment's grid at its place, the field then averaged
+    over one-rings, so the scale blends across joints as the weights do.  Returns the new
+    vertices and figures (``girth_max_scale``, ``girth_moved_vertices``)."""
+    n_j = len(starts)
+    nb, ns = GIRTH_AXIAL_BINS, GIRTH_SECTORS
+    jt = joints.astype(np.int64)
+    grid = _girth_grid(verts, joints, weights, starts, ends, group)
+    if home is None:
+        home = home_joints(points, verts, joints, weights, starts, ends, group)
+    a_p, _, r_p, th_p = grid.coords(points, home)
+    cp = grid.cell(a_p, th_p, home)
+    r_skin = grid.r_in
+    ok = np.isfinite(r_skin[cp]) & (r_skin[cp] > 0.005)
+    need = np.ones(n_j * nb * ns)
+    np.maximum.at(need, cp[ok], (r_p[ok] + c) / r_skin[cp[ok]])
+    s = np.minimum(need, GIRTH_MAX_SCALE).reshape(n_j, nb, ns)
+    grown = s.copy()                                     # spread to the neighbours
+    for da in (-1, 0, 1):
+        for dt in (-1, 0, 1):
+            sh = np.roll(s, dt, axis=2)
+            sh = np.roll(sh, da, axis=1)
+            if da == 1:
+                sh[:, 0] = s[:, 0]
+            elif da == -1:
+                sh[:, -1] = s[:, -1]
+            grown = np.maximum(grown, sh)
+    for _ in range(2):
+        pad = np.concatenate([grown[:, :1], grown, grown[:, -1:]], axis=1)
+        grown = (pad[:, :-2] + pad[:, 1:-1] + pad[:, 2:]) / 3.0
+        grown = (np.roll(grown, 1, axis=2) + grown + np.roll(grown, -1, axis=2)) / 3.0
+    grown = np.maximum(grown, s).reshape(-1)
+    move = np.zeros_like(verts)
+    for k in range(jt.shape[1]):
+        j = group[jt[:, k]]
+        a, rad, _, th = grid.coords(verts, j)
+        move += (weights[:, k] * (grown[grid.cell(a, th, j)] - 1.0))[:, None] * rad
+    avg = adjacency(faces, len(verts))
+    for _ in range(6):
+        move = avg @ move
+    out = verts + move
+    moved = np.linalg.norm(move, axis=1)
+    return out, {"girth_max_scale": float(s.max()),
+                 "girth_moved_vertices": int((moved > 1e-4).sum()),
+                 "girth_max_move_mm": float(moved.max() * 1000.0)}
