@@ -114,8 +114,9 @@ def test_enclosure_per_frame_on_the_sample(binding, take):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): -4.49% .. +7.35% of bind over the sample and "
-    "the test poses (LBS -3.88% .. +7.97%); target within 1%"))
+    "measured (fast): -4.23% .. +6.80% of bind over the sample and "
+    "the test poses (LBS -4.06% .. +6.97%; the pushed-out bind holds 199 L); target within "
+    "1%"))
 def test_body_volume_within_one_percent_of_bind(binding, take, posed):
     f = binding.faces
     v0 = M.mesh_volume(binding.bind_vertices_m, f)
@@ -130,18 +131,18 @@ def test_body_volume_within_one_percent_of_bind(binding, take, posed):
     assert np.abs(ratios[0]).max() <= 0.01                    # every frame of the take
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (high): -4.11% .. +1.63% of bind at the test poses; target within 1% "
-    "(since the whole-body muscles: bind pushed out over legs and trunk)"))
 def test_high_quality_keeps_body_volume_at_the_test_poses(sample, binding, posed):
-    """quality="high" restores the joint regions' volume: within 1% of bind at every
-    test pose."""
+    """quality="high" restores the joint regions' and the body's volume: within 1% of
+    bind at every test pose (plain LBS misses it: checked in the same test)."""
     poses = posed[0]
     out = deform_skin(binding, poses, quality="high")
     f = binding.faces
     v0 = M.mesh_volume(binding.bind_vertices_m, f)
     r = M.mesh_volume(out.vertices_m.astype(float), f) / v0 - 1
-    print(f"\nmeasure 4 (high) at the test poses: {np.round(100 * r, 2)}% of bind")
+    r_lbs = M.mesh_volume(out.lbs_vertices_m.astype(float), f) / v0 - 1
+    print(f"\nmeasure 4 (high) at the test poses: {np.round(100 * r, 2)}% of bind (LBS "
+          f"{np.round(100 * r_lbs, 2)}%)")
+    assert np.abs(r_lbs).max() > 0.01
     assert np.abs(r).max() <= 0.01
 
 
@@ -156,53 +157,78 @@ def test_no_popping(binding, sample):
 
 
 # ---------------------------------------------------------------- 5-8: joint poses
-def region_changes(poses, x: np.ndarray, faces: np.ndarray) -> dict[str, float]:
+def region_changes(binding, poses, x: np.ndarray) -> dict[str, float]:
+    """Measure 5: per test pose, the fan volume (design section 1) of the joint's own skin
+    within r of its centre (:func:`measures.joint_region_faces`), relative to rest."""
+    faces = binding.faces
+    dom = M.dominant_face_joint(binding.joints.astype(np.int64), binding.weights, faces,
+                                len(binding.joint_names))
+    face_joint = binding.joint_index[dom]                        # Poses index of each face
     out = {}
     for name, (i, joint, r) in POSES.items():
         j = poses.index(joint)
-        sel = M.region_faces(x[0], faces, poses.starts[0, j], r)
+        own = M.joint_segments(poses.parents, j)[face_joint]
+        sel = M.joint_region_faces(x[0], faces, poses.starts[0, j], r, own)
         v0 = M.fan_volume(x[0], faces, sel, poses.starts[0, j])
         out[name] = M.fan_volume(x[i], faces, sel, poses.starts[i, j]) / v0 - 1
     return out
 
 
+def test_joint_region_is_the_joints_own_skin(binding):
+    """The region of measure 5 keeps only faces on the joint's two sides: at the right
+    shoulder, the right arm's and clavicle's, never the trunk's, neck's or left arm's."""
+    poses = binding.bind_poses
+    j = poses.index("rhumerus")
+    side = M.joint_segments(poses.parents, j)
+    names = {poses.joint_names[k] for k in np.flatnonzero(side)}
+    assert {"rclavicle", "rhumerus", "rradius", "rwrist", "rhand"} <= names
+    assert not names & {"thorax", "lowerneck", "lhumerus", "lclavicle", "root"}
+    # the knee: femur above, tibia and foot below, nothing of the other leg
+    names = {poses.joint_names[k]
+             for k in np.flatnonzero(M.joint_segments(poses.parents, poses.index("rtibia")))}
+    assert {"rfemur", "rtibia", "rfoot"} <= names and not any(n[0] == "l" for n in names)
+
+
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): elbow 130 +4.6%, shoulder 100 -70.7%, "
-    "knee 120 -35.9%, wrist twist 90 -24.8% (LBS +1.5/-70.7/-37.4/-25.1%); "
+    "measured (fast): elbow 130 -26.1%, shoulder 100 -85.6%, "
+    "knee 120 -7.0%, wrist twist 90 -21.0% (LBS -32.5/-85.6/-7.0/-21.0%); "
     "target +-10%"))
 def test_no_joint_collapse(binding, posed):
     poses, out = posed
-    skin = region_changes(poses, out.vertices_m.astype(float), binding.faces)
-    lbs = region_changes(poses, out.lbs_vertices_m.astype(float), binding.faces)
+    skin = region_changes(binding, poses, out.vertices_m.astype(float))
+    lbs = region_changes(binding, poses, out.lbs_vertices_m.astype(float))
     print("\nmeasure 5: " + ", ".join(f"{k} {100 * v:+.1f}% (LBS {100 * lbs[k]:+.1f}%)"
                                       for k, v in skin.items()))
     assert all(abs(v) <= 0.10 for v in skin.values())
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): elbow 130 +8.7%, shoulder 100 -70.5%, knee 120 -18.8%, "
-    "wrist twist 90 -12.8%; target +-10% (since the whole-body muscles: the bind is "
-    "pushed out over legs and trunk, the shoulder region -70%)"))
+    "measured (high): elbow 130 -5.0%, shoulder 100 +0.9%, knee 120 -41.6%, "
+    "wrist twist 90 -4.8%; target +-10% (the knee's region holds 14 faces: the pushed-out "
+    "skin is >= 86 mm from the knee centre, r = 100 mm)"))
 def test_no_joint_collapse_high_quality(binding, posed):
     """Measure 5 with quality="high" (fast: see the xfail above)."""
     poses, _ = posed
     out = deform_skin(binding, poses, quality="high")
-    skin = region_changes(poses, out.vertices_m.astype(float), binding.faces)
+    skin = region_changes(binding, poses, out.vertices_m.astype(float))
     print("\nmeasure 5 (high): " + ", ".join(f"{k} {100 * v:+.1f}%" for k, v in skin.items()))
     assert all(abs(v) <= 0.10 for v in skin.values())
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): shoulder 100 -70.5% (LBS -70.7%), knee 120 -18.8%, "
-    "wrist twist 90 -12.8%, elbow 130 +8.7%; target each within 12% and nearer than LBS "
-    "(since the whole-body muscles: bind pushed out over legs and trunk)"))
+    "measured (high): knee 120 -41.6% (LBS -7.0%; 14 faces in its region), elbow 130 "
+    "-5.0%, shoulder 100 +0.9%, wrist twist 90 -4.8%; target each within 12% and nearer "
+    "than LBS"))
 def test_high_quality_brings_joint_regions_near_bind_volume(binding, posed):
     """What "high" does reach: every region within 12% of rest, and each closer to it
     than plain LBS is (fails if the correction is switched off)."""
     poses, out_fast = posed
     out = deform_skin(binding, poses, quality="high")
-    skin = region_changes(poses, out.vertices_m.astype(float), binding.faces)
-    lbs = region_changes(poses, out_fast.lbs_vertices_m.astype(float), binding.faces)
+    skin = region_changes(binding, poses, out.vertices_m.astype(float))
+    lbs = region_changes(binding, poses, out_fast.lbs_vertices_m.astype(float))
+    print("\nmeasure 5 (high) vs LBS: " + ", ".join(f"{k} {100 * v:+.1f}% (LBS "
+                                                   f"{100 * lbs[k]:+.1f}%)"
+                                                   for k, v in skin.items()))
     assert all(abs(v) <= 0.12 for v in skin.values()), skin
     assert all(abs(skin[k]) < abs(lbs[k]) for k in skin), (skin, lbs)
 
@@ -212,11 +238,9 @@ def self_penetrating(x: np.ndarray, n: np.ndarray, faces: np.ndarray) -> np.ndar
     return winding(x, faces, x + 0.001 * n) > 0.5
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 4 inverted outside contact, 53 inside, "
-    "-92 self-penetrating vertices over rest (LBS 4, 46, -85); target 0, <= 10, <= 20"))
-def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
-    poses, out = posed
+def contact_figures(binding, poses, out) -> dict[str, tuple[int, int, int]]:
+    """Measures 6 and 7 at elbow 130 for the skin and for its LBS: (inverted triangles
+    outside contact, inside contact, self-penetrating vertices over rest)."""
     f = binding.faces
     i = POSES["elbow130"][0]
     dom = M.dominant_face_joint(binding.joints.astype(np.int64), binding.weights, f,
@@ -228,7 +252,6 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
     for lab, x in (("skin", out.vertices_m), ("lbs", out.lbs_vertices_m)):
         x = x.astype(float)
         n = M.face_normals(x, f)
-        vn = np.zeros_like(x[0])
         pen = []
         for t in (0, i):
             vn = np.zeros_like(x[t])
@@ -243,22 +266,82 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
                         int(pen[1].sum() - pen[0].sum()))
     s, b = figures["skin"], figures["lbs"]
     print(f"\nmeasure 6 at elbow 130: inverted outside contact {s[0]}, inside {s[1]} "
-          f"(LBS {b[0]}, {b[1]}); measure 7: self-penetrating vertices +{s[2]} over rest "
-          f"(LBS +{b[2]})")
+          f"(LBS {b[0]}, {b[1]}); measure 7: self-penetrating vertices {s[2]:+d} over rest "
+          f"(LBS {b[2]:+d})")
+    return figures
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (fast): 3 inverted outside contact, 60 inside, "
+    "-1542 self-penetrating vertices over rest (LBS 4, 51, -1538); target 0, <= 10, <= 20"))
+def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
+    s = contact_figures(binding, *posed)["skin"]
     assert s[0] == 0 and s[1] <= 10
     assert s[2] <= 20
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 79-108 new sharp edges per pose; "
+    "measured (high): 0 inverted outside contact, 46 inside, "
+    "-1556 self-penetrating vertices over rest; target 0, <= 10, <= 20"))
+def test_inverted_triangles_and_self_penetration_at_elbow_130_high_quality(binding, posed):
+    s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
+                                                       quality="high"))["skin"]
+    assert s[0] == 0 and s[1] <= 10
+    assert s[2] <= 20
+
+
+def sharp_counts(x: np.ndarray, faces: np.ndarray) -> dict[str, int]:
+    return {k: M.new_sharp_edges(x[0], x[i], faces) for k, (i, _, _) in POSES.items()}
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (fast): 84-108 new sharp edges per pose (LBS 64-108); "
     "target <= 10"))
 def test_few_new_sharp_edges(binding, posed):
     poses, out = posed
-    f = binding.faces
-    x = out.vertices_m.astype(float)
-    counts = {k: M.new_sharp_edges(x[0], x[i], f) for k, (i, _, _) in POSES.items()}
+    counts = sharp_counts(out.vertices_m.astype(float), binding.faces)
     print(f"\nmeasure 8: new sharp edges {counts}")
     assert max(counts.values()) <= 10
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (high): 16-179 new sharp edges per pose (twist 16, elbow 57, shoulder 154, "
+    "knee 179; LBS 64-108); target <= 10"))
+def test_few_new_sharp_edges_high_quality(binding, posed):
+    out = deform_skin(binding, posed[0], quality="high")
+    counts = sharp_counts(out.vertices_m.astype(float), binding.faces)
+    print(f"\nmeasure 8 (high): new sharp edges {counts} (LBS "
+          f"{sharp_counts(out.lbs_vertices_m.astype(float), binding.faces)})")
+    assert max(counts.values()) <= 10
+
+
+# ---------------------------------------------------------------- 4, 5: the deformation side
+@pytest.fixture(scope="module")
+def unpushed(sample):
+    """The template fitted to the sample's proportions without the push-out (no muscle
+    anchors), and quality "high" at the test poses."""
+    b = bind_skin(sample[0], push_out=False)
+    poses = joint_poses(sample[0])
+    return b, poses, deform_skin(b, poses, quality="high")
+
+
+def test_high_quality_keeps_volume_on_the_fitted_template(unpushed):
+    """The deformation side of measures 4 and 5, apart from the push-out: on the template
+    fitted without it, quality "high" keeps the body within 1% of bind and every joint
+    region within 10% of rest at the four test poses, where plain LBS misses both."""
+    b, poses, out = unpushed
+    f = b.faces
+    v0 = M.mesh_volume(b.bind_vertices_m, f)
+    body = M.mesh_volume(out.vertices_m.astype(float), f) / v0 - 1
+    body_lbs = M.mesh_volume(out.lbs_vertices_m.astype(float), f) / v0 - 1
+    skin = region_changes(b, poses, out.vertices_m.astype(float))
+    lbs = region_changes(b, poses, out.lbs_vertices_m.astype(float))
+    print(f"\nunpushed template, high: body {np.round(100 * body, 2)}% (LBS "
+          f"{np.round(100 * body_lbs, 2)}%); regions " + ", ".join(
+              f"{k} {100 * v:+.1f}% (LBS {100 * lbs[k]:+.1f}%)" for k, v in skin.items()))
+    assert np.abs(body_lbs).max() > 0.01 and max(abs(v) for v in lbs.values()) > 0.10
+    assert np.abs(body).max() <= 0.01
+    assert all(abs(v) <= 0.10 for v in skin.values())
 
 
 # ---------------------------------------------------------------- 9: bulge

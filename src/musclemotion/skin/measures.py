@@ -23,6 +23,40 @@ def region_faces(vertices: np.ndarray, faces: np.ndarray, centre: np.ndarray,
     return np.flatnonzero(np.linalg.norm(cen - centre, axis=1) < radius_m)
 
 
+def joint_segments(parents: np.ndarray, joint: int) -> np.ndarray:
+    """``[J]`` bool: the two sides of the joint at the start of bone ``joint``: its parent
+    bone and ``joint`` with everything below it (``parents [J]``, -1 at the root)."""
+    parents = np.asarray(parents)
+    side = np.zeros(len(parents), dtype=bool)
+    side[joint] = True
+    for _ in range(len(parents)):               # depth-bounded closure, no recursion
+        grown = side | ((parents >= 0) & side[np.maximum(parents, 0)])
+        if (grown == side).all():
+            break
+        side = grown
+    if parents[joint] >= 0:
+        side[parents[joint]] = True
+    return side
+
+
+def joint_region_faces(vertices: np.ndarray, faces: np.ndarray, centre: np.ndarray,
+                       radius_m: float, face_segment: np.ndarray) -> np.ndarray:
+    """Measure 5's region: the faces whose centroid lies within ``radius_m`` of the joint
+    centre and whose dominant bone is one of the joint's two sides (``face_segment [T]``
+    bool, e.g. ``joint_segments(...)[face_joint]``).
+
+    The design's region (:func:`region_faces`, every face within ``r``) also takes skin
+    of other body parts that happens to lie within ``r``: the trunk's flank, the neck and
+    the clavicle's top at the shoulder with the arm hanging, the other thigh at the knee.
+    Those faces face the joint centre from outside the limb, so their fan volumes are
+    negative and cancel the limb's, and the region's rest volume becomes a small
+    difference of large ones (on the pushed-out sample the knee's came out negative).
+    Keeping the joint's own skin measures what measure 5 is about, the collapse of the
+    skin round the joint."""
+    sel = region_faces(vertices, faces, centre, radius_m)
+    return sel[np.asarray(face_segment)[sel]]
+
+
 def fan_volume(vertices: np.ndarray, faces: np.ndarray, sel: np.ndarray,
                centre: np.ndarray) -> float:
     """Signed volume (m^3) of the fan of triangles from ``centre`` to the faces ``sel``."""
