@@ -35,11 +35,12 @@ is tied to the belly surface point along its own direction: ``u = s^-1 R^T (v - 
 (h = |v - p0|, zero unless v is outside the belly and faces the same way as the belly
 surface there), the alphas of one vertex scaled to sum to at most 1.  Per frame::
 
-    x += sum_m alpha_vm [(p_m(t) - M_v(t) p0_vm) . n_v] n_v
+    x += sum_m alpha_vm L tanh([(p_m(t) - M_v(t) p0_vm) . n_v] / L) n_v
 
 with ``p_m(t) = c_m(t) + R_m(t) (s_m(t) * u_hat)`` the belly point now, ``M_v(t)`` the
 vertex's LBS matrix (so a point riding rigidly on the bone asks for nothing) and ``n_v``
-its LBS normal: the skin over a belly follows its surface out and in, normal only.
+its LBS normal: the skin over a belly follows its surface out and in, normal only,
+saturating smoothly at ``L`` (:data:`ANCHOR_SATURATION_M`).
 """
 
 from __future__ import annotations
@@ -68,6 +69,11 @@ MARGIN_M = 0.0015
 #: anchor weight falls from 1 to 0 between these heights above the belly surface
 ANCHOR_NEAR_M = 0.020
 ANCHOR_FAR_M = 0.045
+#: an anchor follows its belly point smoothly saturated at this distance, ``L tanh(d / L)``
+#: (a deltoid belly of the sample jumps 23 mm in one frame 37 mm out: the skin followed
+#: it and popped, 3.6x LBS's largest second difference; 2.0x at 50 mm, and the biceps
+#: skin still follows 0.76 of its belly)
+ANCHOR_SATURATION_M = 0.05
 #: muscle kinds with an ellipsoid belly (anchors); cones are not anchored
 ELLIPSOID_KINDS = ("fusiform", "multi_belly")
 
@@ -636,7 +642,8 @@ def muscle_correction(binding: Any, poses: Poses, states: Any, x_lbs: np.ndarray
     p_now = states.centre[:, rows] + np.einsum("faij,faj->fai", states.rotation[:, rows],
                                                s * u)
     n = n_lbs[:, vert]
-    d = alpha * np.einsum("fai,fai->fa", p_now - lbs_p0, n)          # [F, A]
+    follow = np.einsum("fai,fai->fa", p_now - lbs_p0, n)              # [F, A]
+    d = alpha * ANCHOR_SATURATION_M * np.tanh(follow / ANCHOR_SATURATION_M)
     gather = sparse.csr_matrix((np.ones(len(vert)), (vert, np.arange(len(vert)))),
                                shape=(x_lbs.shape[1], len(vert)))
     amount = (gather @ d.T).T                                         # [F, V]
