@@ -31,7 +31,7 @@ its weights towards that bone's joint (fully at 5 mm), so skin a bone pushed rid
 Muscle anchors ("sticky", after Scheepers et al. 1997 and Maya Muscle).  A skin vertex v
 over a belly m (an ellipsoid with centre c, frame R, semi-axes s = (b, a, c_len) at bind)
 is tied to the belly surface point along its own direction: ``u = s^-1 R^T (v - c)``,
-``p0 = c + R (s * u/|u|)``, with weight ``alpha = 1 - smoothstep(h; 20 mm, 45 mm)``
+``p0 = c + R (s * u/|u|)``, with weight ``alpha = 1 - smoothstep(h; 16 mm, 35 mm)``
 (h = |v - p0|, zero unless v is outside the belly and faces the same way as the belly
 surface there), the alphas of one vertex scaled to sum to at most 1.  Per frame::
 
@@ -66,16 +66,21 @@ STUCK_M = 0.001
 STUCK_ITER = 3
 #: extra push beyond the clearance, for the surface between vertices
 MARGIN_M = 0.0015
-#: anchor weight falls from 1 to 0 between these heights above the belly surface
-ANCHOR_NEAR_M = 0.020
-ANCHOR_FAR_M = 0.045
+#: anchor weight falls from 1 to 0 between these heights above the belly surface (20 and
+#: 45 mm before: once the skin fitted close, 1339 vertices took anchors, and 32 glTF morph
+#: targets missed the correction by up to 3.7 mm)
+ANCHOR_NEAR_M = 0.016
+ANCHOR_FAR_M = 0.035
 #: an anchor follows its belly point smoothly saturated at this distance, ``L tanh(d / L)``
 #: (a deltoid belly of the sample jumps 23 mm in one frame 37 mm out: the skin followed
 #: it and popped, 3.6x LBS's largest second difference; 2.0x at 50 mm, and the biceps
 #: skin still follows 0.76 of its belly)
 ANCHOR_SATURATION_M = 0.05
-#: muscle kinds with an ellipsoid belly (anchors); cones are not anchored
-ELLIPSOID_KINDS = ("fusiform", "multi_belly")
+#: muscle kinds whose bellies take anchors: the fusiform ones.  Cones are not anchored, nor
+#: the segments of multi-belly fans (deltoid, pectoral, ...), which slide over the shoulder
+#: and hip under skin that moves with another bone: followed, the sample's skin popped
+#: (a deltoid segment jumps 23 mm in a frame; 3.6x LBS) and glTF missed by 5.8 mm
+ELLIPSOID_KINDS = ("fusiform",)
 
 
 @dataclass(frozen=True)
