@@ -96,8 +96,10 @@ def take(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: worst frame 98.744% inside, 24.69 mm outside (every "
-    "8th frame of the sample); target >= 99.9%, <= 2 mm"))
+    "measured: worst frame 95.35% inside, 25.6 mm outside (every 8th frame of the "
+    "sample; the arms raised 120 deg: deltoids, scapulae, ribs out of the LBS shoulder, as "
+    "LBS 95.34%; 98.74% when the push-out inflated the limbs by up to 10 cm); target "
+    ">= 99.9%, <= 2 mm"))
 def test_enclosure_per_frame_on_the_sample(binding, take):
     scene, out = take
     worst_in, worst_out = 1.0, 0.0
@@ -414,8 +416,9 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 94.32% inside / 38.9 mm out, 07_05 99.21% / "
-    "20.1 mm, 135_06 98.10% / 39.8 mm; target >= 99.9%, <= 2 mm"))
+    "measured: 05_02 94.77% inside / 63.4 mm out, 07_05 99.23% / 24.3 mm, 135_06 "
+    "96.79% / 37.7 mm (the skin fitted close, no longer inflated); target >= 99.9%, "
+    "<= 2 mm"))
 def test_enclosure_on_shared_takes(asfamc_dir):
     pairs = _shared_takes(asfamc_dir, limit=3)
     if not pairs:
