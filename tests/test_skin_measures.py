@@ -169,6 +169,7 @@ def region_changes(binding, poses, x: np.ndarray) -> dict[str, float]:
         j = poses.index(joint)
         own = M.joint_segments(poses.parents, j)[face_joint]
         sel = M.joint_region_faces(x[0], faces, poses.starts[0, j], r, own)
+        assert len(sel), f"{name}: no face of the joint's own skin within {r} m"
         v0 = M.fan_volume(x[0], faces, sel, poses.starts[0, j])
         out[name] = M.fan_volume(x[i], faces, sel, poses.starts[i, j]) / v0 - 1
     return out
@@ -203,7 +204,7 @@ def test_no_joint_collapse(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): elbow 130 -5.0%, shoulder 100 +0.9%, knee 120 -41.6%, "
+    "measured (high): elbow 130 -1.6%, shoulder 100 -15.5%, knee 120 -41.4%, "
     "wrist twist 90 -4.8%; target +-10% (the knee's region holds 14 faces: the pushed-out "
     "skin is >= 86 mm from the knee centre, r = 100 mm)"))
 def test_no_joint_collapse_high_quality(binding, posed):
@@ -216,8 +217,8 @@ def test_no_joint_collapse_high_quality(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): knee 120 -41.6% (LBS -7.0%; 14 faces in its region), elbow 130 "
-    "-5.0%, shoulder 100 +0.9%, wrist twist 90 -4.8%; target each within 12% and nearer "
+    "measured (high): knee 120 -41.4% (LBS -7.0%; 14 faces in its region), shoulder 100 "
+    "-15.5%, elbow 130 -1.6%, wrist twist 90 -4.8%; target each within 12% and nearer "
     "than LBS"))
 def test_high_quality_brings_joint_regions_near_bind_volume(binding, posed):
     """What "high" does reach: every region within 12% of rest, and each closer to it
@@ -281,8 +282,8 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): 0 inverted outside contact, 46 inside, "
-    "-1556 self-penetrating vertices over rest; target 0, <= 10, <= 20"))
+    "measured (high): 0 inverted outside contact, 40 inside, "
+    "-1558 self-penetrating vertices over rest; target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130_high_quality(binding, posed):
     s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
                                                        quality="high"))["skin"]
@@ -305,8 +306,8 @@ def test_few_new_sharp_edges(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): 16-179 new sharp edges per pose (twist 16, elbow 57, shoulder 154, "
-    "knee 179; LBS 64-108); target <= 10"))
+    "measured (high): 17-192 new sharp edges per pose (twist 17, elbow 76, shoulder 192, "
+    "knee 173; LBS 64-108); target <= 10"))
 def test_few_new_sharp_edges_high_quality(binding, posed):
     out = deform_skin(binding, posed[0], quality="high")
     counts = sharp_counts(out.vertices_m.astype(float), binding.faces)

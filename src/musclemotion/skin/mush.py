@@ -7,7 +7,8 @@ projected off the normal).  Per frame, the LBS skin is smoothed the same way and
 rotated detail added back: ``x_dm = S(x) + [t b n] delta_local``.  The smoothing removes
 the folds, pinches and sharp creases LBS makes where weights blend; the detail, carried by
 the smoothed surface's own frame rather than by the blended (shrinking) LBS matrix, keeps
-the shape and most of the volume (the candy wrapper at a twist).
+the shape and most of the volume (the candy wrapper at a twist).  No vertex moves further
+than :data:`MAX_SHIFT_M`.
 
 Only the joint regions change: with ``mask`` where the weights blend
 (:func:`musclemotion.skin.implicit.blend_mask`), the skin is ``x + mask (x_dm - x)``.  Vertices
@@ -26,6 +27,10 @@ import numpy as np
 #: smoothing iterations k and step lambda of ``S = (1 - lambda) I + lambda A``
 ITERATIONS = 10
 LAMBDA = 0.5
+#: no vertex moves further than this (metres) in either smoothing: LBS of a skin whose
+#: weights jump between far bones makes spikes (on the sample's pushed-out bind an edge
+#: stretched 26x, to 0.62 m), and smoothing would spread them over the neighbourhood
+MAX_SHIFT_M = 0.03
 
 
 @dataclass(frozen=True)
@@ -155,8 +160,14 @@ def delta_mush(binding, x: np.ndarray) -> np.ndarray:
     fr = _frames(sm[:, s.active_in_rows], sm[:, s.neighbour_in_rows], _normals(s, sm))
     dm = sm[:, s.active_in_rows] + np.einsum("faij,aj->fai", fr, s.delta_local)
     xa = out[:, s.active]
-    out[:, s.active] = xa + s.mask[:, None] * (dm - xa)
+    out[:, s.active] = xa + _bounded(s.mask[:, None] * (dm - xa))
     return out
+
+
+def _bounded(d: np.ndarray) -> np.ndarray:
+    """``d [..., 3]`` with every vector no longer than :data:`MAX_SHIFT_M`."""
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    return d * np.minimum(1.0, MAX_SHIFT_M / np.maximum(n, 1e-30))
 
 
 #: crease smoothing: an edge is flagged when its dihedral angle exceeds its bind angle by
@@ -189,7 +200,8 @@ def smooth_creases(binding, x: np.ndarray) -> np.ndarray:
     corners of the faces of every edge whose dihedral angle exceeds its bind angle by
     :data:`CREASE_DEG` are flagged, the flags spread by :data:`CREASE_RINGS` one-ring
     averages (weights ``mu`` in [0, 1]), then ``x <- x + LAMBDA mu (A x - x)``
-    :data:`CREASE_PASSES` times (``A`` the one-ring average)."""
+    :data:`CREASE_PASSES` times (``A`` the one-ring average); no vertex moves further
+    than :data:`MAX_SHIFT_M`."""
     from .implicit import face_cross
     pairs, cos_limit, a = _crease_setup(binding)
     faces = binding.faces
@@ -211,7 +223,8 @@ def smooth_creases(binding, x: np.ndarray) -> np.ndarray:
         return out
     w = (LAMBDA * mu)[..., None]                                              # [V, F, 1]
     p = np.ascontiguousarray(out.transpose(1, 0, 2))                         # [V, F, 3]
+    p0 = p.copy()
     for _ in range(CREASE_PASSES):
         avg = (a @ p.reshape(n_v, -1)).reshape(p.shape)
         p += w * (avg - p)
-    return p.transpose(1, 0, 2)
+    return (p0 + _bounded(p - p0)).transpose(1, 0, 2)
