@@ -115,9 +115,8 @@ def test_enclosure_per_frame_on_the_sample(binding, take):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): -4.23% .. +6.80% of bind over the sample and "
-    "the test poses (LBS -4.06% .. +6.97%; the pushed-out bind holds 199 L); target within "
-    "1%"))
+    "measured (fast): -1.14% .. +6.31% of bind over the sample and "
+    "the test poses (LBS +0.62% .. +6.46%; the bind holds 124 L); target within 1%"))
 def test_body_volume_within_one_percent_of_bind(binding, take, posed):
     f = binding.faces
     v0 = M.mesh_volume(binding.bind_vertices_m, f)
@@ -192,8 +191,8 @@ def test_joint_region_is_the_joints_own_skin(binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): elbow 130 -26.1%, shoulder 100 -85.6%, "
-    "knee 120 -7.0%, wrist twist 90 -21.0% (LBS -32.5/-85.6/-7.0/-21.0%); "
+    "measured (fast): elbow 130 -10.6%, shoulder 100 +23.7%, "
+    "knee 120 -42.3%, wrist twist 90 -18.3% (LBS -23.7/+4.8/-42.6/-18.3%); "
     "target +-10%"))
 def test_no_joint_collapse(binding, posed):
     poses, out = posed
@@ -204,23 +203,23 @@ def test_no_joint_collapse(binding, posed):
     assert all(abs(v) <= 0.10 for v in skin.values())
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (high): elbow 130 -1.6%, shoulder 100 -15.5%, knee 120 -41.4%, "
-    "wrist twist 90 -4.8%; target +-10% (the knee's region holds 14 faces: the pushed-out "
-    "skin is >= 86 mm from the knee centre, r = 100 mm)"))
 def test_no_joint_collapse_high_quality(binding, posed):
-    """Measure 5 with quality="high" (fast: see the xfail above)."""
+    """Measure 5 with quality="high" (fast: see the xfail above): every joint region
+    within 10% of rest, where plain LBS of the same skin misses (checked too)."""
     poses, _ = posed
     out = deform_skin(binding, poses, quality="high")
     skin = region_changes(binding, poses, out.vertices_m.astype(float))
-    print("\nmeasure 5 (high): " + ", ".join(f"{k} {100 * v:+.1f}%" for k, v in skin.items()))
+    lbs = region_changes(binding, poses, out.lbs_vertices_m.astype(float))
+    print("\nmeasure 5 (high): " + ", ".join(f"{k} {100 * v:+.1f}% (LBS {100 * lbs[k]:+.1f}%)"
+                                             for k, v in skin.items()))
+    assert max(abs(v) for v in lbs.values()) > 0.10
     assert all(abs(v) <= 0.10 for v in skin.values())
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): knee 120 -41.4% (LBS -7.0%; 14 faces in its region), shoulder 100 "
-    "-15.5%, elbow 130 -1.6%, wrist twist 90 -4.8%; target each within 12% and nearer "
-    "than LBS"))
+    "measured (high): shoulder 100 +6.3% against LBS +4.8% (not nearer); elbow 130 "
+    "-0.0% (LBS -23.7%), knee 120 +0.7% (-42.6%), wrist twist 90 +5.1% (-18.3%); target "
+    "each within 12% and nearer than LBS"))
 def test_high_quality_brings_joint_regions_near_bind_volume(binding, posed):
     """What "high" does reach: every region within 12% of rest, and each closer to it
     than plain LBS is (fails if the correction is switched off)."""
@@ -274,8 +273,8 @@ def contact_figures(binding, poses, out) -> dict[str, tuple[int, int, int]]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 3 inverted outside contact, 60 inside, "
-    "-1542 self-penetrating vertices over rest (LBS 4, 51, -1538); target 0, <= 10, <= 20"))
+    "measured (fast): 1 inverted outside contact, 55 inside, "
+    "-330 self-penetrating vertices over rest (LBS 4, 33, -333); target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
     s = contact_figures(binding, *posed)["skin"]
     assert s[0] == 0 and s[1] <= 10
@@ -283,8 +282,8 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): 0 inverted outside contact, 40 inside, "
-    "-1558 self-penetrating vertices over rest; target 0, <= 10, <= 20"))
+    "measured (high): 0 inverted outside contact, 52 inside, "
+    "-325 self-penetrating vertices over rest; target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130_high_quality(binding, posed):
     s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
                                                        quality="high"))["skin"]
@@ -297,7 +296,7 @@ def sharp_counts(x: np.ndarray, faces: np.ndarray) -> dict[str, int]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 84-108 new sharp edges per pose (LBS 64-108); "
+    "measured (fast): 73-125 new sharp edges per pose (LBS 52-98); "
     "target <= 10"))
 def test_few_new_sharp_edges(binding, posed):
     poses, out = posed
@@ -307,8 +306,8 @@ def test_few_new_sharp_edges(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): 17-192 new sharp edges per pose (twist 17, elbow 76, shoulder 192, "
-    "knee 173; LBS 64-108); target <= 10"))
+    "measured (high): 114-155 new sharp edges per pose (elbow 129, shoulder 155, knee "
+    "130, twist 114; LBS 52-98); target <= 10"))
 def test_few_new_sharp_edges_high_quality(binding, posed):
     out = deform_skin(binding, posed[0], quality="high")
     counts = sharp_counts(out.vertices_m.astype(float), binding.faces)

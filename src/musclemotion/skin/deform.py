@@ -1,6 +1,6 @@
-"""The skin in every frame: LBS, then (quality ``"high"``) Delta Mush at the joints, then
-the muscle-driven correction, then (``"high"``) crease smoothing and volume restoration,
-then normals.  Vectorised over vertices and
+"""The skin in every frame: LBS, then the muscle-driven correction, then (quality
+``"high"``) the joint regions' and the body's volume restored, then normals.  Vectorised
+over vertices and
 over chunks of frames (the only loops run over frame chunks, the four influences and the
 projection iterations).
 
@@ -137,15 +137,13 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     """The skin of ``binding`` in every frame of ``poses`` (forward kinematics of the
     binding's skeleton, any unit).
 
-    Steps: LBS (module docstring) -> with ``quality="high"``, Delta Mush in the joint
-    regions (:func:`musclemotion.skin.mush.delta_mush`) -> the muscle-driven correction
-    (the skin over a belly rides on it and bulges with it:
-    :func:`musclemotion.skin.fit.muscle_correction`; needs ``states``, the
-    :class:`~musclemotion.muscles.MuscleStates` of these poses, computed here from
-    ``anatomy``/``poses`` when not given; skipped when the binding has no anchors) -> with
-    ``quality="high"``, the new creases smoothed
-    (:func:`musclemotion.skin.mush.smooth_creases`) and the joint regions' and the body's
-    volume restored (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.
+    Steps: LBS (module docstring) -> the muscle-driven correction (the skin over a belly
+    rides on it and bulges with it: :func:`musclemotion.skin.fit.muscle_correction`; needs
+    ``states``, the :class:`~musclemotion.muscles.MuscleStates` of these poses, computed
+    here from ``anatomy``/``poses`` when not given; skipped when the binding has no
+    anchors) -> with ``quality="high"``, each limb joint region's and then the body's
+    volume restored along the normals
+    (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.
     """
     if quality not in QUALITIES:
         raise MusclemotionError(f"skin quality must be one of {', '.join(QUALITIES)}, "
@@ -156,23 +154,18 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     poses = poses.in_metres()
     x_lbs = lbs(binding, poses)
     x = x_lbs
-    if quality == "high":
-        from .mush import delta_mush
-        x = np.concatenate([delta_mush(binding, x_lbs[a:a + _CHUNK])
-                            for a in range(0, poses.n_frames, _CHUNK)])
     if binding.anchors is not None and len(binding.anchors.vertex):
         from .fit import muscle_correction
         if states is None:
             from ..geometry.build import layered_muscle_states
             states = layered_muscle_states(binding.skeleton, poses, poses.times_s,
                                            anatomy=anatomy)
-        n_base = vertex_normals(binding, x)
-        x = x + muscle_correction(binding, poses, states, x, n_base)
+        n_lbs = vertex_normals(binding, x_lbs)
+        x = x_lbs + muscle_correction(binding, poses, states, x_lbs, n_lbs)
     if quality == "high":
         from .implicit import joint_correction
-        from .mush import smooth_creases
         x = np.concatenate([joint_correction(binding, poses.select(slice(a, a + _CHUNK)),
-                                             smooth_creases(binding, x[a:a + _CHUNK]))
+                                             x[a:a + _CHUNK])
                             for a in range(0, poses.n_frames, _CHUNK)])
     normals = vertex_normals(binding, x)
     return SkinFrames(vertices_m=x.astype(np.float32),

@@ -24,7 +24,7 @@ one-ring maxima), where LBS makes and loses volume, each vertex in proportion to
 distance from its bone (:func:`_thickness`: a radial scaling of the part, so the trunk
 takes more than a finger).
 
-``steps`` rounds of both (quality "high": two, the normals recomputed each round).
+``steps`` rounds of both (quality "high": three, the normals recomputed each round).
 Vectorised over vertices and frames (the loops run over the joints and the steps)."""
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from ..kinematics.poses import Poses
 #: child bone (without the side letter) whose start is the joint centre -> region radius m
 JOINTS = {"humerus": 0.12, "radius": 0.10, "wrist": 0.06, "femur": 0.12, "tibia": 0.10,
           "foot": 0.08}
-MAX_DELTA_M = 0.03
+MAX_DELTA_M = 0.06
 #: a vertex blends when no bone holds more than ``1 - BLEND`` of its weight
 BLEND = 0.15
 #: one-ring maxima that spread the blend mask
@@ -180,6 +180,6 @@ def volume_correction(binding, poses: Poses, x: np.ndarray, *, steps: int = 2
 
 
 def joint_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
-    """``[F, V, 3]`` quality "high"'s joint correction: :func:`volume_correction` with two
+    """``[F, V, 3]`` quality "high"'s joint correction: :func:`volume_correction` with three
     steps, the normals recomputed."""
-    return volume_correction(binding, poses, x, steps=2)
+    return volume_correction(binding, poses, x, steps=3)
