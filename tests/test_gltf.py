@@ -412,6 +412,17 @@ def test_thousand_frames_full_body_synthetic_under_5_mb(tmp_path):
             assert np.abs(got - p.world_vertices(fr)).max() < TOL_M
 
 
+def _write_reproduced(scene, out: Path) -> tuple[GltfFile, dict[str, int]]:
+    """Write ``scene``, check every frame within TOL_M; the file and each part's node."""
+    write_gltf(scene, out)
+    worst = _check_round_trip(out, scene)
+    for key in ("starts", "positions", "centres", "axes", "verts"):
+        assert worst[key] < TOL_M, (key, worst[key])
+    f = GltfFile(out)
+    return f, {n.extras["part"]: i for i, n in enumerate(f.doc.nodes)
+               if isinstance(n.extras, dict) and "part" in n.extras}
+
+
 def test_parts_hang_under_an_animated_bone(tmp_path):
     """A bone that slides against its joint (as the tibia on the walker knee) is animated;
     a tendon piece fixed on it hangs under its node with no translation or rotation track
@@ -436,14 +447,7 @@ def test_parts_hang_under_an_animated_bone(tmp_path):
                  np.stack([np.full(n, 0.003), np.full(n, 0.003), 0.05 + 0.01 * np.sin(3 * t)],
                           -1), side="right", muscle="m0")
     scene = dataclasses.replace(scene, parts=(*scene.parts, bone, piece))
-    out = tmp_path / "slide.glb"
-    write_gltf(scene, out)
-    worst = _check_round_trip(out, scene)
-    for key in ("starts", "positions", "centres", "axes", "verts"):
-        assert worst[key] < TOL_M, (key, worst[key])
-    f = GltfFile(out)
-    idx = {n.extras["part"]: i for i, n in enumerate(f.doc.nodes)
-           if isinstance(n.extras, dict) and "part" in n.extras}
+    f, idx = _write_reproduced(scene, tmp_path / "slide.glb")
     node = f.doc.nodes[idx[piece.name]]
     assert node.extras.get("parent_part") == bone.name
     assert idx[piece.name] in (f.doc.nodes[idx[bone.name]].children or [])
@@ -471,3 +475,41 @@ def test_key_frames_keep_a_kink_and_bound_the_linear_error():
     played = np.interp(t32, t32[keys], curve[keys, 0])
     assert np.abs(played - curve[:, 0]).max() <= 1e-5
     assert worst == pytest.approx(np.abs(played - curve[:, 0]).max(), abs=1e-12)
+
+
+def test_straight_belly_hangs_on_a_pivot_without_translation_track(tmp_path):
+    """A belly on a rigid tendon -- its centre a fixed point on the humerus plus, along
+    its own turning axes, a fixed offset and a fixed share of its own changing size --
+    is carried by a pivot (rotation) and a scale node: no translation track anywhere on
+    its node chain, and every frame is reproduced; a belly that slides on its bone (not
+    of that form) keeps its translation track.  A vertebra-like animated bone nothing
+    hangs under gets int16 rotations."""
+    from musclemotion.geometry.scene import Part
+    from test_gltf_helpers import box, rot_xyz, with_straight_belly
+
+    scene, belly = with_straight_belly(make_scene(n_frames=40))
+    n, t = scene.n_frames, scene.times_s
+    j = NAMES.index("rhumerus")
+    k = NAMES.index("thorax")
+    wobble = rot_xyz(0.05 * np.sin(5 * t), 0.04 * np.cos(4 * t), 0 * t)
+    vertebra = Part("bone/spine-0", "bones", "bone", box((0.03, 0.02, 0.03)),
+                    scene.joint_starts[:, k] + 0.01 * np.sin(3 * t)[:, None],
+                    scene.joint_rotations[:, k] @ wobble, np.ones((n, 3)), side="")
+    scene = dataclasses.replace(scene, parts=(*scene.parts, vertebra))
+    f, idx = _write_reproduced(scene, tmp_path / "pivot.glb")
+    nodes = f.doc.nodes
+    parent_of = {c: i for i, nd in enumerate(nodes) for c in (nd.children or [])}
+    chain, i = [], idx[belly.name]
+    while i in parent_of and i not in range(len(NAMES)):  # up to its joint node
+        chain.append(i)
+        i = parent_of[i]
+    assert i == j                                          # hangs under the humerus
+    channels = f.doc.animations[0].channels
+    paths = {(ch.target.node, ch.target.path) for ch in channels}
+    assert not any((m, "translation") in paths for m in chain)
+    assert {p for m, p in paths if m in chain} == {"rotation", "scale"}
+    assert (idx["muscle/left/biceps_1/0"], "translation") in paths
+    v = idx[vertebra.name]
+    rot_acc = next(f.doc.animations[0].samplers[ch.sampler].output for ch in channels
+                   if ch.target.node == v and ch.target.path == "rotation")
+    assert f.doc.accessors[rot_acc].componentType == 5122   # normalized int16

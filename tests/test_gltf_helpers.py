@@ -178,6 +178,26 @@ def make_scene(n_frames: int = 24, fps: float = 30.0, seed: int = 0,
                  title="synthetic")
 
 
+def with_straight_belly(scene: Scene) -> tuple[Scene, Part]:
+    """``scene`` plus a belly on a rigid tendon (``muscle/right/straight/0``): its centre a
+    fixed point on the right humerus plus, along its own turning axes, a fixed offset
+    (the tendon) and a fixed share of its own changing size (its half length)."""
+    import dataclasses
+    t = scene.times_s
+    j = NAMES.index("rhumerus")
+    r_j = scene.joint_rotations[:, j]
+    anchor = np.array([-0.05, 0.02, 0.01])
+    r = r_j @ rot_xyz(0.6 * np.sin(2 * t), 0.3 * np.cos(3 * t), 0.2 * np.sin(t))
+    stretch = 1 + 0.25 * np.sin(4 * t)
+    scl = np.stack([0.02 / np.sqrt(stretch), 0.025 / np.sqrt(stretch), 0.06 * stretch], -1)
+    u, c = np.array([0.0, 0.004, 0.03]), np.array([0.0, 0.0, 1.0])
+    centre = (scene.joint_starts[:, j] + np.einsum("fij,j->fi", r_j, anchor)
+              + np.einsum("fij,fj->fi", r, u + scl * c))
+    belly = Part("muscle/right/straight/0", "muscles", "muscle", uv_sphere(), centre, r, scl,
+                 side="right", muscle="straight", segment=0)
+    return dataclasses.replace(scene, parts=(*scene.parts, belly)), belly
+
+
 # ---------------------------------------------------------------------------------------
 # an independent glTF evaluator
 

@@ -26,7 +26,7 @@ THREE = JS / "node_modules" / "three"
 sys.path.insert(0, str(TESTS))
 
 from musclemotion.export.gltf import write_gltf  # noqa: E402
-from test_gltf_helpers import make_scene  # noqa: E402
+from test_gltf_helpers import make_scene, with_straight_belly  # noqa: E402
 
 pytestmark = pytest.mark.browser
 
@@ -56,7 +56,7 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     if not (THREE / "build" / "three.module.js").is_file():
         pytest.skip("tests/js/node_modules/three missing: run `npm ci --prefix tests/js` "
                     "(.ci/run does)")
-    scene = make_scene(n_frames=48, fps=24.0)
+    scene, _ = with_straight_belly(make_scene(n_frames=48, fps=24.0))
     write_gltf(scene, tmp_path / f"model{suffix}")
     (tmp_path / "three").symlink_to(THREE, target_is_directory=True)
     (tmp_path / "index.html").write_bytes((JS / "gltf_three.html").read_bytes())
@@ -65,9 +65,10 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     times = ",".join(repr(float(scene.times_s[f])) for f in frames)
     joints = ["root", "rhumerus", "rradius", "rradius_end"]
     muscle = "muscle-left-biceps_1-0"
-    # a skinned bone, a tendon whose length is a morph weight, one with int16 rotations
+    # a skinned bone, a tendon whose length is a morph weight, one with int16 rotations,
+    # a belly on a pivot and a scale node
     meshes = ["bone-rhumerus", "tendon-right-biceps_0-distal-0",
-              "tendon-right-biceps_0-proximal-0"]
+              "tendon-right-biceps_0-proximal-0", "muscle-right-straight-0"]
     with _serve(tmp_path) as base:
         page.goto(f"{base}/index.html?model=model{suffix}&times={times}"
                   f"&nodes={','.join(joints + [muscle])}&verts={','.join(meshes)}"

@@ -40,12 +40,18 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   orthonormal rotation with scale 0 on the collapsed axes (same vertices).
 * **Small files** -- a part hangs under the joint node (if any) in whose frame its
   translation and/or rotation is constant (a tendon anchored on a bone), so those tracks
-  are dropped; a scale that changes on one or two axes only (a tendon's length) is a
+  are dropped; a part whose translation its rotation and scale carry from a point fixed
+  on a bone (a straight belly on a rigid tendon: ``t = o_j + R_j (p + Q (u + S c))``,
+  :func:`_pivot_fit`) hangs there as a pivot node (rotation track) over a scale node
+  (scale track) over its mesh node (the part's name and extras, at ``c``), with no
+  translation track; a scale that changes on one or two axes only (a tendon's length) is a
   morph-target weight (4 bytes a frame, not 12; node ``weights`` hold the first frame);
   a part's rotations are normalized int16 (8 bytes, not 16) when that moves none of its
   vertices by more than ``quantize_m`` (default :data:`QUANTIZE_BUDGET_M`, 8e-6 m) in
-  any frame, even for a client that uses the quaternion without renormalising; identical
-  tracks share one accessor and sampler.  Joint rotations are always float32.  A part's
+  any frame (measured on every vertex), even for a client that uses the quaternion
+  without renormalising; identical tracks share one accessor and sampler.  Joint
+  rotations, and those of animated bones other parts hang under, are always float32
+  (an animated bone nothing hangs under, e.g. a vertebra, is treated as a part).  A part's
   tracks keep only the frames LINEAR playback needs (:func:`_thin_part_tracks`): the
   rotation (int16 rounding included) may move a vertex by :data:`ROTATION_SHARE` of
   ``quantize_m``, translation and scale share the rest, each track with its own key
@@ -465,6 +471,10 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     frame_nodes: list[int] = []
     frame_rot: list[np.ndarray] = []
     frame_t: list[np.ndarray] = []
+    # their tracks, written float32 and thinned only if no part hangs under them:
+    # (node, its first track's index, local translation, rotation, quaternions, scale,
+    # vertices)
+    frame_data: list[tuple] = []
 
     for part in parts:
         _check_finite(part.name, part.translation, part.rotation, part.scale,
@@ -517,19 +527,31 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         extra = (np.stack(frame_rot, axis=1), np.stack(frame_t, axis=1)) if frame_rot \
             else None
         parent, rot, t = _best_parent(rot, t, rot_g, starts, extra)
+        thin = quantize_m is not None and n_frames > 1 and not is_frame
+        # a scale changing on one or two axes only (a tendon's length) -> morph targets
+        axes = _morph_axes(scl, part.mesh.normals) if n_frames > 1 else ()
+        # a part whose centre rides on a point of a bone (a straight belly): a pivot
+        # node there carries the rotation, a child the scale, no translation track
+        pivot = (_pivot_fit(world_rot, scl, world_t, rot_g, starts, verts, extra)
+                 if thin and not axes and not _is_constant(t) else None)
+        shift = offset = np.zeros(3)
+        budget = quantize_m
+        if pivot is not None:
+            parent, rot, p_local, offset, shift, residual = pivot
+            t = np.broadcast_to(p_local, t.shape)
+            budget = quantize_m - residual
         if parent >= n_joints:                       # under an animated bone's node
             parent_node = frame_nodes[parent - n_joints]
         else:
             parent_node = parent                     # joint j is node j (or -1: none)
+        reach_v = verts + shift                      # the vertices about the pivot
         q = _quats(rot)
         q_out: np.ndarray = q
-        thin = quantize_m is not None and n_frames > 1 and not is_frame
         if thin:
-            q16 = _quantized_rotations(q, rot, scl, verts, ROTATION_SHARE * quantize_m)
+            q16 = _quantized_rotations(q, rot, scl, reach_v, ROTATION_SHARE * budget,
+                                       offset)
             if q16 is not None:
                 q_out = q16
-        # a scale changing on one or two axes only (a tendon's length) -> morph targets
-        axes = _morph_axes(scl, part.mesh.normals) if n_frames > 1 else ()
         node_scale = scl[0].copy()
         weights = None
         if axes:
@@ -557,26 +579,44 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                                         material=material(part.tissue),
                                         targets=targets or None)]))
             mesh_cache[key] = len(gltf.meshes) - 1
-        gltf.nodes.append(_node_with_weights()(
-            name=_node_name(part.name, used_names), mesh=mesh_cache[key],
-            translation=[float(x) for x in t[0]], rotation=[float(x) for x in q[0]],
-            scale=[float(x) for x in node_scale], extras=extras,
-            weights=None if weights is None else [float(x) for x in weights[0]]))
-        idx = len(gltf.nodes) - 1
+        name = _node_name(part.name, used_names)
+        if pivot is None:
+            gltf.nodes.append(_node_with_weights()(
+                name=name, mesh=mesh_cache[key],
+                translation=[float(x) for x in t[0]], rotation=[float(x) for x in q[0]],
+                scale=[float(x) for x in node_scale], extras=extras,
+                weights=None if weights is None else [float(x) for x in weights[0]]))
+            idx = top_node = scale_node = len(gltf.nodes) - 1
+        else:   # pivot (translation, rotation) -> scale node (offset, scale) -> mesh
+            gltf.nodes.append(g.Node(name=name, mesh=mesh_cache[key],
+                                     translation=[float(x) for x in shift], extras=extras))
+            idx = len(gltf.nodes) - 1
+            gltf.nodes.append(g.Node(name=_node_name(f"{name}-scale", used_names),
+                                     translation=[float(x) for x in offset],
+                                     scale=[float(x) for x in node_scale], children=[idx]))
+            scale_node = len(gltf.nodes) - 1
+            gltf.nodes.append(g.Node(name=_node_name(f"{name}-pivot", used_names),
+                                     translation=[float(x) for x in t[0]],
+                                     rotation=[float(x) for x in q[0]],
+                                     children=[scale_node]))
+            top_node = len(gltf.nodes) - 1
         keys: dict[str, np.ndarray | None] = dict.fromkeys(("t", "r", "s"))
         if thin:
             keys, weights = _thin_part_tracks(times, t, rot, q_out, scl, weights, axes,
-                                              verts, quantize_m)
-        add_track(idx, "translation", t, keys["t"])
-        add_track(idx, "rotation", q_out, keys["r"])
+                                              reach_v, budget, offset)
+        first_track = len(tracks)
+        add_track(top_node, "translation", t, keys["t"])
+        add_track(top_node, "rotation", q_out, keys["r"])
         if weights is None:
-            add_track(idx, "scale", scl, keys["s"])
+            add_track(scale_node, "scale", scl, keys["s"])
         else:
             add_track(idx, "weights", weights, keys["s"])
         if is_frame:
             frame_nodes.append(idx)
             frame_rot.append(world_rot)
             frame_t.append(world_t)
+            frame_data.append((idx, first_track, t, rot, q, scl, verts))
+        idx = top_node
         if parent_node >= 0:
             gltf.nodes[parent_node].children.append(idx)
             if parent < n_joints:
@@ -588,6 +628,22 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             gltf.nodes.append(g.Node(name=_node_name(f"layer-{part.layer}", used_names)))
             group_nodes[part.layer] = len(gltf.nodes) - 1
         gltf.nodes[group_nodes[part.layer]].children.append(idx)
+
+    # an animated bone no part hangs under needs no exact frame: int16 and thinned too
+    if quantize_m is not None and n_frames > 1:
+        for idx, first, t, rot, q, scl, verts in frame_data:
+            if gltf.nodes[idx].children:
+                continue
+            q_out = _quantized_rotations(q, rot, scl, verts, ROTATION_SHARE * quantize_m)
+            q_out = q if q_out is None else q_out
+            keys, _ = _thin_part_tracks(times, t, rot, q_out, scl, None, (), verts,
+                                        quantize_m)
+            mine = [k for k in range(first, len(tracks)) if tracks[k].node == idx]
+            for k in mine:
+                tr = tracks[k]
+                kind = {"translation": "t", "rotation": "r", "scale": "s"}[tr.path]
+                tracks[k] = _Track(idx, tr.path, q_out if kind == "r" else tr.values,
+                                   keys[kind])
 
     if "skin" in layers and scene.skin is not None and scene.skin_binding is not None:
         skinned_roots.append(_skin_node(
@@ -908,6 +964,53 @@ def _best_parent(rot: np.ndarray, trans: np.ndarray, rot_g: np.ndarray, starts: 
     return best[1], best[2], best[3]
 
 
+#: a part is hung on a pivot (:func:`_pivot_fit`) when that reproduces its translation
+#: to this (metres; the residual is taken off the part's budget)
+PIVOT_TOLERANCE_M = 1e-8
+
+
+def _pivot_fit(rot: np.ndarray, scl: np.ndarray, trans: np.ndarray, rot_g: np.ndarray,
+               starts: np.ndarray, verts: np.ndarray,
+               extra: tuple[np.ndarray, np.ndarray] | None = None
+               ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """A frame in which the part's translation is carried by its rotation and scale:
+    ``trans = o_j + R_j (p + Q (u + diag(s) c))`` for all frames, with ``Q = R_j^T rot``
+    its rotation in joint ``j``'s frame and ``p``, ``u``, ``c`` constant (a belly whose
+    centre lies a fixed tendon length plus a fixed share of its own length along its
+    axis from a point fixed on a bone).  Then a pivot node at ``p`` under joint ``j``
+    carries the rotation, a child at ``u`` the scale, the mesh node sits at ``c`` in
+    that, and no translation track is needed.
+
+    ``rot`` ``[F, 3, 3]`` (proper), ``scl`` ``[F, 3]``, ``trans`` ``[F, 3]`` metres: the
+    part's world pose; ``extra`` as for :func:`_best_parent` (the world, -1, is a
+    candidate too).  Solved by least squares for every candidate at once; of those
+    within :data:`PIVOT_TOLERANCE_M` on every frame, the one whose vertices stay nearest
+    the pivot.  Returns ``(joint, Q [F, 3, 3], p, u, c, residual metres)`` or None."""
+    if extra is not None:
+        rot_g = np.concatenate([rot_g, extra[0]], axis=1)
+        starts = np.concatenate([starts, extra[1]], axis=1)
+    n = len(rot)
+    rot_g = np.concatenate([np.broadcast_to(np.eye(3), (n, 1, 3, 3)), rot_g], axis=1)
+    starts = np.concatenate([np.zeros((n, 1, 3)), starts], axis=1)
+    rot_gt = np.swapaxes(rot_g, -1, -2)
+    q = rot_gt @ rot[:, None]                                          # [F, K, 3, 3]
+    b = (rot_gt @ (trans[:, None] - starts)[..., None])[..., 0]        # [F, K, 3]
+    eye = np.broadcast_to(np.eye(3), q.shape)
+    a = np.concatenate([eye, q, q * scl[:, None, None, :]], axis=-1)  # [F, K, 3, 9]
+    a = np.ascontiguousarray(np.swapaxes(a, 0, 1)).reshape(a.shape[1], -1, 9)  # [K, 3F, 9]
+    b = np.ascontiguousarray(np.swapaxes(b, 0, 1)).reshape(len(a), -1, 1)     # [K, 3F, 1]
+    at = np.swapaxes(a, 1, 2)
+    x = np.linalg.pinv(at @ a) @ (at @ b)                              # [K, 9, 1]
+    res = np.sqrt(((a @ x - b) ** 2).reshape(len(a), n, 3).sum(axis=2).max(axis=1))
+    x = x[..., 0]
+    ok = np.flatnonzero(res <= PIVOT_TOLERANCE_M)
+    if not len(ok):
+        return None
+    far = [_reach(verts + x[k, 6:], scl, x[k, 3:6]).max() for k in ok]
+    k = int(ok[int(np.argmin(far))])
+    return k - 1, q[:, k], x[k, :3], x[k, 3:6], x[k, 6:], float(res[k])
+
+
 def _rotation_and_scale(part: Part, path: str | None) -> tuple[np.ndarray, np.ndarray]:
     """The part's ``[F, 3, 3]`` rotations and ``[F, 3]`` scales, with frames whose
     "rotation" is not orthonormal (e.g. a tendon piece of zero length, whose frame is
@@ -994,30 +1097,49 @@ def _quat_to_matrix_raw(q: np.ndarray) -> np.ndarray:
 
 
 def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts: np.ndarray,
-                         budget_m: float) -> np.ndarray | None:
+                         budget_m: float, offset: np.ndarray | None = None
+                         ) -> np.ndarray | None:
     """``[F, 4]`` int16 (normalized) quaternions for ``q``, or None if some vertex would
-    move by more than ``budget_m`` metres in some frame (the spectral norm of the matrix
-    error times the part's reach).  Each component is rounded down or up, whichever of
-    the 16 choices gives the rotation matrix (used un-normalized, the worst a client may
-    do; normalized too) nearest ``rot`` (Frobenius)."""
+    move by more than ``budget_m`` metres in some frame (measured on every vertex, the
+    stored rotation used un-normalized, the worst a client may do, and normalized).
+    Each component is rounded down or up, whichever of the 16 choices moves the mesh's
+    extreme vertices (the farthest from the node and the extremes along each axis) least.
+    ``offset`` (metres, ``[3]``): the vertices sit at ``offset + scl * verts`` in the
+    rotated frame (a pivot's scale node)."""
     lo = np.floor(q * 32767.0)
     bits = (np.arange(16)[:, None] >> np.arange(4)[None, :]) & 1          # [16, 4]
     cand = np.clip(lo[:, None, :] + bits[None], -32767, 32767)            # [F, 16, 4]
     qc = cand / 32767.0
-    raw = _quat_to_matrix_raw(qc)
-    unit = _quat_to_matrix_raw(qc / np.linalg.norm(qc, axis=-1, keepdims=True))
-    err = np.maximum(np.linalg.norm(raw - rot[:, None], axis=(2, 3)),
-                     np.linalg.norm(unit - rot[:, None], axis=(2, 3)))   # [F, 16]
+    raw = _quat_to_matrix_raw(qc) - rot[:, None]                          # [F, 16, 3, 3]
+    unit = _quat_to_matrix_raw(qc / np.linalg.norm(qc, axis=-1, keepdims=True)) \
+        - rot[:, None]
+    x = verts[None, :, :] * scl[:, None, :]                               # [F, V, 3]
+    if offset is not None:
+        x = x + offset
+    x0 = x[0]
+    pick = np.unique(np.concatenate([x0.argmax(axis=0), x0.argmin(axis=0),
+                                     [np.argmax(np.linalg.norm(x0, axis=1))]]))
+    xp = x[:, pick]                                                       # [F, P, 3]
+    xp = np.swapaxes(xp, 1, 2)[:, None]                                  # [F, 1, 3, P]
+    err = np.maximum(np.sum((raw @ xp) ** 2, axis=2),
+                     np.sum((unit @ xp) ** 2, axis=2)).max(axis=2)        # [F, 16] (m^2)
     best = np.argmin(err, axis=1)
     frames = np.arange(len(q))
-    reach = np.linalg.norm(verts[None, :, :] * scl[:, None, :], axis=2).max(axis=1)  # [F]
-    # the check: the spectral norm (the most any unit vector moves; the Frobenius norm
-    # ranks the candidates, ~sqrt(2) larger for a small rotation error)
-    moved = np.maximum(np.linalg.norm(raw[frames, best] - rot, ord=2, axis=(1, 2)),
-                       np.linalg.norm(unit[frames, best] - rot, ord=2, axis=(1, 2)))
-    if float(np.max(moved * reach)) > budget_m:
+    xt = np.swapaxes(x, 1, 2)                                            # [F, 3, V]
+    moved = np.maximum(np.sum((raw[frames, best] @ xt) ** 2, axis=1),
+                       np.sum((unit[frames, best] @ xt) ** 2, axis=1))    # [F, V] (m^2)
+    if float(np.sqrt(moved.max())) > budget_m:
         return None
     return cand[frames, best].astype(np.int16)
+
+
+def _reach(verts: np.ndarray, scl: np.ndarray, offset: np.ndarray | None) -> np.ndarray:
+    """``[F]`` the farthest any vertex is from the node's origin (metres): vertices at
+    ``offset + scl * verts`` (``offset`` ``[3]`` or None)."""
+    v = verts[None, :, :] * scl[:, None, :]
+    if offset is not None:
+        v = v + offset
+    return np.linalg.norm(v, axis=2).max(axis=1)
 
 
 def _key_frames(n: int, error_of, budget: float) -> tuple[np.ndarray, float]:
@@ -1091,7 +1213,7 @@ def _slerp_keys(times: np.ndarray, keys: np.ndarray, q: np.ndarray) -> np.ndarra
 
 def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: np.ndarray,
                       scl: np.ndarray, weights: np.ndarray | None, axes: tuple[int, ...],
-                      verts: np.ndarray, budget_m: float
+                      verts: np.ndarray, budget_m: float, offset: np.ndarray | None = None
                       ) -> tuple[dict[str, np.ndarray | None], np.ndarray | None]:
     """Key frames of a part's translation ``"t"``, rotation ``"r"`` and scale / morph
     weights ``"s"`` tracks such that LINEAR playback moves no vertex by more than
@@ -1101,9 +1223,11 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
     rotation left, the scale the rest (per-axis error times the mesh's extent on it).
     Morph weights become normalized uint16 when that fits the scale's share.  A track
     keeps every frame (None) when its own key times would cost more bytes than the keys
-    it drops.  Returns ``(keys per track, the weights to write)``."""
+    it drops.  ``offset``: as for :func:`_quantized_rotations` (the scale's error then
+    moves ``verts``, already shifted, not the offset).  Returns ``(keys per track, the
+    weights to write)``."""
     n = len(t)
-    reach = np.linalg.norm(verts[None, :, :] * scl[:, None, :], axis=2).max(axis=1)  # [F]
+    reach = _reach(verts, scl, offset)                                             # [F]
     extent = np.abs(verts).max(axis=0)                                           # [3]
     if q_out.dtype == np.int16:
         stored = q_out / 32767.0
