@@ -77,7 +77,7 @@ def test_cmu_thousand_frames_full_body(cmu_thousand):
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(strict=True, reason="measured 9.81 MB (8.30 MB of animation, 1030 tracks) "
+@pytest.mark.xfail(strict=True, reason="measured 9.75 MB (8.24 MB of animation, 1030 tracks) "
                    "for 1000 frames of CMU 05_02 with every muscle; target 8 MB: at 120 fps "
                    "mocap noise (median second difference 6e-5 m even in the best bone "
                    "frame) keeps nearly every key within 1e-5 m, and core glTF has only "

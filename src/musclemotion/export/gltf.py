@@ -1217,9 +1217,11 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
                       ) -> tuple[dict[str, np.ndarray | None], np.ndarray | None]:
     """Key frames of a part's translation ``"t"``, rotation ``"r"`` and scale / morph
     weights ``"s"`` tracks such that LINEAR playback moves no vertex by more than
-    ``budget_m`` metres in any frame: the rotation gets half the budget (its stored value
-    against the true ``rot``, times the part's reach that frame, including the int16
-    rounding and a client that does not renormalise), the translation half of what the
+    ``budget_m`` metres in any frame: the rotation gets :data:`ROTATION_SHARE` of the
+    budget (its stored value against the true ``rot`` ``dM``, bounded by the smaller of
+    ``|dM|_2`` times the part's reach and ``sum_i |dM e_i|`` times its extent along axis
+    ``i`` that frame, plus the int16 rounding for a client that does not renormalise,
+    times the reach), the translation half of what the
     rotation left, the scale the rest (per-axis error times the mesh's extent on it).
     Morph weights become normalized uint16 when that fits the scale's share.  A track
     keeps every frame (None) when its own key times would cost more bytes than the keys
@@ -1238,9 +1240,18 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
         unit = q_out.astype(np.float32).astype(np.float64)
         raw_dev = 0.0
 
+    x = verts[None, :, :] * scl[:, None, :]
+    if offset is not None:
+        x = x + offset
+    span = np.abs(x).max(axis=1)                                          # [F, 3] metres
+
     def rot_error(keys: np.ndarray) -> np.ndarray:
-        m = _quat_to_matrix_raw(_slerp_keys(times, keys, unit))
-        return (np.linalg.norm(m - rot, ord=2, axis=(1, 2)) + raw_dev) * reach
+        # |dM x| <= min(|dM|_2 |x|, sum_i |dM e_i| |x_i|): the second is far tighter for
+        # a thin part (a tendon's twist moves it by its radius, not its length)
+        d = _quat_to_matrix_raw(_slerp_keys(times, keys, unit)) - rot
+        cols = np.sum(np.linalg.norm(d, axis=1) * span, axis=1)
+        return np.minimum(np.linalg.norm(d, ord=2, axis=(1, 2)) * reach, cols) \
+            + raw_dev * reach
 
     keys_r, e_r = _key_frames(n, rot_error, ROTATION_SHARE * budget_m)
     t32 = t.astype(np.float32).astype(np.float64)
