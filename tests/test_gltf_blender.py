@@ -23,7 +23,7 @@ import pytest
 
 from conftest import skip_unless_required
 from musclemotion.export.gltf import write_gltf
-from test_gltf_helpers import make_scene
+from test_gltf_helpers import make_scene, with_straight_belly
 
 TOL_M = 1e-5  # as the issue asks (Blender keeps float32 and re-keys bones in its own frames)
 
@@ -40,7 +40,7 @@ def test_blender_imports_skin_muscles_and_animation(tmp_path):
         skip_unless_required("Blender's bpy module is not installed (see this file's "
                              "docstring, or run `make test-blender`)",
                              "MUSCLEMOTION_REQUIRE_BLENDER")
-    scene = make_scene(n_frames=30, fps=30.0)
+    scene, belly = with_straight_belly(make_scene(n_frames=30, fps=30.0))
     out = tmp_path / "take.glb"
     write_gltf(scene, out)
 
@@ -77,8 +77,9 @@ def test_blender_imports_skin_muscles_and_animation(tmp_path):
         np.testing.assert_allclose(np.array(obj.matrix_world.translation),
                                    _to_blender(muscle.translation[f]), atol=TOL_M)
         # the skinned bone, a tendon whose length is a shape key, one with int16
-        # rotations: their evaluated (deformed) vertices are ours, in any order
-        for part in (bone, *tendons):
+        # rotations, a belly on a pivot and a scale node: their evaluated (deformed)
+        # vertices are ours, in any order
+        for part in (bone, *tendons, belly):
             ev = bpy.data.objects[part.name.replace("/", "-")].evaluated_get(depsgraph)
             mesh = ev.to_mesh()
             got = np.array([ev.matrix_world @ v.co for v in mesh.vertices])
