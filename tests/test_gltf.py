@@ -513,3 +513,19 @@ def test_straight_belly_hangs_on_a_pivot_without_translation_track(tmp_path):
     rot_acc = next(f.doc.animations[0].samplers[ch.sampler].output for ch in channels
                    if ch.target.node == v and ch.target.path == "rotation")
     assert f.doc.accessors[rot_acc].componentType == 5122   # normalized int16
+
+
+def test_rotation_distance_is_the_spectral_norm():
+    """The closed form the thinning uses for |R(q1) - R(q2)|_2 equals numpy's SVD-based
+    spectral norm of the matrix difference, from tiny to large angles, either sign."""
+    from scipy.spatial.transform import Rotation
+
+    from musclemotion.export.gltf import _quat_to_matrix_raw, _rotation_distance
+    rng = np.random.default_rng(3)
+    q1 = Rotation.random(500, random_state=3).as_quat()
+    for size in (1e-7, 1e-3, 0.5, 3.0):
+        turn = Rotation.from_rotvec(rng.normal(size=(500, 3)) * size)
+        q2 = (Rotation.from_quat(q1) * turn).as_quat() * rng.choice([-1.0, 1.0], (500, 1))
+        ref = np.linalg.norm(_quat_to_matrix_raw(q1) - _quat_to_matrix_raw(q2), ord=2,
+                             axis=(1, 2))
+        np.testing.assert_allclose(_rotation_distance(q1, q2), ref, rtol=1e-6, atol=1e-14)

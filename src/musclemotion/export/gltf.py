@@ -1142,6 +1142,14 @@ def _reach(verts: np.ndarray, scl: np.ndarray, offset: np.ndarray | None) -> np.
     return np.linalg.norm(v, axis=2).max(axis=1)
 
 
+def _rotation_distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """``[F]`` the spectral norm ``|R(q1) - R(q2)|_2`` of unit quaternions ``[F, 4]``: the
+    most a unit vector moves, ``2 sin(theta / 2)`` for the angle ``theta`` between them,
+    from the chord ``c = |q1 -+ q2|`` (``2 c sqrt(1 - c^2 / 4)``, no cancellation)."""
+    c = np.minimum(np.linalg.norm(q1 - q2, axis=-1), np.linalg.norm(q1 + q2, axis=-1))
+    return 2.0 * c * np.sqrt(np.maximum(1.0 - 0.25 * c * c, 0.0))
+
+
 def _key_frames(n: int, error_of, budget: float) -> tuple[np.ndarray, float]:
     """The frames to keep as LINEAR keys of a track over ``n`` frames so that
     ``error_of(keys)`` (``[n]`` per-frame error, metres, of the track interpolated between
@@ -1245,13 +1253,15 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
         x = x + offset
     span = np.abs(x).max(axis=1)                                          # [F, 3] metres
 
+    q_true = _quats(rot)
+
     def rot_error(keys: np.ndarray) -> np.ndarray:
         # |dM x| <= min(|dM|_2 |x|, sum_i |dM e_i| |x_i|): the second is far tighter for
         # a thin part (a tendon's twist moves it by its radius, not its length)
-        d = _quat_to_matrix_raw(_slerp_keys(times, keys, unit)) - rot
+        qi = _slerp_keys(times, keys, unit)
+        d = _quat_to_matrix_raw(qi) - rot
         cols = np.sum(np.linalg.norm(d, axis=1) * span, axis=1)
-        return np.minimum(np.linalg.norm(d, ord=2, axis=(1, 2)) * reach, cols) \
-            + raw_dev * reach
+        return np.minimum(_rotation_distance(qi, q_true) * reach, cols) + raw_dev * reach
 
     keys_r, e_r = _key_frames(n, rot_error, ROTATION_SHARE * budget_m)
     t32 = t.astype(np.float32).astype(np.float64)
