@@ -1,29 +1,23 @@
 """The leg muscles on mocap skeletons against OpenSim (LaiUhlrich2022): the issue's sweeps
-made by leg_motion, every fusiform leg muscle's relative length change and -dL/dtheta
-against the reference curves OpenSim computed on the model (shared/data/anatomy/reference).
+made by leg_motion, every leg muscle row's relative length change and -dL/dtheta against
+the reference curves OpenSim computed on the model (shared/data/anatomy/reference).
 
 Tolerances as the issue states them (+-30%; the +-10% goal is reported in README and
-docs/leg_muscles_mocap.md).  Where a subject's proportions differ from the model's the
-changes follow the proportions, and the tests say where, by rules measured on the
-subject's own calibration (never by naming files):
-
-* ankle: a foot (ankle -> ball) under 0.8 of the model's scales the calcaneal lever arm
-  (the triceps surae's changes shrink with it, e.g. soleus -6.3% vs -9.4% at 0.64);
-* hip abduction: the pelvis is scaled by the geometric mean of its hip-width ratio and
-  the femur ratio, so where those differ by more than 20% the model's hip centres sit
-  medial (or lateral) of the mocap's by up to 1.6 cm, which moves the medial muscles'
-  adduction lever arms by as much.
+docs/leg_muscles_mocap.md), on the shipped sample and on every shared CMU/HDM05
+skeleton, every sweep, with no exception by subject: the calibration keeps the model's
+shape about each hip centre (hemipelves carried to the mocap hips at the femur's
+scale), about the knee (the tibia tapering from the femur's scale) and about the ankle
+(the hindfoot at the tibia's scale), so the changes do not follow the subjects'
+proportions.  The one miss left is a strict xfail with its measured figures.
 """
 
 from __future__ import annotations
 
 from functools import cache
 
-import numpy as np
 import pytest
 
 from musclemotion import acclaim
-from musclemotion.anatomy import calibrate
 from musclemotion.sample import sample_paths
 from musclemotion.sample.leg_fidelity import (
     MIN_CHANGE,
@@ -37,7 +31,10 @@ TOL = 0.30
 #: changes smaller than this (relative) are not held to the +-30% (3.3% against 3.0% is
 #: 10% off; the issue's examples are 10% and more)
 MIN_TESTED = 0.05
-MULTI = ("gluteus", "adductor_magnus")
+#: the one-joint ankle muscles, whose -dL/dtheta over the knee sweeps is OpenSim's 0
+#: within 1.6-3.1 mm/rad (see test_arms_of_the_ankle_muscles_over_the_knee)
+ANKLE_ONLY = ("soleus", "tibialis_posterior", "peroneus_longus", "tibialis_anterior")
+KNEE = ("knee_flexion", "knee_flexion_hip90")
 
 
 def _body(sk) -> bool:
@@ -51,45 +48,40 @@ def _results(asf: str, anatomy_dir: str):
     return sk, compare(sk, anatomy_dir)
 
 
-def _allowed(sk, sweep: str) -> bool:
-    """Whether the subject's proportions excuse misses in ``sweep`` (module docstring)."""
-    cal = calibrate(sk)
-    if sweep == "ankle_dorsiflexion":
-        return min(cal.scale(s, "talus") for s in ("right", "left")) < 0.8
-    if sweep == "hip_abduction":
-        width = cal.subject_lengths_m[("", "pelvis")] / cal.model_lengths_m[("", "pelvis")]
-        femur = np.mean([cal.scale(s, "femur") for s in ("right", "left")])
-        return abs(np.log(width / femur)) > np.log(1.2)
-    return False
+def _skeletons(asfamc_dir, anatomy_dir):
+    asfs = [a for a in sorted(asfamc_dir.glob("*/*.asf")) if _body(acclaim.read_asf(a))]
+    assert len(asfs) >= 15
+    return [(a.stem, _results(str(a), str(anatomy_dir))[1]) for a in asfs]
 
 
-def _change_misses(results, sweep):
-    out = []
-    for c in results:
-        if c.sweep != sweep or c.key.startswith(MULTI):
-            continue
-        out += [(c.key, round(o, 4), round(t, 4)) for o, t in change_misses(c, TOL)
-                if abs(t) >= MIN_TESTED]
-    return out
+def _moving(c) -> bool:
+    return max(abs(t) for _, t in c.changes) >= MIN_TESTED
 
 
-def _check(sk, results, sweep, *, arms: bool) -> None:
-    tested = [c for c in results if c.sweep == sweep and not c.key.startswith(MULTI)]
-    moving = [c for c in tested if max(abs(t) for _, t in c.changes) >= MIN_TESTED]
+def _misses(results, sweep):
+    """The change misses (+-30%) of every leg row over ``sweep`` and the -dL/dtheta misses
+    of the rows it moves."""
+    tested = [c for c in results if c.sweep == sweep]
+    moving = [c for c in tested if _moving(c)]
     assert moving or sweep == "hip_abduction", "the sweep moves no fusiform muscle"
-    bad = _change_misses(results, sweep)
-    if _allowed(sk, sweep):
-        return
-    assert not bad, bad
-    if arms:
-        worst = [(c.key, m) for c in moving for m in arm_misses(c, TOL)]
-        assert not worst, worst
+    changes = [(c.key, round(o, 4), round(t, 4)) for c in tested
+               for o, t in change_misses(c, TOL) if abs(t) >= MIN_TESTED]
+    arms = [(c.key, m) for c in moving for m in arm_misses(c, TOL)]
+    return changes, arms
+
+
+def _still_arms(results):
+    """-dL/dtheta misses of the rows a sweep does not move (OpenSim's arm near 0, held to
+    ``TOL`` x 5 mm), the ankle-only muscles over the knee apart."""
+    return [(c.sweep, c.key, m) for c in results if not _moving(c)
+            and not (c.sweep in KNEE and c.muscle in ANKLE_ONLY)
+            for m in arm_misses(c, TOL)]
 
 
 def test_leg_fidelity_on_the_sample(anatomy_dir):
-    sk, res = _results(str(sample_paths()[0]), str(anatomy_dir))
+    _, res = _results(str(sample_paths()[0]), str(anatomy_dir))
     for sweep in SWEEPS:
-        _check(sk, res, sweep, arms=sweep != "ankle_dorsiflexion")
+        assert _misses(res, sweep) == ([], []), sweep
 
 
 def test_issue_figures_on_the_sample(anatomy_dir):
@@ -107,10 +99,7 @@ def test_issue_figures_on_the_sample(anatomy_dir):
                         ("ankle_dorsiflexion", ("soleus", "tibialis_anterior"))):
         for key in keys:
             c = by[(sweep, key)]
-            if sweep == "ankle_dorsiflexion":          # the whole sweep, -40 -> +25
-                o = (1 + c.changes[1][0]) / (1 + c.changes[0][0]) - 1
-                t = (1 + c.changes[1][1]) / (1 + c.changes[0][1]) - 1
-            elif sweep == "hip_flexion":
+            if sweep in ("ankle_dorsiflexion", "hip_flexion"):      # the whole sweep
                 o = (1 + c.changes[1][0]) / (1 + c.changes[0][0]) - 1
                 t = (1 + c.changes[1][1]) / (1 + c.changes[0][1]) - 1
             else:
@@ -120,25 +109,33 @@ def test_issue_figures_on_the_sample(anatomy_dir):
 
 
 @pytest.mark.shared
-def test_leg_fidelity_on_every_shared_skeleton(asfamc_dir, anatomy_dir):
-    asfs = [a for a in sorted(asfamc_dir.glob("*/*.asf")) if _body(acclaim.read_asf(a))]
-    assert len(asfs) >= 15
-    excused = {s: 0 for s in SWEEPS}
-    arm_total = arm_bad = 0
-    for asf in asfs:
-        sk, res = _results(str(asf), str(anatomy_dir))
-        for sweep in SWEEPS:
-            _check(sk, res, sweep, arms=False)
-            excused[sweep] += _allowed(sk, sweep) and bool(_change_misses(res, sweep))
-        # moment arms (sized to the subject) over the knee and hip-flexion sweeps
-        for c in res:
-            if c.key.startswith(MULTI) or c.sweep not in ("knee_flexion",
-                                                         "knee_flexion_hip90",
-                                                         "hip_flexion"):
-                continue
-            arm_total += len(c.arms)
-            arm_bad += len(arm_misses(c, TOL))
-    # the rules excuse only the sweeps they are about, and not everywhere
-    assert excused["knee_flexion"] == excused["hip_flexion"] == 0
-    assert excused["hip_abduction"] < len(asfs) and excused["ankle_dorsiflexion"] <= 4
-    assert arm_bad <= 0.05 * arm_total, (arm_bad, arm_total)
+@pytest.mark.parametrize("sweep", list(SWEEPS))
+def test_leg_fidelity_on_every_shared_skeleton(asfamc_dir, anatomy_dir, sweep):
+    """Every leg row's change (fusiform and the multi-belly segments) within +-30% of
+    OpenSim's and the -dL/dtheta (sized to the subject) of every row the sweep moves, at
+    three angles, on every shared skeleton."""
+    bad = {name: m for name, res in _skeletons(asfamc_dir, anatomy_dir)
+           if (m := _misses(res, sweep)) != ([], [])}
+    assert not bad, bad
+
+
+@pytest.mark.shared
+def test_arms_of_the_rows_a_sweep_does_not_move(asfamc_dir, anatomy_dir):
+    """Where OpenSim's change is small, -dL/dtheta stays near OpenSim's (within 1.5 mm
+    below 5 mm) -- on every skeleton, the ankle-only muscles over the knee apart."""
+    bad = {name: m for name, res in _skeletons(asfamc_dir, anatomy_dir)
+           if (m := _still_arms(res))}
+    assert not bad, bad
+
+
+@pytest.mark.shared
+@pytest.mark.xfail(strict=True, reason=(
+    "measured: soleus, tibialis posterior and peroneus longus -dL/dtheta 1.6-3.1 mm at "
+    "knee 30 deg where OpenSim's is 0 (tolerance 1.5 mm), on every skeleton: the walker "
+    "knee's coupled internal rotation turns our tibia about its long axis while the foot "
+    "stays on the mocap foot (OpenSim turns the foot with the tibia)"))
+def test_arms_of_the_ankle_muscles_over_the_knee(asfamc_dir, anatomy_dir):
+    bad = [(name, c.sweep, c.key, m) for name, res in _skeletons(asfamc_dir, anatomy_dir)
+           for c in res if c.sweep in KNEE and c.muscle in ANKLE_ONLY
+           for m in arm_misses(c, TOL)]
+    assert not bad, bad

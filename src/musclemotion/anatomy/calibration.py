@@ -127,7 +127,14 @@ class BoneMount:
         near_scale: the scale at the frame's origin when the bone is *tapered* (the
             forearm: see :meth:`shape`); ``None`` = uniform ``scale``.
         far_point: ``[3]`` the model point (right-side frame, metres) where a taper
-            reaches ``scale`` (the forearm: the wrist).
+            reaches ``scale`` (the forearm: the wrist; the foot: the MTP).
+        taper_origin: ``[3]`` the frame's origin in the taper's frame (the radius in the
+            ulna's, the calcaneus in the talus's); ``None`` = the same frame.
+        spread_m: a *spread* bone (the pelvis: see :meth:`shape`) moves each half
+            (model z > 0 and z < 0) this far outward along z, model metres (negative:
+            inward); 0 = none.
+        spread_zone_m: half-width of the midline zone over which the spread ramps
+            linearly from 0 to ``spread_m``, model metres.
     """
 
     joint: str
@@ -140,6 +147,27 @@ class BoneMount:
     near_scale: float | None = None
     far_point: np.ndarray | None = None
     taper_origin: np.ndarray | None = None
+    spread_m: float = 0.0
+    spread_zone_m: float = 0.0
+
+    @property
+    def shaped(self) -> bool:
+        """Whether :meth:`shape` is not the identity (a tapered or a spread bone)."""
+        return (self.near_scale is not None and self.far_point is not None) \
+            or self.spread_m != 0.0
+
+    def _spread(self, p: np.ndarray) -> np.ndarray:
+        z = p[..., 2]
+        out = np.array(p, dtype=float, copy=True)
+        out[..., 2] = z + self.spread_m * np.clip(z / self.spread_zone_m, -1.0, 1.0)
+        return out
+
+    def _unspread(self, q: np.ndarray) -> np.ndarray:
+        z = q[..., 2]
+        w, d = self.spread_zone_m, self.spread_m
+        out = np.array(q, dtype=float, copy=True)
+        out[..., 2] = np.where(np.abs(z) >= w + d, z - np.sign(z) * d, z * w / (w + d))
+        return out
 
     def _taper(self, p: np.ndarray) -> np.ndarray:
         w = np.asarray(self.far_point, dtype=float)
@@ -156,8 +184,15 @@ class BoneMount:
         by ``near_scale + (scale - near_scale) * t`` about that frame's origin, ``t`` =
         the point's fraction of the way to ``far_point`` (clipped to 0..1): the elbow's
         neighbourhood takes ``near_scale`` and the wrist lands where ``scale`` puts it.
+
+        A spread bone (the pelvis) moves each point's z by ``spread_m * clip(z /
+        spread_zone_m, -1, 1)``: each hemipelvis outside the midline zone is carried
+        rigidly (so the model's shape about each hip centre is kept at ``scale``) and
+        lands with its hip centre on the subject's; the zone takes up the difference.
         """
         p = np.asarray(points, dtype=float)
+        if self.spread_m != 0.0:
+            return self._spread(p)
         if self.near_scale is None or self.far_point is None:
             return p
         c = np.zeros(3) if self.taper_origin is None else np.asarray(self.taper_origin)
@@ -166,6 +201,8 @@ class BoneMount:
     def unshape(self, points: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`shape` (``[..., 3]`` metres)."""
         q = np.asarray(points, dtype=float)
+        if self.spread_m != 0.0:
+            return self._unspread(q)
         if self.near_scale is None or self.far_point is None:
             return q
         c = np.zeros(3) if self.taper_origin is None else np.asarray(self.taper_origin)
@@ -437,6 +474,10 @@ def calibrate(skeleton: Skeleton) -> Calibration:
                        alignment_deg=align, elbow_twist_deg=twist, knee_twist_deg=knee_tw)
 
 
+#: half-width of the pelvis' midline zone that takes up the hemipelves' spread (model
+#: metres; the pubic symphysis: every muscle attachment lies further out)
+SPREAD_ZONE_M = 0.008
+
 #: the ASF bones the lower-limb frames ride on (per side, with the side's prefix)
 LEG_ASF_BONES = ("hipjoint", "femur", "tibia", "foot")
 
@@ -521,19 +562,31 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
     y = _unit(y)
     a_p = np.column_stack([np.cross(y, z), y, z])
     hip_m = model.leg("hip_in_pelvis")
-    # the pelvis scale: the geometric mean of the hip-centre width ratio and the femur
-    # length ratio.  Mocap hip centres are regression estimates (their width is 0.77-1.38
-    # of the model's on the shared CMU/HDM05 subjects, the femur 0.85-1.07): the mean halves
-    # that scatter's effect on the hip muscles' moment arms (the leg fidelity's misses at
-    # +-30%: 72 -> 49 of 1219); the femur still starts at the mocap hip centre, the model's
-    # acetabulum within 1.6 cm of it
+    # the pelvis: scaled as the femur (the mean of both), each hemipelvis spread along z
+    # so that its hip centre lands on the mocap's.  Mocap hip centres are regression
+    # estimates: their width is 0.77-1.38 of the model's on the shared CMU/HDM05 subjects
+    # while the femur is 0.85-1.07.  Scaling the pelvis by the width put the hamstrings'
+    # and glutei's origins too far from the hip for the femur (hip flexion misses at
+    # +-30%: 37); by the geometric mean of width and femur, the model's hip centres sat up
+    # to 1.6 cm medial of the mocap's, moving the medial muscles' adduction lever arms
+    # by as much (40 hip abduction misses); scaling the mediolateral axis by the width
+    # (an anisotropic pelvis) widens those lever arms by the width ratio.  Carrying each
+    # hemipelvis rigidly to its mocap hip keeps the model's shape about each hip centre at
+    # the femur's scale (every hip muscle's length change within +-30% of OpenSim's on
+    # every shared skeleton, 181/184 of the abduction changes within +-10%); the midline
+    # zone (the symphysis, sacrum and lumbar joint) takes up the difference
     femurs = [_joint(skeleton, _PREFIX[s] + "femur")[0] for s in SIDES]
     s_femur = float(np.mean([np.linalg.norm(ends[j] - starts[j]) for j in femurs])) \
         / model.femur_length_m()
     s_width = width / (2.0 * abs(hip_m[2]))
-    s_p = float(np.sqrt(s_width * s_femur)) if s_femur > 0 else s_width
+    s_p = s_femur if s_femur > 0 else s_width
+    spread = (s_width / s_p - 1.0) * abs(hip_m[2])
+    # narrower than the model: the zone widens so the two halves never cross
+    zone = max(SPREAD_ZONE_M, 1.5 * max(-spread, 0.0))
     o_p = 0.5 * (hip["right"] + hip["left"]) - s_p * a_p @ np.array([hip_m[0], hip_m[1], 0.0])
-    mounts[("", "pelvis")] = _mount(rots, starts, 0, root, a_p, o_p, s_p, False, o_p, a_p)
+    mounts[("", "pelvis")] = replace(
+        _mount(rots, starts, 0, root, a_p, o_p, s_p, False, o_p, a_p),
+        spread_m=float(spread), spread_zone_m=float(zone))
     align[("", "pelvis")] = 0.0
     if back is not None:
         # torso (gait2392's lumbar body): parallel to the pelvis at rest, origin at the
@@ -556,10 +609,10 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
         ja, na = _joint(skeleton, p + "foot")
 
         def put(bone: str, j: int, name: str, rot: np.ndarray, origin: np.ndarray,
-                scale: float, rest_o: np.ndarray, rest_r: np.ndarray, side: str = side,
-                mirror: bool = mirror) -> None:
-            mounts[(side, bone)] = _mount(rots, starts, j, name, rot, origin, scale, mirror,
-                                          rest_o, rest_r)
+                scale: float, rest_o: np.ndarray, rest_r: np.ndarray,
+                taper: dict | None = None, side: str = side, mirror: bool = mirror) -> None:
+            mounts[(side, bone)] = replace(_mount(rots, starts, j, name, rot, origin, scale,
+                                                  mirror, rest_o, rest_r), **(taper or {}))
 
         def bone_vec(j: int, name: str) -> np.ndarray:
             v = ends[j] - starts[j]
@@ -598,8 +651,15 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
         knee_rest = hip_rest + s_f * a_p @ d @ knee_m
         shift0 = s_f * a_p @ d @ model.leg("knee_offset_rotation") @ model.knee_translation(
             np.zeros(1))[0]
-        o_t_rest = knee_rest + shift0 - s_t * a_p @ d @ knee_t
-        put("tibia", jt, nt, r_t, starts[jt] - s_t * r_t @ d @ knee_t, s_t, o_t_rest, a_p)
+        # the tibia tapers from the femur's scale at the knee to s_t at the ankle (as
+        # the forearm from the humerus'): the knee flexors' insertions keep the model's
+        # distance from the knee for the femur they run along
+        taper = {"near_scale": s_f, "far_point": m_t.copy(), "taper_origin": -knee_t}
+        knee_s = replace(_mount(rots, starts, jt, nt, r_t, starts[jt], s_t, mirror,
+                                knee_rest, a_p), **taper).shape(knee_t)
+        o_t_rest = knee_rest + shift0 - s_t * a_p @ d @ knee_s
+        put("tibia", jt, nt, r_t, starts[jt] - s_t * r_t @ d @ knee_s, s_t, o_t_rest, a_p,
+            taper)
         align[(side, "tibia")] = _angle_deg(q_t @ q_f)
         subj[(side, "tibia")] = float(np.linalg.norm(d_t))
         mod[(side, "tibia")] = float(np.linalg.norm(m_t))
@@ -610,17 +670,26 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
         q_a = _aligned(skeleton, ja, axes[ja], r_t @ d @ m_a, d_a, r_t[:, 2])
         r_a = q_a @ r_t
         s_a = float(np.linalg.norm(d_a) / np.linalg.norm(m_a))
-        ankle_rest = o_t_rest + s_t * a_p @ d @ model.leg("ankle_in_tibia")
+        ankle_rest = o_t_rest + s_t * a_p @ d @ mounts[(side, "tibia")].shape(
+            model.leg("ankle_in_tibia"))
         sub = model.leg("subtalar_in_talus")
-        put("talus", ja, na, r_a, starts[ja], s_a, ankle_rest, a_p)
-        calc_rest = ankle_rest + s_a * a_p @ d @ sub
-        put("calcaneus", ja, na, r_a, starts[ja] + s_a * r_a @ d @ sub, s_a, calc_rest, a_p)
+        # the hindfoot takes the tibia's scale, tapering to s_a at the MTP (on the mocap
+        # ball): CMU's ankle -> ball is 0.64-1.12 of the model's where the tibia is
+        # 0.95-1.25, and a foot scaled as a whole shrank the calcaneal lever arm with it
+        # (soleus -6.3% against OpenSim's -9.4% at a foot of 0.64)
+        put("talus", ja, na, r_a, starts[ja], s_a, ankle_rest, a_p,
+            {"near_scale": s_t, "far_point": m_a.copy()})
+        sub_s = mounts[(side, "talus")].shape(sub)
+        calc_rest = ankle_rest + s_a * a_p @ d @ sub_s
+        put("calcaneus", ja, na, r_a, starts[ja] + s_a * r_a @ d @ sub_s, s_a, calc_rest, a_p,
+            {"near_scale": s_t, "far_point": m_a.copy(), "taper_origin": sub.copy()})
         align[(side, "talus")] = align[(side, "calcaneus")] = _angle_deg(q_a @ q_t @ q_f)
         subj[(side, "foot")] = float(np.linalg.norm(d_a))
         mod[(side, "foot")] = float(np.linalg.norm(m_a))
 
         # toes on the toes bone (origin at the MTP, its start)
-        mtp_rest = calc_rest + s_a * a_p @ d @ model.leg("mtp_in_calcaneus")
+        mtp_rest = calc_rest + s_a * a_p @ d @ mounts[(side, "calcaneus")].shape(
+            model.leg("mtp_in_calcaneus"))
         toes = _optional_joint(skeleton, p + "toes")
         if toes is not None and skeleton.parents[toes[0] - 1] == ja - 1:
             jo, no = toes

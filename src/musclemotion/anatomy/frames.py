@@ -178,7 +178,7 @@ def pose_anatomy(skeleton: Skeleton, poses: Poses, calibration: Calibration | No
     _roll_radii(skeleton, poses, cal, rotations)
     if scapulohumeral_rhythm:
         _apply_rhythm(origins, rotations, scales)
-    knee = _apply_knee(origins, rotations, scales) if cal.has_legs else {}
+    knee = _apply_knee(origins, rotations, scales, cal) if cal.has_legs else {}
     return AnatomyPoses(origins=origins, rotations=rotations, scales=scales,
                         times_s=poses.times_s,
                         frame_numbers=np.asarray(poses.frame_numbers), calibration=cal,
@@ -306,7 +306,8 @@ def knee_angle_rad(r_femur: np.ndarray, r_tibia: np.ndarray, side: str) -> np.nd
     return (ang + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def _apply_knee(origins: dict, rotations: dict, scales: dict) -> dict[str, np.ndarray]:
+def _apply_knee(origins: dict, rotations: dict, scales: dict,
+                cal: Calibration) -> dict[str, np.ndarray]:
     """Patella, the walker knee's coupled tibial rotation and its tibia translation from
     the knee angle (in place; the angle is taken before the tibia turns: the turn about
     the tibia's long axis changes it by the small misalignment of the two axes only).
@@ -324,10 +325,11 @@ def _apply_knee(origins: dict, rotations: dict, scales: dict) -> dict[str, np.nd
         # rotation (knee and ankle stay on the mocap joints)
         r_t, o_t, s_t = rotations[(side, "tibia")], origins[(side, "tibia")], \
             scales[(side, "tibia")]
-        knee_w = o_t + s_t * r_t @ (d @ p_knee)
+        k_local = d @ cal.mounts[(side, "tibia")].shape(p_knee)
+        knee_w = o_t + s_t * r_t @ k_local
         r_t = r_t @ (d @ axis_angle(up, tibial_rotation_rad(q)) @ d)
         rotations[(side, "tibia")] = r_t
-        origins[(side, "tibia")] = knee_w - s_t * r_t @ (d @ p_knee)
+        origins[(side, "tibia")] = knee_w - s_t * r_t @ k_local
         o_pat, r_pat = model.patella_in_femur(q)
         origins[(side, "patella")] = o_f + s_f * np.einsum("fij,fj->fi", r_f, o_pat @ d)
         rotations[(side, "patella")] = r_f @ (d @ r_pat @ d)

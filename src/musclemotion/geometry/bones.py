@@ -595,7 +595,7 @@ def bone_meshes(calibration: Calibration, model_meshes: Mapping[str, Mesh] | Non
         if bone not in cache:
             continue
         m = cache[bone]
-        if mount.near_scale is not None:        # the tapered forearm (BoneMount.shape)
+        if mount.shaped:                        # tapered or spread (BoneMount.shape)
             m = Mesh(vertices=mount.shape(m.vertices), faces=m.faces, normals=m.normals)
         r = MIRROR if side == "left" else np.eye(3)
         out[key] = transform_mesh(m, r, np.zeros(3), mount.scale)

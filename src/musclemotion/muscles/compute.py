@@ -139,7 +139,7 @@ class _Compiled:
         for b, pts in self.homogeneous.items():
             o, cols = _affine(anatomy, side, b)     # [F, 3], [3, F, 3]: image of unit j
             mount = getattr(cal, "mounts", {}).get(("", b) if b in MIDLINE_BONES else (side, b))
-            if mount is not None and mount.near_scale is not None:   # a tapered forearm
+            if mount is not None and mount.shaped:   # a tapered or spread bone
                 pts = np.hstack([mount.shape(pts[:, :3]), pts[:, 3:]])
             f = o.shape[0]
             if out is None:
