@@ -421,3 +421,74 @@ def test_leg_motion_on_every_shared_skeleton(asfamc_dir):
         _check_leg_motion(sk, roll_deg=4.0)
         done += 1
     assert done >= 15
+
+
+# ------------------------------------------------------------------ proportions
+def _proportioned(hip: float = 1.0, tibia: float = 1.0, foot: float = 1.0):
+    """The sample with its hip joint bones, tibiae or feet stretched by a factor."""
+    sk = acclaim.read_asf(sample_paths()[0])
+    f = {"hipjoint": hip, "tibia": tibia, "foot": foot}
+    bones = tuple(replace(b, length=b.length * f.get(b.name[1:], 1.0)) for b in sk.bones)
+    return replace(sk, bones=bones)
+
+
+@pytest.mark.parametrize("hip", [0.7, 1.0, 1.4])
+def test_hemipelves_keep_the_model_shape_about_the_mocap_hips(hip):
+    """Whatever the hip width: each hip centre of the pelvis is the mocap's, the pelvis
+    scales as the femur, and the pelvis points outside the midline zone keep the model's
+    distances (times that scale) from their own hip centre; the map inverts and the two
+    halves never cross."""
+    sk = _proportioned(hip=hip)
+    cal = calibrate(sk)
+    rest = anatomical_rest_pose(sk, cal)
+    rp = rest_pose(sk, units="m")
+    k = scale_to_metres(sk)[0]
+    s_f = np.mean([sk.bone(p + "femur").length * k for p in "rl"]) / M.femur_length_m()
+    assert cal.scale("", "pelvis") == pytest.approx(s_f, rel=1e-12)
+    rng = np.random.default_rng(5)
+    hip_m = M.leg("hip_in_pelvis")
+    pts = hip_m + rng.uniform(-0.06, 0.06, (200, 3))
+    pts = pts[pts[:, 2] > cal.mount("", "pelvis").spread_zone_m]
+    for side in SIDES:
+        d = D if side == "left" else np.eye(3)
+        j = rp.index(sk.bone(side[0] + "hipjoint").name)
+        hip_w = rest.to_world("", "pelvis", d @ hip_m)[0]
+        np.testing.assert_allclose(hip_w, rp.ends[0, j], atol=1e-12)
+        w = rest.to_world("", "pelvis", pts @ d)[0]
+        np.testing.assert_allclose(np.linalg.norm(w - hip_w, axis=1),
+                                   s_f * np.linalg.norm(pts - hip_m, axis=1), rtol=1e-12)
+    mount = cal.mount("", "pelvis")
+    line = np.zeros((401, 3))
+    line[:, 2] = np.linspace(-0.2, 0.2, 401)
+    z = mount.shape(line)[:, 2]
+    assert np.all(np.diff(z) > 0)                                  # monotone: no crossing
+    np.testing.assert_allclose(mount.unshape(mount.shape(pts)), pts, atol=1e-12)
+    np.testing.assert_allclose(mount.unshape(mount.shape(line)), line, atol=1e-12)
+
+
+@pytest.mark.parametrize("tibia, foot", [(1.25, 1.0), (1.0, 0.65), (0.85, 1.15)])
+def test_knee_and_hindfoot_keep_the_model_shape_for_their_neighbours(tibia, foot):
+    """The tibia near the knee scales as the femur, the hindfoot (the heel, behind the
+    ankle) as the tibia, while the ankle and the MTP stay on the mocap joints."""
+    sk = _proportioned(tibia=tibia, foot=foot)
+    cal = calibrate(sk)
+    rest = anatomical_rest_pose(sk, cal)
+    rp = rest_pose(sk, units="m")
+    for side in SIDES:
+        s_f, s_t = cal.scale(side, "femur"), cal.scale(side, "tibia")
+        knee = M.leg("knee_in_tibia")
+        near = knee + np.array([0.0, -1e-3, 0.0])
+        kw, nw = rest.to_world(side, "tibia", np.stack([knee, near]))[0]
+        assert np.linalg.norm(nw - kw) == pytest.approx(s_f * 1e-3, rel=1e-3)
+        ja = rp.index(sk.bone(side[0] + "foot").name)
+        heel = M.leg("subtalar_in_talus") + np.array([-0.03, 0.0, 0.0])  # behind the ankle
+        ankle = rest.joint_centre(side, "ankle")[0]
+        hw = rest.to_world(side, "talus", heel)[0]
+        assert np.linalg.norm(hw - ankle) == pytest.approx(s_t * np.linalg.norm(heel),
+                                                          rel=1e-12)
+        assert np.linalg.norm(rest.joint_centre(side, "mtp")[0] - ankle) == pytest.approx(
+            np.linalg.norm(rp.ends[0, ja] - rp.starts[0, ja]), rel=1e-12)
+        for bone in ("tibia", "talus", "calcaneus"):
+            m = cal.mount(side, bone)
+            p = np.random.default_rng(2).uniform(-0.1, 0.1, (50, 3))
+            np.testing.assert_allclose(m.unshape(m.shape(p)), p, atol=1e-12)

@@ -20,7 +20,13 @@ Two steps, as the source presentation names them:
    * shoulder girdle (clavicle, scapula): the subject's jugular notch -> GH distance over
      the model's (0.171 m); CMU's ``rclavicle`` runs from the neck base to the shoulder
      joint, so GH is that bone's end;
-   * thorax: half the subject's GH-to-GH width over the model's (0.170 m).
+   * thorax: half the subject's GH-to-GH width over the model's (0.170 m);
+   * legs (LaiUhlrich2022 frames, :func:`_leg_mounts`): pelvis at the femur's scale with
+     each hemipelvis carried so its hip centre is the mocap's (a *spread*: CMU hip widths
+     are 0.77-1.38 of the model's where femurs are 0.85-1.07); femur, tibia and foot by
+     their bones, the tibia *tapering* from the femur's scale at the knee and the hindfoot
+     from the tibia's at the ankle (to the foot's at the ball), so the muscles keep the
+     model's lever arms about each joint for the segments they run along.
 
 2. **Align** the model's rest pose (arms hanging, elbows straight, palms forward; every
    body frame parallel to the thorax frame) with the ASF rest pose, which is read from
@@ -522,20 +528,24 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
 
     * pelvis on the root: z = from the left to the right hip centre (the ends of
       ``lhipjoint``/``rhipjoint``), y = the ``lowerback`` direction (else the root's rest
-      y axis) made perpendicular to z, x = y x z; scale = the geometric mean of the
-      hip-centre width over the model's and the mean femur length over the model's (see
-      the comment in the code); origin placed so the model's hip centres' midpoint is the
-      subject's;
+      y axis) made perpendicular to z, x = y x z; scale = the mean femur length over the
+      model's; origin placed so the model's hip centres' midpoint is the subject's; each
+      hemipelvis *spread* (:meth:`BoneMount.shape`) along z so that its hip centre is the
+      subject's (see the comment in the code);
     * femur on ``{l,r}femur``, origin at the hip centre: the minimal rotation taking the
       model's hip -> knee vector onto the bone's direction, then the twist making the
       model's knee axis parallel to the knee hinge (``tibia``'s single rotation dof);
     * tibia on ``tibia``: the minimal rotation of the model's knee -> ankle vector (carried
       by the femur alignment) onto the bone; the model's knee centre at the bone's start;
+      *tapered* (:meth:`BoneMount.shape`) from the femur's scale at the knee to the
+      tibia's (knee -> ankle) at the ankle;
     * talus and calcaneus on ``foot``: the minimal rotation of the model's ankle -> MTP
       vector onto the bone (ankle -> ball), then the twist about it making the model's
       mediolateral axis (z) parallel to the nearest of the foot's rotation-dof axes (CMU:
       ``rx``, the hinge the ASF gives; the model's own ankle axis is 10 deg oblique);
-      origin of the talus at the bone's start;
+      origin of the talus at the bone's start; tapered from the tibia's scale at the
+      ankle (the whole hindfoot: the heel lies behind it) to the foot's (ankle -> ball)
+      at the MTP;
     * toes on ``toes`` (origin at its start, the MTP; minimal rotation of the toes' +x
       onto its direction, twisted so the model's lateral axis lies along the nearest
       rotation-dof axis; on ``foot`` when there is no toes bone); scaled as the foot;
@@ -569,12 +579,12 @@ def _leg_mounts(skeleton: Skeleton, rest: object, mounts: dict, align: dict, twi
     # and glutei's origins too far from the hip for the femur (hip flexion misses at
     # +-30%: 37); by the geometric mean of width and femur, the model's hip centres sat up
     # to 1.6 cm medial of the mocap's, moving the medial muscles' adduction lever arms
-    # by as much (40 hip abduction misses); scaling the mediolateral axis by the width
-    # (an anisotropic pelvis) widens those lever arms by the width ratio.  Carrying each
-    # hemipelvis rigidly to its mocap hip keeps the model's shape about each hip centre at
-    # the femur's scale (every hip muscle's length change within +-30% of OpenSim's on
-    # every shared skeleton, 181/184 of the abduction changes within +-10%); the midline
-    # zone (the symphysis, sacrum and lumbar joint) takes up the difference
+    # by as much (40 hip abduction misses; within +-10%: 86/184 fusiform changes);
+    # scaling the mediolateral axis by the width (an anisotropic pelvis) widens those
+    # lever arms by the width ratio (2 misses, 101/184).  Carrying each hemipelvis rigidly
+    # to its mocap hip keeps the model's shape about each hip centre at the femur's scale
+    # (no miss, 181/184; at the geometric mean's scale 133/184); the midline zone (the
+    # symphysis, the sacrum's middle and the lumbar joint) takes up the difference
     femurs = [_joint(skeleton, _PREFIX[s] + "femur")[0] for s in SIDES]
     s_femur = float(np.mean([np.linalg.norm(ends[j] - starts[j]) for j in femurs])) \
         / model.femur_length_m()

@@ -7,7 +7,8 @@ Changes are relative to the sweep's 0 deg (the knee sweep at hip 90: to knee 0 a
 to each end of the sweep, as the model-space comparison (``docs/leg_muscles_model_space.md``)
 gives them; -dL/dtheta by central differences of +-0.5 deg at a quarter, half and three
 quarters of the sweep.  A maintenance/report module: ``python -m
-musclemotion.sample.leg_fidelity SHARED [ASF ...]`` prints the whole table (markdown).
+musclemotion.sample.leg_fidelity SHARED [ASF ...]`` prints the summary, the changes off
+by more than +-10% and the whole table (markdown).
 """
 
 from __future__ import annotations
@@ -178,6 +179,54 @@ def arm_misses(c: Comparison, tol: float, *, sized: bool = True
             if abs(o / k - t) > tol * max(abs(t), MIN_ARM_M)]
 
 
+#: the multi-belly leg muscles (their segments are rows of their own)
+MULTI = tuple(PARTS)
+
+
+def summary(results: dict[str, list[Comparison]], min_change: float = 0.05) -> str:
+    """Per sweep, how many changes (each end; OpenSim's at least ``min_change``) are within
+    +-10% and +-30% of OpenSim's, on the first skeleton and on all, for the fusiform rows
+    and the multi-belly segments (markdown)."""
+    names = list(results)
+    lines = [f"| sweep | rows | within ±10%: {names[0]} / all {len(names)} skeletons "
+             f"| within ±30%: {names[0]} / all |", "| --- | --- | ---: | ---: |"]
+    for sweep in SWEEPS:
+        for label, multi in (("fusiform", False), ("multi-belly", True)):
+            count = {n: [0, 0, 0] for n in names}
+            for n in names:
+                for c in results[n]:
+                    if c.sweep != sweep or c.muscle.startswith(MULTI) != multi:
+                        continue
+                    for o, t in c.changes:
+                        if abs(t) >= min_change:
+                            k = count[n]
+                            k[0] += 1
+                            k[1] += abs(o - t) <= 0.10 * abs(t)
+                            k[2] += abs(o - t) <= 0.30 * abs(t)
+            tot = [sum(count[n][i] for n in names) for i in range(3)]
+            if not tot[0]:
+                continue
+            f = count[names[0]]
+            lines.append(f"| {sweep.replace('_', ' ')} | {label} | {f[1]}/{f[0]} / "
+                         f"{tot[1]}/{tot[0]} | {f[2]}/{f[0]} / {tot[2]}/{tot[0]} |")
+    return "\n".join(lines)
+
+
+def misses(results: dict[str, list[Comparison]], tol: float = 0.10,
+           min_change: float = 0.05) -> str:
+    """Every change off OpenSim's by more than ``tol`` (OpenSim's at least
+    ``min_change``): skeleton, sweep, row, end, ours / OpenSim (markdown)."""
+    lines = ["| skeleton | sweep | row | to | ours / OpenSim |", "| --- | --- | --- | --- | ---: |"]
+    for n, res in results.items():
+        for c in res:
+            for e, (o, t) in enumerate(c.changes):
+                if abs(t) >= min_change and abs(o - t) > tol * abs(t):
+                    lines.append(f"| {n} | {c.sweep.replace('_', ' ')} | {c.key} | "
+                                 f"{'first' if e == 0 else 'last'} angle | "
+                                 f"{100 * o:+.1f}% / {100 * t:+.1f}% |")
+    return "\n".join(lines)
+
+
 def markdown(results: dict[str, list[Comparison]]) -> str:
     """The whole table: per sweep, per row, ours / OpenSim change to each end on the first
     skeleton, and the range of ours over all skeletons; -dL/dtheta likewise."""
@@ -221,7 +270,8 @@ def main(argv: list[str]) -> int:
             continue
         name = "sample" if asf == sample_paths()[0] else asf.stem
         results[name] = compare(sk, shared / "data" / "anatomy")
-    print(markdown(results))
+    print(summary(results), "", "Changes off OpenSim's by more than ±10%:", "",
+          misses(results), "", markdown(results), sep="\n")
     return 0
 
 

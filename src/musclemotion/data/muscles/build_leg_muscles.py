@@ -78,7 +78,7 @@ FUSIFORM = {
     "soleus": (0.5, 0.05, "tibia", (-1, 0, 0)),
     "tibialis_anterior": (0.9, 0.1, "tibia", (1, 0, 0.5)),
     "tibialis_posterior": (0.7, 0.1, "tibia", (-1, 0, 0)),
-    "peroneus_longus": (0.8, 0.1, "tibia", (0, 0, 1)),
+    "peroneus_longus": (0.8, 0.1, "tibia", (-0.5, 0, 1)),
     "sartorius": (0.5, 0.3, "femur", (1, 0, -0.5)),
     "gracilis": (0.5, 0.2, "femur", (0, 0, -1)),
     "iliacus": (0.6, 0.1, "pelvis", (1, 0, 0)),
@@ -102,10 +102,12 @@ MULTI = {
 #: shaft, the pelvic brim and ilium): their bellies sit off the path by one height semi-axis
 #: along the outward axis (``belly_offset``), so they lie on the bone instead of half inside
 #: it; chosen where more than 1% of belly surface points sank > 5 mm into a bone mesh on
-#: shared CMU takes (tests/test_plausible_bodies.py)
+#: shared CMU takes (tests/test_plausible_bodies.py); peroneus longus, whose path runs down
+#: the fibula, sits off it laterally and a little posteriorly (its outward vector; straight
+#: lateral left 3.3% of its points in bone on four takes, this 0.07%)
 BELLY_ON_BONE = ("tibialis_posterior", "soleus", "biceps_femoris_short", "vastus_lateralis",
                  "vastus_medialis", "iliacus", "psoas", "gluteus_maximus", "gluteus_medius",
-                 "adductor_magnus")
+                 "adductor_magnus", "peroneus_longus")
 QUADRANT = {"x": "+x", "-x": "-x", "y": "+y", "-y": "-y", "all": None}
 #: muscle length (cm; from the most proximal to the most distal fibres), Ward et al. 2009,
 #: Clin Orthop Relat Res 467:1074 (21 cadaver limbs, means; PMC2650051): the rest length of
