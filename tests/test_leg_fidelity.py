@@ -32,7 +32,7 @@ TOL = 0.30
 #: 10% off; the issue's examples are 10% and more)
 MIN_TESTED = 0.05
 #: the one-joint ankle muscles, whose -dL/dtheta over the knee sweeps is OpenSim's 0
-#: within 1.6-3.1 mm/rad (see test_arms_of_the_ankle_muscles_over_the_knee)
+#: within 1.5-2.7 mm (see test_arms_of_the_ankle_muscles_over_the_knee)
 ANKLE_ONLY = ("soleus", "tibialis_posterior", "peroneus_longus", "tibialis_anterior")
 KNEE = ("knee_flexion", "knee_flexion_hip90")
 
@@ -130,10 +130,11 @@ def test_arms_of_the_rows_a_sweep_does_not_move(asfamc_dir, anatomy_dir):
 
 @pytest.mark.shared
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: soleus, tibialis posterior and peroneus longus -dL/dtheta 1.6-3.1 mm at "
-    "knee 30 deg where OpenSim's is 0 (tolerance 1.5 mm), on every skeleton: the walker "
-    "knee's coupled internal rotation turns our tibia about its long axis while the foot "
-    "stays on the mocap foot (OpenSim turns the foot with the tibia)"))
+    "measured: -dL/dtheta (sized) 1.5-2.7 mm at knee 30 deg where OpenSim's is 0 "
+    "(tolerance 1.5 mm) for soleus and peroneus longus on every skeleton, tibialis "
+    "posterior on half: the walker knee's coupled internal rotation turns our tibia about "
+    "its long axis while the foot stays on the mocap foot (OpenSim turns the foot with the "
+    "tibia)"))
 def test_arms_of_the_ankle_muscles_over_the_knee(asfamc_dir, anatomy_dir):
     bad = [(name, c.sweep, c.key, m) for name, res in _skeletons(asfamc_dir, anatomy_dir)
            for c in res if c.sweep in KNEE and c.muscle in ANKLE_ONLY
