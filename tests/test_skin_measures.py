@@ -76,10 +76,10 @@ def test_clearance_at_bind(sample, binding):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured: min clearance 0.10 mm, 64 of 67024 points < 2 mm (gracilis and adductor "
-    "magnus 42 since the hemipelves sit on the mocap hips, triceps long, serratus anterior, "
-    "calcaneus; with the bellies offset out of the bones 46, before that 12: serratus "
-    "anterior and calcaneus, under faces where the push-out stopped at its cap); target "
-    ">= 2 mm"))
+    "magnus 42, 24 before the hemipelves sat on the mocap hips; triceps long, serratus "
+    "anterior, calcaneus; with the bellies offset out of the bones 46, before that 12: "
+    "serratus anterior and calcaneus, under faces where the push-out stopped at its cap); "
+    "target >= 2 mm"))
 def test_clearance_at_bind_reaches_2_mm(sample, binding):
     from musclemotion.skin.fit import inner_parts
     inner = inner_parts(sample[0], binding.bind_poses)
