@@ -31,9 +31,9 @@ TOL = 0.30
 #: changes smaller than this (relative) are not held to the +-30% (3.3% against 3.0% is
 #: 10% off; the issue's examples are 10% and more)
 MIN_TESTED = 0.05
-#: the one-joint ankle muscles, whose -dL/dtheta over the knee sweeps is OpenSim's 0
-#: within 1.5-2.7 mm (see test_arms_of_the_ankle_muscles_over_the_knee)
-ANKLE_ONLY = ("soleus", "tibialis_posterior", "peroneus_longus", "tibialis_anterior")
+#: the one-joint ankle muscles whose -dL/dtheta over the knee sweeps misses OpenSim's 0
+#: by 1.5-2.7 mm (see test_arms_of_the_ankle_muscles_over_the_knee)
+ANKLE_ONLY = ("soleus", "tibialis_posterior", "peroneus_longus")
 KNEE = ("knee_flexion", "knee_flexion_hip90")
 
 
