@@ -101,8 +101,11 @@ class AnatomyPoses:
     def to_world(self, side: str, bone: str, points: np.ndarray) -> np.ndarray:
         """Points in the RIGHT-side Holzbaur frame of ``bone`` (metres, model size) to world.
 
-        The forearm bones taper (:meth:`~musclemotion.anatomy.calibration.BoneMount.shape`):
-        near the elbow they take the humerus scale, at the wrist the forearm's.
+        Some bones are shaped first (:meth:`~musclemotion.anatomy.calibration.BoneMount.shape`):
+        the forearm bones taper (near the elbow the humerus scale, at the wrist the
+        forearm's), the tibia (the femur's scale at the knee, its own at the ankle), the
+        talus and calcaneus (the tibia's at the ankle, the foot's at the MTP); the pelvis
+        spreads (each hemipelvis carried so its hip centre is the mocap's).
 
         ``points`` ``[P, 3]`` -> ``[F, P, 3]`` world metres; a single point ``[3]`` gives
         ``[F, 3]``.  Left side: mirrored z -> -z in the local frame, then carried by the
