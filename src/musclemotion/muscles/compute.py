@@ -45,7 +45,7 @@ from .table import (
     Wrap,
     load_muscle_table,
 )
-from .wrapping import cumulative_length, points_at, wrap_cylinder, wrap_sphere
+from .wrapping import path_lengths, points_along, wrap_cylinder, wrap_sphere
 
 SIDES = ("right", "left")
 _BASIS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -246,9 +246,11 @@ def _tile(a: np.ndarray, s: int) -> np.ndarray:
 
 
 def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int = 6) -> dict:
-    """World paths of one side, per muscle.  Batches are segment-major: ``path``
-    [S, F, P, 3], ``cum`` [S, F, P]; ``length`` [F, S], ``first``/``second`` [F, S, 3] (views);
-    plus the GH and AC centres and each muscle's outward vector, [F, 3]."""
+    """World paths of one side, per muscle.  Batches are point-major over segment-major
+    polylines: ``path`` [P, S * F, 3] (each path point of every segment and frame one
+    contiguous block, so the wraps write their samples straight into it), ``cum``
+    [P, S * F]; ``length`` [F, S], ``first``/``second`` [F, S, 3] (views); plus the GH and
+    AC centres and each muscle's outward vector, [F, 3]."""
     w = comp.world(anatomy, side)                    # [P, F, 3]
 
     def get(i: Id) -> np.ndarray:
@@ -284,46 +286,56 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
         # the segments' points are banked consecutively)
         pts = [w[t].reshape(-1, 3) for t in takes]
         sg0 = comp.rows[segs[0]][1]
-        pieces: list[np.ndarray] = [pts[0][:, None]]
-        if m.kind == "multi_attachment" and m.control_points > 0:
+        cones = m.kind == "multi_attachment" and m.control_points > 0
+        seg_specs = [comp.rows[r][1] for r in segs]
+        # chains[leg][k]: the k-th wrap of this leg, one Wrap per segment
+        chains = [[tuple(sg.wraps[i] for sg in seg_specs)
+                   for i, wr in enumerate(sg0.wraps) if wr.leg == leg]
+                  for leg in range(len(pts) - 1)]
+        p_max = (m.control_points + 2 if cones else
+                 len(pts) + sum(_leg_points(comp, ch[0], wrap_samples)
+                                for chain in chains for ch in chain))
+        # at most p_max points; a leg that wraps in no frame adds none, and the leading
+        # rows of a point-major buffer are a contiguous view
+        path = np.empty((p_max, s_n * f, 3))
+        path[0] = pts[0]
+        j = 1
+        if cones:
             c, ax, radii = surface(m.control_surface)       # [F, ...], shared by segments
-            ctrl = multi_attachment.control_points(pts[0].reshape(s_n, f, 3),
-                                                   pts[-1].reshape(s_n, f, 3),
-                                                   m.control_points, c, ax, radii,
-                                                   m.control_push)
-            pieces.append(ctrl.reshape(s_n * f, m.control_points, 3))
-            pieces.append(pts[-1][:, None])
+            n_c = m.control_points
+            multi_attachment.control_points(
+                pts[0].reshape(s_n, f, 3), pts[-1].reshape(s_n, f, 3), n_c, c, ax, radii,
+                m.control_push, out=path[1:1 + n_c].reshape(n_c, s_n, f, 3))
+            path[1 + n_c] = pts[-1]
+            j = n_c + 2
         else:
-            seg_specs = [comp.rows[r][1] for r in segs]
-            for leg in range(len(pts) - 1):
-                # chain[k]: the k-th wrap of this leg, one Wrap per segment
-                chain = [tuple(sg.wraps[i] for sg in seg_specs)
-                         for i, wr in enumerate(sg0.wraps) if wr.leg == leg]
+            for leg, chain in enumerate(chains):
                 if len(chain) == 1 and len(set(chain[0])) == 1:
                     wr = chain[0][0]
                     leg_key = (wr, tuple(idx[:, leg]), tuple(idx[:, leg + 1]))
-                    if leg_key not in legs:
+                    n_w = _leg_points(comp, wr, wrap_samples)
+                    if leg_key in legs:
+                        done = legs[leg_key]
+                        if done is not None:
+                            path[j:j + n_w] = done
+                            j += n_w
+                    else:
                         # legs that wrap in no frame of this take get no points between
-                        legs[leg_key] = _wrap_leg(comp, wr, surface_tiled(wr.surface, s_n),
-                                                  pts[leg], pts[leg + 1], wrap_samples,
-                                                  lazy=True)
-                    if legs[leg_key] is not None:
-                        pieces.append(legs[leg_key])
+                        done = _wrap_leg(comp, wr, surface_tiled(wr.surface, s_n), pts[leg],
+                                         pts[leg + 1], wrap_samples, lazy=True,
+                                         out=path[j:j + n_w])
+                        legs[leg_key] = done
+                        if done is not None:
+                            j += n_w
                 elif chain:
-                    pieces.extend(_wrap_chain(comp, chain, surface, surface_tiled, pts[leg],
-                                              pts[leg + 1], f, wrap_samples))
-                pieces.append(pts[leg + 1][:, None])
-        # one C-ordered buffer (np.concatenate would follow the pieces' memory order)
-        path = np.empty((s_n * f, sum(pc.shape[1] for pc in pieces), 3))
-        j = 0
-        for pc in pieces:
-            path[:, j:j + pc.shape[1]] = pc
-            j += pc.shape[1]
-        cum = cumulative_length(path)
-        p_n = path.shape[1]
-        muscles.append({"muscle": m, "rows": segs, "path": path.reshape(s_n, f, p_n, 3),
-                        "cum": cum.reshape(s_n, f, p_n),
-                        "length": cum[:, -1].reshape(s_n, f).T,
+                    j = _wrap_chain(comp, chain, surface, surface_tiled, pts[leg],
+                                    pts[leg + 1], f, wrap_samples, path, j)
+                path[j] = pts[leg + 1]
+                j += 1
+        path = path[:j]
+        cum = path_lengths(path)
+        muscles.append({"muscle": m, "rows": segs, "path": path, "cum": cum,
+                        "length": cum[-1].reshape(s_n, f).T,
                         "first": pts[0].reshape(s_n, f, 3).transpose(1, 0, 2),
                         "second": pts[-1].reshape(s_n, f, 3).transpose(1, 0, 2)})
     outward = {name: get(b) - get(a) for name, (a, b) in comp.outward.items()}
@@ -376,10 +388,20 @@ def _posed_part(table: MuscleTable, *anatomies: Any) -> MuscleTable:
     return hit[1]
 
 
+def _leg_points(comp: _Compiled, wr: Wrap, wrap_samples: int) -> int:
+    """How many points :func:`_wrap_leg` puts between the ends of a leg over ``wr``."""
+    kind = comp.surfaces[wr.surface][0].type
+    return wrap_samples if kind == "cylinder" else max(wrap_samples - 2, 3) \
+        if kind == "sphere" else 1
+
+
 def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray | None, ...], p: np.ndarray,
-              q: np.ndarray, wrap_samples: int, *, lazy: bool) -> np.ndarray | None:
+              q: np.ndarray, wrap_samples: int, *, lazy: bool, out: np.ndarray
+              ) -> np.ndarray | None:
     """The points between ``p`` and ``q`` [N, 3] of one leg over the surface of ``wr``
-    (``surf`` = its world centre [N, 3], unit axes [N, 3, 3] and radii [N, 3])."""
+    (``surf`` = its world centre [N, 3], unit axes [N, 3, 3] and radii [N, 3]), written
+    sample-major into ``out`` [n, N, 3] (n = :func:`_leg_points`) and returned; ``None``
+    (``out`` untouched) when ``lazy`` and the leg wraps in no frame."""
     s = comp.surfaces[wr.surface][0]
     c, ax, radii = surf
     if s.type == "cylinder":
@@ -387,15 +409,17 @@ def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray | None, ...], p:
                              0.5 * (radii[:, 0] + radii[:, 1]), wr.direction, wrap_samples,
                              lazy=lazy, quadrant=wr.quadrant,
                              length_m=s.length_m * float(np.mean(radii[:, 0]))
-                             / max(float(s.radii_m[0]), 1e-12))
+                             / max(float(s.radii_m[0]), 1e-12), out=out)
     if s.type == "sphere":          # needs only the centre and mean radius (ax may be None)
-        return wrap_sphere(p, q, c, radii.mean(axis=1), max(wrap_samples - 2, 3), lazy=lazy)
+        return wrap_sphere(p, q, c, radii.mean(axis=1), max(wrap_samples - 2, 3), lazy=lazy,
+                           out=out)
     # an ellipsoid on a leg: push the leg's midpoint out of it
-    return multi_attachment.control_points(p, q, 1, c, ax, radii)
+    return multi_attachment.control_points(p, q, 1, c, ax, radii, out=out)
 
 
 def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, surface_tiled,
-                p: np.ndarray, q: np.ndarray, f: int, wrap_samples: int) -> list[np.ndarray]:
+                p: np.ndarray, q: np.ndarray, f: int, wrap_samples: int, path: np.ndarray,
+                j: int) -> int:
     """A leg from ``p`` to ``q`` [S * F, 3] (segment-major) over several surfaces in turn,
     or over surfaces that differ between the segments: ``chain[k]`` = the k-th wrap, one
     per segment.  Each wrap runs between the end of the previous one and the start of the
@@ -403,29 +427,35 @@ def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, surface
     re-wraps each object on the path the others left); every piece has the same points in
     every frame (straight samples where it does not wrap).  ``surface(name)``: a surface's
     world centre, axes and radii [F, ...]; ``surface_tiled(name, S)``: the same tiled
-    segment-major [S * F, ...] (both remembered per side)."""
+    segment-major [S * F, ...] (both remembered per side).  The pieces are written into
+    the point-major ``path`` [P, S * F, 3] from row ``j`` on; returns the row after them."""
     s_n = len(chain[0])
+    arcs: list[np.ndarray] = []
+    for wraps in chain:                                 # each piece's rows of the buffer
+        n_w = _leg_points(comp, wraps[0], wrap_samples)
+        arcs.append(path[j:j + n_w])
+        j += n_w
 
-    def one(k: int, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-        wraps = chain[k]
+    def one(k: int, start: np.ndarray, end: np.ndarray) -> None:
+        wraps, out = chain[k], arcs[k]
         if len(set(wraps)) == 1:
-            return _wrap_leg(comp, wraps[0], surface_tiled(wraps[0].surface, s_n), start, end,
-                             wrap_samples, lazy=False)
-        # segments over different surfaces: one call each
-        return np.concatenate([
-            _wrap_leg(comp, wr, surface(wr.surface), start[j * f:(j + 1) * f],
-                      end[j * f:(j + 1) * f], wrap_samples, lazy=False)
-            for j, wr in enumerate(wraps)])
+            _wrap_leg(comp, wraps[0], surface_tiled(wraps[0].surface, s_n), start, end,
+                      wrap_samples, lazy=False, out=out)
+            return
+        for i, wr in enumerate(wraps):                   # segments over different surfaces
+            _wrap_leg(comp, wr, surface(wr.surface), start[i * f:(i + 1) * f],
+                      end[i * f:(i + 1) * f], wrap_samples, lazy=False,
+                      out=out[:, i * f:(i + 1) * f])
 
     # each surface but the first alone on the straight leg (the first pass starts with the
-    # first between the leg's start and the second), then each between its neighbours
-    arcs = [None] + [one(k, p, q) for k in range(1, len(chain))]
+    # first between the leg's start and the second), then each between its neighbours;
+    # a piece is written over in place (its neighbours' rows are the only ones read)
+    for k in range(1, len(chain)):
+        one(k, p, q)
     for _ in range(_CHAIN_ITERATIONS if len(chain) > 1 else 1):
         for k in range(len(chain)):
-            start = p if k == 0 else arcs[k - 1][:, -1]
-            end = q if k + 1 == len(chain) else arcs[k + 1][:, 0]
-            arcs[k] = one(k, start, end)
-    return arcs
+            one(k, p if k == 0 else arcs[k - 1][-1], q if k + 1 == len(chain) else arcs[k + 1][0])
+    return j
 
 
 def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | None = None,
@@ -564,8 +594,8 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
     m: MuscleSpec = g["muscle"]
     f, s_n = g["length"].shape
     ks = range(cols.start, cols.stop)
-    for j, k in enumerate(ks):
-        paths[keys[k]] = g["path"][j]
+    for j, k in enumerate(ks):              # [F, P, 3] views of the point-major buffer
+        paths[keys[k]] = g["path"][:, j * f:(j + 1) * f].transpose(1, 0, 2)
     if m.kind == "multi_attachment":
         centre[:, cols] = g["first"]
         multi_attachment.cone_frames(g["first"], g["second"], geo["gh"], geo["ac"],
@@ -579,15 +609,17 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
     t_len = out["tendon_length_m"][:, cols]
     prox = m.proximal_tendon_share * t_len
     dist = t_len - prox
-    p_n = g["path"].shape[2]
-    path = g["path"].reshape(s_n * f, p_n, 3)                          # segment-major
-    cum = g["cum"].reshape(s_n * f, p_n)
-    marks = np.stack([prox.T, (prox + 0.5 * belly).T, (ell - dist).T], axis=-1).reshape(-1, 3)
-    e0, mid, e1 = np.moveaxis(points_at(path, cum, marks), 1, 0)      # [S * F, 3] each
+    path, cum = g["path"], g["cum"]              # [P, S * F, 3], [P, S * F]: point-major
+    marks = np.empty((3, s_n, f))
+    marks[0] = prox.T
+    marks[1] = (prox + 0.5 * belly).T
+    marks[2] = (ell - dist).T
+    e0, mid, e1 = points_along(path, cum, marks.reshape(3, s_n * f))  # [S * F, 3] each
     if m.kind == "multi_belly":
         tp_rest = m.proximal_tendon_share * tendon_rest[cols]
-        rest_mid = points_at(r["path"][:, 0], r["cum"][:, 0],
-                             (tp_rest + 0.5 * belly_rest[cols])[:, None])[:, 0]     # [S, 3]
+        fr = r["length"].shape[0]                # frame 0 of each segment at rest
+        rest_mid = points_along(r["path"][:, ::fr], r["cum"][:, ::fr],
+                                (tp_rest + 0.5 * belly_rest[cols])[None, :])[0]     # [S, 3]
         sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None],
                                          rest["inner"][m.name])
         multi_belly.segment_frames(g["first"], g["second"], sign, out=rotation[:, cols])
@@ -616,17 +648,18 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
 
 def _tendon_part(path: np.ndarray, cum: np.ndarray, split: np.ndarray, split_point: np.ndarray,
                  *, proximal: bool) -> np.ndarray:
-    """The path from its start to arc length ``split`` (proximal) or from ``split`` to its
-    end (distal), ``[F, n, 3]``: path vertices on the tendon's side of the split, the others
-    collapsed onto the split point; vertices never on that side are dropped."""
-    inside = cum < split[:, None] if proximal else cum > split[:, None]
-    keep = np.flatnonzero(inside.any(axis=0))
+    """The path (point-major, ``path`` [P, N, 3], ``cum`` [P, N]) from its start to arc
+    length ``split`` [N] (proximal) or from ``split`` to its end (distal), ``[N, n, 3]``:
+    path vertices on the tendon's side of the split, the others collapsed onto the split
+    point [N, 3]; vertices never on that side are dropped."""
+    inside = cum < split[None, :] if proximal else cum > split[None, :]
+    keep = np.flatnonzero(inside.any(axis=1))
     if len(keep) and keep[-1] - keep[0] + 1 == len(keep):    # a run of vertices: a view
         keep = slice(int(keep[0]), int(keep[-1]) + 1)
-    pts = np.empty((path.shape[0], len(range(path.shape[1])[keep]) + 1, 3))
+    pts = np.empty((path.shape[1], len(range(path.shape[0])[keep]) + 1, 3))
     body = pts[:, :-1] if proximal else pts[:, 1:]
-    body[...] = path[:, keep]
-    outside = inside[:, keep]                         # a view or a copy: inside unused after
+    body[...] = path[keep].transpose(1, 0, 2)
+    outside = inside[keep].T                          # a view or a copy: inside unused after
     np.logical_not(outside, out=outside)
     np.copyto(body, split_point[:, None, :], where=outside[:, :, None])
     if proximal:

@@ -32,7 +32,8 @@ def cone_frames(origin: np.ndarray, insertion: np.ndarray, joint: np.ndarray,
 
 
 def control_points(origin: np.ndarray, insertion: np.ndarray, n: int, centre: np.ndarray,
-                   axes: np.ndarray, radii: np.ndarray, push: str = "radial") -> np.ndarray:
+                   axes: np.ndarray, radii: np.ndarray, push: str = "radial",
+                   out: np.ndarray | None = None) -> np.ndarray:
     """``[..., F, n, 3]`` control points: the chord points at ``k/(n+1)`` from ``origin`` to
     ``insertion`` [..., F, 3], pushed out of the (thorax) ellipsoid ``centre`` [F, 3],
     ``axes`` [F, 3, 3], ``radii`` [F, 3] when they fall inside it, so the cone lies on the
@@ -42,49 +43,68 @@ def control_points(origin: np.ndarray, insertion: np.ndarray, n: int, centre: np
     ``"side"`` moves every point of a chord the same way, away from the chord's point
     nearest the centre (in the ellipsoid's unit-sphere coordinates), so a chord that
     passes near the centre goes round one side instead of zig-zagging through it (the
-    trunk fans, whose chords cross the chest from the spine or the ribs)."""
+    trunk fans, whose chords cross the chest from the spine or the ribs).
+
+    ``out``: an ``[n, ..., F, 3]`` buffer (sample-major, e.g. rows of a point-major path
+    buffer) to write the points into and return instead."""
     t = np.arange(1, n + 1) / (n + 1)
     if push != "radial":
-        return push_aside_of_ellipsoid(origin, insertion, t, centre, axes, radii)
+        blk = push_aside_of_ellipsoid(origin, insertion, t, centre, axes, radii, out)
+        return blk if out is not None else np.moveaxis(blk, 0, -2)
     chord = np.multiply.outer(t, insertion - origin)          # [n, ..., F, 3]: one pass each
     chord += origin
-    return push_out_of_ellipsoid(np.moveaxis(chord, 0, -2), centre, axes, radii)
-
-
-def _apply(m: np.ndarray, v: np.ndarray, transpose: bool) -> np.ndarray:
-    """``m @ v`` (or ``m^T @ v``) for ``m`` [F, 3, 3] and ``v`` [..., F, P, 3], as three
-    broadcast multiply-adds (einsum with these leading axes takes a slow path)."""
-    mt = np.swapaxes(m, 1, 2) if transpose else m
-    out = v[..., 0, None] * mt[:, None, :, 0]
-    out += v[..., 1, None] * mt[:, None, :, 1]
-    out += v[..., 2, None] * mt[:, None, :, 2]
+    pts = push_out_of_ellipsoid(np.moveaxis(chord, 0, -2), centre, axes, radii)
+    if out is None:
+        return pts
+    out[...] = np.moveaxis(pts, -2, 0)
     return out
 
 
 def push_aside_of_ellipsoid(origin: np.ndarray, insertion: np.ndarray, t: np.ndarray,
-                            centre: np.ndarray, axes: np.ndarray, radii: np.ndarray
-                            ) -> np.ndarray:
-    """``[..., F, n, 3]``: the points at fractions ``t`` [n] of the chords ``origin`` ->
-    ``insertion`` [..., F, 3], those inside the ellipsoid moved onto its surface along
-    one direction per chord (see :func:`control_points`, ``push="side"``)."""
-    ends = np.stack([origin, insertion], axis=-2) - centre[:, None, :]   # [..., F, 2, 3]
-    loc = _apply(axes, ends, transpose=True) / radii[:, None, :]        # unit-sphere coords
-    a, ab = loc[..., 0, :], loc[..., 1, :] - loc[..., 0, :]
-    s = np.clip(-np.einsum("...i,...i->...", a, ab)
-                / np.maximum(np.einsum("...i,...i->...", ab, ab), 1e-24), 0.0, 1.0)
-    m = a + s[..., None] * ab                                   # nearest chord point
-    mn = np.linalg.norm(m, axis=-1, keepdims=True)
+                            centre: np.ndarray, axes: np.ndarray, radii: np.ndarray,
+                            out: np.ndarray | None = None) -> np.ndarray:
+    """``[n, ..., F, 3]`` (sample-major): the points at fractions ``t`` [n] of the chords
+    ``origin`` -> ``insertion`` [..., F, 3], those inside the ellipsoid moved onto its
+    surface along one direction per chord (see :func:`control_points`, ``push="side"``);
+    written into ``out`` when given.
+
+    Computed per coordinate on ``[..., F]`` arrays (the ellipsoid's frame applied as
+    three multiply-adds per axis), so no step gathers or reshapes ``[..., 3]`` rows."""
+    shape = np.broadcast_shapes(origin.shape, insertion.shape)
+    if out is None:
+        out = np.empty((len(t), *shape))
+
+    def local(x: np.ndarray) -> list[np.ndarray]:        # unit-sphere coordinates, [..., F]
+        d = x - centre
+        return [(d[..., 0] * axes[:, 0, k] + d[..., 1] * axes[:, 1, k]
+                 + d[..., 2] * axes[:, 2, k]) / radii[:, k] for k in range(3)]
+
+    a, b = local(origin), local(insertion)
+    ab = [b[k] - a[k] for k in range(3)]
+    s = -(a[0] * ab[0] + a[1] * ab[1] + a[2] * ab[2])
+    s /= np.maximum(ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2], 1e-24)
+    np.clip(s, 0.0, 1.0, out=s)
+    m = [a[k] + s * ab[k] for k in range(3)]                  # nearest chord point
+    mn = np.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
     # a chord through the centre itself: go round on the side of its perpendicular that
-    # points towards +x of the ellipsoid (anterior for the thorax)
-    alt = np.cross(ab, np.cross(np.array([1.0, 0.0, 0.0]), ab))
-    alt /= np.maximum(np.linalg.norm(alt, axis=-1, keepdims=True), 1e-12)
-    d = np.where(mn > 1e-9, m / np.maximum(mn, 1e-12), alt)[..., None, :]   # [..., F, 1, 3]
-    u = a[..., None, :] + t[:, None] * ab[..., None, :]          # [..., F, n, 3] chord
-    ud = np.einsum("...i,...i->...", u, d)
-    uu = np.einsum("...i,...i->...", u, u)
-    step = np.where(uu < 1.0, -ud + np.sqrt(np.maximum(ud * ud - uu + 1.0, 0.0)), 0.0)
-    u += step[..., None] * d                                     # on the sphere, or as was
-    u *= radii[:, None, :]
-    out = _apply(axes, u, transpose=False)
-    out += centre[:, None, :]
+    # points towards +x of the ellipsoid (anterior for the thorax): ab x (x x ab)
+    alt = [ab[1] * ab[1] + ab[2] * ab[2], -ab[0] * ab[1], -ab[0] * ab[2]]
+    alt_n = np.maximum(np.sqrt(alt[0] * alt[0] + alt[1] * alt[1] + alt[2] * alt[2]), 1e-12)
+    far = mn > 1e-9
+    mn = np.maximum(mn, 1e-12)
+    d = [np.where(far, m[k] / mn, alt[k] / alt_n) for k in range(3)]
+    for i, ti in enumerate(t):                                 # over the n points, not frames
+        u = [a[k] + ti * ab[k] for k in range(3)]
+        ud = u[0] * d[0] + u[1] * d[1] + u[2] * d[2]
+        uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
+        root = ud * ud - uu + 1.0
+        np.maximum(root, 0.0, out=root)
+        np.sqrt(root, out=root)
+        root -= ud
+        step = np.where(uu < 1.0, root, 0.0)                   # on the sphere, or as was
+        u = [(u[k] + step * d[k]) * radii[:, k] for k in range(3)]
+        o = out[i]
+        for j in range(3):
+            o[..., j] = u[0] * axes[:, j, 0] + u[1] * axes[:, j, 1] + u[2] * axes[:, j, 2]
+            o[..., j] += centre[:, j]
     return out

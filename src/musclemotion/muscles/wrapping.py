@@ -21,11 +21,15 @@ import numpy as np
 _EPS = 1e-12
 
 
-def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a . b`` along the last axis (length 3, broadcasting): one einsum, several times
-    faster than ``np.sum(a * b, axis=-1)`` on ``[N, 3]`` batches (no temporary, no
-    reduction over a 3-long axis)."""
-    return np.einsum("...i,...i->...", a, b)
+def dot(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``a . b`` along the last axis (length 3, broadcasting), written into ``out`` when
+    given: three products of strided coordinate views summed in place, about 3 times
+    faster than ``np.einsum("ni,ni->n")`` on ``[N, 3]`` batches and 10 times faster than
+    ``np.sum(a * b, axis=-1)`` (no reduction over a 3-long axis)."""
+    out = np.multiply(a[..., 0], b[..., 0], out=out)
+    out += a[..., 1] * b[..., 1]
+    out += a[..., 2] * b[..., 2]
+    return out
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -78,22 +82,25 @@ def stack_columns(x: np.ndarray, y: np.ndarray, z: np.ndarray,
     return out
 
 
-def _straight(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
-    """``[F, n, 3]`` points at ``k / (n + 1)``, k = 1..n, on the segments p -> q [F, 3] (a
-    view of an ``[n, F, 3]`` block: each sample is one contiguous pass)."""
-    return _straight_block(p, q, n).transpose(1, 0, 2)
-
-
-def _straight_block(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
-    """The points of :func:`_straight` sample-major, ``[n, F, 3]`` (C order)."""
+def _straight_block(p: np.ndarray, q: np.ndarray, n: int,
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """``[n, F, 3]`` (sample-major, C order) points at ``k / (n + 1)``, k = 1..n, on the
+    segments p -> q [F, 3], written into ``out`` when given."""
     t = np.arange(1, n + 1) / (n + 1)
-    out = np.multiply.outer(t, q - p)
+    out = np.multiply.outer(t, q - p, out=out)
     out += p
     return out
 
 
+def _result(out: np.ndarray, given: bool) -> np.ndarray:
+    """A wrap's ``[n, F, 3]`` sample-major block as returned: itself when the caller gave
+    the buffer (``out=``), else the frame-major view ``[F, n, 3]``."""
+    return out if given else out.transpose(1, 0, 2)
+
+
 def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.ndarray | float,
-                n: int = 9, *, lazy: bool = False) -> np.ndarray | None:
+                n: int = 9, *, lazy: bool = False,
+                out: np.ndarray | None = None) -> np.ndarray | None:
     """The shortest path from ``p`` to ``q`` [F, 3] around a sphere (``centre`` [F, 3],
     ``radius`` metres, scalar or [F]): ``[F, n, 3]`` points between p and q.
 
@@ -102,8 +109,11 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     inside the sphere, the sphere shrinks to pass through it (so the length stays
     continuous; this happens when a subject's scapula is scaled much smaller than its
     humerus).  ``lazy=True``: return ``None`` when the leg wraps in no frame (no points
-    needed between p and q).
+    needed between p and q).  ``out``: an ``[n, F, 3]`` buffer (sample-major, e.g. rows of a
+    point-major path buffer) to write the points into and return instead (untouched when
+    ``lazy`` and the leg wraps in no frame).
     """
+    given = out is not None
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
     dp = _norm(rp)
@@ -129,11 +139,11 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     near += rp_m
     cand = maybe[dot(near, near) < r_m * r_m]
     if len(cand) == 0:
-        return None if lazy else _straight(p, q, n)
+        return None if lazy else _result(_straight_block(p, q, n, out), given)
     rp, rq, dp, dq, r = rp[cand], rq[cand], dp[cand], dq[cand], r[cand]
     e1 = rp / np.maximum(dp, _EPS)[:, None]
-    perp = rq - np.einsum("ni,ni->n", rq, e1)[:, None] * e1
-    pn = np.sqrt(np.einsum("ni,ni->n", perp, perp))
+    perp = rq - dot(rq, e1)[:, None] * e1
+    pn = _norm(perp)
     e2 = perp / np.maximum(pn, _EPS)[:, None]
     bad = np.flatnonzero(pn <= 1e-12)
     if len(bad):        # q on the line through p and the centre: any perpendicular will do
@@ -141,11 +151,11 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
         alt2 = np.cross(e1[bad], np.array([1.0, 0.0, 0.0]))
         alt = np.where((np.linalg.norm(alt, axis=-1) > 1e-6)[:, None], alt, alt2)
         e2[bad] = unit(alt)
-    theta_q = np.arctan2(pn, np.einsum("ni,ni->n", rq, e1))
+    theta_q = np.arctan2(pn, dot(rq, e1))
     ap = np.arccos(np.clip(r / np.maximum(dp, _EPS), -1.0, 1.0))
     aq = np.arccos(np.clip(r / np.maximum(dq, _EPS), -1.0, 1.0))
     phi = np.maximum(theta_q - ap - aq, 0.0)
-    out = _straight_block(p, q, n)                        # [n, F, 3]
+    out = _straight_block(p, q, n, out)                   # [n, F, 3]
     # a candidate whose arc is empty (phi = 0) lies on the straight line anyway
     wrap = np.flatnonzero(phi > 0)
     if len(wrap):
@@ -159,14 +169,15 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
         blk += centre[rows]
         blk += b.T[:, :, None] * e2
         out[:, rows] = blk
-    return out.transpose(1, 0, 2)
+    return _result(out, given)
 
 
 def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarray,
                   ey: np.ndarray, ez: np.ndarray, radius: np.ndarray | float,
                   direction: int = 0, n: int = 9, *, lazy: bool = False,
                   quadrant: tuple[int, int] | None = None,
-                  length_m: float = np.inf) -> np.ndarray | None:
+                  length_m: float = np.inf,
+                  out: np.ndarray | None = None) -> np.ndarray | None:
     """The path from ``p`` to ``q`` [F, 3] around an infinite cylinder whose axis runs along
     ``ez`` through ``centre`` (``ex``, ``ey``, ``ez`` [F, 3] unit local axes in world,
     ``radius`` metres): ``[F, n, 3]`` points between p and q.
@@ -188,7 +199,11 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     choice among the four tangent points), the arc possibly longer than half a turn.
     ``length_m``: the cylinder's length; as in OpenSim no wrap when both tangent points lie
     beyond its ends.
+
+    ``out``: an ``[n, F, 3]`` buffer (sample-major) to write the points into and return
+    instead (untouched when ``lazy`` and the leg wraps in no frame).
     """
+    given = out is not None
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
     px, py, hp = (dot(rp, e) for e in (ex, ey, ez))
@@ -223,7 +238,7 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
         half = 0.5 * length_m
         w = w[(np.abs(h1) <= half) | (np.abs(h2) <= half)]
     if len(w) == 0:
-        return None if lazy else _straight(p, q, n)
+        return None if lazy else _result(_straight_block(p, q, n, out), given)
     every = len(w) == len(p)
     if every:                           # every frame wraps: views, not gathered copies
         w = slice(None)
@@ -237,16 +252,20 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     h = hp[w, None] + (hq - hp)[w, None] * along
     rr = r[:, None] * rad_f
     a, b = rr * np.cos(beta), rr * np.sin(beta)           # [W, n] along ex, ey
-    # [n, W, 3], sample-major, summed in the order c + a ex + b ey + h ez
-    blk = np.multiply(a.T[:, :, None], ex[w])
+    # [n, W, 3], sample-major, summed in the order c + a ex + b ey + h ez (every frame
+    # wrapping: straight into the result)
+    blk = out if every and given else None
+    blk = np.multiply(a.T[:, :, None], ex[w], out=blk)
     blk += centre[w]
-    blk += b.T[:, :, None] * ey[w]
-    blk += h.T[:, :, None] * ez[w]
+    tmp = np.multiply(b.T[:, :, None], ey[w])
+    blk += tmp
+    np.multiply(h.T[:, :, None], ez[w], out=tmp)
+    blk += tmp
     if every:                           # no straight samples to keep
-        return blk.transpose(1, 0, 2)
-    out = _straight_block(p, q, n)                        # [n, F, 3]; w rows replaced
+        return _result(blk, given)
+    out = _straight_block(p, q, n, out)                   # [n, F, 3]; w rows replaced
     out[:, w] = blk
-    return out.transpose(1, 0, 2)
+    return _result(out, given)
 
 
 def _quadrant_side(px: np.ndarray, py: np.ndarray, qx: np.ndarray, qy: np.ndarray,
@@ -307,35 +326,44 @@ def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
     return out
 
 
-def cumulative_length(path: np.ndarray) -> np.ndarray:
-    """``[F, P]`` arc length from the first point of each polyline ``path`` [F, P, 3]."""
-    n_b, p = path.shape[:2]
-    cum = np.empty((n_b, p))
-    if n_b * p == 0:
+def path_lengths(path: np.ndarray) -> np.ndarray:
+    """``[P, N]`` arc length from the first point of each of N polylines given point-major,
+    ``path`` [P, N, 3] (one contiguous pass per point: the layout the muscle paths are
+    built in)."""
+    p_n, n_b = path.shape[:2]
+    cum = np.empty((p_n, n_b))
+    if p_n * n_b == 0:
         return cum
-    # differences of consecutive points of the whole (flat) buffer in one 1-D pass; those
-    # that straddle two polylines land in column P - 1 and are dropped
-    flat = path.reshape(-1)
-    d = (flat[3:] - flat[:-3]).reshape(-1, 3)
-    seg = np.empty(n_b * p)
-    np.einsum("ni,ni->n", d, d, out=seg[:-1])
-    seg = seg.reshape(n_b, p)[:, :-1]
-    cum[:, 0] = 0.0
-    np.cumsum(np.sqrt(seg, out=seg), axis=1, out=cum[:, 1:])
+    cum[0] = 0.0
+    d = np.empty((n_b, 3))
+    for j in range(1, p_n):                      # over the points of a path, not frames
+        np.subtract(path[j], path[j - 1], out=d)
+        seg = cum[j]
+        dot(d, d, out=seg)
+        np.sqrt(seg, out=seg)
+        seg += cum[j - 1]
     return cum
 
 
-def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Points at arc lengths ``s`` [F, n] (metres from the start) on polylines ``path``
-    [F, P, 3] with cumulative lengths ``cum`` [F, P]: ``[F, n, 3]`` (clamped to the ends)."""
-    n_b, p = path.shape[:2]
+def cumulative_length(path: np.ndarray) -> np.ndarray:
+    """``[F, P]`` arc length from the first point of each polyline ``path`` [F, P, 3]
+    (:func:`path_lengths` of the point-major view)."""
+    return path_lengths(path.transpose(1, 0, 2)).T
+
+
+def points_along(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points at arc lengths ``s`` [m, N] (metres from the start) on N polylines given
+    point-major, ``path`` [P, N, 3] with cumulative lengths ``cum`` [P, N]
+    (:func:`path_lengths`): ``[m, N, 3]`` (clamped to the ends)."""
+    p_n, n_b = cum.shape
     base = np.zeros(s.shape, dtype=np.intp)      # segment holding each s: 0 .. P - 2
-    for j in range(1, p - 1):
-        base += cum[:, j:j + 1] <= s
-    base += (np.arange(n_b) * p)[:, None]        # flat index of the segment's first point
+    for j in range(1, p_n - 1):
+        base += cum[j] <= s
+    base *= n_b
+    base += np.arange(n_b)                       # flat index of the segment's first point
     flat_c = cum.reshape(-1)
     c0 = np.take(flat_c, base)
-    base += 1
+    base += n_b
     c1 = np.take(flat_c, base)
     c1 -= c0
     np.maximum(c1, _EPS, out=c1)
@@ -343,14 +371,20 @@ def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
     t /= c1
     np.clip(t, 0.0, 1.0, out=t)
     rows = path.reshape(-1, 3)
-    base -= 1
-    a0 = np.take(rows, base, axis=0)                      # [F, n, 3]
-    base += 1
-    out = np.take(rows, base, axis=0)
+    out = np.take(rows, base, axis=0)                     # [m, N, 3]
+    base -= n_b
+    a0 = np.take(rows, base, axis=0)
     out -= a0
     out *= t[..., None]
     out += a0
     return out
+
+
+def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points at arc lengths ``s`` [F, n] (metres from the start) on polylines ``path``
+    [F, P, 3] with cumulative lengths ``cum`` [F, P]: ``[F, n, 3]`` (clamped to the ends;
+    :func:`points_along` of the point-major views)."""
+    return points_along(path.transpose(1, 0, 2), cum.T, s.T).transpose(1, 0, 2)
 
 
 def sub_polyline(path: np.ndarray, cum: np.ndarray, s0: np.ndarray, s1: np.ndarray,
