@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import cross, dot, stack_columns, unit
+from .wrapping import orthonormal_frame
 
 
 def rest_semi_axes(volume_m3: float, height_to_width: float,
@@ -44,6 +44,4 @@ def belly_frame(z_dir: np.ndarray, outward: np.ndarray, *,
     z; x = y x z (right-handed).  Since ``outward`` is fixed in a bone, y never flips while
     the belly stays away from parallel to it.  ``out``: an array to write the frames into
     (e.g. a view of a larger one)."""
-    z = unit(z_dir)
-    y = unit(outward - dot(outward, z)[..., None] * z)
-    return stack_columns(cross(y, z), y, z, out)
+    return orthonormal_frame(z_dir, outward, out)

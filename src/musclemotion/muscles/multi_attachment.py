@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import cross, push_out_of_ellipsoid, stack_columns, unit
+from .wrapping import coords, cross_coords, frame_columns, push_out_of_ellipsoid, unit_coords
 
 
 def cone_radius(volume_m3: np.ndarray, length_m: np.ndarray) -> np.ndarray:
@@ -25,10 +25,10 @@ def cone_frames(origin: np.ndarray, insertion: np.ndarray, joint: np.ndarray,
     """``[F, S, 3, 3]`` rotations (columns x, y, z) of S cones from ``origin`` to
     ``insertion`` [F, S, 3]; ``joint`` and ``parent`` [F, 3] (GH and AC centres).
     ``out``: an array to write the frames into (e.g. a view of a larger one)."""
-    z = unit(insertion - origin)
-    ref = (parent - joint)[:, None, :]
-    x = unit(cross(z, np.broadcast_to(ref, z.shape)))
-    return stack_columns(x, cross(z, x), z, out)
+    z = unit_coords(coords(insertion - origin))
+    ref = coords((parent - joint)[:, None, :])
+    x = unit_coords(cross_coords(z, ref))
+    return frame_columns(x, cross_coords(z, x), z, out)
 
 
 def control_points(origin: np.ndarray, insertion: np.ndarray, n: int, centre: np.ndarray,

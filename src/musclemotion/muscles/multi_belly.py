@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import cross, dot, stack_columns, unit
+from .wrapping import cross, orthonormal_frame
 
 
 def seed_height_vectors(first: np.ndarray, second: np.ndarray,
@@ -36,11 +36,9 @@ def segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray, *,
     orients each seed y vector (chosen in the rest pose, see :func:`outward_signs`).
     ``out``: an array to write the frames into (e.g. a view of a larger one)."""
     own = second - first
-    z = unit(own)
     y = seed_height_vectors(first, second, own)
     y *= np.asarray(sign, dtype=float)[None, :, None]
-    y = unit(y - dot(y, z)[..., None] * z)
-    return stack_columns(cross(y, z), y, z, out)
+    return orthonormal_frame(own, y, out)
 
 
 def outward_signs(first: np.ndarray, second: np.ndarray, centres: np.ndarray,

@@ -44,19 +44,32 @@ def unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(n, _EPS, out=n)[..., None]
 
 
-def _polygon(phi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For arcs of angle ``phi`` [W] sampled by ``n`` points (tangent point, n - 2 vertices of
-    the circumscribed polygon, tangent point): angle fractions [W, n] of phi, radius factors
-    [W, n] (1 at the tangent points, 1/cos(step/2) between) and the polygon length in units
-    of the radius at each point [W, n] (from the first tangent point)."""
+def _arc(phi: np.ndarray, n: int, cos0: np.ndarray, sin0: np.ndarray,
+         sign: np.ndarray | float = 1.0) -> tuple[list[int], np.ndarray, list[tuple]]:
+    """For arcs of angle ``phi`` [W] from angle beta0 (given as ``cos0``, ``sin0`` [W]),
+    turning the way ``sign`` (+1/-1, [W] or scalar), sampled by ``n`` points (tangent point,
+    n - 2 vertices of the circumscribed polygon at (i - 1/2) / (n - 2) of the arc, tangent
+    point): the polygon length to each point in units of ``tan(step / 2)`` times the
+    radius (``j`` [n] integers), that tangent ``tan(step / 2)`` [W], and per point
+    ``(cos beta, sin beta, radius factor)`` (factor 1 at the tangent points, 1/cos(step/2)
+    between).  The angles are stepped by rotations of half and whole steps (complex
+    products), so the arc costs two trigonometric calls on [W] instead of two on [W, n];
+    the rounding this adds stays below 1e-15 of the radius."""
     m = max(n - 2, 1)
-    frac = np.concatenate([[0.0], (np.arange(1, m + 1) - 0.5) / m, [1.0]])[:n]
+    j = ([0] + [2 * i - 1 for i in range(1, m + 1)] + [2 * m])[:n]
     half = 0.5 * phi / m
-    radius = np.ones((len(phi), n))
-    radius[:, 1:-1] = 1.0 / np.cos(half)[:, None]
-    t = np.tan(half)[:, None]
-    along = np.concatenate([[0.0], 2 * np.arange(1, m + 1) - 1, [2 * m]])[:n] * t
-    return np.broadcast_to(frac, (len(phi), n)), radius, along
+    ch, sh = np.cos(half), np.sin(half)
+    sec = 1.0 / ch
+    sh_s = sign * sh                                   # rotation by half a step, signed
+    turn = {1: (ch, sh_s), 2: (ch * ch - sh * sh, 2.0 * sh_s * ch)}
+    points = []
+    c, sn = cos0, sin0
+    for k in range(n):                                 # over the samples, not frames
+        if k:
+            rc, rs = turn[j[k] - j[k - 1]]
+            c, sn = c * rc - sn * rs, sn * rc + c * rs
+        points.append((c, sn, 1.0 if k in (0, n - 1) else sec))
+    return j, sh / ch, points
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -70,16 +83,50 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def stack_columns(x: np.ndarray, y: np.ndarray, z: np.ndarray,
+def coords(v: np.ndarray) -> list[np.ndarray]:
+    """The three coordinate views ``v[..., i]`` of vectors ``v`` [..., 3]."""
+    return [v[..., i] for i in range(3)]
+
+
+def unit_coords(v: list[np.ndarray]) -> list[np.ndarray]:
+    """Vectors given as three coordinate arrays, normalised (zero vectors stay zero)."""
+    n = v[0] * v[0]
+    n += v[1] * v[1]
+    n += v[2] * v[2]
+    np.sqrt(n, out=n)
+    np.maximum(n, _EPS, out=n)
+    return [c / n for c in v]
+
+
+def cross_coords(a: list[np.ndarray], b: list[np.ndarray]) -> list[np.ndarray]:
+    """``a x b`` of vectors given as three coordinate arrays (broadcasting)."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def frame_columns(x: list[np.ndarray], y: list[np.ndarray], z: list[np.ndarray],
                   out: np.ndarray | None = None) -> np.ndarray:
-    """``[..., 3, 3]`` matrices with columns ``x``, ``y``, ``z`` [..., 3] (as
-    ``np.stack([x, y, z], axis=-1)``), written into ``out`` when given."""
+    """``[..., 3, 3]`` matrices with columns ``x``, ``y``, ``z`` (each three coordinate
+    arrays [...]), written into ``out`` when given."""
     if out is None:
-        out = np.empty((*np.broadcast_shapes(x.shape, y.shape, z.shape), 3))
-    out[..., 0] = x
-    out[..., 1] = y
-    out[..., 2] = z
+        out = np.empty((*np.broadcast_shapes(*(c.shape for c in (*x, *y, *z))), 3, 3))
+    for j, col in enumerate((x, y, z)):
+        for i in range(3):
+            out[..., i, j] = col[i]
     return out
+
+
+def orthonormal_frame(z_vec: np.ndarray, y_vec: np.ndarray,
+                      out: np.ndarray | None = None) -> np.ndarray:
+    """``[..., 3, 3]`` rotations (columns x, y, z): z along ``z_vec`` [..., 3], y the part of
+    ``y_vec`` [..., 3] perpendicular to z, x = y x z; written into ``out`` when given.
+    Computed per coordinate (no ``[..., 3]`` temporaries, no reduction over the 3-axis)."""
+    z = unit_coords(coords(z_vec))
+    v = coords(y_vec)
+    d = v[0] * z[0]
+    d += v[1] * z[1]
+    d += v[2] * z[2]
+    y = unit_coords([v[i] - d * z[i] for i in range(3)])
+    return frame_columns(cross_coords(y, z), y, z, out)
 
 
 def _straight_block(p: np.ndarray, q: np.ndarray, n: int,
@@ -161,13 +208,14 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     if len(wrap):
         rows = cand[wrap]
         phi, ap, r, e1, e2 = phi[wrap], ap[wrap], r[wrap], e1[wrap], e2[wrap]
-        frac, rad_f, _ = _polygon(phi, n)
-        beta = ap[:, None] + phi[:, None] * frac
-        rr = r[:, None] * rad_f
-        a, b = rr * np.cos(beta), rr * np.sin(beta)       # [W, n] along e1, e2
-        blk = np.multiply(a.T[:, :, None], e1)            # [n, W, 3]: c + a e1 + b e2
-        blk += centre[rows]
-        blk += b.T[:, :, None] * e2
+        _, _, arc = _arc(phi, n, np.cos(ap), np.sin(ap))
+        blk = np.empty((n, len(rows), 3))                 # c + a e1 + b e2 per sample
+        c_rows = centre[rows]
+        for k, (ck, sk, rad) in enumerate(arc):
+            rr = r * rad
+            np.multiply((rr * ck)[:, None], e1, out=blk[k])
+            blk[k] += c_rows
+            blk[k] += (rr * sk)[:, None] * e2
         out[:, rows] = blk
     return _result(out, given)
 
@@ -245,22 +293,36 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     phi, r, s, ap = np.maximum(phi[w], 0.0), r[w], s[w], ap[w]
     tl_p = np.sqrt(np.maximum(dp[w] ** 2 - r ** 2, 0.0))
     tl_q = np.sqrt(np.maximum(dq[w] ** 2 - r ** 2, 0.0))
-    frac, rad_f, poly = _polygon(phi, n)
-    total = np.maximum(tl_p + r * poly[:, -1] + tl_q, _EPS)
-    beta = (tp_ang[w] + s * ap)[:, None] + (s * phi)[:, None] * frac
-    along = (tl_p[:, None] + r[:, None] * poly) / total[:, None]
-    h = hp[w, None] + (hq - hp)[w, None] * along
-    rr = r[:, None] * rad_f
-    a, b = rr * np.cos(beta), rr * np.sin(beta)           # [W, n] along ex, ey
+    # the first tangent point's angle tp + s ap from the in-plane coordinates, without
+    # trigonometry: cos tp = px / dp, sin tp = py / dp, cos ap = r / dp, sin ap = tl_p / dp
+    px_w, py_w = px[w], py[w]
+    inv = 1.0 / np.maximum(px_w * px_w + py_w * py_w, _EPS * _EPS)
+    s_tl = s * tl_p
+    cos0 = (px_w * r - py_w * s_tl) * inv
+    sin0 = (py_w * r + px_w * s_tl) * inv
+    j, tan_half, arc = _arc(phi, n, cos0, sin0, s)
+    total = np.maximum(tl_p + r * (j[-1] * tan_half) + tl_q, _EPS)
+    hp_w, dh = hp[w], (hq - hp)[w]
+    ex_w, ey_w, ez_w, c_w = ex[w], ey[w], ez[w], centre[w]
     # [n, W, 3], sample-major, summed in the order c + a ex + b ey + h ez (every frame
     # wrapping: straight into the result)
-    blk = out if every and given else None
-    blk = np.multiply(a.T[:, :, None], ex[w], out=blk)
-    blk += centre[w]
-    tmp = np.multiply(b.T[:, :, None], ey[w])
-    blk += tmp
-    np.multiply(h.T[:, :, None], ez[w], out=tmp)
-    blk += tmp
+    blk = out if every and given else np.empty((n, len(phi), 3))
+    tmp = np.empty((len(phi), 3))
+    r_tan = r * tan_half
+    for k, (ck, sk, rad) in enumerate(arc):            # over the samples, not frames
+        rr = r * rad
+        h = r_tan * j[k]
+        h += tl_p
+        h /= total
+        h *= dh
+        h += hp_w
+        o = blk[k]
+        np.multiply((rr * ck)[:, None], ex_w, out=o)
+        o += c_w
+        np.multiply((rr * sk)[:, None], ey_w, out=tmp)
+        o += tmp
+        np.multiply(h[:, None], ez_w, out=tmp)
+        o += tmp
     if every:                           # no straight samples to keep
         return _result(blk, given)
     out = _straight_block(p, q, n, out)                   # [n, F, 3]; w rows replaced
