@@ -45,7 +45,7 @@ from .table import (
     Wrap,
     load_muscle_table,
 )
-from .wrapping import path_lengths, points_along, wrap_cylinder, wrap_sphere
+from .wrapping import dot, path_lengths, points_along, wrap_cylinder, wrap_sphere
 
 SIDES = ("right", "left")
 _BASIS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -231,11 +231,19 @@ def _compiled(table: MuscleTable) -> _Compiled:
 
 def _surface_world(comp: _Compiled, name: str, get) -> tuple[np.ndarray, np.ndarray,
                                                               np.ndarray]:
+    """World centre [F, 3], unit axes [F, 3, 3] (columns) and semi-axes [F, 3] (metres) of
+    a table surface, from its banked centre and axis end points (one axis at a time)."""
     _, c, ends = comp.surfaces[name]
     cw = get(c)
-    vecs = np.stack([get(e) - cw for e in ends], axis=-1)      # [F, 3, 3] columns
-    radii = np.sqrt(np.einsum("fij,fij->fj", vecs, vecs))       # [F, 3]
-    return cw, vecs / np.maximum(radii[:, None, :], 1e-12), radii
+    axes = np.empty((cw.shape[0], 3, 3))
+    radii = np.empty((cw.shape[0], 3))
+    for j, e in enumerate(ends):
+        v = get(e) - cw
+        r = radii[:, j]
+        dot(v, v, out=r)
+        np.sqrt(r, out=r)
+        np.divide(v, np.maximum(r, 1e-12)[:, None], out=axes[:, :, j])
+    return cw, axes, radii
 
 
 def _tile(a: np.ndarray, s: int) -> np.ndarray:

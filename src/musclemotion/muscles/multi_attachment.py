@@ -74,10 +74,15 @@ def push_aside_of_ellipsoid(origin: np.ndarray, insertion: np.ndarray, t: np.nda
     if out is None:
         out = np.empty((len(t), *shape))
 
+    # the frame's entries, centre and radii as contiguous [F] arrays (read many times)
+    ax = [[np.ascontiguousarray(axes[:, i, k]) for k in range(3)] for i in range(3)]
+    cen = [np.ascontiguousarray(centre[:, i]) for i in range(3)]
+    rad = [np.ascontiguousarray(radii[:, k]) for k in range(3)]
+
     def local(x: np.ndarray) -> list[np.ndarray]:        # unit-sphere coordinates, [..., F]
-        d = x - centre
-        return [(d[..., 0] * axes[:, 0, k] + d[..., 1] * axes[:, 1, k]
-                 + d[..., 2] * axes[:, 2, k]) / radii[:, k] for k in range(3)]
+        d = [x[..., i] - cen[i] for i in range(3)]
+        return [(d[0] * ax[0][k] + d[1] * ax[1][k] + d[2] * ax[2][k]) / rad[k]
+                for k in range(3)]
 
     a, b = local(origin), local(insertion)
     ab = [b[k] - a[k] for k in range(3)]
@@ -102,9 +107,12 @@ def push_aside_of_ellipsoid(origin: np.ndarray, insertion: np.ndarray, t: np.nda
         np.sqrt(root, out=root)
         root -= ud
         step = np.where(uu < 1.0, root, 0.0)                   # on the sphere, or as was
-        u = [(u[k] + step * d[k]) * radii[:, k] for k in range(3)]
+        u = [(u[k] + step * d[k]) * rad[k] for k in range(3)]
         o = out[i]
         for j in range(3):
-            o[..., j] = u[0] * axes[:, j, 0] + u[1] * axes[:, j, 1] + u[2] * axes[:, j, 2]
-            o[..., j] += centre[:, j]
+            w = u[0] * ax[j][0]
+            w += u[1] * ax[j][1]
+            w += u[2] * ax[j][2]
+            w += cen[j]
+            o[..., j] = w
     return out
