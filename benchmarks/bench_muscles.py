@@ -28,7 +28,7 @@ import sys
 
 import numpy as np
 
-from common import SUBDIR, best_time, shared_dir
+from common import SUBDIR, best_time, cpu_times, shared_dir
 
 TARGET_S = 0.5
 TARGET_ARMS_S = 0.2
@@ -76,8 +76,9 @@ def main() -> int:
     arms = table.only(table.region("arms"))
     compute_muscle_states(anat, rest, table)                      # warm-up (table compiled)
     compute_muscle_states(anat, rest, arms)
-    t_mu, st = best_time(lambda: compute_muscle_states(anat, rest, table), 11)
-    t_arms, st_arms = best_time(lambda: compute_muscle_states(anat, rest, arms), 11)
+    all_mu, st = cpu_times(lambda: compute_muscle_states(anat, rest, table), 11)
+    all_arms, st_arms = cpu_times(lambda: compute_muscle_states(anat, rest, arms), 11)
+    t_mu, t_arms = all_mu[0], all_arms[0]
 
     def tendons() -> int:
         s = compute_muscle_states(anat, rest, table)
@@ -136,6 +137,7 @@ def main() -> int:
                if k in os.environ}
     print(f"machine: {os.cpu_count()} cores, load average (1 min) {load0:.2f} before, "
           f"{os.getloadavg()[0]:.2f} after; thread variables: {threads or 'none set'}")
+    print(f"median of 11: whole body {all_mu[5]:.3f} s, arms {all_arms[5]:.3f} s")
     verdict = "meets" if t_mu <= TARGET_S else "MISSES"
     print(f"target, whole body: at most {TARGET_S} s -> {verdict} ({t_mu:.3f} s, "
           f"{t_mu / t_arms:.2f} x the arms; with tendons {t_mt:.3f} s)")

@@ -22,12 +22,18 @@ def shared_dir() -> Path:
     return Path(env) if env else REPO.parent / "shared"
 
 
-def best_time(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    """Smallest CPU time of this process over ``repeat`` calls (seconds; CPU rather than
+def cpu_times(fn: Callable[[], object], repeat: int) -> tuple[list[float], object]:
+    """CPU times of this process over ``repeat`` calls (seconds, sorted; CPU rather than
     wall time, so that other jobs on a shared machine disturb it less), and the result."""
-    best, out = float("inf"), None
+    times, out = [], None
     for _ in range(repeat):
         t0 = time.process_time()
         out = fn()
-        best = min(best, time.process_time() - t0)
-    return best, out
+        times.append(time.process_time() - t0)
+    return sorted(times), out
+
+
+def best_time(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
+    """Smallest CPU time of this process over ``repeat`` calls (seconds), and the result."""
+    times, out = cpu_times(fn, repeat)
+    return times[0], out
