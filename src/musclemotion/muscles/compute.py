@@ -110,47 +110,50 @@ class _Compiled:
                 self.groups.append((m, []))
             self.groups[-1][1].append(i)
         #: per group, the global bank index of each segment's points, [S, n], and per
-        #: point column a slice (indices running consecutively: a view) or the indices
-        self.group_index: list[tuple[np.ndarray, list[slice | np.ndarray]]] = []
+        #: point column the bone and its segments' points there (a slice when they run
+        #: consecutively), or the (bone, index) of each segment's point when they lie on
+        #: different bones
+        self.group_index: list[tuple[np.ndarray, list[tuple | list[Id]]]] = []
         for _, segs in self.groups:
-            idx = np.array([[self.index(i) for i in self.rows[r][2]] for r in segs])
-            takes: list[slice | np.ndarray] = []
-            for col in idx.T:
-                i0 = int(col[0])
-                run = np.array_equal(col, np.arange(i0, i0 + len(col)))
-                takes.append(slice(i0, i0 + len(col)) if run else col)
+            ids = [self.rows[r][2] for r in segs]
+            idx = np.array([[self.index(i) for i in row] for row in ids])
+            takes: list[tuple | list[Id]] = []
+            for col in zip(*ids, strict=True):
+                if len({b for b, _ in col}) > 1:
+                    takes.append(list(col))
+                    continue
+                loc = np.array([i for _, i in col])
+                run = np.array_equal(loc, np.arange(loc[0], loc[0] + len(loc)))
+                takes.append((col[0][0], slice(int(loc[0]), int(loc[0]) + len(loc)) if run
+                              else loc))
             self.group_index.append((idx, takes))
         self._model_rest: np.ndarray | None = None
         self._rest: dict[tuple, dict] = {}
 
-    def world(self, anatomy: Any, side: str) -> np.ndarray:
-        """World positions ``[P, F, 3]`` (point-major) of every banked point (global index,
-        see :meth:`index`).
+    def maps(self, anatomy: Any, side: str) -> _World:
+        """The bones' maps to world on ``side`` (:class:`_World`), which places banked
+        points on demand, straight into the caller's buffers.
 
         ``to_world`` is affine (rotation, mirror, uniform scale, translation) once a tapered
         bone's points are shaped (``calibration.mounts[...].shape``), so it is asked
-        only for the bone origin and the three unit points; the map is then applied to all
-        of a bone's points with one 2-D product of homogeneous points ``[n, 4]`` and the
+        only for the bone origin and the three unit points; the map is then applied to a
+        bone's points with one 2-D product of homogeneous points ``[n, 4]`` and the
         map's rows ``[4, F * 3]``.  The product is an einsum, not ``matmul``: with a
         3-long inner axis BLAS gains nothing, and its threads cost 2-3 times the CPU time
         on a shared machine."""
-        out = None
         cal = getattr(anatomy, "calibration", None)
+        per_bone = {}
         for b, pts in self.homogeneous.items():
             o, cols = _affine(anatomy, side, b)     # [F, 3], [3, F, 3]: image of unit j
             mount = getattr(cal, "mounts", {}).get(("", b) if b in MIDLINE_BONES else (side, b))
             if mount is not None and mount.near_scale is not None:   # a tapered forearm
                 pts = np.hstack([mount.shape(pts[:, :3]), pts[:, 3:]])
             f = o.shape[0]
-            if out is None:
-                out = np.empty((self.n_points, f, 3))
-            i0 = self.start[b]
             rows = np.empty((4, f, 3))
             rows[:3] = cols
             rows[3] = o
-            blk = out[i0:i0 + len(pts)].reshape(len(pts), f * 3)
-            np.einsum("pj,jn->pn", pts, rows.reshape(4, f * 3), out=blk)
-        return out
+            per_bone[b] = (pts, rows.reshape(4, f * 3))
+        return _World(per_bone, f)
 
     def index(self, i: Id) -> int:
         """Global index of a banked point."""
@@ -179,6 +182,39 @@ class _Compiled:
             geo = _side_geometry(self, ReferenceBody(), "right")
             self._model_rest = np.concatenate([g["length"][0] for g in geo["muscles"]])
         return self._model_rest
+
+
+class _World:
+    """Banked points in world metres on one side, computed when asked for: ``point`` gives
+    one point ``[F, 3]`` (remembered), ``column_into`` writes one point of every segment of
+    a muscle into a row ``[S * F, 3]`` of its path buffer (no array of all the points)."""
+
+    def __init__(self, per_bone: dict[str, tuple[np.ndarray, np.ndarray]], f: int) -> None:
+        self.per_bone = per_bone                  # bone -> (points [n, 4], map [4, F * 3])
+        self.f = f
+        self._memo: dict[Id, np.ndarray] = {}
+
+    def point(self, i: Id) -> np.ndarray:
+        """``[F, 3]`` world metres of banked point ``i`` (read it, never write it)."""
+        got = self._memo.get(i)
+        if got is None:
+            pts, rows = self.per_bone[i[0]]
+            got = self._memo[i] = np.einsum("j,jn->n", pts[i[1]], rows).reshape(self.f, 3)
+        return got
+
+    def column_into(self, take: tuple | list[Id], out: np.ndarray) -> np.ndarray:
+        """Write one point of each of S segments (``take``: see
+        :attr:`_Compiled.group_index`) into ``out`` [S * F, 3], segment-major; returns it."""
+        f = self.f
+        if isinstance(take, list):                # the segments' points on several bones
+            for s, i in enumerate(take):
+                pts, rows = self.per_bone[i[0]]
+                np.einsum("j,jn->n", pts[i[1]], rows, out=out[s * f:(s + 1) * f].reshape(-1))
+            return out
+        pts, rows = self.per_bone[take[0]]
+        sel = pts[take[1]]
+        np.einsum("pj,jn->pn", sel, rows, out=out.reshape(len(sel), f * 3))
+        return out
 
 
 def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]:
@@ -259,13 +295,10 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
     contiguous block, so the wraps write their samples straight into it), ``cum``
     [P, S * F]; ``length`` [F, S], ``first``/``second`` [F, S, 3] (views); plus the GH and
     AC centres and each muscle's outward vector, [F, 3]."""
-    w = comp.world(anatomy, side)                    # [P, F, 3]
-
-    def get(i: Id) -> np.ndarray:
-        return w[comp.index(i)]
-
+    world = comp.maps(anatomy, side)
+    get = world.point
     muscles = []
-    f = w.shape[1]
+    f = world.f
     surf_cache: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def surface(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -290,62 +323,59 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
     legs: dict[tuple, np.ndarray | None] = {}
     for (m, segs), (idx, takes) in zip(comp.groups, comp.group_index, strict=True):
         s_n = len(segs)
-        # pts[j]: [S * F, 3], point j of every segment, segment-major (a view of w when
-        # the segments' points are banked consecutively)
-        pts = [w[t].reshape(-1, 3) for t in takes]
         sg0 = comp.rows[segs[0]][1]
         cones = m.kind == "multi_attachment" and m.control_points > 0
         seg_specs = [comp.rows[r][1] for r in segs]
         # chains[leg][k]: the k-th wrap of this leg, one Wrap per segment
         chains = [[tuple(sg.wraps[i] for sg in seg_specs)
                    for i, wr in enumerate(sg0.wraps) if wr.leg == leg]
-                  for leg in range(len(pts) - 1)]
+                  for leg in range(len(takes) - 1)]
         p_max = (m.control_points + 2 if cones else
-                 len(pts) + sum(_leg_points(comp, ch[0], wrap_samples)
-                                for chain in chains for ch in chain))
+                 len(takes) + sum(_leg_points(comp, ch[0], wrap_samples)
+                                  for chain in chains for ch in chain))
         # at most p_max points; a leg that wraps in no frame adds none, and the leading
-        # rows of a point-major buffer are a contiguous view
+        # rows of a point-major buffer are a contiguous view.  The table points are placed
+        # straight into their rows (each row: point j of every segment, segment-major).
         path = np.empty((p_max, s_n * f, 3))
-        path[0] = pts[0]
+        world.column_into(takes[0], path[0])
         j = 1
         if cones:
             c, ax, radii = surface(m.control_surface)       # [F, ...], shared by segments
             n_c = m.control_points
+            world.column_into(takes[-1], path[1 + n_c])
             multi_attachment.control_points(
-                pts[0].reshape(s_n, f, 3), pts[-1].reshape(s_n, f, 3), n_c, c, ax, radii,
-                m.control_push, out=path[1:1 + n_c].reshape(n_c, s_n, f, 3))
-            path[1 + n_c] = pts[-1]
+                path[0].reshape(s_n, f, 3), path[1 + n_c].reshape(s_n, f, 3), n_c, c, ax,
+                radii, m.control_push, out=path[1:1 + n_c].reshape(n_c, s_n, f, 3))
             j = n_c + 2
         else:
             for leg, chain in enumerate(chains):
+                # the leg's end goes where it lands if every wrap of the leg has points
+                n_w = sum(_leg_points(comp, ch[0], wrap_samples) for ch in chain)
+                q_row = j + n_w
+                q = world.column_into(takes[leg + 1], path[q_row])
                 if len(chain) == 1 and len(set(chain[0])) == 1:
                     wr = chain[0][0]
                     leg_key = (wr, tuple(idx[:, leg]), tuple(idx[:, leg + 1]))
-                    n_w = _leg_points(comp, wr, wrap_samples)
-                    if leg_key in legs:
-                        done = legs[leg_key]
-                        if done is not None:
-                            path[j:j + n_w] = done
-                            j += n_w
-                    else:
+                    if leg_key not in legs:
                         # legs that wrap in no frame of this take get no points between
-                        done = _wrap_leg(comp, wr, surface_tiled(wr.surface, s_n), pts[leg],
-                                         pts[leg + 1], wrap_samples, lazy=True,
-                                         out=path[j:j + n_w])
-                        legs[leg_key] = done
-                        if done is not None:
-                            j += n_w
+                        legs[leg_key] = _wrap_leg(comp, wr, surface_tiled(wr.surface, s_n),
+                                                  path[j - 1], q, wrap_samples, lazy=True,
+                                                  out=path[j:q_row])
+                    elif legs[leg_key] is not None:
+                        path[j:q_row] = legs[leg_key]
+                    if legs[leg_key] is None:               # no points: the end moves up
+                        path[j] = q
+                        q_row = j
                 elif chain:
-                    j = _wrap_chain(comp, chain, surface, surface_tiled, pts[leg],
-                                    pts[leg + 1], f, wrap_samples, path, j)
-                path[j] = pts[leg + 1]
-                j += 1
+                    _wrap_chain(comp, chain, surface, surface_tiled, path[j - 1], q, f,
+                                wrap_samples, path, j)
+                j = q_row + 1
         path = path[:j]
         cum = path_lengths(path)
         muscles.append({"muscle": m, "rows": segs, "path": path, "cum": cum,
                         "length": cum[-1].reshape(s_n, f).T,
-                        "first": pts[0].reshape(s_n, f, 3).transpose(1, 0, 2),
-                        "second": pts[-1].reshape(s_n, f, 3).transpose(1, 0, 2)})
+                        "first": path[0].reshape(s_n, f, 3).transpose(1, 0, 2),
+                        "second": path[-1].reshape(s_n, f, 3).transpose(1, 0, 2)})
     outward = {name: get(b) - get(a) for name, (a, b) in comp.outward.items()}
     return {"muscles": muscles, "gh": None if comp.gh is None else get(comp.gh),
             "ac": None if comp.ac is None else get(comp.ac), "outward": outward,
