@@ -101,7 +101,6 @@ class _Compiled:
         for b, v in self.bank.items():
             start[b] = offset
             offset += len(v)
-        self.n_points = offset
         self.start = start
         #: (muscle, [row indices]) in table order
         self.groups: list[tuple[MuscleSpec, list[int]]] = []

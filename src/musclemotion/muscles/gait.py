@@ -233,18 +233,19 @@ def window_profile(phase: np.ndarray, windows: tuple[tuple[float, float], ...],
     """``[F]`` in [0, 1]: 1 inside any of ``windows`` (fractions of the cycle), 0 outside,
     a raised cosine of width ``ramp`` at each edge (centred on it); NaN phase -> 0."""
     ph = np.asarray(phase, dtype=float)
-    out = np.zeros(ph.shape)
     valid = np.isfinite(ph)
     p = np.where(valid, ph, 0.0)
+    # the raised cosine rises with w, so the largest of its values is its value at the
+    # largest w: one cosine per call, not one per window and shift
+    best = np.zeros(ph.shape)
     for a, b in windows:
         # distance into the window, unwrapped: the window and its copy one cycle on
-        best = np.zeros(ph.shape)
         for shift in (-1.0, 0.0, 1.0):
             q = p + shift
             inside = np.minimum(q - a, b - q)              # > 0 inside, < 0 outside
             w = np.clip(0.5 + inside / ramp, 0.0, 1.0) if ramp > 0 else (inside >= 0) * 1.0
-            best = np.maximum(best, 0.5 - 0.5 * np.cos(np.pi * w))
-        out = np.maximum(out, best)
+            np.maximum(best, w, out=best)
+    out = 0.5 - 0.5 * np.cos(np.pi * best)
     return np.where(valid, out, 0.0)
 
 

@@ -256,7 +256,7 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     rp, rq = p - centre, q - centre
     px, py, hp = (dot(rp, e) for e in (ex, ey, ez))
     qx, qy, hq = (dot(rq, e) for e in (ex, ey, ez))
-    dp, dq = np.hypot(px, py), np.hypot(qx, qy)
+    dp, dq = np.sqrt(px * px + py * py), np.sqrt(qx * qx + qy * qy)
     r = np.minimum(r, np.minimum(dp, dq))      # an end inside: shrink to pass through it
     tp_ang, tq_ang = np.arctan2(py, px), np.arctan2(qy, qx)
     ap = np.arccos(np.clip(r / np.maximum(dp, _EPS), -1.0, 1.0))
