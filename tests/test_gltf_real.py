@@ -77,11 +77,11 @@ def test_cmu_thousand_frames_full_body(cmu_thousand):
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(strict=True, reason="measured 9.75 MB (8.24 MB of animation, 1030 tracks) "
+@pytest.mark.xfail(strict=True, reason="measured 9.73 MB (8.22 MB of animation, 1037 tracks) "
                    "for 1000 frames of CMU 05_02 with every muscle; target 8 MB: at 120 fps "
                    "mocap noise (median second difference 6e-5 m even in the best bone "
                    "frame) keeps nearly every key within 1e-5 m, and core glTF has only "
-                   "float translation/scale tracks (3.49 MB here)")
+                   "float translation/scale tracks (3.53 MB here)")
 def test_cmu_thousand_frames_within_8_mb(cmu_thousand):
     """Issue 11's budget: a 1000-frame glTF with every layer <= 8 MB."""
     _, out = cmu_thousand
