@@ -1,5 +1,6 @@
 """The skin in every frame: LBS, then the muscle-driven correction, then (quality
-``"high"``) the joint and contact correction, then normals.  Vectorised over vertices and
+``"high"``) the joint regions' and the body's volume restored, then normals.  Vectorised
+over vertices and
 over chunks of frames (the only loops run over frame chunks, the four influences and the
 projection iterations).
 
@@ -137,10 +138,11 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     binding's skeleton, any unit).
 
     Steps: LBS (module docstring) -> the muscle-driven correction (the skin over a belly
-    rides on it and bulges with it: :func:`musclemotion.skin.fit.muscle_correction`;
-    needs ``states``, the :class:`~musclemotion.muscles.MuscleStates` of these poses,
-    computed here from ``anatomy``/``poses`` when not given; skipped when the binding has
-    no anchors) -> with ``quality="high"``, the joint and contact correction
+    rides on it and bulges with it: :func:`musclemotion.skin.fit.muscle_correction`; needs
+    ``states``, the :class:`~musclemotion.muscles.MuscleStates` of these poses, computed
+    here from ``anatomy``/``poses`` when not given; skipped when the binding has no
+    anchors) -> with ``quality="high"``, each limb joint region's and then the body's
+    volume restored along the normals
     (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.
     """
     if quality not in QUALITIES:
@@ -162,7 +164,9 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
         x = x_lbs + muscle_correction(binding, poses, states, x_lbs, n_lbs)
     if quality == "high":
         from .implicit import joint_correction
-        x = joint_correction(binding, poses, x)
+        x = np.concatenate([joint_correction(binding, poses.select(slice(a, a + _CHUNK)),
+                                             x[a:a + _CHUNK])
+                            for a in range(0, poses.n_frames, _CHUNK)])
     normals = vertex_normals(binding, x)
     return SkinFrames(vertices_m=x.astype(np.float32),
                       lbs_vertices_m=x_lbs.astype(np.float32),
