@@ -216,6 +216,31 @@ def test_compact_tracks_int16_rotations_morph_lengths_shared(tmp_path):
     assert _check_round_trip(out, scene)["verts"] < 1e-6
 
 
+def test_normals_are_int8_within_half_a_degree(tmp_path):
+    """Normals are normalized int8 (KHR_mesh_quantization, declared required): each
+    decoded normal within 0.5 degrees of the part mesh's exact unit normal."""
+    scene = make_scene(n_frames=10)
+    out = tmp_path / "take.glb"
+    write_gltf(scene, out)
+    f = GltfFile(out)
+    assert "KHR_mesh_quantization" in f.doc.extensionsRequired
+    checked = 0
+    for part in scene.parts:
+        if part.layer != "muscles":
+            continue
+        prim = f.doc.meshes[f.doc.nodes[f.node_index(part.name.replace("/", "-"))].mesh
+                            ].primitives[0]
+        acc = f.doc.accessors[prim.attributes.NORMAL]
+        assert acc.componentType == 5120 and acc.normalized
+        got = f.accessor(prim.attributes.NORMAL)
+        exact = np.asarray(part.mesh.normals, float)
+        exact /= np.linalg.norm(exact, axis=1, keepdims=True)
+        cos = np.sum(got * exact, axis=1) / np.linalg.norm(got, axis=1)
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5
+        checked += 1
+    assert checked
+
+
 def test_layers_select_parts(tmp_path):
     scene = make_scene(n_frames=10)
     out = tmp_path / "m.glb"

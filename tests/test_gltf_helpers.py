@@ -242,9 +242,8 @@ class GltfFile:
             stride = view.byteStride or dt.itemsize * k
             raw = np.frombuffer(self.blob, dtype=np.uint8, count=stride * (acc.count - 1)
                                 + dt.itemsize * k, offset=start)
-            rows = np.stack([raw[i * stride:i * stride + dt.itemsize * k].view(dt)
-                             for i in range(acc.count)]) if stride != dt.itemsize * k \
-                else raw.view(dt).reshape(acc.count, k)
+            rows = np.lib.stride_tricks.as_strided(
+                raw, (acc.count, dt.itemsize * k), (stride, 1)).copy().view(dt)
         if acc.sparse is not None:               # spec 3.6.2.3: substitute the values
             sp = acc.sparse
             iv = self.doc.bufferViews[sp.indices.bufferView]

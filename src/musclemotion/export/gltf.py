@@ -76,7 +76,10 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   measured rest-space error and the clamped vertices.
 * **Materials** -- one PBR metallic-roughness material per tissue (bone ivory, muscle
   red, tendon white, stick grey, skin).
-* Everything else is float32; one buffer.
+* Normals are normalized int8 (``KHR_mesh_quantization``, declared required; 4 bytes a
+  vertex instead of 12, within 0.4 degrees); node defaults and accessor bounds are
+  written as the shortest decimals of their float32 values, samplers omit the default
+  ``LINEAR``.  Everything else is float32; one buffer.
 
 Formats: ``.glb`` is binary (one file); ``.gltf`` is JSON with the buffer embedded as a
 base64 data URI (one file, about a third larger).  The file is written atomically.
@@ -132,7 +135,7 @@ MAX_REST_CORRECTION_M = 0.25
 #: a vertex whose correction never exceeds this (metres) is left out of the targets
 MORPH_ACTIVE_M = 1e-5
 
-_FLOAT, _UBYTE, _SHORT, _USHORT, _UINT = 5126, 5121, 5122, 5123, 5125
+_FLOAT, _BYTE, _UBYTE, _SHORT, _USHORT, _UINT = 5126, 5120, 5121, 5122, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 
 
@@ -242,14 +245,30 @@ class _Buffer:
             self.gltf.bufferViews[view].byteLength = self.size - self.pool_start
         else:
             view, offset = self.view(data, target), 0
-        acc = g.Accessor(bufferView=view, byteOffset=offset, componentType=component,
+        acc = g.Accessor(bufferView=view, byteOffset=offset or None, componentType=component,
                          count=count, type=kind, normalized=True if normalized else None)
         if minmax:
-            acc.min = [float(x) for x in flat.min(axis=0)]
-            acc.max = [float(x) for x in flat.max(axis=0)]
+            acc.min = _short(flat.min(axis=0), dtype)
+            acc.max = _short(flat.max(axis=0), dtype)
         self.gltf.accessors.append(acc)
         if shared:
             self.shared[key] = len(self.gltf.accessors) - 1
+        return len(self.gltf.accessors) - 1
+
+    def normals(self, n: np.ndarray) -> int:
+        """Unit normals ``[V, 3]`` as a NORMAL accessor of normalized int8 (KHR_mesh_
+        quantization: 4 bytes a vertex, padded, instead of 12; within half a step, 1/254,
+        of each component, about 0.4 degrees)."""
+        import pygltflib as g
+        q = np.zeros((len(n), 4), np.int8)
+        q[:, :3] = np.clip(np.round(np.asarray(n, np.float64) * 127.0), -127, 127)
+        view = self.view(q.tobytes(), _ARRAY_BUFFER)
+        self.gltf.bufferViews[view].byteStride = 4
+        self.gltf.accessors.append(g.Accessor(bufferView=view, componentType=_BYTE,
+                                              count=len(n), type="VEC3", normalized=True))
+        for ext in ("extensionsUsed", "extensionsRequired"):
+            if "KHR_mesh_quantization" not in getattr(self.gltf, ext):
+                getattr(self.gltf, ext).append("KHR_mesh_quantization")
         return len(self.gltf.accessors) - 1
 
     def blob(self) -> bytes:
@@ -295,6 +314,18 @@ def _quats(rot: np.ndarray) -> np.ndarray:
         flips = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
         q[1:] *= flips[..., None]
     return q
+
+
+def _short(values, dtype: type = np.float32) -> list[float] | list[int]:
+    """``values`` as JSON numbers: float32 in the shortest decimal that reads back as the
+    same float32 (about 9 digits instead of 17: a client stores them as float32 anyway),
+    integers as ints."""
+    a = np.asarray(values).astype(dtype)
+    if np.issubdtype(dtype, np.integer):
+        return [int(x) for x in a]
+    return [float(np.format_float_positional(x, unique=True, trim="-")) if abs(x) >= 1e-4
+            or x == 0 else float(np.format_float_scientific(x, unique=True, trim="-"))
+            for x in a]
 
 
 def _is_constant(values: np.ndarray, tol: float = CONSTANT_TOLERANCE) -> bool:
@@ -498,7 +529,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                 faces = faces[:, ::-1]
             attrs = g.Attributes(
                 POSITION=buf.accessor(bind_v, "VEC3", target=_ARRAY_BUFFER, minmax=True),
-                NORMAL=buf.accessor(bind_n, "VEC3", target=_ARRAY_BUFFER),
+                NORMAL=buf.normals(bind_n),
                 JOINTS_0=buf.accessor(np.tile([j, 0, 0, 0], (len(verts), 1)), "VEC4",
                                       target=_ARRAY_BUFFER, component=jcomp),
                 WEIGHTS_0=buf.accessor(np.tile([255, 0, 0, 0], (len(verts), 1)), "VEC4",
@@ -571,8 +602,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                     delta, "VEC3", target=_ARRAY_BUFFER, minmax=True)))
             attrs = g.Attributes(
                 POSITION=buf.accessor(base, "VEC3", target=_ARRAY_BUFFER, minmax=True),
-                NORMAL=buf.accessor(_unit_normals(part.mesh.normals), "VEC3",
-                                    target=_ARRAY_BUFFER))
+                NORMAL=buf.normals(_unit_normals(part.mesh.normals)))
             gltf.meshes.append(g.Mesh(
                 name=f"{part.tissue}-mesh-{len(mesh_cache)}",
                 primitives=[g.Primitive(attributes=attrs, indices=indices(faces, len(verts)),
@@ -675,14 +705,19 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                 out = buf.accessor(values, "VEC4" if tr.path == "rotation" else "VEC3",
                                    shared=True)
             if (inp, out) not in sampler_of:  # identical tracks share one sampler
-                anim.samplers.append(g.AnimationSampler(input=inp, output=out,
-                                                        interpolation="LINEAR"))
+                anim.samplers.append(g.AnimationSampler(  # LINEAR: the default, omitted
+                    input=inp, output=out, interpolation=None))
                 sampler_of[inp, out] = len(anim.samplers) - 1
             anim.channels.append(g.AnimationChannel(
                 sampler=sampler_of[inp, out],
                 target=g.AnimationChannelTarget(node=tr.node, path=tr.path)))
         gltf.animations.append(anim)
 
+    for node in gltf.nodes:   # float32 defaults in their shortest decimal form
+        for field in ("translation", "rotation", "scale", "weights"):
+            value = getattr(node, field, None)
+            if value is not None:
+                setattr(node, field, _short(value))
     gltf.scenes.append(g.Scene(name=scene.title or "musclemotion", nodes=scene_roots,
                                extras={"fps": float(scene.fps), "frames": n_frames,
                                        "first_frame": float(scene.frame_numbers[0])}))
@@ -724,8 +759,7 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
     joints = np.where(qw > 0, np.asarray(b.joints), 0)     # unused slots name joint 0
     attrs = g.Attributes(
         POSITION=buf.accessor(bind_v, "VEC3", target=_ARRAY_BUFFER, minmax=True),
-        NORMAL=buf.accessor(_unit_normals(_area_normals(bind_v, faces)), "VEC3",
-                            target=_ARRAY_BUFFER),
+        NORMAL=buf.normals(_unit_normals(_area_normals(bind_v, faces))),
         JOINTS_0=buf.accessor(joints, "VEC4", target=_ARRAY_BUFFER,
                               component=_UBYTE if n_j < 256 else _USHORT),
         WEIGHTS_0=buf.accessor(qw, "VEC4", target=_ARRAY_BUFFER, component=_USHORT,
@@ -755,8 +789,8 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
                 val_view = buf.view(np.ascontiguousarray(vals, np.float32).tobytes())
                 gltf.accessors.append(g.Accessor(
                     byteOffset=None, componentType=_FLOAT, count=len(bind_v), type="VEC3",
-                    min=[float(x) for x in np.float32(lo)],
-                    max=[float(x) for x in np.float32(hi)],
+                    min=_short(lo),
+                    max=_short(hi),
                     sparse=g.Sparse(count=len(vals),
                                     indices=g.AccessorSparseIndices(bufferView=idx,
                                                                     componentType=comp),
