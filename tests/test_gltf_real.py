@@ -77,8 +77,9 @@ def test_cmu_thousand_frames_full_body(cmu_thousand):
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(strict=True, reason="measured 9.73 MB (8.22 MB of animation, 1037 tracks) "
-                   "for 1000 frames of CMU 05_02 with every muscle; target 8 MB: at 120 fps "
+@pytest.mark.xfail(strict=True, reason="measured 9.47 MB (8.22 MB of animation, 1037 tracks, "
+                   "0.79 MB meshes with int8 normals, 0.46 MB JSON) for 1000 frames of CMU "
+                   "05_02 with every muscle; target 8 MB: at 120 fps "
                    "mocap noise (median second difference 6e-5 m even in the best bone "
                    "frame) keeps nearly every key within 1e-5 m, and core glTF has only "
                    "float translation/scale tracks (3.53 MB here)")
