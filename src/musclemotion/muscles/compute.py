@@ -45,7 +45,7 @@ from .table import (
     Wrap,
     load_muscle_table,
 )
-from .wrapping import cumulative_length, points_at, wrap_cylinder, wrap_sphere
+from .wrapping import dot, path_lengths, points_along, wrap_cylinder, wrap_sphere
 
 SIDES = ("right", "left")
 _BASIS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -101,7 +101,6 @@ class _Compiled:
         for b, v in self.bank.items():
             start[b] = offset
             offset += len(v)
-        self.n_points = offset
         self.start = start
         #: (muscle, [row indices]) in table order
         self.groups: list[tuple[MuscleSpec, list[int]]] = []
@@ -110,47 +109,50 @@ class _Compiled:
                 self.groups.append((m, []))
             self.groups[-1][1].append(i)
         #: per group, the global bank index of each segment's points, [S, n], and per
-        #: point column a slice (indices running consecutively: a view) or the indices
-        self.group_index: list[tuple[np.ndarray, list[slice | np.ndarray]]] = []
+        #: point column the bone and its segments' points there (a slice when they run
+        #: consecutively), or the (bone, index) of each segment's point when they lie on
+        #: different bones
+        self.group_index: list[tuple[np.ndarray, list[tuple | list[Id]]]] = []
         for _, segs in self.groups:
-            idx = np.array([[self.index(i) for i in self.rows[r][2]] for r in segs])
-            takes: list[slice | np.ndarray] = []
-            for col in idx.T:
-                i0 = int(col[0])
-                run = np.array_equal(col, np.arange(i0, i0 + len(col)))
-                takes.append(slice(i0, i0 + len(col)) if run else col)
+            ids = [self.rows[r][2] for r in segs]
+            idx = np.array([[self.index(i) for i in row] for row in ids])
+            takes: list[tuple | list[Id]] = []
+            for col in zip(*ids, strict=True):
+                if len({b for b, _ in col}) > 1:
+                    takes.append(list(col))
+                    continue
+                loc = np.array([i for _, i in col])
+                run = np.array_equal(loc, np.arange(loc[0], loc[0] + len(loc)))
+                takes.append((col[0][0], slice(int(loc[0]), int(loc[0]) + len(loc)) if run
+                              else loc))
             self.group_index.append((idx, takes))
         self._model_rest: np.ndarray | None = None
         self._rest: dict[tuple, dict] = {}
 
-    def world(self, anatomy: Any, side: str) -> np.ndarray:
-        """World positions ``[P, F, 3]`` (point-major) of every banked point (global index,
-        see :meth:`index`).
+    def maps(self, anatomy: Any, side: str) -> _World:
+        """The bones' maps to world on ``side`` (:class:`_World`), which places banked
+        points on demand, straight into the caller's buffers.
 
         ``to_world`` is affine (rotation, mirror, uniform scale, translation) once a tapered
         bone's points are shaped (``calibration.mounts[...].shape``), so it is asked
-        only for the bone origin and the three unit points; the map is then applied to all
-        of a bone's points with one 2-D product of homogeneous points ``[n, 4]`` and the
+        only for the bone origin and the three unit points; the map is then applied to a
+        bone's points with one 2-D product of homogeneous points ``[n, 4]`` and the
         map's rows ``[4, F * 3]``.  The product is an einsum, not ``matmul``: with a
         3-long inner axis BLAS gains nothing, and its threads cost 2-3 times the CPU time
         on a shared machine."""
-        out = None
         cal = getattr(anatomy, "calibration", None)
+        per_bone = {}
         for b, pts in self.homogeneous.items():
             o, cols = _affine(anatomy, side, b)     # [F, 3], [3, F, 3]: image of unit j
             mount = getattr(cal, "mounts", {}).get(("", b) if b in MIDLINE_BONES else (side, b))
-            if mount is not None and mount.near_scale is not None:   # a tapered forearm
+            if mount is not None and mount.shaped:   # a tapered or spread bone
                 pts = np.hstack([mount.shape(pts[:, :3]), pts[:, 3:]])
             f = o.shape[0]
-            if out is None:
-                out = np.empty((self.n_points, f, 3))
-            i0 = self.start[b]
             rows = np.empty((4, f, 3))
             rows[:3] = cols
             rows[3] = o
-            blk = out[i0:i0 + len(pts)].reshape(len(pts), f * 3)
-            np.einsum("pj,jn->pn", pts, rows.reshape(4, f * 3), out=blk)
-        return out
+            per_bone[b] = (pts, rows.reshape(4, f * 3))
+        return _World(per_bone, f)
 
     def index(self, i: Id) -> int:
         """Global index of a banked point."""
@@ -179,6 +181,39 @@ class _Compiled:
             geo = _side_geometry(self, ReferenceBody(), "right")
             self._model_rest = np.concatenate([g["length"][0] for g in geo["muscles"]])
         return self._model_rest
+
+
+class _World:
+    """Banked points in world metres on one side, computed when asked for: ``point`` gives
+    one point ``[F, 3]`` (remembered), ``column_into`` writes one point of every segment of
+    a muscle into a row ``[S * F, 3]`` of its path buffer (no array of all the points)."""
+
+    def __init__(self, per_bone: dict[str, tuple[np.ndarray, np.ndarray]], f: int) -> None:
+        self.per_bone = per_bone                  # bone -> (points [n, 4], map [4, F * 3])
+        self.f = f
+        self._memo: dict[Id, np.ndarray] = {}
+
+    def point(self, i: Id) -> np.ndarray:
+        """``[F, 3]`` world metres of banked point ``i`` (read it, never write it)."""
+        got = self._memo.get(i)
+        if got is None:
+            pts, rows = self.per_bone[i[0]]
+            got = self._memo[i] = np.einsum("j,jn->n", pts[i[1]], rows).reshape(self.f, 3)
+        return got
+
+    def column_into(self, take: tuple | list[Id], out: np.ndarray) -> np.ndarray:
+        """Write one point of each of S segments (``take``: see
+        :attr:`_Compiled.group_index`) into ``out`` [S * F, 3], segment-major; returns it."""
+        f = self.f
+        if isinstance(take, list):                # the segments' points on several bones
+            for s, i in enumerate(take):
+                pts, rows = self.per_bone[i[0]]
+                np.einsum("j,jn->n", pts[i[1]], rows, out=out[s * f:(s + 1) * f].reshape(-1))
+            return out
+        pts, rows = self.per_bone[take[0]]
+        sel = pts[take[1]]
+        np.einsum("pj,jn->pn", sel, rows, out=out.reshape(len(sel), f * 3))
+        return out
 
 
 def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]:
@@ -231,11 +266,19 @@ def _compiled(table: MuscleTable) -> _Compiled:
 
 def _surface_world(comp: _Compiled, name: str, get) -> tuple[np.ndarray, np.ndarray,
                                                               np.ndarray]:
+    """World centre [F, 3], unit axes [F, 3, 3] (columns) and semi-axes [F, 3] (metres) of
+    a table surface, from its banked centre and axis end points (one axis at a time)."""
     _, c, ends = comp.surfaces[name]
     cw = get(c)
-    vecs = np.stack([get(e) - cw for e in ends], axis=-1)      # [F, 3, 3] columns
-    radii = np.sqrt(np.einsum("fij,fij->fj", vecs, vecs))       # [F, 3]
-    return cw, vecs / np.maximum(radii[:, None, :], 1e-12), radii
+    axes = np.empty((cw.shape[0], 3, 3))
+    radii = np.empty((cw.shape[0], 3))
+    for j, e in enumerate(ends):
+        v = get(e) - cw
+        r = radii[:, j]
+        dot(v, v, out=r)
+        np.sqrt(r, out=r)
+        np.divide(v, np.maximum(r, 1e-12)[:, None], out=axes[:, :, j])
+    return cw, axes, radii
 
 
 def _tile(a: np.ndarray, s: int) -> np.ndarray:
@@ -246,16 +289,15 @@ def _tile(a: np.ndarray, s: int) -> np.ndarray:
 
 
 def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int = 6) -> dict:
-    """World paths of one side, per muscle.  Batches are segment-major: ``path``
-    [S, F, P, 3], ``cum`` [S, F, P]; ``length`` [F, S], ``first``/``second`` [F, S, 3] (views);
-    plus the GH and AC centres and each muscle's outward vector, [F, 3]."""
-    w = comp.world(anatomy, side)                    # [P, F, 3]
-
-    def get(i: Id) -> np.ndarray:
-        return w[comp.index(i)]
-
+    """World paths of one side, per muscle.  Batches are point-major over segment-major
+    polylines: ``path`` [P, S * F, 3] (each path point of every segment and frame one
+    contiguous block, so the wraps write their samples straight into it), ``cum``
+    [P, S * F]; ``length`` [F, S], ``first``/``second`` [F, S, 3] (views); plus the GH and
+    AC centres and each muscle's outward vector, [F, 3]."""
+    world = comp.maps(anatomy, side)
+    get = world.point
     muscles = []
-    f = w.shape[1]
+    f = world.f
     surf_cache: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def surface(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -280,52 +322,59 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
     legs: dict[tuple, np.ndarray | None] = {}
     for (m, segs), (idx, takes) in zip(comp.groups, comp.group_index, strict=True):
         s_n = len(segs)
-        # pts[j]: [S * F, 3], point j of every segment, segment-major (a view of w when
-        # the segments' points are banked consecutively)
-        pts = [w[t].reshape(-1, 3) for t in takes]
         sg0 = comp.rows[segs[0]][1]
-        pieces: list[np.ndarray] = [pts[0][:, None]]
-        if m.kind == "multi_attachment" and m.control_points > 0:
+        cones = m.kind == "multi_attachment" and m.control_points > 0
+        seg_specs = [comp.rows[r][1] for r in segs]
+        # chains[leg][k]: the k-th wrap of this leg, one Wrap per segment
+        chains = [[tuple(sg.wraps[i] for sg in seg_specs)
+                   for i, wr in enumerate(sg0.wraps) if wr.leg == leg]
+                  for leg in range(len(takes) - 1)]
+        p_max = (m.control_points + 2 if cones else
+                 len(takes) + sum(_leg_points(comp, ch[0], wrap_samples)
+                                  for chain in chains for ch in chain))
+        # at most p_max points; a leg that wraps in no frame adds none, and the leading
+        # rows of a point-major buffer are a contiguous view.  The table points are placed
+        # straight into their rows (each row: point j of every segment, segment-major).
+        path = np.empty((p_max, s_n * f, 3))
+        world.column_into(takes[0], path[0])
+        j = 1
+        if cones:
             c, ax, radii = surface(m.control_surface)       # [F, ...], shared by segments
-            ctrl = multi_attachment.control_points(pts[0].reshape(s_n, f, 3),
-                                                   pts[-1].reshape(s_n, f, 3),
-                                                   m.control_points, c, ax, radii,
-                                                   m.control_push)
-            pieces.append(ctrl.reshape(s_n * f, m.control_points, 3))
-            pieces.append(pts[-1][:, None])
+            n_c = m.control_points
+            world.column_into(takes[-1], path[1 + n_c])
+            multi_attachment.control_points(
+                path[0].reshape(s_n, f, 3), path[1 + n_c].reshape(s_n, f, 3), n_c, c, ax,
+                radii, m.control_push, out=path[1:1 + n_c].reshape(n_c, s_n, f, 3))
+            j = n_c + 2
         else:
-            seg_specs = [comp.rows[r][1] for r in segs]
-            for leg in range(len(pts) - 1):
-                # chain[k]: the k-th wrap of this leg, one Wrap per segment
-                chain = [tuple(sg.wraps[i] for sg in seg_specs)
-                         for i, wr in enumerate(sg0.wraps) if wr.leg == leg]
+            for leg, chain in enumerate(chains):
+                # the leg's end goes where it lands if every wrap of the leg has points
+                n_w = sum(_leg_points(comp, ch[0], wrap_samples) for ch in chain)
+                q_row = j + n_w
+                q = world.column_into(takes[leg + 1], path[q_row])
                 if len(chain) == 1 and len(set(chain[0])) == 1:
                     wr = chain[0][0]
                     leg_key = (wr, tuple(idx[:, leg]), tuple(idx[:, leg + 1]))
                     if leg_key not in legs:
                         # legs that wrap in no frame of this take get no points between
                         legs[leg_key] = _wrap_leg(comp, wr, surface_tiled(wr.surface, s_n),
-                                                  pts[leg], pts[leg + 1], wrap_samples,
-                                                  lazy=True)
-                    if legs[leg_key] is not None:
-                        pieces.append(legs[leg_key])
+                                                  path[j - 1], q, wrap_samples, lazy=True,
+                                                  out=path[j:q_row])
+                    elif legs[leg_key] is not None:
+                        path[j:q_row] = legs[leg_key]
+                    if legs[leg_key] is None:               # no points: the end moves up
+                        path[j] = q
+                        q_row = j
                 elif chain:
-                    pieces.extend(_wrap_chain(comp, chain, surface, surface_tiled, pts[leg],
-                                              pts[leg + 1], f, wrap_samples))
-                pieces.append(pts[leg + 1][:, None])
-        # one C-ordered buffer (np.concatenate would follow the pieces' memory order)
-        path = np.empty((s_n * f, sum(pc.shape[1] for pc in pieces), 3))
-        j = 0
-        for pc in pieces:
-            path[:, j:j + pc.shape[1]] = pc
-            j += pc.shape[1]
-        cum = cumulative_length(path)
-        p_n = path.shape[1]
-        muscles.append({"muscle": m, "rows": segs, "path": path.reshape(s_n, f, p_n, 3),
-                        "cum": cum.reshape(s_n, f, p_n),
-                        "length": cum[:, -1].reshape(s_n, f).T,
-                        "first": pts[0].reshape(s_n, f, 3).transpose(1, 0, 2),
-                        "second": pts[-1].reshape(s_n, f, 3).transpose(1, 0, 2)})
+                    _wrap_chain(comp, chain, surface, surface_tiled, path[j - 1], q, f,
+                                wrap_samples, path, j)
+                j = q_row + 1
+        path = path[:j]
+        cum = path_lengths(path)
+        muscles.append({"muscle": m, "rows": segs, "path": path, "cum": cum,
+                        "length": cum[-1].reshape(s_n, f).T,
+                        "first": path[0].reshape(s_n, f, 3).transpose(1, 0, 2),
+                        "second": path[-1].reshape(s_n, f, 3).transpose(1, 0, 2)})
     outward = {name: get(b) - get(a) for name, (a, b) in comp.outward.items()}
     return {"muscles": muscles, "gh": None if comp.gh is None else get(comp.gh),
             "ac": None if comp.ac is None else get(comp.ac), "outward": outward,
@@ -376,10 +425,20 @@ def _posed_part(table: MuscleTable, *anatomies: Any) -> MuscleTable:
     return hit[1]
 
 
+def _leg_points(comp: _Compiled, wr: Wrap, wrap_samples: int) -> int:
+    """How many points :func:`_wrap_leg` puts between the ends of a leg over ``wr``."""
+    kind = comp.surfaces[wr.surface][0].type
+    return wrap_samples if kind == "cylinder" else max(wrap_samples - 2, 3) \
+        if kind == "sphere" else 1
+
+
 def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray | None, ...], p: np.ndarray,
-              q: np.ndarray, wrap_samples: int, *, lazy: bool) -> np.ndarray | None:
+              q: np.ndarray, wrap_samples: int, *, lazy: bool, out: np.ndarray
+              ) -> np.ndarray | None:
     """The points between ``p`` and ``q`` [N, 3] of one leg over the surface of ``wr``
-    (``surf`` = its world centre [N, 3], unit axes [N, 3, 3] and radii [N, 3])."""
+    (``surf`` = its world centre [N, 3], unit axes [N, 3, 3] and radii [N, 3]), written
+    sample-major into ``out`` [n, N, 3] (n = :func:`_leg_points`) and returned; ``None``
+    (``out`` untouched) when ``lazy`` and the leg wraps in no frame."""
     s = comp.surfaces[wr.surface][0]
     c, ax, radii = surf
     if s.type == "cylinder":
@@ -387,15 +446,17 @@ def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray | None, ...], p:
                              0.5 * (radii[:, 0] + radii[:, 1]), wr.direction, wrap_samples,
                              lazy=lazy, quadrant=wr.quadrant,
                              length_m=s.length_m * float(np.mean(radii[:, 0]))
-                             / max(float(s.radii_m[0]), 1e-12))
+                             / max(float(s.radii_m[0]), 1e-12), out=out)
     if s.type == "sphere":          # needs only the centre and mean radius (ax may be None)
-        return wrap_sphere(p, q, c, radii.mean(axis=1), max(wrap_samples - 2, 3), lazy=lazy)
+        return wrap_sphere(p, q, c, radii.mean(axis=1), max(wrap_samples - 2, 3), lazy=lazy,
+                           out=out)
     # an ellipsoid on a leg: push the leg's midpoint out of it
-    return multi_attachment.control_points(p, q, 1, c, ax, radii)
+    return multi_attachment.control_points(p, q, 1, c, ax, radii, out=out)
 
 
 def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, surface_tiled,
-                p: np.ndarray, q: np.ndarray, f: int, wrap_samples: int) -> list[np.ndarray]:
+                p: np.ndarray, q: np.ndarray, f: int, wrap_samples: int, path: np.ndarray,
+                j: int) -> int:
     """A leg from ``p`` to ``q`` [S * F, 3] (segment-major) over several surfaces in turn,
     or over surfaces that differ between the segments: ``chain[k]`` = the k-th wrap, one
     per segment.  Each wrap runs between the end of the previous one and the start of the
@@ -403,29 +464,35 @@ def _wrap_chain(comp: _Compiled, chain: list[tuple[Wrap, ...]], surface, surface
     re-wraps each object on the path the others left); every piece has the same points in
     every frame (straight samples where it does not wrap).  ``surface(name)``: a surface's
     world centre, axes and radii [F, ...]; ``surface_tiled(name, S)``: the same tiled
-    segment-major [S * F, ...] (both remembered per side)."""
+    segment-major [S * F, ...] (both remembered per side).  The pieces are written into
+    the point-major ``path`` [P, S * F, 3] from row ``j`` on; returns the row after them."""
     s_n = len(chain[0])
+    arcs: list[np.ndarray] = []
+    for wraps in chain:                                 # each piece's rows of the buffer
+        n_w = _leg_points(comp, wraps[0], wrap_samples)
+        arcs.append(path[j:j + n_w])
+        j += n_w
 
-    def one(k: int, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-        wraps = chain[k]
+    def one(k: int, start: np.ndarray, end: np.ndarray) -> None:
+        wraps, out = chain[k], arcs[k]
         if len(set(wraps)) == 1:
-            return _wrap_leg(comp, wraps[0], surface_tiled(wraps[0].surface, s_n), start, end,
-                             wrap_samples, lazy=False)
-        # segments over different surfaces: one call each
-        return np.concatenate([
-            _wrap_leg(comp, wr, surface(wr.surface), start[j * f:(j + 1) * f],
-                      end[j * f:(j + 1) * f], wrap_samples, lazy=False)
-            for j, wr in enumerate(wraps)])
+            _wrap_leg(comp, wraps[0], surface_tiled(wraps[0].surface, s_n), start, end,
+                      wrap_samples, lazy=False, out=out)
+            return
+        for i, wr in enumerate(wraps):                   # segments over different surfaces
+            _wrap_leg(comp, wr, surface(wr.surface), start[i * f:(i + 1) * f],
+                      end[i * f:(i + 1) * f], wrap_samples, lazy=False,
+                      out=out[:, i * f:(i + 1) * f])
 
     # each surface but the first alone on the straight leg (the first pass starts with the
-    # first between the leg's start and the second), then each between its neighbours
-    arcs = [None] + [one(k, p, q) for k in range(1, len(chain))]
+    # first between the leg's start and the second), then each between its neighbours;
+    # a piece is written over in place (its neighbours' rows are the only ones read)
+    for k in range(1, len(chain)):
+        one(k, p, q)
     for _ in range(_CHAIN_ITERATIONS if len(chain) > 1 else 1):
         for k in range(len(chain)):
-            start = p if k == 0 else arcs[k - 1][:, -1]
-            end = q if k + 1 == len(chain) else arcs[k + 1][:, 0]
-            arcs[k] = one(k, start, end)
-    return arcs
+            one(k, p if k == 0 else arcs[k - 1][-1], q if k + 1 == len(chain) else arcs[k + 1][0])
+    return j
 
 
 def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | None = None,
@@ -564,8 +631,8 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
     m: MuscleSpec = g["muscle"]
     f, s_n = g["length"].shape
     ks = range(cols.start, cols.stop)
-    for j, k in enumerate(ks):
-        paths[keys[k]] = g["path"][j]
+    for j, k in enumerate(ks):              # [F, P, 3] views of the point-major buffer
+        paths[keys[k]] = g["path"][:, j * f:(j + 1) * f].transpose(1, 0, 2)
     if m.kind == "multi_attachment":
         centre[:, cols] = g["first"]
         multi_attachment.cone_frames(g["first"], g["second"], geo["gh"], geo["ac"],
@@ -579,15 +646,17 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
     t_len = out["tendon_length_m"][:, cols]
     prox = m.proximal_tendon_share * t_len
     dist = t_len - prox
-    p_n = g["path"].shape[2]
-    path = g["path"].reshape(s_n * f, p_n, 3)                          # segment-major
-    cum = g["cum"].reshape(s_n * f, p_n)
-    marks = np.stack([prox.T, (prox + 0.5 * belly).T, (ell - dist).T], axis=-1).reshape(-1, 3)
-    e0, mid, e1 = np.moveaxis(points_at(path, cum, marks), 1, 0)      # [S * F, 3] each
+    path, cum = g["path"], g["cum"]              # [P, S * F, 3], [P, S * F]: point-major
+    marks = np.empty((3, s_n, f))
+    marks[0] = prox.T
+    marks[1] = (prox + 0.5 * belly).T
+    marks[2] = (ell - dist).T
+    e0, mid, e1 = points_along(path, cum, marks.reshape(3, s_n * f))  # [S * F, 3] each
     if m.kind == "multi_belly":
         tp_rest = m.proximal_tendon_share * tendon_rest[cols]
-        rest_mid = points_at(r["path"][:, 0], r["cum"][:, 0],
-                             (tp_rest + 0.5 * belly_rest[cols])[:, None])[:, 0]     # [S, 3]
+        fr = r["length"].shape[0]                # frame 0 of each segment at rest
+        rest_mid = points_along(r["path"][:, ::fr], r["cum"][:, ::fr],
+                                (tp_rest + 0.5 * belly_rest[cols])[None, :])[0]     # [S, 3]
         sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None],
                                          rest["inner"][m.name])
         multi_belly.segment_frames(g["first"], g["second"], sign, out=rotation[:, cols])
@@ -616,17 +685,18 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
 
 def _tendon_part(path: np.ndarray, cum: np.ndarray, split: np.ndarray, split_point: np.ndarray,
                  *, proximal: bool) -> np.ndarray:
-    """The path from its start to arc length ``split`` (proximal) or from ``split`` to its
-    end (distal), ``[F, n, 3]``: path vertices on the tendon's side of the split, the others
-    collapsed onto the split point; vertices never on that side are dropped."""
-    inside = cum < split[:, None] if proximal else cum > split[:, None]
-    keep = np.flatnonzero(inside.any(axis=0))
+    """The path (point-major, ``path`` [P, N, 3], ``cum`` [P, N]) from its start to arc
+    length ``split`` [N] (proximal) or from ``split`` to its end (distal), ``[N, n, 3]``:
+    path vertices on the tendon's side of the split, the others collapsed onto the split
+    point [N, 3]; vertices never on that side are dropped."""
+    inside = cum < split[None, :] if proximal else cum > split[None, :]
+    keep = np.flatnonzero(inside.any(axis=1))
     if len(keep) and keep[-1] - keep[0] + 1 == len(keep):    # a run of vertices: a view
         keep = slice(int(keep[0]), int(keep[-1]) + 1)
-    pts = np.empty((path.shape[0], len(range(path.shape[1])[keep]) + 1, 3))
+    pts = np.empty((path.shape[1], len(range(path.shape[0])[keep]) + 1, 3))
     body = pts[:, :-1] if proximal else pts[:, 1:]
-    body[...] = path[:, keep]
-    outside = inside[:, keep]                         # a view or a copy: inside unused after
+    body[...] = path[keep].transpose(1, 0, 2)
+    outside = inside[keep].T                          # a view or a copy: inside unused after
     np.logical_not(outside, out=outside)
     np.copyto(body, split_point[:, None, :], where=outside[:, :, None])
     if proximal:

@@ -21,11 +21,15 @@ import numpy as np
 _EPS = 1e-12
 
 
-def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a . b`` along the last axis (length 3, broadcasting): one einsum, several times
-    faster than ``np.sum(a * b, axis=-1)`` on ``[N, 3]`` batches (no temporary, no
-    reduction over a 3-long axis)."""
-    return np.einsum("...i,...i->...", a, b)
+def dot(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``a . b`` along the last axis (length 3, broadcasting), written into ``out`` when
+    given: three products of strided coordinate views summed in place, about 3 times
+    faster than ``np.einsum("ni,ni->n")`` on ``[N, 3]`` batches and 10 times faster than
+    ``np.sum(a * b, axis=-1)`` (no reduction over a 3-long axis)."""
+    out = np.multiply(a[..., 0], b[..., 0], out=out)
+    out += a[..., 1] * b[..., 1]
+    out += a[..., 2] * b[..., 2]
+    return out
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -40,19 +44,32 @@ def unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(n, _EPS, out=n)[..., None]
 
 
-def _polygon(phi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For arcs of angle ``phi`` [W] sampled by ``n`` points (tangent point, n - 2 vertices of
-    the circumscribed polygon, tangent point): angle fractions [W, n] of phi, radius factors
-    [W, n] (1 at the tangent points, 1/cos(step/2) between) and the polygon length in units
-    of the radius at each point [W, n] (from the first tangent point)."""
+def _arc(phi: np.ndarray, n: int, cos0: np.ndarray, sin0: np.ndarray,
+         sign: np.ndarray | float = 1.0) -> tuple[list[int], np.ndarray, list[tuple]]:
+    """For arcs of angle ``phi`` [W] from angle beta0 (given as ``cos0``, ``sin0`` [W]),
+    turning the way ``sign`` (+1/-1, [W] or scalar), sampled by ``n`` points (tangent point,
+    n - 2 vertices of the circumscribed polygon at (i - 1/2) / (n - 2) of the arc, tangent
+    point): the polygon length to each point in units of ``tan(step / 2)`` times the
+    radius (``j`` [n] integers), that tangent ``tan(step / 2)`` [W], and per point
+    ``(cos beta, sin beta, radius factor)`` (factor 1 at the tangent points, 1/cos(step/2)
+    between).  The angles are stepped by rotations of half and whole steps (complex
+    products), so the arc costs two trigonometric calls on [W] instead of two on [W, n];
+    the rounding this adds stays below 1e-15 of the radius."""
     m = max(n - 2, 1)
-    frac = np.concatenate([[0.0], (np.arange(1, m + 1) - 0.5) / m, [1.0]])[:n]
+    j = ([0] + [2 * i - 1 for i in range(1, m + 1)] + [2 * m])[:n]
     half = 0.5 * phi / m
-    radius = np.ones((len(phi), n))
-    radius[:, 1:-1] = 1.0 / np.cos(half)[:, None]
-    t = np.tan(half)[:, None]
-    along = np.concatenate([[0.0], 2 * np.arange(1, m + 1) - 1, [2 * m]])[:n] * t
-    return np.broadcast_to(frac, (len(phi), n)), radius, along
+    ch, sh = np.cos(half), np.sin(half)
+    sec = 1.0 / ch
+    sh_s = sign * sh                                   # rotation by half a step, signed
+    turn = {1: (ch, sh_s), 2: (ch * ch - sh * sh, 2.0 * sh_s * ch)}
+    points = []
+    c, sn = cos0, sin0
+    for k in range(n):                                 # over the samples, not frames
+        if k:
+            rc, rs = turn[j[k] - j[k - 1]]
+            c, sn = c * rc - sn * rs, sn * rc + c * rs
+        points.append((c, sn, 1.0 if k in (0, n - 1) else sec))
+    return j, sh / ch, points
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -66,34 +83,71 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def stack_columns(x: np.ndarray, y: np.ndarray, z: np.ndarray,
+def coords(v: np.ndarray) -> list[np.ndarray]:
+    """The three coordinate views ``v[..., i]`` of vectors ``v`` [..., 3]."""
+    return [v[..., i] for i in range(3)]
+
+
+def unit_coords(v: list[np.ndarray]) -> list[np.ndarray]:
+    """Vectors given as three coordinate arrays, normalised (zero vectors stay zero)."""
+    n = v[0] * v[0]
+    n += v[1] * v[1]
+    n += v[2] * v[2]
+    np.sqrt(n, out=n)
+    np.maximum(n, _EPS, out=n)
+    return [c / n for c in v]
+
+
+def cross_coords(a: list[np.ndarray], b: list[np.ndarray]) -> list[np.ndarray]:
+    """``a x b`` of vectors given as three coordinate arrays (broadcasting)."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def frame_columns(x: list[np.ndarray], y: list[np.ndarray], z: list[np.ndarray],
                   out: np.ndarray | None = None) -> np.ndarray:
-    """``[..., 3, 3]`` matrices with columns ``x``, ``y``, ``z`` [..., 3] (as
-    ``np.stack([x, y, z], axis=-1)``), written into ``out`` when given."""
+    """``[..., 3, 3]`` matrices with columns ``x``, ``y``, ``z`` (each three coordinate
+    arrays [...]), written into ``out`` when given."""
     if out is None:
-        out = np.empty((*np.broadcast_shapes(x.shape, y.shape, z.shape), 3))
-    out[..., 0] = x
-    out[..., 1] = y
-    out[..., 2] = z
+        out = np.empty((*np.broadcast_shapes(*(c.shape for c in (*x, *y, *z))), 3, 3))
+    for j, col in enumerate((x, y, z)):
+        for i in range(3):
+            out[..., i, j] = col[i]
     return out
 
 
-def _straight(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
-    """``[F, n, 3]`` points at ``k / (n + 1)``, k = 1..n, on the segments p -> q [F, 3] (a
-    view of an ``[n, F, 3]`` block: each sample is one contiguous pass)."""
-    return _straight_block(p, q, n).transpose(1, 0, 2)
+def orthonormal_frame(z_vec: np.ndarray, y_vec: np.ndarray,
+                      out: np.ndarray | None = None) -> np.ndarray:
+    """``[..., 3, 3]`` rotations (columns x, y, z): z along ``z_vec`` [..., 3], y the part of
+    ``y_vec`` [..., 3] perpendicular to z, x = y x z; written into ``out`` when given.
+    Computed per coordinate (no ``[..., 3]`` temporaries, no reduction over the 3-axis)."""
+    z = unit_coords(coords(z_vec))
+    v = coords(y_vec)
+    d = v[0] * z[0]
+    d += v[1] * z[1]
+    d += v[2] * z[2]
+    y = unit_coords([v[i] - d * z[i] for i in range(3)])
+    return frame_columns(cross_coords(y, z), y, z, out)
 
 
-def _straight_block(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
-    """The points of :func:`_straight` sample-major, ``[n, F, 3]`` (C order)."""
+def _straight_block(p: np.ndarray, q: np.ndarray, n: int,
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """``[n, F, 3]`` (sample-major, C order) points at ``k / (n + 1)``, k = 1..n, on the
+    segments p -> q [F, 3], written into ``out`` when given."""
     t = np.arange(1, n + 1) / (n + 1)
-    out = np.multiply.outer(t, q - p)
+    out = np.multiply.outer(t, q - p, out=out)
     out += p
     return out
 
 
+def _result(out: np.ndarray, given: bool) -> np.ndarray:
+    """A wrap's ``[n, F, 3]`` sample-major block as returned: itself when the caller gave
+    the buffer (``out=``), else the frame-major view ``[F, n, 3]``."""
+    return out if given else out.transpose(1, 0, 2)
+
+
 def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.ndarray | float,
-                n: int = 9, *, lazy: bool = False) -> np.ndarray | None:
+                n: int = 9, *, lazy: bool = False,
+                out: np.ndarray | None = None) -> np.ndarray | None:
     """The shortest path from ``p`` to ``q`` [F, 3] around a sphere (``centre`` [F, 3],
     ``radius`` metres, scalar or [F]): ``[F, n, 3]`` points between p and q.
 
@@ -102,8 +156,11 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     inside the sphere, the sphere shrinks to pass through it (so the length stays
     continuous; this happens when a subject's scapula is scaled much smaller than its
     humerus).  ``lazy=True``: return ``None`` when the leg wraps in no frame (no points
-    needed between p and q).
+    needed between p and q).  ``out``: an ``[n, F, 3]`` buffer (sample-major, e.g. rows of a
+    point-major path buffer) to write the points into and return instead (untouched when
+    ``lazy`` and the leg wraps in no frame).
     """
+    given = out is not None
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
     dp = _norm(rp)
@@ -129,11 +186,11 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
     near += rp_m
     cand = maybe[dot(near, near) < r_m * r_m]
     if len(cand) == 0:
-        return None if lazy else _straight(p, q, n)
+        return None if lazy else _result(_straight_block(p, q, n, out), given)
     rp, rq, dp, dq, r = rp[cand], rq[cand], dp[cand], dq[cand], r[cand]
     e1 = rp / np.maximum(dp, _EPS)[:, None]
-    perp = rq - np.einsum("ni,ni->n", rq, e1)[:, None] * e1
-    pn = np.sqrt(np.einsum("ni,ni->n", perp, perp))
+    perp = rq - dot(rq, e1)[:, None] * e1
+    pn = _norm(perp)
     e2 = perp / np.maximum(pn, _EPS)[:, None]
     bad = np.flatnonzero(pn <= 1e-12)
     if len(bad):        # q on the line through p and the centre: any perpendicular will do
@@ -141,32 +198,34 @@ def wrap_sphere(p: np.ndarray, q: np.ndarray, centre: np.ndarray, radius: np.nda
         alt2 = np.cross(e1[bad], np.array([1.0, 0.0, 0.0]))
         alt = np.where((np.linalg.norm(alt, axis=-1) > 1e-6)[:, None], alt, alt2)
         e2[bad] = unit(alt)
-    theta_q = np.arctan2(pn, np.einsum("ni,ni->n", rq, e1))
+    theta_q = np.arctan2(pn, dot(rq, e1))
     ap = np.arccos(np.clip(r / np.maximum(dp, _EPS), -1.0, 1.0))
     aq = np.arccos(np.clip(r / np.maximum(dq, _EPS), -1.0, 1.0))
     phi = np.maximum(theta_q - ap - aq, 0.0)
-    out = _straight_block(p, q, n)                        # [n, F, 3]
+    out = _straight_block(p, q, n, out)                   # [n, F, 3]
     # a candidate whose arc is empty (phi = 0) lies on the straight line anyway
     wrap = np.flatnonzero(phi > 0)
     if len(wrap):
         rows = cand[wrap]
         phi, ap, r, e1, e2 = phi[wrap], ap[wrap], r[wrap], e1[wrap], e2[wrap]
-        frac, rad_f, _ = _polygon(phi, n)
-        beta = ap[:, None] + phi[:, None] * frac
-        rr = r[:, None] * rad_f
-        a, b = rr * np.cos(beta), rr * np.sin(beta)       # [W, n] along e1, e2
-        blk = np.multiply(a.T[:, :, None], e1)            # [n, W, 3]: c + a e1 + b e2
-        blk += centre[rows]
-        blk += b.T[:, :, None] * e2
+        _, _, arc = _arc(phi, n, np.cos(ap), np.sin(ap))
+        blk = np.empty((n, len(rows), 3))                 # c + a e1 + b e2 per sample
+        c_rows = centre[rows]
+        for k, (ck, sk, rad) in enumerate(arc):
+            rr = r * rad
+            np.multiply((rr * ck)[:, None], e1, out=blk[k])
+            blk[k] += c_rows
+            blk[k] += (rr * sk)[:, None] * e2
         out[:, rows] = blk
-    return out.transpose(1, 0, 2)
+    return _result(out, given)
 
 
 def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarray,
                   ey: np.ndarray, ez: np.ndarray, radius: np.ndarray | float,
                   direction: int = 0, n: int = 9, *, lazy: bool = False,
                   quadrant: tuple[int, int] | None = None,
-                  length_m: float = np.inf) -> np.ndarray | None:
+                  length_m: float = np.inf,
+                  out: np.ndarray | None = None) -> np.ndarray | None:
     """The path from ``p`` to ``q`` [F, 3] around an infinite cylinder whose axis runs along
     ``ez`` through ``centre`` (``ex``, ``ey``, ``ez`` [F, 3] unit local axes in world,
     ``radius`` metres): ``[F, n, 3]`` points between p and q.
@@ -188,12 +247,16 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     choice among the four tangent points), the arc possibly longer than half a turn.
     ``length_m``: the cylinder's length; as in OpenSim no wrap when both tangent points lie
     beyond its ends.
+
+    ``out``: an ``[n, F, 3]`` buffer (sample-major) to write the points into and return
+    instead (untouched when ``lazy`` and the leg wraps in no frame).
     """
+    given = out is not None
     r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])
     rp, rq = p - centre, q - centre
     px, py, hp = (dot(rp, e) for e in (ex, ey, ez))
     qx, qy, hq = (dot(rq, e) for e in (ex, ey, ez))
-    dp, dq = np.hypot(px, py), np.hypot(qx, qy)
+    dp, dq = np.sqrt(px * px + py * py), np.sqrt(qx * qx + qy * qy)
     r = np.minimum(r, np.minimum(dp, dq))      # an end inside: shrink to pass through it
     tp_ang, tq_ang = np.arctan2(py, px), np.arctan2(qy, qx)
     ap = np.arccos(np.clip(r / np.maximum(dp, _EPS), -1.0, 1.0))
@@ -223,30 +286,48 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
         half = 0.5 * length_m
         w = w[(np.abs(h1) <= half) | (np.abs(h2) <= half)]
     if len(w) == 0:
-        return None if lazy else _straight(p, q, n)
+        return None if lazy else _result(_straight_block(p, q, n, out), given)
     every = len(w) == len(p)
     if every:                           # every frame wraps: views, not gathered copies
         w = slice(None)
     phi, r, s, ap = np.maximum(phi[w], 0.0), r[w], s[w], ap[w]
     tl_p = np.sqrt(np.maximum(dp[w] ** 2 - r ** 2, 0.0))
     tl_q = np.sqrt(np.maximum(dq[w] ** 2 - r ** 2, 0.0))
-    frac, rad_f, poly = _polygon(phi, n)
-    total = np.maximum(tl_p + r * poly[:, -1] + tl_q, _EPS)
-    beta = (tp_ang[w] + s * ap)[:, None] + (s * phi)[:, None] * frac
-    along = (tl_p[:, None] + r[:, None] * poly) / total[:, None]
-    h = hp[w, None] + (hq - hp)[w, None] * along
-    rr = r[:, None] * rad_f
-    a, b = rr * np.cos(beta), rr * np.sin(beta)           # [W, n] along ex, ey
-    # [n, W, 3], sample-major, summed in the order c + a ex + b ey + h ez
-    blk = np.multiply(a.T[:, :, None], ex[w])
-    blk += centre[w]
-    blk += b.T[:, :, None] * ey[w]
-    blk += h.T[:, :, None] * ez[w]
+    # the first tangent point's angle tp + s ap from the in-plane coordinates, without
+    # trigonometry: cos tp = px / dp, sin tp = py / dp, cos ap = r / dp, sin ap = tl_p / dp
+    px_w, py_w = px[w], py[w]
+    inv = 1.0 / np.maximum(px_w * px_w + py_w * py_w, _EPS * _EPS)
+    s_tl = s * tl_p
+    cos0 = (px_w * r - py_w * s_tl) * inv
+    sin0 = (py_w * r + px_w * s_tl) * inv
+    j, tan_half, arc = _arc(phi, n, cos0, sin0, s)
+    total = np.maximum(tl_p + r * (j[-1] * tan_half) + tl_q, _EPS)
+    hp_w, dh = hp[w], (hq - hp)[w]
+    ex_w, ey_w, ez_w, c_w = ex[w], ey[w], ez[w], centre[w]
+    # [n, W, 3], sample-major, summed in the order c + a ex + b ey + h ez (every frame
+    # wrapping: straight into the result)
+    blk = out if every and given else np.empty((n, len(phi), 3))
+    tmp = np.empty((len(phi), 3))
+    r_tan = r * tan_half
+    for k, (ck, sk, rad) in enumerate(arc):            # over the samples, not frames
+        rr = r * rad
+        h = r_tan * j[k]
+        h += tl_p
+        h /= total
+        h *= dh
+        h += hp_w
+        o = blk[k]
+        np.multiply((rr * ck)[:, None], ex_w, out=o)
+        o += c_w
+        np.multiply((rr * sk)[:, None], ey_w, out=tmp)
+        o += tmp
+        np.multiply(h[:, None], ez_w, out=tmp)
+        o += tmp
     if every:                           # no straight samples to keep
-        return blk.transpose(1, 0, 2)
-    out = _straight_block(p, q, n)                        # [n, F, 3]; w rows replaced
+        return _result(blk, given)
+    out = _straight_block(p, q, n, out)                   # [n, F, 3]; w rows replaced
     out[:, w] = blk
-    return out.transpose(1, 0, 2)
+    return _result(out, given)
 
 
 def _quadrant_side(px: np.ndarray, py: np.ndarray, qx: np.ndarray, qy: np.ndarray,
@@ -307,35 +388,44 @@ def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
     return out
 
 
-def cumulative_length(path: np.ndarray) -> np.ndarray:
-    """``[F, P]`` arc length from the first point of each polyline ``path`` [F, P, 3]."""
-    n_b, p = path.shape[:2]
-    cum = np.empty((n_b, p))
-    if n_b * p == 0:
+def path_lengths(path: np.ndarray) -> np.ndarray:
+    """``[P, N]`` arc length from the first point of each of N polylines given point-major,
+    ``path`` [P, N, 3] (one contiguous pass per point: the layout the muscle paths are
+    built in)."""
+    p_n, n_b = path.shape[:2]
+    cum = np.empty((p_n, n_b))
+    if p_n * n_b == 0:
         return cum
-    # differences of consecutive points of the whole (flat) buffer in one 1-D pass; those
-    # that straddle two polylines land in column P - 1 and are dropped
-    flat = path.reshape(-1)
-    d = (flat[3:] - flat[:-3]).reshape(-1, 3)
-    seg = np.empty(n_b * p)
-    np.einsum("ni,ni->n", d, d, out=seg[:-1])
-    seg = seg.reshape(n_b, p)[:, :-1]
-    cum[:, 0] = 0.0
-    np.cumsum(np.sqrt(seg, out=seg), axis=1, out=cum[:, 1:])
+    cum[0] = 0.0
+    d = np.empty((n_b, 3))
+    for j in range(1, p_n):                      # over the points of a path, not frames
+        np.subtract(path[j], path[j - 1], out=d)
+        seg = cum[j]
+        dot(d, d, out=seg)
+        np.sqrt(seg, out=seg)
+        seg += cum[j - 1]
     return cum
 
 
-def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Points at arc lengths ``s`` [F, n] (metres from the start) on polylines ``path``
-    [F, P, 3] with cumulative lengths ``cum`` [F, P]: ``[F, n, 3]`` (clamped to the ends)."""
-    n_b, p = path.shape[:2]
+def cumulative_length(path: np.ndarray) -> np.ndarray:
+    """``[F, P]`` arc length from the first point of each polyline ``path`` [F, P, 3]
+    (:func:`path_lengths` of the point-major view)."""
+    return path_lengths(path.transpose(1, 0, 2)).T
+
+
+def points_along(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points at arc lengths ``s`` [m, N] (metres from the start) on N polylines given
+    point-major, ``path`` [P, N, 3] with cumulative lengths ``cum`` [P, N]
+    (:func:`path_lengths`): ``[m, N, 3]`` (clamped to the ends)."""
+    p_n, n_b = cum.shape
     base = np.zeros(s.shape, dtype=np.intp)      # segment holding each s: 0 .. P - 2
-    for j in range(1, p - 1):
-        base += cum[:, j:j + 1] <= s
-    base += (np.arange(n_b) * p)[:, None]        # flat index of the segment's first point
+    for j in range(1, p_n - 1):
+        base += cum[j] <= s
+    base *= n_b
+    base += np.arange(n_b)                       # flat index of the segment's first point
     flat_c = cum.reshape(-1)
     c0 = np.take(flat_c, base)
-    base += 1
+    base += n_b
     c1 = np.take(flat_c, base)
     c1 -= c0
     np.maximum(c1, _EPS, out=c1)
@@ -343,14 +433,20 @@ def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
     t /= c1
     np.clip(t, 0.0, 1.0, out=t)
     rows = path.reshape(-1, 3)
-    base -= 1
-    a0 = np.take(rows, base, axis=0)                      # [F, n, 3]
-    base += 1
-    out = np.take(rows, base, axis=0)
+    out = np.take(rows, base, axis=0)                     # [m, N, 3]
+    base -= n_b
+    a0 = np.take(rows, base, axis=0)
     out -= a0
     out *= t[..., None]
     out += a0
     return out
+
+
+def points_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points at arc lengths ``s`` [F, n] (metres from the start) on polylines ``path``
+    [F, P, 3] with cumulative lengths ``cum`` [F, P]: ``[F, n, 3]`` (clamped to the ends;
+    :func:`points_along` of the point-major views)."""
+    return points_along(path.transpose(1, 0, 2), cum.T, s.T).transpose(1, 0, 2)
 
 
 def sub_polyline(path: np.ndarray, cum: np.ndarray, s0: np.ndarray, s1: np.ndarray,
