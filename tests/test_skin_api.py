@@ -121,3 +121,14 @@ def test_disk_cache_key_follows_the_muscle_table(tmp_path):
     assert after != before
     (tmp_path / "fit.py").write_text("x = 2\n")
     assert tree_digest(tmp_path) not in (before, after)
+
+
+def test_build_scene_reuses_the_subjects_cached_binding(sample, binding):
+    """A scene with the skin takes the subject's cached binding (the one ``bind_skin``
+    keeps in memory and on disk), not a cold bind of several seconds per call."""
+    from musclemotion.geometry.build import build_scene
+    sk, motion = sample
+    scene = build_scene(sk, motion, layers=("skin",), frames=slice(0, 3))
+    assert scene.skin_binding is binding
+    again = build_scene(sk, motion, layers=("bones", "skin"), frames=slice(3, 6))
+    assert again.skin_binding is binding

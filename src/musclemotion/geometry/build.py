@@ -264,7 +264,10 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = P
     skin = binding = None
     if "skin" in layers:
         from ..skin import bind_skin, deform_skin
-        binding = bind_skin(skeleton, calibration=anatomy.calibration)
+        # the anatomy above used the default calibration, so the default-keyed binding
+        # (cached in memory and on disk per subject) is the right one; a custom muscle
+        # table binds (and caches in memory only) over that table
+        binding = bind_skin(skeleton, table=muscles)
         skin = deform_skin(binding, poses, anatomy=anatomy, states=states,
                            quality=skin_quality)
     return Scene(parts=tuple(parts), times_s=times, fps=motion.fps,
