@@ -449,9 +449,10 @@ def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
         both = merged(inner, *extra)
         g_start, g_end, group = girth_parts(bind, names)
         parents = _skin_parents(bind, names)
-        rigid = np.array([names.index(both.joint_name[j]) if j >= 0 and
-                          both.joint_name[j] in names else -1 for j in range(-1, len(
-                              both.joint_name))])[both.joint + 1]
+        # each inner point's rigid bone as a skin joint (-1: a muscle, or not a skin joint)
+        to_skin = np.array([-1] + [names.index(n) if n in names else -1
+                                   for n in both.joint_name])
+        rigid = to_skin[both.joint + 1]
         home = home_joints(both.points, verts, joints, weights, g_start, g_end, group,
                            rigid=rigid, parents=parents)
         verts, stats = girth_fit(verts, np.asarray(tpl.faces), joints, weights, g_start,

@@ -220,9 +220,7 @@ def reach_mask(joints: np.ndarray, weights: np.ndarray, parents: np.ndarray,
     sum to at least ``min_weight``, joints taken by their part ``group [J]``: a point of
     the left thigh never pushes the right thigh's skin, nor a rib the inside of the arm."""
     n_j = len(parents)
-    dense = np.zeros((len(joints), n_j))
-    np.add.at(dense, (np.repeat(np.arange(len(joints)), joints.shape[1]),
-                      group[joints.reshape(-1).astype(np.int64)]), weights.reshape(-1))
+    dense = group_weights(joints, weights, group)
     near = np.eye(n_j, dtype=bool)
     for j, p in enumerate(parents):
         if p >= 0:
@@ -678,11 +676,16 @@ def dominant(joints: np.ndarray, weights: np.ndarray, group: np.ndarray) -> np.n
     """``[V]`` each vertex's girth part: ``group`` of the joint with its largest weight
     summed over the group (``group [J]``: each joint's part, e.g. the three spine joints
     one trunk)."""
-    n_j = len(group)
-    dense = np.zeros((len(joints), n_j))
+    return np.argmax(group_weights(joints, weights, group), axis=1)
+
+
+def group_weights(joints: np.ndarray, weights: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """``[V, J]`` each vertex's skin weight summed per part (``group [J]``: each joint's
+    part; columns of joints that are not a part's first stay 0)."""
+    dense = np.zeros((len(joints), len(group)))
     np.add.at(dense, (np.repeat(np.arange(len(joints)), joints.shape[1]),
                       group[joints.reshape(-1).astype(np.int64)]), weights.reshape(-1))
-    return np.argmax(dense, axis=1)
+    return dense
 
 
 @dataclass(frozen=True)
