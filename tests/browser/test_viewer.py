@@ -107,6 +107,7 @@ def _open_page(browser, url):
     ``console_errors``, loaded from ``url`` until the frame readout shows."""
     context = browser.new_context(viewport={"width": 1280, "height": 720})
     context.add_init_script(PAGE_PROBES)
+    context.set_default_timeout(PAGE_MS)  # playwright's 30 s is short for SwiftShader under load
     page = context.new_page()
     page.console_errors = []
     page.on("console", lambda m: m.type == "error" and page.console_errors.append(m.text))
@@ -136,7 +137,8 @@ def _scene_pixels(page, path=None) -> np.ndarray:
     box = page.evaluate(SHOW_SCENE_ONLY)
     try:
         assert isinstance(box, dict), f"{box} WebGL canvases on the page, expected 1"
-        png = page.screenshot(path=None if path is None else str(path), clip=box)
+        png = page.screenshot(path=None if path is None else str(path), clip=box,
+                              timeout=DRAW_S * 1000)  # SwiftShader on a loaded machine
     finally:
         page.evaluate(SHOW_ALL)
     return np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(int)
