@@ -120,6 +120,17 @@ def _check_riding(sk, poses, anat) -> None:
                                    poses.starts[ok, jt] + shift, atol=1e-9)
         np.testing.assert_allclose(anat.to_world(side, "tibia", M.leg("ankle_in_tibia"))[ok],
                                    poses.ends[ok, jt] + shift, atol=1e-9)
+        # the shank (the geometry crossing only the ankle): the mocap's tibia frame, its
+        # knee and ankle points at the mocap's but for the knee's translation at 0 deg,
+        # fixed in the shank (< 0.1 mm)
+        np.testing.assert_allclose(anat.rotation(side, "shank")[ok], r_mo, atol=1e-9)
+        t0 = np.array([np.polyval(c, 0.0) for c in M.leg_table()["knee_translation_poly"]])
+        assert np.linalg.norm(t0) < 1e-4
+        shift0 = anat.scale(side, "femur") * r_mo @ (dm @ M.leg("knee_offset_rotation") @ t0)
+        np.testing.assert_allclose(anat.to_world(side, "shank", M.leg("knee_in_tibia"))[ok],
+                                   poses.starts[ok, jt] + shift0, atol=1e-9)
+        np.testing.assert_allclose(anat.to_world(side, "shank", M.leg("ankle_in_tibia"))[ok],
+                                   poses.ends[ok, jt] + shift0, atol=1e-9)
         np.testing.assert_allclose(anat.joint_centre(side, "ankle")[ok], poses.starts[ok, ja],
                                    atol=1e-9)
         mtp = anat.to_world(side, "calcaneus", M.leg("mtp_in_calcaneus"))[ok]
@@ -190,6 +201,10 @@ def test_leg_rest_pose_lengths_and_standing_frames(subject):
         kt = rest.to_world(side, "tibia", M.leg("knee_in_tibia"))[0]
         assert np.linalg.norm(ank - kt) == pytest.approx(sk.bone(p + "tibia").length * k,
                                                          rel=1e-12)
+        # at rest the shank is the tibia (the knee's coupling is 0 at 0 deg)
+        pts = np.array([M.leg("knee_in_tibia"), M.leg("ankle_in_tibia"), [0.03, -0.2, 0.02]])
+        np.testing.assert_allclose(rest.to_world(side, "shank", pts),
+                                   rest.to_world(side, "tibia", pts), atol=1e-12)
         mtp = rest.joint_centre(side, "mtp")[0]
         assert np.linalg.norm(mtp - rest.joint_centre(side, "ankle")[0]) == pytest.approx(
             sk.bone(p + "foot").length * k, rel=1e-12)

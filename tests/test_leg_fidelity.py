@@ -8,32 +8,39 @@ skeleton, every sweep, with no exception by subject: the calibration keeps the m
 shape about each hip centre (hemipelves carried to the mocap hips at the femur's
 scale), about the knee (the tibia tapering from the femur's scale) and about the ankle
 (the hindfoot at the tibia's scale), so the changes do not follow the subjects'
-proportions.  The one miss left is a strict xfail with its measured figures.
+proportions.  The rows that cross only the ankle (or only the hip) keep their length over
+the knee sweeps as OpenSim's do (the walker knee's coupled tibial rotation and translation
+move only the geometry that crosses the knee; the ankle's rides on the mocap shank and
+foot), also on a real take whose knee alone is moved.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import cache
 
+import numpy as np
 import pytest
 
 from musclemotion import acclaim
+from musclemotion.anatomy import anatomical_rest_pose, calibrate, pose_anatomy
+from musclemotion.kinematics import forward_kinematics
+from musclemotion.muscles import compute_muscle_states
 from musclemotion.sample import sample_paths
 from musclemotion.sample.leg_fidelity import (
     MIN_CHANGE,
+    PARTS,
     SWEEPS,
     arm_misses,
     change_misses,
     compare,
+    read_reference,
 )
 
 TOL = 0.30
 #: changes smaller than this (relative) are not held to the +-30% (3.3% against 3.0% is
 #: 10% off; the issue's examples are 10% and more)
 MIN_TESTED = 0.05
-#: the one-joint ankle muscles whose -dL/dtheta over the knee sweeps misses OpenSim's 0
-#: by 1.5-2.7 mm (see test_arms_of_the_ankle_muscles_over_the_knee)
-ANKLE_ONLY = ("soleus", "tibialis_posterior", "peroneus_longus")
 KNEE = ("knee_flexion", "knee_flexion_hip90")
 
 
@@ -72,10 +79,18 @@ def _misses(results, sweep):
 
 def _still_arms(results):
     """-dL/dtheta misses of the rows a sweep does not move (OpenSim's arm near 0, held to
-    ``TOL`` x 5 mm), the ankle-only muscles over the knee apart."""
+    ``TOL`` x 5 mm)."""
     return [(c.sweep, c.key, m) for c in results if not _moving(c)
-            and not (c.sweep in KNEE and c.muscle in ANKLE_ONLY)
             for m in arm_misses(c, TOL)]
+
+
+@cache
+def _still_over_the_knee(anatomy_dir: str) -> frozenset[str]:
+    """The reference keys whose OpenSim length does not change at all over both knee
+    sweeps (the muscles that cross only the hip or only the ankle)."""
+    refs = [read_reference(anatomy_dir, s) for s in KNEE]
+    return frozenset(k for k in refs[0].length_m
+                     if all(np.ptp(r.length_m[k]) < 1e-9 for r in refs))
 
 
 def test_leg_fidelity_on_the_sample(anatomy_dir):
@@ -122,21 +137,74 @@ def test_leg_fidelity_on_every_shared_skeleton(asfamc_dir, anatomy_dir, sweep):
 @pytest.mark.shared
 def test_arms_of_the_rows_a_sweep_does_not_move(asfamc_dir, anatomy_dir):
     """Where OpenSim's change is small, -dL/dtheta stays near OpenSim's (within 1.5 mm
-    below 5 mm) -- on every skeleton, the ankle-only muscles over the knee apart."""
+    below 5 mm) -- on every skeleton."""
     bad = {name: m for name, res in _skeletons(asfamc_dir, anatomy_dir)
            if (m := _still_arms(res))}
     assert not bad, bad
 
 
+def _keep_still(results, still):
+    """The rows of ``still`` (reference keys) whose change or -dL/dtheta over a knee sweep
+    is not 0 (1e-9 relative, 1e-6 m)."""
+    return [(c.sweep, c.key, c.changes, c.arms) for c in results
+            if c.sweep in KNEE and c.key in still
+            and (max(abs(o) for o, _ in c.changes) > 1e-9
+                 or max(abs(o) for _, o, _ in c.arms) > 1e-6)]
+
+
+def test_rows_opensim_keeps_still_over_the_knee_keep_their_length(anatomy_dir):
+    """The muscles crossing only the ankle (soleus, tibialis anterior and posterior,
+    peroneus longus) or only the hip keep their length over the knee sweeps, as OpenSim's
+    (before: soleus and peroneus longus -dL/dtheta 2.7 and -3.0 mm at knee 30 deg on the
+    sample, the walker knee's coupled rotation turning their tibial ends only)."""
+    _, res = _results(str(sample_paths()[0]), str(anatomy_dir))
+    still = _still_over_the_knee(str(anatomy_dir))
+    assert {"soleus", "tibialis_anterior", "tibialis_posterior", "peroneus_longus"} <= still
+    tested = [c for c in res if c.sweep in KNEE and c.key in still]
+    assert len(tested) >= 2 * 10
+    assert _keep_still(res, still) == []
+
+
 @pytest.mark.shared
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: -dL/dtheta (sized) 1.5-2.7 mm at knee 30 deg where OpenSim's is 0 "
-    "(tolerance 1.5 mm) for soleus and peroneus longus on every skeleton, tibialis "
-    "posterior on half: the walker knee's coupled internal rotation turns our tibia about "
-    "its long axis while the foot stays on the mocap foot (OpenSim turns the foot with the "
-    "tibia)"))
-def test_arms_of_the_ankle_muscles_over_the_knee(asfamc_dir, anatomy_dir):
-    bad = [(name, c.sweep, c.key, m) for name, res in _skeletons(asfamc_dir, anatomy_dir)
-           for c in res if c.sweep in KNEE and c.muscle in ANKLE_ONLY
-           for m in arm_misses(c, TOL)]
+def test_rows_opensim_keeps_still_over_the_knee_on_every_shared_skeleton(asfamc_dir,
+                                                                         anatomy_dir):
+    still = _still_over_the_knee(str(anatomy_dir))
+    bad = {name: m for name, res in _skeletons(asfamc_dir, anatomy_dir)
+           if (m := _keep_still(res, still))}
     assert not bad, bad
+
+
+def test_a_real_take_whose_knees_alone_move(anatomy_dir):
+    """The shipped take with both knees bent 25 deg further (each tibia's hinge channel
+    offset, every other channel as recorded): the rows OpenSim keeps still over the knee
+    keep their length in every frame (the foot's pose is the take's), the rows crossing
+    the knee change."""
+    asf, amc = sample_paths()
+    sk = acclaim.read_asf(asf)
+    mo = acclaim.read_amc(amc, sk)
+    values = mo.values.copy()
+    bent = 0
+    for c, (bone, dof) in enumerate(mo.channels):
+        if bone.lower() in ("rtibia", "ltibia") and dof in ("rx", "ry", "rz"):
+            values[:, c] += 25.0 if mo.angle_unit == "deg" else np.radians(25.0)
+            bent += 1
+    assert bent == 2
+    cal = calibrate(sk)
+    rest = anatomical_rest_pose(sk, cal)
+    states = [compute_muscle_states(pose_anatomy(sk, forward_kinematics(sk, m, units="m"),
+                                                 cal), rest)
+              for m in (mo, replace(mo, values=values))]
+    still = _still_over_the_knee(str(anatomy_dir))
+    kept = moved = 0
+    for side in ("right", "left"):
+        for m in states[0].muscles_in("legs"):
+            for seg, key in enumerate(PARTS.get(m, (m,))):
+                k = states[0].row(side, m, seg)
+                d = np.abs(states[1].length_m[:, k] - states[0].length_m[:, k]).max()
+                if key in still:
+                    assert d < 1e-9, (side, m, seg, d)
+                    kept += 1
+                elif key.startswith(("semi", "biceps_femoris", "gastrocnemius", "vastus")):
+                    assert d > 5e-3, (side, m, seg, d)
+                    moved += 1
+    assert kept >= 2 * 10 and moved >= 2 * 7

@@ -36,6 +36,19 @@ from musclemotion.muscles.wrapping import wrap_cylinder, wrap_sphere
 WRAP_SAMPLES = 6
 
 
+#: the bones from the tibia down: a muscle whose points and wrap surfaces lie on these alone
+#: does not cross the knee, and its tibial points and surfaces ride on the anatomy's shank
+#: (the tibia without the walker knee's coupling)
+SHANK_BONES = {"tibia", "talus", "calcaneus", "toes"}
+
+
+def _frame(table, muscle, bone: str) -> str:
+    """The frame ``muscle``'s point (or surface) on ``bone`` rides on."""
+    on = {p.bone for sg in muscle.segments for p in sg.points}
+    on |= {table.surfaces[w.surface].bone for sg in muscle.segments for w in sg.wraps}
+    return "shank" if bone == "tibia" and on <= SHANK_BONES else bone
+
+
 def _world(anat, side: str, bone: str, at) -> np.ndarray:
     """``[F, 3]`` world metres of one right-side model point on ``bone``."""
     p = np.asarray(at, dtype=float).reshape(1, 3)
@@ -44,10 +57,11 @@ def _world(anat, side: str, bone: str, at) -> np.ndarray:
     return anat.to_world(side, bone, p)[:, 0]
 
 
-def _surface(anat, side: str, s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World centre [F, 3], unit axes [F, 3, 3] (columns) and radii [F, 3] of a surface."""
-    c = _world(anat, side, s.bone, s.centre)
-    vecs = np.stack([_world(anat, side, s.bone, s.centre + s.axes[:, j] * s.radii_m[j]) - c
+def _surface(anat, side: str, s, frame: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World centre [F, 3], unit axes [F, 3, 3] (columns) and radii [F, 3] of a surface on
+    ``frame``."""
+    c = _world(anat, side, frame, s.centre)
+    vecs = np.stack([_world(anat, side, frame, s.centre + s.axes[:, j] * s.radii_m[j]) - c
                      for j in range(3)], axis=-1)
     radii = np.linalg.norm(vecs, axis=1)
     return c, vecs / radii[:, None, :], radii
@@ -66,10 +80,12 @@ def _reference_paths(anat, table, side: str, muscle) -> list[np.ndarray]:
     that wraps in no frame of any segment of the muscle has no points between its ends."""
     comp = _compiled(table)
     segs = muscle.segments
-    pts = [[_world(anat, side, p.bone, p.at) for p in sg.points] for sg in segs]
+    pts = [[_world(anat, side, _frame(table, muscle, p.bone), p.at) for p in sg.points]
+           for sg in segs]
 
     def surf(name):
-        return _surface(anat, side, table.surfaces[name])
+        s = table.surfaces[name]
+        return _surface(anat, side, s, _frame(table, muscle, s.bone))
 
     if muscle.kind == "multi_attachment" and muscle.control_points > 0:
         c, ax, radii = surf(muscle.control_surface)
@@ -232,8 +248,9 @@ def _check(anat, rest, frames: int) -> None:
                 np.testing.assert_allclose(st.centre[:, k], mid, rtol=0, atol=1e-12)
                 if m.kind == "fusiform":
                     z = _unit(_point_at(path, st.length_m[:, k] - dist) - _point_at(path, prox))
-                    out = (_world(anat, side, m.outward_bone, m.outward_vector)
-                           - _world(anat, side, m.outward_bone, [0, 0, 0]))
+                    ob = _frame(table, m, m.outward_bone)
+                    out = (_world(anat, side, ob, m.outward_vector)
+                           - _world(anat, side, ob, [0, 0, 0]))
                     y = _unit(out - np.sum(out * z, axis=1, keepdims=True) * z)
                     want = np.stack([np.cross(y, z), y, z], axis=-1)
                 else:                                     # multi-belly: z from the ends

@@ -24,6 +24,7 @@ from musclemotion.errors import MusclemotionError
 from musclemotion.kinematics import forward_kinematics
 from musclemotion.muscles import compute_muscle_states, load_muscle_table, muscle_states
 from musclemotion.muscles.reference import MIRROR
+from musclemotion.muscles.table import frame_of
 from musclemotion.sample import ArmAngles, arm_motion, sample_paths
 from shared_pairs import amc_pairs_if_present
 
@@ -93,7 +94,9 @@ def test_real_trial(pair):
     n_rows = len(st.keys) // 2
     for k, (side, muscle, seg) in enumerate(st.keys):
         spec = table.muscle(muscle).segments[seg]
-        pts = np.stack([_world(anat, side, p.bone, p.at)[:, 0] for p in spec.points], axis=1)
+        on = table.path_bones(muscle)       # the tibia of a muscle below the knee: the shank
+        pts = np.stack([_world(anat, side, frame_of(p.bone, on), p.at)[:, 0]
+                        for p in spec.points], axis=1)
         path = st.paths[(side, muscle, seg)]
         # attachment points are the bone-fixed points, every frame (to 1e-9 m)
         np.testing.assert_allclose(path[good][:, 0], pts[good][:, 0], atol=1e-9)
@@ -102,7 +105,7 @@ def test_real_trial(pair):
         moved = np.linalg.norm(np.diff(pts, axis=0), axis=-1).sum(axis=1)
         for w in spec.wraps:
             surf = table.surfaces[w.surface]
-            c = _world(anat, side, surf.bone, surf.centre)[:, 0]
+            c = _world(anat, side, frame_of(surf.bone, on), surf.centre)[:, 0]
             moved = moved + np.linalg.norm(np.diff(c, axis=0), axis=-1)
         if table.muscle(muscle).control_surface:
             surf = table.surfaces[table.muscle(muscle).control_surface]

@@ -277,8 +277,9 @@ class Calibration:
 
 
 def bone_key(side: str, bone: str) -> tuple[str, str]:
-    """``(side, bone)`` checked and normalised (thorax, pelvis -> side ``""``)."""
-    if bone not in model.BONES:
+    """``(side, bone)`` checked and normalised (thorax, pelvis -> side ``""``); ``bone`` may
+    also be a second frame of a bone (:data:`~.model.FRAMES`, e.g. ``shank``)."""
+    if bone not in model.BONES and bone not in model.FRAMES:
         raise MusclemotionError(f"unknown anatomical bone {bone!r} (expected one of "
                                 f"{', '.join(model.BONES)})")
     if bone in model.MIDLINE_BONES:

@@ -30,7 +30,15 @@ its mocap bone as :mod:`~musclemotion.anatomy.calibration` fixed it:
   tibia translation (up to ~7 mm at 120 deg), and turns the tibia about its own knee ->
   ankle line by the walker knee's coupled internal rotation (``rotation3``, 15 deg at 115
   deg flexion; the mocap's 1-dof knee has none), so knee and ankle stay on the mocap
-  joints; the model's coupled adduction (``rotation2``, < 2 deg) is not applied.
+  joints; the model's coupled adduction (``rotation2``, < 2 deg) is not applied.  That
+  coupling fills in the knee's dofs the mocap lacks, so only the geometry crossing the
+  knee takes it: the ``tibia`` frame (the bone's mesh and the tibial points of every
+  muscle crossing the knee).  The second frame ``shank`` (:data:`~.model.FRAMES`) is the
+  tibia as the mocap bone carries it (the walker knee's translation at 0 deg as a fixed
+  offset, < 0.1 mm; at the rest pose the two are the same): the muscles crossing only the
+  ankle ride on it and on the mocap foot (the talus and calcaneus), so on a real take
+  their lengths follow the recorded ankle alone, as in OpenSim, where the foot turns with
+  the tibia -- bending the knee alone leaves them as they are.
 
 Points of a bone are given in the RIGHT-side frame (model size, metres); on the left they
 are mirrored (z -> -z) before the left frame (right-handed, columns x anterior,
@@ -63,7 +71,8 @@ class AnatomyPoses:
     """Anatomical frames of every bone in every frame.
 
     Attributes:
-        origins: ``{(side, bone): [F, 3]}`` world metres (thorax: side ``""``).
+        origins: ``{(side, bone): [F, 3]}`` world metres (thorax: side ``""``); with legs
+            also the second frame ``(side, "shank")`` (the module docstring).
         rotations: ``{(side, bone): [F, 3, 3]}`` columns = anatomical x, y, z in world.
         scales: ``{(side, bone): float}`` model-to-subject scale.
         times_s: ``[F]`` seconds from the first frame.
@@ -112,10 +121,10 @@ class AnatomyPoses:
         (right-handed) left frame; all sides scaled by the calibration scale.
         """
         key = bone_key(side, bone)
+        mount = self.calibration.mounts.get(_mount_key(key))
         p = np.asarray(points, dtype=float)
         single = p.ndim == 1
-        p2 = self.calibration.mounts[key].shape(p.reshape(-1, 3)) if key in \
-            self.calibration.mounts else p.reshape(-1, 3)
+        p2 = mount.shape(p.reshape(-1, 3)) if mount is not None else p.reshape(-1, 3)
         if key[0] == "left":
             p2 = p2 @ MIRROR
         out = (self.origins[key][:, None, :]
@@ -133,8 +142,9 @@ class AnatomyPoses:
         p = np.einsum("fji,fpj->fpi", self.rotations[key], rel) / self.scales[key]
         if key[0] == "left":
             p = p @ MIRROR
-        if key in self.calibration.mounts:
-            p = self.calibration.mounts[key].unshape(p)
+        mount = self.calibration.mounts.get(_mount_key(key))
+        if mount is not None:
+            p = mount.unshape(p)
         return p[:, 0] if single else p
 
     def joint_centre(self, side: str, name: str) -> np.ndarray:
@@ -148,6 +158,12 @@ class AnatomyPoses:
         if point is None:
             return self.origin(side, bone)
         return self.to_world(side, bone, point())
+
+
+def _mount_key(key: tuple[str, str]) -> tuple[str, str]:
+    """The calibration mount whose shape a frame's points take: a second frame
+    (:data:`~.model.FRAMES`) takes its bone's."""
+    return (key[0], model.FRAMES.get(key[1], key[1]))
 
 
 def _check_poses(skeleton: Skeleton, poses: Poses) -> None:
@@ -313,12 +329,14 @@ def _apply_knee(origins: dict, rotations: dict, scales: dict,
                 cal: Calibration) -> dict[str, np.ndarray]:
     """Patella, the walker knee's coupled tibial rotation and its tibia translation from
     the knee angle (in place; the angle is taken before the tibia turns: the turn about
-    the tibia's long axis changes it by the small misalignment of the two axes only).
-    Returns the knee angles ``{side: [F]}``."""
+    the tibia's long axis changes it by the small misalignment of the two axes only);
+    the shank keeps the tibia's frame as the mocap carries it.  Returns the knee angles
+    ``{side: [F]}``."""
     r_off = model.leg("knee_offset_rotation")
     knee = {}
     p_knee = model.leg("knee_in_tibia")
     up = -model.tibia_vector()            # ankle -> knee: about it, + = internal rotation
+    shift0 = model.knee_translation(np.zeros(1))[0]
     for side in SIDES:
         q = knee[side] = _knee_angle(rotations, side)
         d = MIRROR if side == "left" else np.eye(3)
@@ -328,6 +346,11 @@ def _apply_knee(origins: dict, rotations: dict, scales: dict,
         # rotation (knee and ankle stay on the mocap joints)
         r_t, o_t, s_t = rotations[(side, "tibia")], origins[(side, "tibia")], \
             scales[(side, "tibia")]
+        # the shank: the tibia as the mocap bone carries it, with the knee's translation
+        # at 0 deg as a fixed offset (so it is the tibia at the rest pose)
+        rotations[(side, "shank")] = r_t
+        origins[(side, "shank")] = o_t + s_f * r_t @ (d @ r_off @ shift0)
+        scales[(side, "shank")] = s_t
         k_local = d @ cal.mounts[(side, "tibia")].shape(p_knee)
         knee_w = o_t + s_t * r_t @ k_local
         r_t = r_t @ (d @ axis_angle(up, tibial_rotation_rad(q)) @ d)
@@ -354,6 +377,12 @@ def anatomical_rest_pose(skeleton: Skeleton, calibration: Calibration | None = N
     origins = {k: m.rest_origin_m[None].copy() for k, m in cal.mounts.items()}
     rotations = {k: m.rest_rotation[None].copy() for k, m in cal.mounts.items()}
     scales = {k: m.scale for k, m in cal.mounts.items()}
+    for frame, bone in model.FRAMES.items():           # at rest the same as their bone's
+        for side in SIDES:
+            if (side, bone) in origins:
+                origins[(side, frame)] = origins[(side, bone)].copy()
+                rotations[(side, frame)] = rotations[(side, bone)].copy()
+                scales[(side, frame)] = scales[(side, bone)]
     return AnatomyPoses(origins=origins, rotations=rotations, scales=scales,
                         times_s=np.zeros(1), frame_numbers=np.ones(1, dtype=np.int64),
                         calibration=cal)

@@ -39,6 +39,11 @@ MIDLINE_BONES = ("thorax", "pelvis", "torso")
 #: the anatomical bones with a frame; ``thorax``, ``pelvis`` and ``torso`` have side ``""``
 #: (``torso``: gait2392's lumbar body, riding on CMU ``lowerback``; no mesh)
 BONES = ("thorax", *ARM_BONES, "pelvis", *LEG_BONES, "torso")
+#: second frames of a bone, and the bone each one carries (its shape, scale and points):
+#: ``shank`` is the tibia as the mocap shank carries it, without the walker knee's coupled
+#: rotation and translation, which the ``tibia`` frame (the knee's geometry) takes
+#: (:func:`~musclemotion.anatomy.frames.pose_anatomy`)
+FRAMES = {"shank": "tibia"}
 #: each bone's parent in the model chain (the bone its proximal joint connects to)
 PARENT = {"thorax": "pelvis", "clavicle": "thorax", "scapula": "clavicle",
           "humerus": "scapula", "ulna": "humerus", "radius": "ulna", "pelvis": "",

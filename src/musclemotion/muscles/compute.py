@@ -9,7 +9,10 @@ right-side model frame of ``bone``: Holzbaur for the arm, LaiUhlrich2022 for the
 mirrored for the left side; the mid-line bones, thorax and pelvis, are asked for as side
 ``""``, one frame for both sides, and left-side points on them are mirrored here) and
 ``n_frames``; its ``times_s``, ``frame_numbers`` and ``fps`` are used when present.  Only
-the muscles whose bones the anatomy poses get rows (:func:`posed_bones`).
+the muscles whose bones the anatomy poses get rows (:func:`posed_bones`).  The tibial
+points and surfaces of a muscle that does not cross the knee are asked for on the frame
+``shank`` (:func:`~musclemotion.muscles.table.frame_of`: the tibia without the walker
+knee's coupling), on the tibia's where the anatomy has no such frame.
 
 Per row (side, muscle, segment):
 
@@ -27,6 +30,7 @@ Per row (side, muscle, segment):
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -38,11 +42,13 @@ from .reference import MIRROR, ReferenceBody
 from .states import Key, LazyTendons, MuscleStates
 from .table import (
     BONES,
+    FRAME_BONE,
     MIDLINE_BONES,
     MuscleSpec,
     MuscleTable,
     SegmentSpec,
     Wrap,
+    frame_of,
     load_muscle_table,
 )
 from .wrapping import dot, path_lengths, points_along, wrap_cylinder, wrap_sphere
@@ -60,39 +66,61 @@ class _Compiled:
         seen: dict[tuple[str, bytes], Id] = {}
 
         def reg(bone: str, p: np.ndarray | list[float]) -> Id:
-            """Bank a point (a point given twice on one bone is banked once)."""
+            """Bank a point (a point given twice on one frame is banked once)."""
             p = np.asarray(p, dtype=float).reshape(3)
             key = (bone, (p + 0.0).tobytes())          # + 0.0: -0.0 and 0.0 alike
             if key not in seen:
-                bank[bone].append(p)
+                bank.setdefault(bone, []).append(p)
                 seen[key] = bone, len(bank[bone]) - 1
             return seen[key]
 
         self.table = table
+        # each muscle's points and surfaces ride on the frames frame_of gives (the tibia's
+        # of a muscle crossing only the ankle on the shank); a surface on another frame
+        # than its bone's is a surface of its own, "name@frame"
+        path_bones = {m.name: table.path_bones(m.name) for m in table.muscles}
+
+        def fr_of(m: MuscleSpec, bone: str) -> str:
+            return frame_of(bone, path_bones[m.name])
+
+        def on_frame(m: MuscleSpec, name: str) -> str:
+            f = fr_of(m, table.surfaces[name].bone)
+            return name if f == table.surfaces[name].bone else f"{name}@{f}"
+
         self.surfaces = {}
-        used = {w.surface for m in table.muscles for sg in m.segments for w in sg.wraps}
-        used |= {m.control_surface for m in table.muscles if m.control_surface}
+        #: every surface by name (the table's and those on a second frame): its spec
+        self.specs: dict[str, Any] = dict(table.surfaces)
+        used = {on_frame(m, w.surface): w.surface for m in table.muscles
+                for sg in m.segments for w in sg.wraps}
+        used |= {on_frame(m, m.control_surface): m.control_surface for m in table.muscles
+                 if m.control_surface}
         for name, s in table.surfaces.items():
-            if name not in used:
-                continue
-            c = reg(s.bone, s.centre)
-            ends = tuple(reg(s.bone, s.centre + s.axes[:, j] * s.radii_m[j]) for j in range(3))
-            self.surfaces[name] = (s, c, ends)
+            for qual in sorted(q for q, n in used.items() if n == name):
+                sq = s if qual == name else replace(s, name=qual, bone=qual.split("@")[1])
+                c = reg(sq.bone, s.centre)
+                ends = tuple(reg(sq.bone, s.centre + s.axes[:, j] * s.radii_m[j])
+                             for j in range(3))
+                self.surfaces[qual] = (sq, c, ends)
+                self.specs[qual] = sq
         # the GH and AC centres orient the cones (arm bones: only when there are cones)
         cones = any(m.kind == "multi_attachment" for m in table.muscles)
         self.gh = reg("humerus", [0.0, 0.0, 0.0]) if cones else None
         self.ac = reg("scapula", [0.0, 0.0, 0.0]) if cones else None
         #: per multi-belly muscle, the point its segments' height axes point away from
-        self.inner = {m.name: reg(m.inner_bone, m.inner_point) for m in table.muscles
-                      if m.kind == "multi_belly"}
+        self.inner = {m.name: reg(fr_of(m, m.inner_bone), m.inner_point)
+                      for m in table.muscles if m.kind == "multi_belly"}
         self.outward: dict[str, tuple[Id, Id]] = {}
+        #: per row, its muscle, its segment (wraps naming the surfaces on its frames) and
+        #: its points' banked ids
         self.rows: list[tuple[MuscleSpec, SegmentSpec, list[Id]]] = []
         for m in table.muscles:
+            ob = fr_of(m, m.outward_bone)
             if m.kind == "fusiform":
-                self.outward[m.name] = (reg(m.outward_bone, [0.0, 0.0, 0.0]),
-                                        reg(m.outward_bone, m.outward_vector))
+                self.outward[m.name] = (reg(ob, [0.0, 0.0, 0.0]), reg(ob, m.outward_vector))
             for sg in m.segments:
-                self.rows.append((m, sg, [reg(p.bone, p.at) for p in sg.points]))
+                wraps = tuple(replace(w, surface=on_frame(m, w.surface)) for w in sg.wraps)
+                sg_f = sg if wraps == sg.wraps else replace(sg, wraps=wraps)
+                self.rows.append((m, sg_f, [reg(fr_of(m, p.bone), p.at) for p in sg.points]))
         self.bank = {b: np.array(v) for b, v in bank.items() if v}
         #: per bone, its points with a fourth coordinate 1 (for the affine map)
         self.homogeneous = {b: np.hstack([v, np.ones((len(v), 1))])
@@ -144,7 +172,9 @@ class _Compiled:
         per_bone = {}
         for b, pts in self.homogeneous.items():
             o, cols = _affine(anatomy, side, b)     # [F, 3], [3, F, 3]: image of unit j
-            mount = getattr(cal, "mounts", {}).get(("", b) if b in MIDLINE_BONES else (side, b))
+            bone = FRAME_BONE.get(b, b)              # a second frame takes its bone's shape
+            mount = getattr(cal, "mounts", {}).get(("", bone) if bone in MIDLINE_BONES
+                                                   else (side, bone))
             if mount is not None and mount.shaped:   # a tapered or spread bone
                 pts = np.hstack([mount.shape(pts[:, :3]), pts[:, 3:]])
             f = o.shape[0]
@@ -224,6 +254,8 @@ def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]
     key = ("", bone) if bone in MIDLINE_BONES else (side, bone)
     mirror = side == "left"
     dicts = [getattr(anatomy, a, None) for a in ("origins", "rotations", "scales")]
+    if bone in FRAME_BONE and not _has_frame(anatomy, key, dicts):
+        return _affine(anatomy, side, FRAME_BONE[bone])   # no second frame: its bone's
     if all(isinstance(d, dict) and key in d for d in dicts):
         o = np.asarray(dicts[0][key], dtype=float)
         r = np.asarray(dicts[1][key], dtype=float) * float(dicts[2][key])
@@ -243,6 +275,15 @@ def _affine(anatomy: Any, side: str, bone: str) -> tuple[np.ndarray, np.ndarray]
                                 f"or leg frames)") from None
     o = four[:, 0]
     return o, np.moveaxis(four[:, 1:] - o[:, None, :], 1, 0)
+
+
+def _has_frame(anatomy: Any, key: tuple[str, str], dicts: list) -> bool:
+    """Whether ``anatomy`` poses the frame ``key``: in its ``origins``/``rotations``/
+    ``scales`` (an AnatomyPoses) or its ``rotation`` mapping (the reference models)."""
+    if all(isinstance(d, dict) for d in dicts):
+        return all(key in d for d in dicts)
+    rot = getattr(anatomy, "rotation", None)
+    return isinstance(rot, dict) and key in rot
 
 
 _CACHE: dict[int, _Compiled] = {}
@@ -427,7 +468,7 @@ def _posed_part(table: MuscleTable, *anatomies: Any) -> MuscleTable:
 
 def _leg_points(comp: _Compiled, wr: Wrap, wrap_samples: int) -> int:
     """How many points :func:`_wrap_leg` puts between the ends of a leg over ``wr``."""
-    kind = comp.surfaces[wr.surface][0].type
+    kind = comp.specs[wr.surface].type
     return wrap_samples if kind == "cylinder" else max(wrap_samples - 2, 3) \
         if kind == "sphere" else 1
 
@@ -439,7 +480,7 @@ def _wrap_leg(comp: _Compiled, wr: Wrap, surf: tuple[np.ndarray | None, ...], p:
     (``surf`` = its world centre [N, 3], unit axes [N, 3, 3] and radii [N, 3]), written
     sample-major into ``out`` [n, N, 3] (n = :func:`_leg_points`) and returned; ``None``
     (``out`` untouched) when ``lazy`` and the leg wraps in no frame."""
-    s = comp.surfaces[wr.surface][0]
+    s = comp.specs[wr.surface]
     c, ax, radii = surf
     if s.type == "cylinder":
         return wrap_cylinder(p, q, c, ax[..., 0], ax[..., 1], ax[..., 2],

@@ -42,6 +42,25 @@ REGIONS = ("arms", "legs", "trunk")
 REGION_LEG_BONES = ("femur", "patella", "tibia", "talus", "calcaneus", "toes")
 #: ... or an arm muscle; a muscle touching neither is a trunk muscle
 REGION_ARM_BONES = ("humerus", "ulna", "radius")
+#: the tibia and the bones below it: a muscle whose path (points and wrap surfaces) lies
+#: on these alone crosses the ankle (and the foot's joints), not the knee
+BELOW_KNEE = ("tibia", "talus", "calcaneus", "toes")
+#: the frame the tibia's points and surfaces of such a muscle ride on: the anatomy's
+#: ``shank``, the tibia as the mocap shank carries it (the ``tibia`` frame takes the
+#: walker knee's coupled rotation and translation, which only the knee's geometry needs;
+#: an anatomy without a ``shank`` frame gives the tibia's)
+SHANK = "shank"
+#: second frames of a bone, and the bone each one carries
+FRAME_BONE = {SHANK: "tibia"}
+
+
+def frame_of(bone: str, path_bones: set[str] | frozenset[str]) -> str:
+    """The frame a muscle's point (or surface) on ``bone`` rides on, given the bones of the
+    muscle's path (:meth:`MuscleTable.path_bones`): :data:`SHANK` for the tibia of a muscle
+    that does not cross the knee (every path bone in :data:`BELOW_KNEE`), else ``bone``."""
+    if bone == "tibia" and set(path_bones) <= set(BELOW_KNEE):
+        return SHANK
+    return bone
 
 
 def infer_region(bones: set[str] | frozenset[str]) -> str:
@@ -198,6 +217,16 @@ class MuscleTable:
         if m.control_surface:
             surf.add(m.control_surface)
         return m.bones | {self.surfaces[s].bone for s in surf}
+
+    def path_bones(self, name: str) -> frozenset[str]:
+        """The bones muscle ``name``'s path runs over: its path points' and its wrap and
+        control surfaces' (not the bones that only orient it)."""
+        m = self.muscle(name)
+        surf = {w.surface for sg in m.segments for w in sg.wraps}
+        if m.control_surface:
+            surf.add(m.control_surface)
+        return frozenset({p.bone for sg in m.segments for p in sg.points}
+                         | {self.surfaces[s].bone for s in surf})
 
     def region(self, region: str) -> tuple[str, ...]:
         """Names of the muscles of ``region`` (one of :data:`REGIONS`), in table order."""
