@@ -117,8 +117,8 @@ def test_enclosure_per_frame_on_the_sample(binding, take):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): +0.17% .. +6.24% of bind over the sample and "
-    "the test poses (LBS +0.62% .. +6.45%; the bind holds 124 L); target within 1%"))
+    "measured (fast): +0.18% .. +6.26% of bind over the sample and "
+    "the test poses (LBS +0.62% .. +6.46%; the bind holds 124 L); target within 1%"))
 def test_body_volume_within_one_percent_of_bind(binding, take, posed):
     f = binding.faces
     v0 = M.mesh_volume(binding.bind_vertices_m, f)
@@ -194,7 +194,7 @@ def test_joint_region_is_the_joints_own_skin(binding):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (fast): elbow 130 -16.0%, shoulder 100 +5.2%, "
-    "knee 120 -42.5%, wrist twist 90 -18.3% (LBS -23.7/+4.5/-42.6/-18.3%); "
+    "knee 120 -42.7%, wrist twist 90 -18.3% (LBS -23.7/+4.5/-42.7/-18.3%); "
     "target +-10%"))
 def test_no_joint_collapse(binding, posed):
     poses, out = posed
@@ -220,7 +220,7 @@ def test_no_joint_collapse_high_quality(binding, posed):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (high, after main's anatomy merge 31bdebb): shoulder 100 -7.6% against LBS "
-    "+4.5% (not nearer); elbow 130 +1.7% (LBS -23.7%), knee 120 +1.5% (-42.6%), wrist "
+    "+4.5% (not nearer); elbow 130 +1.7% (LBS -23.7%), knee 120 +1.7% (-42.7%), wrist "
     "twist 90 +4.9% (-18.3%); target each within 12% and nearer than LBS"))
 def test_high_quality_brings_joint_regions_near_bind_volume(binding, posed):
     """What "high" does reach: every region within 12% of rest, and each closer to it
@@ -285,7 +285,7 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (high): 0 inverted outside contact, 54 inside, "
-    "-318 self-penetrating vertices over rest; target 0, <= 10, <= 20"))
+    "-317 self-penetrating vertices over rest; target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130_high_quality(binding, posed):
     s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
                                                        quality="high"))["skin"]
@@ -308,8 +308,8 @@ def test_few_new_sharp_edges(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): 107-127 new sharp edges per pose (elbow 107, shoulder 127, knee "
-    "118, twist 114; LBS 51-98); target <= 10"))
+    "measured (high): 107-125 new sharp edges per pose (elbow 107, shoulder 125, knee "
+    "116, twist 114; LBS 51-98); target <= 10"))
 def test_few_new_sharp_edges_high_quality(binding, posed):
     out = deform_skin(binding, posed[0], quality="high")
     counts = sharp_counts(out.vertices_m.astype(float), binding.faces)
