@@ -374,6 +374,7 @@ def sample_viewer():
         v.stop()
 
 
+@pytest.mark.timeout(1500)  # SwiftShader: over 600 s at load 15 on 2 cores (about 1 min idle)
 def test_sample_take_click_on_a_real_muscle(browser, sample_viewer, artifacts_dir):
     """The real pipeline's scene: drawn, and a click on the muscle nearest the camera
     (its centre projected with the page's own camera, at a point where the click reaches
