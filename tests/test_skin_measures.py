@@ -158,6 +158,18 @@ def test_no_popping(binding, sample):
     assert skin <= 3.0 * lbs
 
 
+def test_no_popping_high_quality(binding, sample):
+    """Measure 10 for quality "high": its relaxation and volume steps are smooth in the
+    pose, so no vertex jumps more than 3x plain LBS's largest second difference."""
+    sk, motion = sample
+    out = deform_skin(binding, forward_kinematics(sk, motion, units="m"), quality="high")
+    skin = M.max_second_difference(out.vertices_m)
+    lbs = M.max_second_difference(out.lbs_vertices_m)
+    print(f"\nmeasure 10 (high): largest second difference {1000 * skin:.2f} mm, LBS "
+          f"{1000 * lbs:.2f} mm ({skin / lbs:.2f}x)")
+    assert skin <= 3.0 * lbs
+
+
 # ---------------------------------------------------------------- 5-8: joint poses
 def region_changes(binding, poses, x: np.ndarray) -> dict[str, float]:
     """Measure 5: per test pose, the fan volume (design section 1) of the joint's own skin
@@ -218,10 +230,6 @@ def test_no_joint_collapse_high_quality(binding, posed):
     assert all(abs(v) <= 0.10 for v in skin.values())
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (high, after main's anatomy merge 31bdebb): shoulder 100 -7.6% against LBS "
-    "+4.5% (not nearer); elbow 130 +1.7% (LBS -23.7%), knee 120 +1.5% (-42.6%), wrist "
-    "twist 90 +4.9% (-18.3%); target each within 12% and nearer than LBS"))
 def test_high_quality_brings_joint_regions_near_bind_volume(binding, posed):
     """What "high" does reach: every region within 12% of rest, and each closer to it
     than plain LBS is (fails if the correction is switched off)."""
@@ -284,8 +292,9 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): 0 inverted outside contact, 54 inside, "
-    "-318 self-penetrating vertices over rest; target 0, <= 10, <= 20"))
+    "measured (high, rest-Laplacian relaxation then volume along smoothed normals): 0 "
+    "inverted outside contact, 35 inside, -314 self-penetrating vertices over rest (LBS 4, "
+    "33, -329; no contact handling yet); target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130_high_quality(binding, posed):
     s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
                                                        quality="high"))["skin"]
@@ -308,8 +317,11 @@ def test_few_new_sharp_edges(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high): 107-127 new sharp edges per pose (elbow 107, shoulder 127, knee "
-    "118, twist 114; LBS 51-98); target <= 10"))
+    "measured (high, rest-Laplacian relaxation then volume along smoothed normals): "
+    "37-115 new sharp edges per pose (elbow 37, shoulder 46, knee 115, twist 50; was "
+    "107-127; LBS 51-98); the knee's region volume (LBS -42.6%) is restored by moving its "
+    "crease out, which refolds it; most of the rest are where the crease's two sides pass "
+    "through each other (no contact handling); target <= 10"))
 def test_few_new_sharp_edges_high_quality(binding, posed):
     out = deform_skin(binding, posed[0], quality="high")
     counts = sharp_counts(out.vertices_m.astype(float), binding.faces)

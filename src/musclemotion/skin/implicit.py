@@ -1,9 +1,19 @@
-"""The volume correction of quality "high": each limb joint region's volume, then the
-whole body's, brought back to bind by moving the skin along its normals (after Rohmer,
-Hahmann, Cani 2009, "Exact volume preserving skinning with shape control", the closed-form
-step without their shape-control field).
+"""Quality "high"'s joint correction, in two passes.
 
-This is not (yet) the implicit skinning of Vaillant et al. 2013 that the design proposes.
+1. Relaxation (:func:`relax_to_rest_laplacians`).  Where the skin's weights blend
+   (:func:`blend_mask`) its vertices take a few damped Jacobi steps towards the bind
+   skin's Laplacian coordinates (``x - mean of the one ring``) turned by each vertex's
+   blended bone rotation: the equation of Laplacian surface editing (Sorkine et al.
+   2004) with the rotations taken from the skinning.  The creases that LBS and the
+   muscle correction fold into a bending joint are its high frequencies and go; the low
+   frequencies stay (the relaxation stops long before it converges).
+
+2. Volume (after Rohmer, Hahmann, Cani 2009, "Exact volume preserving skinning with
+   shape control", the closed-form step without their shape-control field): each limb
+   joint region's volume, then the whole body's, brought back to bind.
+
+This is not (yet) the implicit skinning of Vaillant et al. 2013 that the design proposes;
+it has no contact handling (the crease's two sides still pass through each other).
 
 Joint regions.  Per limb joint J (shoulder, elbow, wrist, hip, knee, ankle, each side; its
 centre c = the start of its child bone) the region is the skin of the joint's two sides
@@ -14,18 +24,22 @@ bind, with the falloff ``w = share (1 - (d / r_J)^2)^2`` (``d`` the bind distanc
 within ``r_J`` (the trunk's flank at the shoulder, the other thigh at the knee) neither
 counts nor moves.  Per frame, the fan volume of the region's faces from c(t), ``V(t)``,
 returns to its bind value ``V0`` by moving the region along the vertex normals by
-``delta * w`` with ``delta = (V0 - V) / sum_v(w_v a_v)`` (``a_v`` a third of the area
-of the faces round v: dV / d delta), ``|delta|`` at most :data:`MAX_DELTA_M`.
+``delta * w`` with ``delta = (V0 - V) / sum_v(w_v n_v . N_v / 3)`` (``N_v`` the
+area-weighted normal: dV / d delta), ``|delta|`` at most :data:`MAX_DELTA_M`.  Quality
+"high" moves along normals smoothed by :data:`NORMAL_PASSES` one-ring means: the raw
+normals of a crease fold, and moving along them folds it further.
 
 Whole body.  Then the closed skin's volume returns to bind the same way, moving only the
 skin where bones blend (:func:`blend_mask`: 0 where one bone holds at least ``1 - BLEND``
 of the weight, 1 where the weights blend, smoothstep, spread by :data:`MASK_PASSES`
-one-ring maxima), where LBS makes and loses volume, each vertex in proportion to its
-distance from its bone (:func:`_thickness`: a radial scaling of the part, so the trunk
-takes more than a finger).
+one-ring maxima), where LBS makes and loses volume.  Quality "high" moves it along the
+vertex's offsets from its bones blended by its weights (:func:`_radial`: a radial
+scaling of the part, so the trunk takes more than a finger, with directions as smooth
+as the weights); the plain variant along the normals in proportion to the distance from
+the bone (:func:`_thickness`).
 
-``steps`` rounds of both (quality "high": three, the normals recomputed each round).
-Vectorised over vertices and frames (the loops run over the joints and the steps)."""
+:data:`VOLUME_STEPS` rounds of both.  Vectorised over vertices and frames (the loops run
+over the joints, the four influences, the relaxation steps and the volume steps)."""
 
 from __future__ import annotations
 
@@ -43,6 +57,14 @@ MAX_DELTA_M = 0.06
 BLEND = 0.15
 #: one-ring maxima that spread the blend mask
 MASK_PASSES = 3
+#: damped Jacobi steps of the relaxation towards the rest Laplacians, and their damping
+RELAX_ITERS = 10
+RELAX_MU = 0.8
+#: volume steps of quality "high" and the one-ring means that smooth their normals
+VOLUME_STEPS = 6
+NORMAL_PASSES = 8
+#: largest scale of the radial body step per step (a fraction of the radial offsets)
+MAX_BODY_SCALE = 0.5
 
 
 @dataclass(frozen=True)
@@ -138,48 +160,176 @@ def face_cross(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return p0, c
 
 
-def volume_correction(binding, poses: Poses, x: np.ndarray, *, steps: int = 2
-                      ) -> np.ndarray:
+def _radial(binding, poses: Poses, x: np.ndarray, verts: np.ndarray) -> np.ndarray:
+    """``[F, U, 3]`` each vertex's (``verts [U]``) offset from its bones' segments,
+    blended by its skinning weights (m): a radial direction about the limb that varies
+    as smoothly as the weights, for the whole-body volume step."""
+    j_all = binding.joint_index[binding.joints[verts].astype(np.int64)]        # [U, 4]
+    w_all = binding.weights[verts].astype(float)
+    xv = x[:, verts]
+    out = np.zeros_like(xv)
+    for k in range(j_all.shape[1]):                      # the four influences
+        a, e = poses.starts[:, j_all[:, k]], poses.ends[:, j_all[:, k]]
+        ab = e - a
+        t = np.clip(np.einsum("fvi,fvi->fv", xv - a, ab)
+                    / np.maximum(np.einsum("fvi,fvi->fv", ab, ab), 1e-12), 0.0, 1.0)
+        out += w_all[:, k][None, :, None] * (xv - a - t[..., None] * ab)
+    return out
+
+
+def _cross_vmajor(xt: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First corners ``[T, F, 3]`` and ``(p1 - p0) x (p2 - p0)`` ``[T, F, 3]`` of the faces
+    of ``xt [V, F, 3]`` (vertex-major: each gather takes whole rows of all frames)."""
+    p0 = xt[faces[:, 0]]
+    u = xt[faces[:, 1]] - p0
+    v = xt[faces[:, 2]] - p0
+    c = np.empty_like(u)
+    c[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
+    c[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
+    c[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    return p0, c
+
+
+def volume_correction(binding, poses: Poses, x: np.ndarray, *, steps: int = 2,
+                      normal_passes: int = 0, radial_body: bool = False) -> np.ndarray:
     """``[F, V, 3]`` the skin ``x`` with each limb joint region's volume, then the body's,
     restored to bind (module docstring).  Each step takes the faces' cross products once:
-    fan volumes ``sum (p0 - c) . cross / 6``, areas ``|cross| / 2`` and the vertex normals
-    (area-weighted) all come from them; the body step predicts the volume the region
-    moves added to first order."""
+    fan volumes ``sum (p0 - c) . cross / 6`` and the area-weighted vertex normals ``N``
+    come from them.  The skin moves along the unit normals, or, with ``normal_passes``,
+    along normals averaged over that many one-ring means, taken at the input and kept
+    through the steps (a crease's folded normals would steer the step into a sharper
+    fold).  A region's ``delta`` divides its volume error by ``sum_v w_v n_v . N_v / 3``,
+    the first-order volume change per metre along ``n``, and the body step predicts the
+    volume the region moves added the same way.  With ``radial_body`` the body step moves
+    the blend mask along :func:`_radial` (taken once, at the input) instead of the
+    normals: round a bent joint the normals fold, the weight-blended radial directions
+    do not.  Computed vertex-major (``[V, F, 3]``)."""
     from .deform import _incidence
+    from .fit import adjacency
     from .measures import mesh_volume
     poses = poses.in_metres()
-    x = np.array(x, dtype=float)
     faces = binding.faces
     regions, mask = _setup(binding)
     v_body = mesh_volume(binding.bind_vertices_m, faces)
-    mask_corners = mask[faces].sum(axis=1)
-    active = np.flatnonzero(mask > 0)
     inc = _incidence(binding)
     n_f, n_v = x.shape[:2]
+    xt = np.ascontiguousarray(np.asarray(x, dtype=float).transpose(1, 0, 2))  # [V, F, 3]
+    if radial_body:
+        mask = _radial_mask(binding)
+    active = np.flatnonzero(mask > 0)
+    if radial_body:
+        body_dir = (_radial(binding, poses, np.asarray(x, dtype=float), active)
+                    * mask[active][None, :, None]).transpose(1, 0, 2)        # [U, F, 3]
+    n = None
     for _ in range(steps):
-        p0, cr = face_cross(x, faces)                                        # [F, T, 3]
-        n_all = (inc @ cr.transpose(1, 0, 2).reshape(len(faces), -1)).reshape(n_v, n_f, 3)
-        n_all = n_all.transpose(1, 0, 2)
-        n_all /= np.maximum(np.linalg.norm(n_all, axis=-1, keepdims=True), 1e-30)
-        third = np.linalg.norm(cr, axis=-1) / 6.0                            # area / 3
-        volume = np.einsum("fti,fti->f", p0, cr) / 6.0
+        p0, cr = _cross_vmajor(xt, faces)                                    # [T, F, 3]
+        big_n = (inc @ cr.reshape(len(faces), -1)).reshape(n_v, n_f, 3)     # 2 x area x n
+        if n is None or not normal_passes:
+            n = big_n / np.maximum(np.linalg.norm(big_n, axis=-1, keepdims=True), 1e-30)
+            if normal_passes:
+                flat = n.reshape(n_v, -1)
+                adj = adjacency(faces, n_v)
+                for _ in range(normal_passes):
+                    flat = adj @ flat
+                n = flat.reshape(n_v, n_f, 3)
+                n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-30)
+        # first-order volume change of moving each vertex 1 m along n: n . N / 3  [V, F]
+        rate = np.einsum("vfi,vfi->vf", n, big_n) / 6.0
+        volume = np.einsum("tfi,tfi->f", p0, cr) / 6.0
         for reg in regions:
             c = poses.starts[:, reg.joint]
-            q, k = p0[:, reg.faces] - c[:, None], cr[:, reg.faces]
-            fan = np.einsum("fti,fti->f", q, k) / 6.0
-            gain = third[:, reg.faces] @ reg.corner_w
+            fan = np.einsum("tfi,tfi->f", p0[reg.faces] - c, cr[reg.faces]) / 6.0
+            gain = reg.falloff @ rate[reg.verts]
             delta = np.clip((reg.v0 - fan) / np.maximum(gain, 1e-12), -MAX_DELTA_M,
                             MAX_DELTA_M)
-            x[:, reg.verts] += (delta[:, None] * reg.falloff)[..., None] * n_all[:, reg.verts]
+            xt[reg.verts] += (reg.falloff[:, None] * delta)[..., None] * n[reg.verts]
             volume = volume + delta * gain
-        gain = third @ mask_corners
-        delta = np.clip((v_body - volume) / np.maximum(gain, 1e-12), -MAX_DELTA_M,
-                        MAX_DELTA_M)
-        x[:, active] += (delta[:, None] * mask[active])[..., None] * n_all[:, active]
-    return x
+        if radial_body:
+            gain = np.einsum("vfi,vfi->f", body_dir, big_n[active]) / 6.0
+            delta = np.clip((v_body - volume) / np.where(np.abs(gain) > 1e-12, gain, 1e-12),
+                            -MAX_BODY_SCALE, MAX_BODY_SCALE)
+            xt[active] += delta[None, :, None] * body_dir
+        else:
+            gain = mask[active] @ rate[active]
+            delta = np.clip((v_body - volume) / np.maximum(gain, 1e-12), -MAX_DELTA_M,
+                            MAX_DELTA_M)
+            xt[active] += (mask[active][:, None] * delta)[..., None] * n[active]
+    return xt.transpose(1, 0, 2)
+
+
+def _radial_mask(binding) -> np.ndarray:
+    """``[V]`` the blend mask of the radial body step (:func:`blend_mask`, cached)."""
+    m = binding.info.get("_radial_mask")
+    if m is None:
+        m = blend_mask(binding)
+        binding.info["_radial_mask"] = m
+    return m
+
+
+def _rest_laplacians(binding) -> tuple:
+    """The uniform one-ring mean ``A`` (sparse ``[V, V]``), the bind skin's Laplacian
+    coordinates ``x - A x`` ``[V, 3]`` (m), and the relaxed vertices with their step
+    weights (``RELAX_MU`` times :func:`blend_mask`), cached on the binding."""
+    cached = binding.info.get("_rest_laplacians")
+    if cached is not None:
+        return cached
+    from .fit import adjacency
+    a = adjacency(binding.faces, binding.n_vertices).tocsr()
+    x0 = binding.bind_vertices_m
+    m = blend_mask(binding)
+    verts = np.flatnonzero(m > 0)
+    out = (a, x0 - a @ x0, verts, RELAX_MU * m[verts])
+    binding.info["_rest_laplacians"] = out
+    return out
+
+
+def _blended_rotate(binding, poses: Poses, verts: np.ndarray, vec: np.ndarray
+                    ) -> np.ndarray:
+    """``[F, U, 3]`` the vectors ``vec [U, 3]`` of the vertices ``verts [U]`` turned by each
+    vertex's blended rotation: its bones' skinning rotations as unit quaternions, each
+    put in the hemisphere of the vertex's first bone, averaged with the skinning weights
+    and normalised (the rotation part of dual-quaternion blending)."""
+    from ..kinematics.resample import _matrix_to_quat
+    rot = binding.skinning_matrices(poses)[..., :3]                         # [F, J, 3, 3]
+    q = _matrix_to_quat(rot.transpose(2, 3, 0, 1)).transpose(1, 2, 0)        # [F, J, 4]
+    qk = q[:, binding.joints[verts].astype(np.int64)]                        # [F, U, 4, 4]
+    sign = np.where(np.einsum("fukc,fuc->fuk", qk, qk[:, :, 0]) < 0, -1.0, 1.0)
+    w = binding.weights[verts].astype(float)
+    qb = np.einsum("fukc,fuk->fuc", qk, sign * w[None])
+    qb /= np.maximum(np.linalg.norm(qb, axis=-1, keepdims=True), 1e-12)
+    u, s = qb[..., :3], qb[..., 3:]
+    t = 2.0 * np.cross(u, vec[None])
+    return vec[None] + s * t + np.cross(u, t)
+
+
+def relax_to_rest_laplacians(binding, poses: Poses, x: np.ndarray, *,
+                             iters: int = RELAX_ITERS) -> np.ndarray:
+    """``[F, V, 3]`` the skin ``x`` relaxed where its weights blend towards the bind
+    skin's Laplacian coordinates turned by each vertex's blended bone rotation
+    (:func:`_blended_rotate`): ``iters`` damped Jacobi steps ``x <- x + mu (A x + R delta0 - x)`` of
+    ``x - A x = R delta0`` (Laplacian surface editing's equation, Sorkine et al. 2004,
+    with the rotations taken from the skinning; ``A`` the one-ring mean, ``mu``
+    :data:`RELAX_MU` times :func:`blend_mask`).  A few steps from the skinned skin
+    smooth the creases LBS and the corrections fold into it (the high frequencies) and
+    leave its low frequencies, so the volume step follows.  Vectorised over vertices and
+    frames (sparse products on ``[V, 3F]``)."""
+    a, d0, verts, mu = _rest_laplacians(binding)
+    n_f, n_v = x.shape[:2]
+    target = _blended_rotate(binding, poses, verts, d0[verts])               # [F, U, 3]
+    target = np.ascontiguousarray(target.transpose(1, 0, 2)).reshape(len(verts), -1)
+    flat = np.ascontiguousarray(x.transpose(1, 0, 2)).reshape(n_v, -1)
+    av = a[verts]
+    m = mu[:, None]
+    for _ in range(iters):
+        flat[verts] += m * (av @ flat + target - flat[verts])
+    return flat.reshape(n_v, n_f, 3).transpose(1, 0, 2)
 
 
 def joint_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
-    """``[F, V, 3]`` quality "high"'s joint correction: :func:`volume_correction` with three
-    steps, the normals recomputed."""
-    return volume_correction(binding, poses, x, steps=3)
+    """``[F, V, 3]`` quality "high"'s joint correction: :func:`relax_to_rest_laplacians`,
+    then :func:`volume_correction` with :data:`VOLUME_STEPS` steps along normals
+    smoothed by :data:`NORMAL_PASSES` one-ring means, the body step radial."""
+    poses = poses.in_metres()
+    x = relax_to_rest_laplacians(binding, poses, np.asarray(x, dtype=float))
+    return volume_correction(binding, poses, x, steps=VOLUME_STEPS,
+                             normal_passes=NORMAL_PASSES, radial_body=True)
