@@ -213,7 +213,7 @@ def volume_correction(binding, poses: Poses, x: np.ndarray, *, steps: int = 2,
     v_body = mesh_volume(binding.bind_vertices_m, faces)
     inc = _incidence(binding)
     n_f, n_v = x.shape[:2]
-    xt = np.ascontiguousarray(np.asarray(x, dtype=float).transpose(1, 0, 2))  # [V, F, 3]
+    xt = np.array(np.asarray(x, dtype=float).transpose(1, 0, 2), order="C")  # [V, F, 3]
     if radial_body:
         mask = _radial_mask(binding)
     active = np.flatnonzero(mask > 0)
@@ -317,7 +317,7 @@ def relax_to_rest_laplacians(binding, poses: Poses, x: np.ndarray, *,
     n_f, n_v = x.shape[:2]
     target = _blended_rotate(binding, poses, verts, d0[verts])               # [F, U, 3]
     target = np.ascontiguousarray(target.transpose(1, 0, 2)).reshape(len(verts), -1)
-    flat = np.ascontiguousarray(x.transpose(1, 0, 2)).reshape(n_v, -1)
+    flat = np.array(x.transpose(1, 0, 2), order="C").reshape(n_v, -1)         # a copy
     av = a[verts]
     m = mu[:, None]
     for _ in range(iters):
