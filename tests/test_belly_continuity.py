@@ -53,9 +53,9 @@ XFAIL = {
     "05_10.amc": "82.1 mm left deltoid 4 (seed: 144 deg in a frame; sphere: right deltoid 7 "
                  "31.6)",
     "17_10.amc": "20.6 mm right deltoid 4 (seed: 43 deg in a frame)",
-    "60_08.amc": "85.3 mm left gluteus_maximus 0 (its quadrant-constrained pelvic cylinder "
-                 "wrap switches to the long way round at frame 3090, where the hip is flexed "
-                 "beyond anatomy; the length jumps 148 mm: see test_muscle_validation)",
+    "60_08.amc": "71.0 mm left gluteus_maximus 1 (segment 0's quadrant-constrained pelvic "
+                 "cylinder, 85.3 mm before it was eased, no longer the worst; the hip is "
+                 "flexed beyond anatomy there; cause of segment 1 not analysed)",
     "61_09.amc": "96.0 mm right deltoid 4 (seed: 175 deg in a frame; sphere: right deltoid "
                  "6 39.7)",
     "135_06-martialArts.amc": "82.8 mm left deltoid 7 (sphere)",

@@ -56,10 +56,9 @@ def _world(anat, side, bone, pts):
 
 #: known failures on real takes, with the measured reason
 KNOWN = {"60_08.amc": (
-    "left psoas jumps 0.18 -> 0.46 m at frame 3062 (not a mocap glitch frame): the hip is "
-    "at 120 deg flexion with 101 deg external rotation (beyond anatomy), both path ends "
-    "leave the allowed (-y) half of the pelvic-brim cylinder and the OpenSim-style "
-    "constrained wrap then goes round the long way")}
+    "largest calm step 21.6 mm, left internal_oblique at frame 2931 (no cylinder wrap); "
+    "the left psoas's 272 mm (frame 3062, hip beyond anatomy, OpenSim's constrained wrap "
+    "going round the long way) is 9 mm with the eased constrained wrap")}
 
 
 @pytest.mark.shared

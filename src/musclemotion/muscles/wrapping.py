@@ -224,7 +224,7 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
                   ey: np.ndarray, ez: np.ndarray, radius: np.ndarray | float,
                   direction: int = 0, n: int = 9, *, lazy: bool = False,
                   quadrant: tuple[int, int] | None = None,
-                  length_m: float = np.inf,
+                  length_m: float = np.inf, ease: bool = True,
                   out: np.ndarray | None = None) -> np.ndarray | None:
     """The path from ``p`` to ``q`` [F, 3] around an infinite cylinder whose axis runs along
     ``ez`` through ``centre`` (``ex``, ``ey``, ``ez`` [F, 3] unit local axes in world,
@@ -248,6 +248,18 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     ``length_m``: the cylinder's length; as in OpenSim no wrap when both tangent points lie
     beyond its ends.
 
+    OpenSim's quadrant rule is a set of sign decisions (which half each end, the straight
+    leg's nearest point and each of the four tangent points lie on; whether the leg cuts the
+    circle); where one flips, the chosen path can switch between the shortest way and a
+    wrap round the far side (up to a full turn), and the length jumps.  ``ease=True`` (the
+    default) keeps the rule's path wherever it is the unconstrained shortest (see
+    ``direction=0``) or every decision is clear by a distance (m: in-plane coordinates, or
+    the radius times the sines of the tangent angles) of at least its excess length over
+    the shortest divided by :data:`EASE_SLOPE`, and nearer a flip blends it point by point
+    towards the shortest path, reaching it at the flip: the length is then continuous in
+    the ends, though steep in places (see :func:`_ease_rows`).  ``ease=False``: OpenSim's
+    rule as is.
+
     ``out``: an ``[n, F, 3]`` buffer (sample-major) to write the points into and return
     instead (untouched when ``lazy`` and the leg wraps in no frame).
     """
@@ -261,10 +273,16 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
     tp_ang, tq_ang = np.arctan2(py, px), np.arctan2(qy, qx)
     ap = np.arccos(np.clip(r / np.maximum(dp, _EPS), -1.0, 1.0))
     aq = np.arccos(np.clip(r / np.maximum(dq, _EPS), -1.0, 1.0))
+    easing = None
     if quadrant is not None:
-        s, wrapped = _quadrant_side(px, py, qx, qy, tp_ang, tq_ang, ap, aq, r, quadrant)
+        s, wrapped, margin = _quadrant_side(px, py, qx, qy, tp_ang, tq_ang, ap, aq, r,
+                                            quadrant, margins=True)
         delta = np.mod(s * (tq_ang - tp_ang), 2 * np.pi)
-        phi = np.mod(delta - ap - aq, 2 * np.pi)
+        raw = delta - ap - aq
+        phi = np.mod(raw, 2 * np.pi)
+        if ease:
+            easing = _ease_rows(px, py, qx, qy, wrapped, s, raw, tp_ang, tq_ang, ap, aq, dp,
+                                dq, r, margin)
     else:
         if direction == 0:
             ccw = np.mod(tq_ang - tp_ang, 2 * np.pi)
@@ -285,6 +303,8 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
         h2 = hp[w] + (hq - hp)[w] * (tl_p + rw * pw) / total
         half = 0.5 * length_m
         w = w[(np.abs(h1) <= half) | (np.abs(h2) <= half)]
+    if easing is not None and len(easing[0]) and len(w):
+        return _eased(p, q, centre, ex, ey, ez, radius, n, quadrant, length_m, out, easing)
     if len(w) == 0:
         return None if lazy else _result(_straight_block(p, q, n, out), given)
     every = len(w) == len(p)
@@ -332,9 +352,15 @@ def wrap_cylinder(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarr
 
 def _quadrant_side(px: np.ndarray, py: np.ndarray, qx: np.ndarray, qy: np.ndarray,
                    tp_ang: np.ndarray, tq_ang: np.ndarray, ap: np.ndarray, aq: np.ndarray,
-                   r: np.ndarray, quadrant: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+                   r: np.ndarray, quadrant: tuple[int, int], margins: bool = False
+                   ) -> tuple[np.ndarray, ...]:
     """For a quadrant-constrained cylinder wrap (see :func:`wrap_cylinder`), seen along the
-    axis: the way round ``s`` [F] (+1 counter-clockwise) and whether the leg wraps [F]."""
+    axis: the way round ``s`` [F] (+1 counter-clockwise) and whether the leg wraps [F];
+    ``margins=True`` adds how clear the result is [F] (dimensionless, 0 wherever the way
+    round or whether the leg wraps flips, continuous in the ends): the rule's decisions as
+    signed distances from their flips (the ends', the nearest point's and the cut's in
+    units of ``r``; the four tangent points' cos or sin; the tie's arc difference in
+    radians) combined as the rule combines them (and = min, or = max)."""
     axis, sign = quadrant
     pa, qa = (px, qx) if axis == 0 else (py, qy)
     dx, dy = qx - px, qy - py
@@ -363,7 +389,125 @@ def _quadrant_side(px: np.ndarray, py: np.ndarray, qx: np.ndarray, qy: np.ndarra
         alpha = np.abs(np.angle(np.exp(1j * ((tb - aq[tie]) - (ta + ap[tie])))))
         beta = np.abs(np.angle(np.exp(1j * ((tb + aq[tie]) - (ta - ap[tie])))))
         ccw[tie] = alpha > beta
-    return np.where(ccw, 1.0, -1.0), wrapped
+    if not margins:
+        return np.where(ccw, 1.0, -1.0), wrapped
+    # how clear the result is: every sign decision as a signed distance from its flip (in
+    # units of r, > 0 = true), combined as the decisions are (and = min, or = max, not =
+    # minus; an if-then-else also keeps its value while both branches agree), so the
+    # result's margin is continuous in the ends and 0 wherever the way round or whether
+    # the leg wraps flips
+    inv_r = 1.0 / np.maximum(r, _EPS)
+    sg = 1.0 if sign > 0 else -1.0
+    rho_p, rho_q, rho_n = sg * pa * inv_r, sg * qa * inv_r, sg * near_a * inv_r
+    tc = np.clip(t, 0.0, 1.0)                          # the segment's point nearest the axis
+    sx, sy = px + tc * dx, py + tc * dy
+    rho_cut = (r - np.sqrt(sx * sx + sy * sy)) * inv_r
+    rho_xor = np.maximum(np.minimum(rho_p, -rho_q), np.minimum(-rho_p, rho_q))
+    rho_wrapped = np.maximum(rho_cut, np.maximum(np.minimum(rho_xor, -rho_n),
+                                                 np.minimum(-rho_p, -rho_q)))
+    # a tangent point's coordinate (r trig), scaled by sin^2 of its tangent angle (the
+    # tangent length over the distance, squared): the tangent point turns as 1 / tangent
+    # length as its end moves, the scaled margin at a bounded rate
+    wp, wq = np.sin(ap) ** 2, np.sin(aq) ** 2
+    ra1, rb1 = sg * trig(tp_ang + ap) * wp, sg * trig(tp_ang - ap) * wp
+    ra2, rb2 = sg * trig(tq_ang + aq) * wq, sg * trig(tq_ang - aq) * wq
+
+    def ite(c: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.maximum(np.maximum(np.minimum(c, x), np.minimum(-c, y)), np.minimum(x, y))
+
+    rest = np.maximum(ra1, np.minimum(-rb1, np.minimum(-ra2, rb2)))
+    rho_ccw = ite(np.minimum(ra1, rb1), -ra2, rest)
+    any_on = np.maximum(np.maximum(ra1, rb1), np.maximum(ra2, rb2))
+    alpha = np.abs(np.angle(np.exp(1j * ((tq_ang - aq) - (tp_ang + ap)))))
+    beta = np.abs(np.angle(np.exp(1j * ((tq_ang + aq) - (tp_ang - ap)))))
+    rho_ccw = ite(any_on, rho_ccw, alpha - beta)
+    m = np.abs(rho_wrapped)
+    np.minimum(m, np.where(wrapped, np.abs(rho_ccw), np.inf), out=m)
+    return np.where(ccw, 1.0, -1.0), wrapped, m
+
+
+#: how steeply (length per distance) a constrained wrap that is longer than the shortest
+#: path by an excess E (m, in the plane) is blended in: fully kept where every decision of
+#: the rule is clear by E / EASE_SLOPE (m; see :func:`_quadrant_side`).  6 keeps OpenSim's
+#: long way round in test_leg_muscles' closed-form case (margin 0.645 r, excess 2.67 r)
+EASE_SLOPE = 6.0
+
+
+def _ease_rows(px: np.ndarray, py: np.ndarray, qx: np.ndarray, qy: np.ndarray,
+               wrapped: np.ndarray, s: np.ndarray, raw: np.ndarray, tp_ang: np.ndarray,
+               tq_ang: np.ndarray, ap: np.ndarray, aq: np.ndarray, dp: np.ndarray,
+               dq: np.ndarray, r: np.ndarray, margin: np.ndarray
+               ) -> tuple[np.ndarray, ...]:
+    """Frames [R] where a quadrant-constrained wrap is blended towards the shortest path,
+    the weight [R] in [0, 1) of the constrained path there, the fraction [R] of the way
+    from p to q of the straight leg's point nearest the axis (seen along it) and whether
+    the shortest path wraps [R].
+
+    The constrained path is kept (weight 1) where it is the shortest path (both straight, or
+    both wrapped the same way round), and where every decision of the rule is clear by a
+    distance ``c`` (m: ``margin`` from :func:`_quadrant_side` times ``r``, and the arc
+    angle ``raw`` = delta - ap - aq, which the rule reads modulo a full turn, times ``r``)
+    of at least its in-plane excess length ``E`` over the shortest path divided by
+    ``EASE_SLOPE``.  Below, the weight is smoothstep(EASE_SLOPE c / E): 0 at every flip of
+    the rule, where the result is the shortest path (continuous).  The slope is not
+    bounded: the blended polyline's length moves with the distance between the two paths'
+    samples, which can far exceed E (measured in tests/test_quadrant_ease.py: up to 805
+    times the end's step where the two ways round are of similar length).  Wrapping far
+    beyond anatomy (an excess of many radii) yields the shortest path; wraps whose
+    decisions are clear keep OpenSim's rule exactly."""
+    ccw = np.mod(tq_ang - tp_ang, 2 * np.pi)
+    s0 = np.where(ccw <= np.pi, 1.0, -1.0)
+    phi0 = np.mod(s0 * (tq_ang - tp_ang), 2 * np.pi) - ap - aq
+    short_wraps = phi0 > 0
+    far = wrapped & ~(short_wraps & (s == s0))
+    rows = np.flatnonzero(far)
+    if len(rows) == 0:
+        return rows, np.empty(0)
+    rr = r[rows]
+    tl = np.sqrt(np.maximum(dp[rows] ** 2 - rr ** 2, 0.0))
+    tl += np.sqrt(np.maximum(dq[rows] ** 2 - rr ** 2, 0.0))
+    chord = np.hypot((qx - px)[rows], (qy - py)[rows])
+    short = np.where(short_wraps[rows], tl + rr * np.maximum(phi0[rows], 0.0), chord)
+    excess = tl + rr * np.mod(raw[rows], 2 * np.pi) - short
+    clear = np.minimum(margin[rows], np.abs(raw[rows]))
+    clear *= EASE_SLOPE * rr
+    m = np.divide(clear, excess, out=np.ones_like(clear), where=excess > 0)
+    np.clip(m, 0.0, 1.0, out=m)
+    wt = m * m * (3.0 - 2.0 * m)
+    keep = wt < 1.0
+    rows = rows[keep]
+    dx, dy = (qx - px)[rows], (qy - py)[rows]
+    t = -(px[rows] * dx + py[rows] * dy) / np.maximum(dx * dx + dy * dy, _EPS)
+    return rows, wt[keep], np.clip(t, 0.0, 1.0), short_wraps[rows]
+
+
+def _eased(p: np.ndarray, q: np.ndarray, centre: np.ndarray, ex: np.ndarray, ey: np.ndarray,
+           ez: np.ndarray, radius: np.ndarray | float, n: int, quadrant: tuple[int, int],
+           length_m: float, out: np.ndarray | None,
+           easing: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """:func:`wrap_cylinder`'s constrained path with the frames of ``easing`` (from
+    :func:`_ease_rows`) blended point by point towards the shortest path."""
+    rows, wt, t_near, short_wraps = easing
+    got = wrap_cylinder(p, q, centre, ex, ey, ez, radius, 0, n, quadrant=quadrant,
+                        length_m=length_m, ease=False, out=out)
+    r = np.broadcast_to(np.asarray(radius, dtype=float), p.shape[:1])[rows]
+    pr, qr = p[rows], q[rows]
+    # the shortest path (of an infinite cylinder: no switch at the ends) with its samples
+    # where they gather as its arc shrinks to nothing: a straight leg's samples all at its
+    # point nearest the axis, so the samples move continuously when it starts to wrap
+    short = np.empty((n, len(rows), 3))
+    short[:] = pr + t_near[:, None] * (qr - pr)
+    k = np.flatnonzero(short_wraps)
+    if len(k):
+        short[:, k] = wrap_cylinder(pr[k], qr[k], centre[rows][k], ex[rows][k], ey[rows][k],
+                                    ez[rows][k], r[k], 0, n).transpose(1, 0, 2)
+    blk = got if out is not None else got.transpose(1, 0, 2)           # [n, F, 3] view
+    mix = blk[:, rows]
+    mix -= short
+    mix *= wt[:, None]
+    mix += short
+    blk[:, rows] = mix
+    return got
 
 
 def push_out_of_ellipsoid(x: np.ndarray, centre: np.ndarray, axes: np.ndarray,
