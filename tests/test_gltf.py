@@ -74,14 +74,21 @@ def _check_round_trip(path: Path, scene, layers=None) -> dict[str, float]:
                 if local.ndim == 2:
                     local = np.broadcast_to(local, (len(m), *local.shape))
                 got = np.einsum("fij,fvj->fvi", m[:, :3, :3], local) + m[:, None, :3, 3]
-                # centre and semi-axes (columns of R diag(s): direction times length)
+                # centre and semi-axes (columns of R diag(s): direction times length): the
+                # node's matrix, or with morph targets (which move the mesh inside its
+                # node) the affine map that takes our mesh onto the played-back vertices
+                if f.doc.meshes[f.doc.nodes[i].mesh].primitives[0].targets:
+                    v1 = np.column_stack([p.mesh.vertices, np.ones(len(p.mesh.vertices))])
+                    coef = np.linalg.pinv(v1) @ got                      # [T, 4, 3]
+                    lin, centre = np.swapaxes(coef[:, :3], 1, 2), coef[:, 3]
+                else:
+                    lin, centre = m[:, :3, :3], m[:, :3, 3]
                 worst["centres"] = max(worst["centres"],
-                                       np.abs(m[:, :3, 3] - p.translation[sl]).max())
+                                       np.abs(centre - p.translation[sl]).max())
                 # (muscle primitives are unit sized: R diag(s) columns are metres)
-                if (p.layer == "muscles"
-                        and not f.doc.meshes[f.doc.nodes[i].mesh].primitives[0].targets):
+                if p.layer == "muscles":
                     axes = p.rotation[sl] * p.scale[sl][:, None, :]
-                    worst["axes"] = max(worst["axes"], np.abs(m[:, :3, :3] - axes).max())
+                    worst["axes"] = max(worst["axes"], np.abs(lin - axes).max())
             worst["verts"] = max(worst["verts"], np.abs(got - want).max())
     return worst
 
@@ -137,18 +144,24 @@ def test_structure_skin_tracks_materials(tmp_path):
     muscles = [n for n in doc.nodes if n.name.startswith("muscle-")]
     assert sorted(n.name for n in muscles) == sorted(
         p.name.replace("/", "-") for p in scene.parts if p.layer == "muscles")
-    assert len({n.mesh for n in muscles}) == 1
+    assert len({doc.meshes[n.mesh].primitives[0].attributes.POSITION for n in muscles}) == 1
     for n in muscles:
         assert (n.name, "scale") in tracked
     # a belly fixed in its bone's frame (it only swells) hangs under that joint's node,
-    # with no translation/rotation tracks; the others stay in world space, fully tracked
+    # with no translation/rotation tracks; a sliding one carries its translation in morph
+    # weights: its mesh has targets of one constant displacement along one axis each
     m0 = f.node_index("muscle-right-biceps_0-0")
     assert m0 in doc.nodes[f.node_index("rhumerus")].children
     assert {("muscle-right-biceps_0-0", "translation"),
             ("muscle-right-biceps_0-0", "rotation")}.isdisjoint(tracked)
     m1 = f.node_index("muscle-left-biceps_1-0")
-    assert f.parent[m1] == f.node_index("layer-muscles")
-    assert {("muscle-left-biceps_1-0", p) for p in ("translation", "rotation")} <= tracked
+    assert ("muscle-left-biceps_1-0", "translation") not in tracked
+    assert {("muscle-left-biceps_1-0", p) for p in ("rotation", "scale", "weights")} <= tracked
+    targets = doc.meshes[doc.nodes[m1].mesh].primitives[0].targets
+    assert 1 <= len(targets) <= 3
+    for target in targets:
+        d = f.accessor(target["POSITION"] if isinstance(target, dict) else target.POSITION)
+        assert np.all(d == d[:1]) and np.count_nonzero(d[0]) == 1
     # bones and sticks are skinned with weight 1 to their joint
     for part in ("bone-rhumerus", "stick-lhumerus"):
         node = doc.nodes[f.node_index(part)]
@@ -507,7 +520,7 @@ def test_straight_belly_hangs_on_a_pivot_without_translation_track(tmp_path):
     its own turning axes, a fixed offset and a fixed share of its own changing size --
     is carried by a pivot (rotation) and a scale node: no translation track anywhere on
     its node chain, and every frame is reproduced; a belly that slides on its bone (not
-    of that form) keeps its translation track.  A vertebra-like animated bone nothing
+    of that form) carries its translation in morph weights instead of a track.  A vertebra-like animated bone nothing
     hangs under gets int16 rotations."""
     from musclemotion.geometry.scene import Part
     from test_gltf_helpers import box, rot_xyz, with_straight_belly
@@ -533,7 +546,8 @@ def test_straight_belly_hangs_on_a_pivot_without_translation_track(tmp_path):
     paths = {(ch.target.node, ch.target.path) for ch in channels}
     assert not any((m, "translation") in paths for m in chain)
     assert {p for m, p in paths if m in chain} == {"rotation", "scale"}
-    assert (idx["muscle/left/biceps_1/0"], "translation") in paths
+    slider = idx["muscle/left/biceps_1/0"]
+    assert (slider, "translation") not in paths and (slider, "weights") in paths
     v = idx[vertebra.name]
     rot_acc = next(f.doc.animations[0].samplers[ch.sampler].output for ch in channels
                    if ch.target.node == v and ch.target.path == "rotation")

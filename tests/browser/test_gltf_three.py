@@ -66,12 +66,13 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     joints = ["root", "rhumerus", "rradius", "rradius_end"]
     muscle = "muscle-left-biceps_1-0"
     # a skinned bone, a tendon whose length is a morph weight, one with int16 rotations,
-    # a belly on a pivot and a scale node
+    # a belly on a pivot and a scale node, a sliding belly whose translation is morph
+    # weights
     meshes = ["bone-rhumerus", "tendon-right-biceps_0-distal-0",
-              "tendon-right-biceps_0-proximal-0", "muscle-right-straight-0"]
+              "tendon-right-biceps_0-proximal-0", "muscle-right-straight-0", muscle]
     with _serve(tmp_path) as base:
         page.goto(f"{base}/index.html?model=model{suffix}&times={times}"
-                  f"&nodes={','.join(joints + [muscle])}&verts={','.join(meshes)}"
+                  f"&nodes={','.join(joints)}&verts={','.join(meshes)}"
                   "&step=0.25")
         # (generous: SwiftShader on a busy machine)
         page.wait_for_function("window.result !== null", timeout=180_000)
@@ -87,19 +88,18 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     for name in ("root", "rhumerus", "rradius", "thorax"):
         assert f"{name}.quaternion" in tracks
     assert "root.position" in tracks
-    assert {f"{muscle}.position", f"{muscle}.quaternion", f"{muscle}.scale"} <= tracks
+    assert {f"{muscle}.quaternion", f"{muscle}.scale", f"{muscle}.morphTargetInfluences"
+            } <= tracks
     assert result["skinnedMeshes"] == 2 and result["meshes"] == len(scene.parts)
 
     # three.js's sampled poses are ours, frame by frame
     j_index = {n: i for i, n in enumerate(scene.joint_names)}
-    mus = next(p for p in scene.parts if p.name == "muscle/left/biceps_1/0")
     for f, got in zip(frames, result["samples"], strict=True):
         for name in ("root", "rhumerus", "rradius"):
             np.testing.assert_allclose(got[name], scene.joint_starts[f, j_index[name]],
                                        atol=1e-5)
         np.testing.assert_allclose(got["rradius_end"],
                                    scene.joint_positions[f, j_index["rradius"]], atol=1e-5)
-        np.testing.assert_allclose(got[muscle], mus.translation[f], atol=1e-5)
         for name in meshes:
             part = next(p for p in scene.parts if p.name.replace("/", "-") == name)
             np.testing.assert_allclose(got[name], part.world_vertices(f)[[0, -1]], atol=1e-5)

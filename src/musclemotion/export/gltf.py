@@ -121,6 +121,10 @@ QUANTIZE_BUDGET_M = 8e-6
 #: its translation and scale tracks share what it leaves
 ROTATION_SHARE = 0.9
 
+#: the most of the budget the int16 rounding of a part's morph weights may take (else its
+#: weights are float32, and a translation is not made a morph)
+MORPH_SHARE = 0.25
+
 #: the skin's morph targets: the largest rest-space error (metres) the SVD truncation
 #: may leave (a client's float32 and 16-bit weights add a little more)
 MORPH_BUDGET_M = 1.0e-3
@@ -492,7 +496,27 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
 
     # ---- parts ---------------------------------------------------------------------------
     parts = [p for p in scene.parts if p.layer in layers]
-    mesh_cache: dict[tuple[bytes, bytes, bytes, str], int] = {}
+    mesh_cache: dict[tuple, int] = {}
+    base_cache: dict[tuple, tuple[int, int, int, list[int]]] = {}
+    # translation morph targets: accessors per (axis, step), the rows their view needs
+    step_accessors: dict[tuple[int, int], list[int]] = {}
+    step_rows: dict[tuple[int, int], int] = {}
+    step_of: dict[tuple[int, int, int], int] = {}
+
+    def step_target(axis: int, step: int, count: int) -> int:
+        """The accessor of ``count`` vertices all displaced by step ``step`` (mesh units)
+        along ``axis`` (its view is written after the parts)."""
+        if (axis, step, count) not in step_of:
+            c, normalized = MORPH_STEPS[step]
+            hi = [0, 0, 0]
+            hi[axis] = c                         # bounds of an int accessor: raw values
+            gltf.accessors.append(g.Accessor(
+                bufferView=0, componentType=_BYTE, count=count, type="VEC3",
+                normalized=True if normalized else None, min=hi, max=hi))
+            step_of[axis, step, count] = len(gltf.accessors) - 1
+            step_accessors.setdefault((axis, step), []).append(len(gltf.accessors) - 1)
+            step_rows[axis, step] = max(step_rows.get((axis, step), 0), count)
+        return step_of[axis, step, count]
     group_nodes: dict[str, int] = {}
     skinned_roots: list[int] = []
     joint_index = {n: i for i, n in enumerate(names)}
@@ -561,64 +585,109 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         thin = quantize_m is not None and n_frames > 1 and not is_frame
         # a scale changing on one or two axes only (a tendon's length) -> morph targets
         axes = _morph_axes(scl, part.mesh.normals) if n_frames > 1 else ()
+        node_scale = scl[0].copy()
+        if axes:
+            node_scale[list(axes)] = scl[:, list(axes)].max(axis=0)
         # a part whose centre rides on a point of a bone (a straight belly): a pivot
         # node there carries the rotation, a child the scale, no translation track
         pivot = (_pivot_fit(world_rot, scl, world_t, rot_g, starts, verts, extra)
                  if thin and not axes and not _is_constant(t) else None)
-        shift = offset = np.zeros(3)
+        # else a changing translation -> morph targets of constant displacements
+        move = None
+        if thin and pivot is None and not _is_constant(t):
+            move = _translation_morph(
+                world_rot, world_t, np.broadcast_to(node_scale, scl.shape) if axes else scl,
+                rot_g, starts, extra,
+                only=parent if _is_constant(rot.reshape(n_frames, -1)) else None)
+            if move is not None:
+                node_s = np.broadcast_to(node_scale, scl.shape) if axes else scl
+                gain = np.stack([_step_value(s) * np.abs(node_s[:, a])
+                                 for a, s in zip(move.axes, move.steps, strict=True)], 1)
+                if _rounding_error(move.weights, gain, move.axes) > MORPH_SHARE * quantize_m:
+                    move = None
+        shift = np.zeros(3)
+        offset: np.ndarray | None = None
         budget = quantize_m
         if pivot is not None:
             parent, rot, p_local, offset, shift, residual = pivot
             t = np.broadcast_to(p_local, t.shape)
             budget = quantize_m - residual
+        if move is not None:
+            parent, rot, offset = move.parent, move.rot, move.offset
+            t = np.broadcast_to(move.centre, t.shape)
         if parent >= n_joints:                       # under an animated bone's node
             parent_node = frame_nodes[parent - n_joints]
         else:
             parent_node = parent                     # joint j is node j (or -1: none)
         reach_v = verts + shift                      # the vertices about the pivot
+        # morph weights: the scale's (2 s / top - 1: the mesh is at half its size there)
+        # and the translation's, in [-1, 1]; w_gain: metres a unit weight moves a vertex
+        w_cols, w_gain, w_axis = [], [], []
+        extent = np.abs(verts).max(axis=0)
+        for a in axes:
+            top = node_scale[a]
+            w_cols.append(2.0 * scl[:, a] / top - 1.0)
+            w_gain.append(np.full(n_frames, 0.5 * top * extent[a]))
+            w_axis.append(a)
+        if move is not None:
+            node_s = np.broadcast_to(node_scale, scl.shape) if axes else scl
+            for a, s, w in zip(move.axes, move.steps, move.weights.T, strict=True):
+                w_cols.append(w)
+                w_gain.append(_step_value(s) * np.abs(node_s[:, a]))
+                w_axis.append(a)
+        weights = np.stack(w_cols, axis=1) if w_cols else None
+        # int16 weights' rounding comes off the budget first (the rotation gets its share
+        # of the rest); float32 weights when it would take more than MORPH_SHARE
+        reserve, w_int16 = 0.0, False
+        if weights is not None and thin:
+            reserve = _rounding_error(weights, np.stack(w_gain, axis=1), w_axis)
+            w_int16 = reserve <= MORPH_SHARE * budget
+            reserve = reserve if w_int16 else 0.0
         q = _quats(rot)
         q_out: np.ndarray = q
         if thin:
-            q16 = _quantized_rotations(q, rot, scl, reach_v, ROTATION_SHARE * budget,
-                                       offset)
+            q16 = _quantized_rotations(q, rot, scl, reach_v,
+                                       ROTATION_SHARE * (budget - reserve), offset)
             if q16 is not None:
                 q_out = q16
-        node_scale = scl[0].copy()
-        weights = None
-        if axes:
-            top = scl[:, list(axes)].max(axis=0)
-            node_scale[list(axes)] = top
-            weights = scl[:, list(axes)] / top                     # [F, k] in [0, 1]
+        steps = tuple(zip(move.axes, move.steps, strict=True)) if move is not None else ()
         key = (verts.astype(np.float32).tobytes(), faces.astype(np.int64).tobytes(),
                np.asarray(part.mesh.normals, dtype=np.float32).tobytes(), part.tissue, axes)
-        if key not in mesh_cache:
+        if key not in base_cache:      # positions, normals, indices, scale targets
             base = verts.copy()
-            base[:, list(axes)] = 0.0
-            targets = []
+            base[:, list(axes)] *= 0.5
+            scale_targets = []
             for a in axes:
                 delta = np.zeros_like(verts)
-                delta[:, a] = verts[:, a]
-                targets.append(g.Attributes(POSITION=buf.accessor(
-                    delta, "VEC3", target=_ARRAY_BUFFER, minmax=True)))
-            attrs = g.Attributes(
-                POSITION=buf.accessor(base, "VEC3", target=_ARRAY_BUFFER, minmax=True),
-                NORMAL=buf.normals(_unit_normals(part.mesh.normals)))
+                delta[:, a] = 0.5 * verts[:, a]
+                scale_targets.append(buf.accessor(delta, "VEC3", target=_ARRAY_BUFFER,
+                                                  minmax=True))
+            base_cache[key] = (
+                buf.accessor(base, "VEC3", target=_ARRAY_BUFFER, minmax=True),
+                buf.normals(_unit_normals(part.mesh.normals)),
+                indices(faces, len(verts)), scale_targets)
+        if (key, steps) not in mesh_cache:
+            pos, nrm, ind, scale_targets = base_cache[key]
+            targets = [g.Attributes(POSITION=acc) for acc in scale_targets]
+            targets += [g.Attributes(POSITION=step_target(a, s, len(verts)))
+                        for a, s in steps]
             gltf.meshes.append(g.Mesh(
                 name=f"{part.tissue}-mesh-{len(mesh_cache)}",
-                primitives=[g.Primitive(attributes=attrs, indices=indices(faces, len(verts)),
-                                        material=material(part.tissue),
+                primitives=[g.Primitive(attributes=g.Attributes(POSITION=pos, NORMAL=nrm),
+                                        indices=ind, material=material(part.tissue),
                                         targets=targets or None)]))
-            mesh_cache[key] = len(gltf.meshes) - 1
+            mesh_cache[key, steps] = len(gltf.meshes) - 1
+        mesh_index = mesh_cache[key, steps]
         name = _node_name(part.name, used_names)
         if pivot is None:
             gltf.nodes.append(_node_with_weights()(
-                name=name, mesh=mesh_cache[key],
+                name=name, mesh=mesh_index,
                 translation=[float(x) for x in t[0]], rotation=[float(x) for x in q[0]],
                 scale=[float(x) for x in node_scale], extras=extras,
                 weights=None if weights is None else [float(x) for x in weights[0]]))
             idx = top_node = scale_node = len(gltf.nodes) - 1
         else:   # pivot (translation, rotation) -> scale node (offset, scale) -> mesh
-            gltf.nodes.append(g.Node(name=name, mesh=mesh_cache[key],
+            gltf.nodes.append(g.Node(name=name, mesh=mesh_index,
                                      translation=[float(x) for x in shift], extras=extras))
             idx = len(gltf.nodes) - 1
             gltf.nodes.append(g.Node(name=_node_name(f"{name}-scale", used_names),
@@ -630,17 +699,21 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                                      rotation=[float(x) for x in q[0]],
                                      children=[scale_node]))
             top_node = len(gltf.nodes) - 1
-        keys: dict[str, np.ndarray | None] = dict.fromkeys(("t", "r", "s"))
+        keys: dict[str, np.ndarray | None] = dict.fromkeys(("t", "r", "s", "w"))
         if thin:
-            keys, weights = _thin_part_tracks(times, t, rot, q_out, scl, weights, axes,
-                                              reach_v, budget, offset)
+            keys, weights = _thin_part_tracks(
+                times, t, rot, q_out, scl, reach_v, budget, offset, weights=weights,
+                w_gain=None if weights is None else np.stack(w_gain, axis=1),
+                w_axis=w_axis, node_scl=None if axes else scl, reserve=reserve,
+                w_int16=w_int16,
+                morph_d=None if move is None else move.d)
         first_track = len(tracks)
         add_track(top_node, "translation", t, keys["t"])
         add_track(top_node, "rotation", q_out, keys["r"])
-        if weights is None:
+        if not axes:
             add_track(scale_node, "scale", scl, keys["s"])
-        else:
-            add_track(idx, "weights", weights, keys["s"])
+        if weights is not None:
+            add_track(idx, "weights", weights, keys["w"])
         if is_frame:
             frame_nodes.append(idx)
             frame_rot.append(world_rot)
@@ -659,6 +732,17 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             group_nodes[part.layer] = len(gltf.nodes) - 1
         gltf.nodes[group_nodes[part.layer]].children.append(idx)
 
+    # the translation morphs' targets: one constant int8 displacement per axis and step
+    # (4 bytes a vertex), one view each as long as the largest mesh that uses it
+    for (a, s), count in step_rows.items():
+        c, normalized = MORPH_STEPS[s]
+        data = np.zeros((count, 4), np.int8)
+        data[:, a] = c
+        view = buf.view(data.tobytes(), _ARRAY_BUFFER)
+        gltf.bufferViews[view].byteStride = 4
+        for acc in step_accessors[a, s]:
+            gltf.accessors[acc].bufferView = view
+
     # an animated bone no part hangs under needs no exact frame: int16 and thinned too
     if quantize_m is not None and n_frames > 1:
         for idx, first, t, rot, q, scl, verts in frame_data:
@@ -666,8 +750,8 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                 continue
             q_out = _quantized_rotations(q, rot, scl, verts, ROTATION_SHARE * quantize_m)
             q_out = q if q_out is None else q_out
-            keys, _ = _thin_part_tracks(times, t, rot, q_out, scl, None, (), verts,
-                                        quantize_m)
+            keys, _ = _thin_part_tracks(times, t, rot, q_out, scl, verts, quantize_m,
+                                        node_scl=scl)
             mine = [k for k in range(first, len(tracks)) if tracks[k].node == idx]
             for k in mine:
                 tr = tracks[k]
@@ -695,9 +779,10 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                 values = values[tr.keys]
                 inp = buf.accessor(t32[tr.keys], "SCALAR", minmax=True, shared=True)
             if tr.path == "weights":
+                comp = {np.dtype(np.uint16): _USHORT, np.dtype(np.int16): _SHORT}.get(
+                    values.dtype, _FLOAT)
                 out = buf.accessor(values.reshape(-1), "SCALAR", shared=True,
-                                   component=_USHORT if values.dtype == np.uint16
-                                   else _FLOAT, normalized=values.dtype == np.uint16)
+                                   component=comp, normalized=comp != _FLOAT)
             elif values.dtype == np.int16:
                 out = buf.accessor(values, "VEC4", component=_SHORT, normalized=True,
                                    shared=True)
@@ -1045,6 +1130,86 @@ def _pivot_fit(rot: np.ndarray, scl: np.ndarray, trans: np.ndarray, rot_g: np.nd
     return k - 1, q[:, k], x[k, :3], x[k, 3:6], x[k, 6:], float(res[k])
 
 
+#: the displacements (mesh units) a translation morph target may carry along its axis,
+#: as int8 (``KHR_mesh_quantization``): ``(value, normalized)``, c/127 below 1, plain
+#: integers from 1 to 64
+MORPH_STEPS: tuple[tuple[int, bool], ...] = tuple(
+    [(c, True) for c in (1, 2, 4, 8, 16, 32, 64)] + [(c, False) for c in (1, 2, 4, 8, 16,
+                                                                          32, 64)])
+
+
+def _step_value(step: int) -> float:
+    """The displacement (mesh units) of :data:`MORPH_STEPS` ``[step]``, as a client
+    decodes it."""
+    c, normalized = MORPH_STEPS[step]
+    return c / 127.0 if normalized else float(c)
+
+
+@dataclass(frozen=True)
+class _TranslationMorph:
+    """A part's translation carried by morph targets (see :func:`_translation_morph`)."""
+
+    parent: int          # -1 world, a joint, or J + e (an animated bone)
+    rot: np.ndarray      # [F, 3, 3] its rotation in the parent's frame
+    centre: np.ndarray   # [3] the node's constant translation (metres, parent frame)
+    offset: np.ndarray   # [F, 3] the displacement in the node's rotated frame (metres)
+    d: np.ndarray        # [F, 3] the displacement in mesh units (before the node scale)
+    axes: tuple[int, ...]    # the mesh axes that move
+    steps: tuple[int, ...]   # each axis's target, an index into MORPH_STEPS
+
+    @property
+    def weights(self) -> np.ndarray:
+        """``[F, k]`` in ``[-1, 1]``: ``d`` on each axis over its target's value."""
+        return np.stack([self.d[:, a] / _step_value(s)
+                         for a, s in zip(self.axes, self.steps, strict=True)], axis=1)
+
+
+def _translation_morph(rot: np.ndarray, trans: np.ndarray, scale: np.ndarray,
+                       rot_g: np.ndarray, starts: np.ndarray,
+                       extra: tuple[np.ndarray, np.ndarray] | None = None,
+                       only: int | None = None) -> _TranslationMorph | None:
+    """A part's changing translation as morph targets: a node at a constant point ``c``
+    of a frame (the world, a joint or an animated bone: the one where the translation
+    stays closest to a point, or ``only``), its mesh displaced by up to three targets of
+    one constant displacement each along a mesh axis, whose weights (``d / value`` in
+    ``[-1, 1]``, int16 when that fits) carry ``d = S^-1 Q^T (t - c)`` -- morph targets
+    come before the node's transform, so the node's rotation ``Q`` and scale ``S`` turn
+    and scale ``d`` back into ``t - c``.  Each axis's target is the smallest of
+    :data:`MORPH_STEPS` that holds its largest ``|d|``.
+
+    ``rot`` ``[F, 3, 3]`` (proper), ``trans`` ``[F, 3]`` metres: the part's world pose;
+    ``scale`` ``[F, 3]`` the node's scale; ``extra`` as for :func:`_best_parent`.  None
+    when a scale is 0 or a displacement needs more than the largest step."""
+    if np.any(np.abs(scale) < 1e-9):
+        return None
+    if extra is not None:
+        rot_g = np.concatenate([rot_g, extra[0]], axis=1)
+        starts = np.concatenate([starts, extra[1]], axis=1)
+    n = len(rot)
+    rot_g = np.concatenate([np.broadcast_to(np.eye(3), (n, 1, 3, 3)), rot_g], axis=1)
+    starts = np.concatenate([np.zeros((n, 1, 3)), starts], axis=1)
+    rot_gt = np.swapaxes(rot_g, -1, -2)
+    local_t = (rot_gt @ (trans[:, None] - starts)[..., None])[..., 0]   # [F, K, 3]
+    mid = 0.5 * (local_t.min(axis=0) + local_t.max(axis=0))            # [K, 3]
+    half = np.linalg.norm(local_t - mid, axis=2).max(axis=0)           # [K] metres
+    k = int(np.argmin(half)) if only is None else only + 1
+    q = rot_gt[:, k] @ rot                                             # [F, 3, 3]
+    offset = np.einsum("fji,fj->fi", q, local_t[:, k] - mid[k])        # Q^T (t - c)
+    d = offset / scale
+    top = np.abs(d).max(axis=0)
+    values = np.array([_step_value(s) for s in range(len(MORPH_STEPS))])
+    axes, steps = [], []
+    for a in range(3):
+        if top[a] <= 1e-12 * max(float(top.max()), 1.0):
+            continue
+        fits = np.flatnonzero(values >= top[a])
+        if not len(fits):
+            return None
+        axes.append(a)
+        steps.append(int(fits[0]))
+    return _TranslationMorph(k - 1, q, mid[k], offset, d, tuple(axes), tuple(steps))
+
+
 def _rotation_and_scale(part: Part, path: str | None) -> tuple[np.ndarray, np.ndarray]:
     """The part's ``[F, 3, 3]`` rotations and ``[F, 3]`` scales, with frames whose
     "rotation" is not orthonormal (e.g. a tendon piece of zero length, whose frame is
@@ -1138,8 +1303,9 @@ def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts:
     stored rotation used un-normalized, the worst a client may do, and normalized).
     Each component is rounded down or up, whichever of the 16 choices moves the mesh's
     extreme vertices (the farthest from the node and the extremes along each axis) least.
-    ``offset`` (metres, ``[3]``): the vertices sit at ``offset + scl * verts`` in the
-    rotated frame (a pivot's scale node)."""
+    ``offset`` (metres, ``[3]`` or per frame ``[F, 3]``): the vertices sit at ``offset +
+    scl * verts`` in the rotated frame (a pivot's scale node, or a translation morph's
+    displacement :func:`_translation_morph`)."""
     lo = np.floor(q * 32767.0)
     bits = (np.arange(16)[:, None] >> np.arange(4)[None, :]) & 1          # [16, 4]
     cand = np.clip(lo[:, None, :] + bits[None], -32767, 32767)            # [F, 16, 4]
@@ -1149,7 +1315,7 @@ def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts:
         - rot[:, None]
     x = verts[None, :, :] * scl[:, None, :]                               # [F, V, 3]
     if offset is not None:
-        x = x + offset
+        x = x + _per_frame(offset)
     x0 = x[0]
     pick = np.unique(np.concatenate([x0.argmax(axis=0), x0.argmin(axis=0),
                                      [np.argmax(np.linalg.norm(x0, axis=1))]]))
@@ -1169,11 +1335,30 @@ def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts:
 
 def _reach(verts: np.ndarray, scl: np.ndarray, offset: np.ndarray | None) -> np.ndarray:
     """``[F]`` the farthest any vertex is from the node's origin (metres): vertices at
-    ``offset + scl * verts`` (``offset`` ``[3]`` or None)."""
+    ``offset + scl * verts`` (``offset`` ``[3]``, ``[F, 3]`` or None)."""
     v = verts[None, :, :] * scl[:, None, :]
     if offset is not None:
-        v = v + offset
+        v = v + _per_frame(offset)
     return np.linalg.norm(v, axis=2).max(axis=1)
+
+
+def _per_frame(offset: np.ndarray) -> np.ndarray:
+    """An offset ``[3]`` or ``[F, 3]`` shaped to add to vertices ``[F, V, 3]``."""
+    offset = np.asarray(offset, dtype=np.float64)
+    return offset[:, None, :] if offset.ndim == 2 else offset
+
+
+def _int16_weights(weights: np.ndarray) -> np.ndarray:
+    """Morph weights in ``[-1, 1]`` as normalized int16."""
+    return np.round(np.clip(weights, -1.0, 1.0) * 32767.0).astype(np.int16)
+
+
+def _rounding_error(weights: np.ndarray, gain: np.ndarray, axis: Sequence[int]) -> float:
+    """The most (metres) int16 rounding of morph ``weights`` ``[F, k]`` moves a vertex:
+    weight ``k`` moves it along mesh axis ``axis[k]`` by ``gain[:, k]`` metres a unit."""
+    dw = np.abs(_int16_weights(weights) / 32767.0 - weights) * gain          # [F, k]
+    onto = (np.asarray(axis)[:, None] == np.arange(3)[None, :]).astype(np.float64)
+    return float(np.linalg.norm(dw @ onto, axis=1).max())
 
 
 def _rotation_distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
@@ -1254,22 +1439,33 @@ def _slerp_keys(times: np.ndarray, keys: np.ndarray, q: np.ndarray) -> np.ndarra
 
 
 def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: np.ndarray,
-                      scl: np.ndarray, weights: np.ndarray | None, axes: tuple[int, ...],
-                      verts: np.ndarray, budget_m: float, offset: np.ndarray | None = None
+                      scl: np.ndarray | None, verts: np.ndarray, budget_m: float,
+                      offset: np.ndarray | None = None, weights: np.ndarray | None = None,
+                      w_gain: np.ndarray | None = None, w_axis: Sequence[int] = (),
+                      node_scl: np.ndarray | None = None, morph_d: np.ndarray | None = None,
+                      reserve: float = 0.0, w_int16: bool = False
                       ) -> tuple[dict[str, np.ndarray | None], np.ndarray | None]:
-    """Key frames of a part's translation ``"t"``, rotation ``"r"`` and scale / morph
-    weights ``"s"`` tracks such that LINEAR playback moves no vertex by more than
+    """Key frames of a part's translation ``"t"``, rotation ``"r"``, scale ``"s"`` and
+    morph weights ``"w"`` tracks such that LINEAR playback moves no vertex by more than
     ``budget_m`` metres in any frame: the rotation gets :data:`ROTATION_SHARE` of the
-    budget (its stored value against the true ``rot`` ``dM``, bounded by the smaller of
-    ``|dM|_2`` times the part's reach and ``sum_i |dM e_i|`` times its extent along axis
-    ``i`` that frame, plus the int16 rounding for a client that does not renormalise,
-    times the reach), the translation half of what the
-    rotation left, the scale the rest (per-axis error times the mesh's extent on it).
-    Morph weights become normalized uint16 when that fits the scale's share.  A track
-    keeps every frame (None) when its own key times would cost more bytes than the keys
-    it drops.  ``offset``: as for :func:`_quantized_rotations` (the scale's error then
-    moves ``verts``, already shifted, not the offset).  Returns ``(keys per track, the
-    weights to write)``."""
+    budget less ``reserve`` (the int16 weights' rounding; its error is its stored value
+    against the true ``rot`` ``dM``, bounded by the smaller of ``|dM|_2`` times the
+    part's reach and ``sum_i |dM e_i|`` times its extent along axis ``i`` that frame,
+    plus the int16 rounding for a client that does not renormalise, times the reach),
+    the translation half of what the rotation left, the weights (half of the rest when a
+    scale track follows, else all of it, and never less than ``reserve``) and the scale
+    what remains (per-axis error times the mesh's extent on it).
+
+    ``scl`` ``[F, 3]``: the part's scale (the vertices' size in the rotated frame);
+    ``node_scl``: the node's scale track when there is one (None: a constant scale).
+    ``weights`` ``[F, k]`` in ``[-1, 1]``: the morph weights, each moving the vertices
+    along mesh axis ``w_axis[k]`` by at most ``w_gain[:, k]`` metres a unit weight
+    (``[F, k]``); normalized int16 when ``w_int16``, else float.  ``morph_d`` ``[F, 3]``
+    (mesh units): a translation morph's displacement, which the node scale multiplies
+    too.  ``offset``: as for :func:`_quantized_rotations` (a pivot's offset is not
+    scaled: the scale's error moves ``verts``, already shifted).  A track keeps every
+    frame (None) when its own key times would cost more bytes than the keys it drops.
+    Returns ``(keys per track, the weights to write)``."""
     n = len(t)
     reach = _reach(verts, scl, offset)                                             # [F]
     extent = np.abs(verts).max(axis=0)                                           # [3]
@@ -1284,7 +1480,7 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
 
     x = verts[None, :, :] * scl[:, None, :]
     if offset is not None:
-        x = x + offset
+        x = x + _per_frame(offset)
     span = np.abs(x).max(axis=1)                                          # [F, 3] metres
 
     q_true = _quats(rot)
@@ -1297,37 +1493,45 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
         cols = np.sum(np.linalg.norm(d, axis=1) * span, axis=1)
         return np.minimum(_rotation_distance(qi, q_true) * reach, cols) + raw_dev * reach
 
-    keys_r, e_r = _key_frames(n, rot_error, ROTATION_SHARE * budget_m)
+    keys_r, e_r = _key_frames(n, rot_error, ROTATION_SHARE * (budget_m - reserve))
     t32 = t.astype(np.float32).astype(np.float64)
     keys_t, e_t = _key_frames(n, lambda k: np.linalg.norm(_lerp_keys(times, k, t32) - t,
                                                           axis=1),
                               max(budget_m - e_r, 0.0) / 2)
-    if weights is None:
-        s32 = scl.astype(np.float32).astype(np.float64)
-
-        def scale_error(keys: np.ndarray) -> np.ndarray:
-            return np.linalg.norm((_lerp_keys(times, keys, s32) - scl) * extent, axis=1)
-    else:
-        top = scl[:, list(axes)].max(axis=0)
-        w16 = np.round(np.clip(weights, 0.0, 1.0) * 65535.0).astype(np.uint16)
-        w32 = w16 / 65535.0
-        w_size = 2 * weights.shape[1]
-        if (np.linalg.norm((w32 - weights) * top * extent[list(axes)], axis=1).max()
-                > max(budget_m - e_r - e_t, 0.0) / 2):
-            w16, w32, w_size = weights, weights.astype(np.float32).astype(np.float64), \
-                4 * weights.shape[1]
-
+    rest = max(budget_m - e_r - e_t, 0.0)
+    keys_w, e_w, w_size = None, 0.0, 0
+    if weights is not None:
+        axis = np.asarray(w_axis, dtype=int)
+        onto = (axis[:, None] == np.arange(3)[None, :]).astype(np.float64)  # [k, 3]
+        share = max(rest / 2 if node_scl is not None else rest, reserve)
         exact = weights
 
-        def scale_error(keys: np.ndarray) -> np.ndarray:
-            d = (_lerp_keys(times, keys, w32) - exact) * top
-            return np.linalg.norm(d * extent[list(axes)], axis=1)
+        def weight_error(stored: np.ndarray):
+            def error_of(keys: np.ndarray) -> np.ndarray:
+                d = np.abs(_lerp_keys(times, keys, stored) - exact) * w_gain       # [F, k]
+                return np.linalg.norm(d @ onto, axis=1)
+            return error_of
 
+        if w_int16:
+            w16 = _int16_weights(weights)
+            w32, w_size = w16 / 32767.0, 2 * weights.shape[1]
+        else:
+            w16, w32, w_size = weights, weights.astype(np.float32).astype(np.float64), \
+                4 * weights.shape[1]
+        keys_w, e_w = _key_frames(n, weight_error(w32), share)
         weights = w16
-    keys_s, _ = _key_frames(n, scale_error, max(budget_m - e_r - e_t, 0.0))
+    keys_s = None
+    if node_scl is not None:
+        ext = extent if morph_d is None else extent + np.abs(morph_d)      # [3] or [F, 3]
+        s32 = node_scl.astype(np.float32).astype(np.float64)
 
-    def worth(keys: np.ndarray, size: int) -> np.ndarray | None:
-        return keys if (size + 4) * len(keys) < size * n else None
+        def scale_error(keys: np.ndarray) -> np.ndarray:
+            return np.linalg.norm((_lerp_keys(times, keys, s32) - node_scl) * ext, axis=1)
+
+        keys_s, _ = _key_frames(n, scale_error, max(rest - e_w, 0.0))
+
+    def worth(keys: np.ndarray | None, size: int) -> np.ndarray | None:
+        return keys if keys is not None and (size + 4) * len(keys) < size * n else None
 
     return ({"t": worth(keys_t, 12), "r": worth(keys_r, 8 if q_out.dtype == np.int16 else 16),
-             "s": worth(keys_s, 12 if weights is None else w_size)}, weights)
+             "s": worth(keys_s, 12), "w": worth(keys_w, w_size)}, weights)
