@@ -73,13 +73,11 @@ def test_blender_imports_skin_muscles_and_animation(tmp_path):
             head = np.array(arm.matrix_world @ arm.pose.bones[name].head)
             np.testing.assert_allclose(head, _to_blender(scene.joint_starts[f, j_index[name]]),
                                        atol=TOL_M)
-        obj = bpy.data.objects[muscle.name.replace("/", "-")]
-        np.testing.assert_allclose(np.array(obj.matrix_world.translation),
-                                   _to_blender(muscle.translation[f]), atol=TOL_M)
         # the skinned bone, a tendon whose length is a shape key, one with int16
-        # rotations, a belly on a pivot and a scale node: their evaluated (deformed)
-        # vertices are ours, in any order
-        for part in (bone, *tendons, belly):
+        # rotations, a belly on a pivot and a scale node, a sliding belly whose
+        # translation is shape keys: their evaluated (deformed) vertices are ours, in any
+        # order
+        for part in (bone, *tendons, belly, muscle):
             ev = bpy.data.objects[part.name.replace("/", "-")].evaluated_get(depsgraph)
             mesh = ev.to_mesh()
             got = np.array([ev.matrix_world @ v.co for v in mesh.vertices])

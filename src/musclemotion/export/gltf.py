@@ -531,6 +531,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     # vertices)
     frame_data: list[tuple] = []
 
+    anchoring = _anchoring_bones(parts) if n_frames > 1 else set()
     for part in parts:
         _check_finite(part.name, part.translation, part.rotation, part.scale,
                       part.mesh.vertices, path=path)
@@ -576,8 +577,10 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         t = np.asarray(part.translation, dtype=np.float64)
         # an animated bone (e.g. a tibia that slides on the walker knee) is a frame other
         # parts may hang under; its rotation stays float32 so theirs stays exact
+        # (only one some other part is fixed on: else it is a part like the others)
         is_frame = (part.layer == "bones" and not np.any(mirrored)
-                    and np.allclose(scl, 1.0, rtol=0.0, atol=1e-12))
+                    and np.allclose(scl, 1.0, rtol=0.0, atol=1e-12)
+                    and part.name in anchoring)
         world_rot, world_t = rot.copy(), t.copy()
         extra = (np.stack(frame_rot, axis=1), np.stack(frame_t, axis=1)) if frame_rot \
             else None
@@ -1048,6 +1051,29 @@ def _rigid_offset(part: Part, rot_g: np.ndarray, starts: np.ndarray,
     return j, lin[0], off[0]
 
 
+def _anchoring_bones(parts: Sequence[Part]) -> set[str]:
+    """Names of the bone parts some other part's rotation or translation is constant
+    against (to :data:`CONSTANT_TOLERANCE`): the animated bones worth a frame node other
+    parts may hang under (:func:`_best_parent`).  A guess that only decides which nodes
+    are offered as parents: every part is still checked where it hangs."""
+    bones = [p for p in parts if p.layer == "bones"]
+    if not bones:
+        return set()
+    rot_b = np.stack([np.asarray(p.rotation, np.float64) for p in bones], axis=1)
+    t_b = np.stack([np.asarray(p.translation, np.float64) for p in bones], axis=1)
+    rot_bt = np.swapaxes(rot_b, -1, -2)                                  # [F, B, 3, 3]
+    out: set[str] = set()
+    for p in parts:
+        r = np.asarray(p.rotation, np.float64)
+        local_r = rot_bt @ r[:, None]                                    # [F, B, 3, 3]
+        local_t = (rot_bt @ (np.asarray(p.translation)[:, None] - t_b)[..., None])[..., 0]
+        fixed = ((np.abs(local_r - local_r[:1]).max(axis=(0, 2, 3)) <= CONSTANT_TOLERANCE)
+                 | (np.abs(local_t - local_t[:1]).max(axis=(0, 2)) <= CONSTANT_TOLERANCE))
+        out.update(b.name for b, ok in zip(bones, fixed, strict=True)
+                   if ok and b.name != p.name)
+    return out
+
+
 def _best_parent(rot: np.ndarray, trans: np.ndarray, rot_g: np.ndarray, starts: np.ndarray,
                  extra: tuple[np.ndarray, np.ndarray] | None = None
                  ) -> tuple[int, np.ndarray, np.ndarray]:
@@ -1301,16 +1327,17 @@ def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts:
     """``[F, 4]`` int16 (normalized) quaternions for ``q``, or None if some vertex would
     move by more than ``budget_m`` metres in some frame (measured on every vertex, the
     stored rotation used un-normalized, the worst a client may do, and normalized).
-    Each component is rounded down or up, whichever of the 16 choices moves the mesh's
-    extreme vertices (the farthest from the node and the extremes along each axis) least.
+    Each component is rounded to nearest or one step off, whichever of the 81 choices
+    moves the mesh's extreme vertices (the farthest from the node and the extremes along
+    each axis) least.
     ``offset`` (metres, ``[3]`` or per frame ``[F, 3]``): the vertices sit at ``offset +
     scl * verts`` in the rotated frame (a pivot's scale node, or a translation morph's
     displacement :func:`_translation_morph`)."""
-    lo = np.floor(q * 32767.0)
-    bits = (np.arange(16)[:, None] >> np.arange(4)[None, :]) & 1          # [16, 4]
-    cand = np.clip(lo[:, None, :] + bits[None], -32767, 32767)            # [F, 16, 4]
+    lo = np.round(q * 32767.0)
+    steps = np.arange(3 ** 4)[:, None] // 3 ** np.arange(4)[None, :] % 3 - 1   # [81, 4]
+    cand = np.clip(lo[:, None, :] + steps[None], -32767, 32767)           # [F, 81, 4]
     qc = cand / 32767.0
-    raw = _quat_to_matrix_raw(qc) - rot[:, None]                          # [F, 16, 3, 3]
+    raw = _quat_to_matrix_raw(qc) - rot[:, None]                          # [F, 81, 3, 3]
     unit = _quat_to_matrix_raw(qc / np.linalg.norm(qc, axis=-1, keepdims=True)) \
         - rot[:, None]
     x = verts[None, :, :] * scl[:, None, :]                               # [F, V, 3]
@@ -1322,7 +1349,7 @@ def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts:
     xp = x[:, pick]                                                       # [F, P, 3]
     xp = np.swapaxes(xp, 1, 2)[:, None]                                  # [F, 1, 3, P]
     err = np.maximum(np.sum((raw @ xp) ** 2, axis=2),
-                     np.sum((unit @ xp) ** 2, axis=2)).max(axis=2)        # [F, 16] (m^2)
+                     np.sum((unit @ xp) ** 2, axis=2)).max(axis=2)        # [F, 81] (m^2)
     best = np.argmin(err, axis=1)
     frames = np.arange(len(q))
     xt = np.swapaxes(x, 1, 2)                                            # [F, 3, V]
