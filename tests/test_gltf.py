@@ -141,22 +141,28 @@ def test_structure_skin_tracks_materials(tmp_path):
     assert ("root", "translation") in tracked
     assert not any(p == "translation" and n in NAMES[1:] for n, p in tracked)
     # muscles: own nodes named after muscle, side, segment; shared unit sphere mesh
-    muscles = [n for n in doc.nodes if n.name.startswith("muscle-")]
+    muscles = [n for n in doc.nodes if n.name.startswith("muscle-") and n.mesh is not None]
     assert sorted(n.name for n in muscles) == sorted(
         p.name.replace("/", "-") for p in scene.parts if p.layer == "muscles")
     assert len({doc.meshes[n.mesh].primitives[0].attributes.POSITION for n in muscles}) == 1
-    for n in muscles:
-        assert (n.name, "scale") in tracked
+    for n in muscles:   # on its node, or on the node that moves it
+        assert (n.name, "scale") in tracked or (f"{n.name}-move", "scale") in tracked
     # a belly fixed in its bone's frame (it only swells) hangs under that joint's node,
     # with no translation/rotation tracks; a sliding one carries its translation in morph
-    # weights: its mesh has targets of one constant displacement along one axis each
+    # weights (its node, under a "-move" node that turns and scales it, has no
+    # translation track): its mesh has targets of one constant displacement along one
+    # axis each
     m0 = f.node_index("muscle-right-biceps_0-0")
     assert m0 in doc.nodes[f.node_index("rhumerus")].children
     assert {("muscle-right-biceps_0-0", "translation"),
             ("muscle-right-biceps_0-0", "rotation")}.isdisjoint(tracked)
     m1 = f.node_index("muscle-left-biceps_1-0")
-    assert ("muscle-left-biceps_1-0", "translation") not in tracked
-    assert {("muscle-left-biceps_1-0", p) for p in ("rotation", "scale", "weights")} <= tracked
+    move = doc.nodes[f.parent[m1]].name
+    assert move == "muscle-left-biceps_1-0-move"
+    assert not any(p == "translation" and n in (move, "muscle-left-biceps_1-0")
+                   for n, p in tracked)
+    assert {(move, "rotation"), (move, "scale"), ("muscle-left-biceps_1-0", "weights")
+            } <= tracked
     targets = doc.meshes[doc.nodes[m1].mesh].primitives[0].targets
     assert 1 <= len(targets) <= 3
     for target in targets:
@@ -520,8 +526,8 @@ def test_straight_belly_hangs_on_a_pivot_without_translation_track(tmp_path):
     its own turning axes, a fixed offset and a fixed share of its own changing size --
     is carried by a pivot (rotation) and a scale node: no translation track anywhere on
     its node chain, and every frame is reproduced; a belly that slides on its bone (not
-    of that form) carries its translation in morph weights instead of a track.  A vertebra-like animated bone nothing
-    hangs under gets int16 rotations."""
+    of that form) carries its translation in morph weights instead of a track.  A
+    vertebra-like animated bone nothing hangs under gets int16 rotations."""
     from musclemotion.geometry.scene import Part
     from test_gltf_helpers import box, rot_xyz, with_straight_belly
 
@@ -549,8 +555,9 @@ def test_straight_belly_hangs_on_a_pivot_without_translation_track(tmp_path):
     slider = idx["muscle/left/biceps_1/0"]
     assert (slider, "translation") not in paths and (slider, "weights") in paths
     v = idx[vertebra.name]
+    movers = {v, parent_of[v]}            # its node, or the node that moves it
     rot_acc = next(f.doc.animations[0].samplers[ch.sampler].output for ch in channels
-                   if ch.target.node == v and ch.target.path == "rotation")
+                   if ch.target.node in movers and ch.target.path == "rotation")
     assert f.doc.accessors[rot_acc].componentType == 5122   # normalized int16
 
 

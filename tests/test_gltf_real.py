@@ -77,12 +77,13 @@ def test_cmu_thousand_frames_full_body(cmu_thousand):
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(strict=True, reason="measured 9.47 MB (8.22 MB of animation, 1037 tracks, "
-                   "0.79 MB meshes with int8 normals, 0.46 MB JSON) for 1000 frames of CMU "
-                   "05_02 with every muscle; target 8 MB: at 120 fps "
-                   "mocap noise (median second difference 6e-5 m even in the best bone "
-                   "frame) keeps nearly every key within 1e-5 m, and core glTF has only "
-                   "float translation/scale tracks (3.53 MB here)")
+@pytest.mark.xfail(strict=True, reason="measured 8.39 MB (7.13 MB of animation over 935 "
+                   "tracks: int16 rotations 2.95 MB, float32 rotations 1.18 MB (joints, the "
+                   "bones parts hang on, the biggest muscles), 16-bit morph weights 1.55 MB "
+                   "(tendon lengths and translations), float32 muscle scales 1.39 MB; 0.77 MB "
+                   "meshes, 0.49 MB JSON) for 1000 frames of CMU 05_02 with every muscle; "
+                   "target 8 MB: at 120 fps the mocap noise keeps nearly every key within "
+                   "1e-5 m, and core glTF has no quantized scale tracks")
 def test_cmu_thousand_frames_within_8_mb(cmu_thousand):
     """Issue 11's budget: a 1000-frame glTF with every layer <= 8 MB."""
     _, out = cmu_thousand

@@ -88,8 +88,8 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     for name in ("root", "rhumerus", "rradius", "thorax"):
         assert f"{name}.quaternion" in tracks
     assert "root.position" in tracks
-    assert {f"{muscle}.quaternion", f"{muscle}.scale", f"{muscle}.morphTargetInfluences"
-            } <= tracks
+    assert {f"{muscle}-move.quaternion", f"{muscle}-move.scale",
+            f"{muscle}.morphTargetInfluences"} <= tracks
     assert result["skinnedMeshes"] == 2 and result["meshes"] == len(scene.parts)
 
     # three.js's sampled poses are ours, frame by frame

@@ -40,24 +40,32 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   orthonormal rotation with scale 0 on the collapsed axes (same vertices).
 * **Small files** -- a part hangs under the joint node (if any) in whose frame its
   translation and/or rotation is constant (a tendon anchored on a bone), so those tracks
-  are dropped; a part whose translation its rotation and scale carry from a point fixed
-  on a bone (a straight belly on a rigid tendon: ``t = o_j + R_j (p + Q (u + S c))``,
+  are dropped; a part whose translation its rotation and scale carry from a point fixed on
+  a bone (a straight belly on a rigid tendon: ``t = o_j + R_j (p + Q (u + S c))``,
   :func:`_pivot_fit`) hangs there as a pivot node (rotation track) over a scale node
   (scale track) over its mesh node (the part's name and extras, at ``c``), with no
-  translation track; a scale that changes on one or two axes only (a tendon's length) is a
-  morph-target weight (4 bytes a frame, not 12; node ``weights`` hold the first frame);
-  a part's rotations are normalized int16 (8 bytes, not 16) when that moves none of its
-  vertices by more than ``quantize_m`` (default :data:`QUANTIZE_BUDGET_M`, 8e-6 m) in
-  any frame (measured on every vertex), even for a client that uses the quaternion
-  without renormalising; identical tracks share one accessor and sampler.  Joint
-  rotations, and those of animated bones other parts hang under, are always float32
-  (an animated bone nothing hangs under, e.g. a vertebra, is treated as a part).  A part's
-  tracks keep only the frames LINEAR playback needs (:func:`_thin_part_tracks`): the
-  rotation (int16 rounding included) may move a vertex by :data:`ROTATION_SHARE` of
-  ``quantize_m``, translation and scale share the rest, each track with its own key
-  times (identical key times share one accessor) when that saves bytes; morph weights
-  are normalized uint16 where that fits.  (At 120 fps and 1e-5 m, translations of a
-  moving body keep nearly every frame; slow or resampled tracks lose most.)
+  translation track; any other changing translation is carried by morph targets
+  (:func:`_translation_morph`): a ``"<part>-move"`` node at a constant point of the frame
+  where the translation stays nearest one (rotation and scale tracks) over the mesh node
+  at a constant offset, its mesh displaced by up to three targets of one constant int8
+  displacement along a mesh axis each (shared by every mesh of as many vertices), with
+  16-bit weights (6 bytes a frame, not 12); a scale that changes on one or two axes only
+  (a tendon's length) is a morph-target weight (2 bytes a frame, not 12; node ``weights``
+  hold the first frame; every weight is in [0, 1], as Blender keeps shape keys there); a
+  part's rotations are normalized int16 (8 bytes, not 16) when that moves none of its
+  vertices by more than ``quantize_m`` (default :data:`QUANTIZE_BUDGET_M`, 8e-6 m) in any
+  frame (measured on every vertex), even for a client that uses the quaternion without
+  renormalising; identical tracks share one accessor and sampler. Joint rotations, and
+  those of animated bones other parts hang under, are always float32 (an animated bone no
+  other part is fixed on, e.g. a vertebra, is treated as a part). A part's tracks keep
+  only the frames LINEAR playback needs (:func:`_thin_part_tracks`): the rotation (int16
+  rounding included) may move a vertex by :data:`ROTATION_SHARE` of ``quantize_m`` less
+  the 16-bit weights' rounding (taken first; float32 weights, and no translation morph,
+  when it would take more than :data:`MORPH_SHARE`), translation, weights and scale share
+  the rest, each track with its own key times (identical key times share one accessor)
+  when that saves bytes; a rigid bone's joints and weights share one view per joint. (At
+  120 fps and 1e-5 m, translations of a moving body keep nearly every frame; slow or
+  resampled tracks lose most.)
 * **Skin** (the ``skin`` layer, when the scene has one) -- one mesh skinned to the SAME
   joint nodes with its own glTF ``skin`` (the binding's joints in its order, its inverse
   bind matrices; the joint node's world matrix is the contract's ``G_j = [R_j | start_j]``,
@@ -498,25 +506,36 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     parts = [p for p in scene.parts if p.layer in layers]
     mesh_cache: dict[tuple, int] = {}
     base_cache: dict[tuple, tuple[int, int, int, list[int]]] = {}
-    # translation morph targets: accessors per (axis, step), the rows their view needs
-    step_accessors: dict[tuple[int, int], list[int]] = {}
-    step_rows: dict[tuple[int, int], int] = {}
-    step_of: dict[tuple[int, int, int], int] = {}
+    # accessors whose rows are all one value (translation morph targets, a rigid bone's
+    # joints and weights): per value one view, as long as the largest accessor on it,
+    # written after the parts
+    const_accessors: dict[tuple, list[int]] = {}
+    const_rows: dict[tuple, int] = {}
+    const_of: dict[tuple, int] = {}
+
+    def constant_rows(row: tuple[int, ...], component: int, normalized: bool, count: int,
+                      minmax: bool) -> int:
+        """The accessor of ``count`` vertex attribute rows all equal to ``row`` (4 bytes
+        a row: VEC3 or VEC4 of (unsigned) bytes)."""
+        key = (row, component)                  # normalized or not: the same bytes
+        if (key, normalized, count) not in const_of:
+            gltf.accessors.append(g.Accessor(
+                bufferView=0, componentType=component, count=count,
+                type="VEC3" if len(row) == 3 else "VEC4",
+                normalized=True if normalized else None,  # bounds of ints: raw values
+                min=list(row) if minmax else None, max=list(row) if minmax else None))
+            const_of[key, normalized, count] = len(gltf.accessors) - 1
+            const_accessors.setdefault(key, []).append(len(gltf.accessors) - 1)
+            const_rows[key] = max(const_rows.get(key, 0), count)
+        return const_of[key, normalized, count]
 
     def step_target(axis: int, step: int, count: int) -> int:
         """The accessor of ``count`` vertices all displaced by step ``step`` (mesh units)
-        along ``axis`` (its view is written after the parts)."""
-        if (axis, step, count) not in step_of:
-            c, normalized = MORPH_STEPS[step]
-            hi = [0, 0, 0]
-            hi[axis] = c                         # bounds of an int accessor: raw values
-            gltf.accessors.append(g.Accessor(
-                bufferView=0, componentType=_BYTE, count=count, type="VEC3",
-                normalized=True if normalized else None, min=hi, max=hi))
-            step_of[axis, step, count] = len(gltf.accessors) - 1
-            step_accessors.setdefault((axis, step), []).append(len(gltf.accessors) - 1)
-            step_rows[axis, step] = max(step_rows.get((axis, step), 0), count)
-        return step_of[axis, step, count]
+        along ``axis``: int8, ``KHR_mesh_quantization``."""
+        c, normalized = MORPH_STEPS[step]
+        row = [0, 0, 0]
+        row[axis] = c
+        return constant_rows(tuple(row), _BYTE, normalized, count, True)
     group_nodes: dict[str, int] = {}
     skinned_roots: list[int] = []
     joint_index = {n: i for i, n in enumerate(names)}
@@ -555,11 +574,12 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             attrs = g.Attributes(
                 POSITION=buf.accessor(bind_v, "VEC3", target=_ARRAY_BUFFER, minmax=True),
                 NORMAL=buf.normals(bind_n),
-                JOINTS_0=buf.accessor(np.tile([j, 0, 0, 0], (len(verts), 1)), "VEC4",
-                                      target=_ARRAY_BUFFER, component=jcomp),
-                WEIGHTS_0=buf.accessor(np.tile([255, 0, 0, 0], (len(verts), 1)), "VEC4",
-                                       target=_ARRAY_BUFFER, component=_UBYTE,
-                                       normalized=True))  # 1.0 exactly, 4 bytes a vertex
+                JOINTS_0=(constant_rows((j, 0, 0, 0), _UBYTE, False, len(verts), False)
+                          if jcomp == _UBYTE else
+                          buf.accessor(np.tile([j, 0, 0, 0], (len(verts), 1)), "VEC4",
+                                       target=_ARRAY_BUFFER, component=jcomp)),
+                WEIGHTS_0=constant_rows((255, 0, 0, 0), _UBYTE, True, len(verts),
+                                        False))  # 1.0 exactly, shared by every bone
             gltf.meshes.append(g.Mesh(name=part.name, primitives=[g.Primitive(
                 attributes=attrs, indices=indices(faces, len(verts)),
                 material=material(part.tissue))]))
@@ -623,14 +643,15 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         else:
             parent_node = parent                     # joint j is node j (or -1: none)
         reach_v = verts + shift                      # the vertices about the pivot
-        # morph weights: the scale's (2 s / top - 1: the mesh is at half its size there)
-        # and the translation's, in [-1, 1]; w_gain: metres a unit weight moves a vertex
+        # morph weights in [0, 1] (Blender clamps shape keys to [0, 1] beyond the first
+        # frame's): the scale's (s / top) and the translation's; w_gain: metres a unit
+        # weight moves a vertex
         w_cols, w_gain, w_axis = [], [], []
         extent = np.abs(verts).max(axis=0)
         for a in axes:
             top = node_scale[a]
-            w_cols.append(2.0 * scl[:, a] / top - 1.0)
-            w_gain.append(np.full(n_frames, 0.5 * top * extent[a]))
+            w_cols.append(scl[:, a] / top)
+            w_gain.append(np.full(n_frames, top * extent[a]))
             w_axis.append(a)
         if move is not None:
             node_s = np.broadcast_to(node_scale, scl.shape) if axes else scl
@@ -639,7 +660,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                 w_gain.append(_step_value(s) * np.abs(node_s[:, a]))
                 w_axis.append(a)
         weights = np.stack(w_cols, axis=1) if w_cols else None
-        # int16 weights' rounding comes off the budget first (the rotation gets its share
+        # 16-bit weights' rounding comes off the budget first (the rotation gets its share
         # of the rest); float32 weights when it would take more than MORPH_SHARE
         reserve, w_int16 = 0.0, False
         if weights is not None and thin:
@@ -658,11 +679,11 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                np.asarray(part.mesh.normals, dtype=np.float32).tobytes(), part.tissue, axes)
         if key not in base_cache:      # positions, normals, indices, scale targets
             base = verts.copy()
-            base[:, list(axes)] *= 0.5
+            base[:, list(axes)] = 0.0
             scale_targets = []
             for a in axes:
                 delta = np.zeros_like(verts)
-                delta[:, a] = 0.5 * verts[:, a]
+                delta[:, a] = verts[:, a]
                 scale_targets.append(buf.accessor(delta, "VEC3", target=_ARRAY_BUFFER,
                                                   minmax=True))
             base_cache[key] = (
@@ -682,7 +703,17 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             mesh_cache[key, steps] = len(gltf.meshes) - 1
         mesh_index = mesh_cache[key, steps]
         name = _node_name(part.name, used_names)
-        if pivot is None:
+        if move is not None:   # node (translation, rotation, scale) -> mesh at the base
+            gltf.nodes.append(_node_with_weights()(
+                name=name, mesh=mesh_index, translation=[float(x) for x in move.base],
+                extras=extras, weights=[float(x) for x in weights[0]]))
+            idx = len(gltf.nodes) - 1
+            gltf.nodes.append(g.Node(name=_node_name(f"{name}-move", used_names),
+                                     translation=[float(x) for x in t[0]],
+                                     rotation=[float(x) for x in q[0]],
+                                     scale=[float(x) for x in node_scale], children=[idx]))
+            top_node = scale_node = len(gltf.nodes) - 1
+        elif pivot is None:
             gltf.nodes.append(_node_with_weights()(
                 name=name, mesh=mesh_index,
                 translation=[float(x) for x in t[0]], rotation=[float(x) for x in q[0]],
@@ -735,15 +766,13 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             group_nodes[part.layer] = len(gltf.nodes) - 1
         gltf.nodes[group_nodes[part.layer]].children.append(idx)
 
-    # the translation morphs' targets: one constant int8 displacement per axis and step
-    # (4 bytes a vertex), one view each as long as the largest mesh that uses it
-    for (a, s), count in step_rows.items():
-        c, normalized = MORPH_STEPS[s]
-        data = np.zeros((count, 4), np.int8)
-        data[:, a] = c
+    # the constant rows' views (4 bytes a row), each as long as its longest accessor
+    for (row, component), count in const_rows.items():
+        data = np.zeros((count, 4), np.int8 if component == _BYTE else np.uint8)
+        data[:, :len(row)] = row
         view = buf.view(data.tobytes(), _ARRAY_BUFFER)
         gltf.bufferViews[view].byteStride = 4
-        for acc in step_accessors[a, s]:
+        for acc in const_accessors[row, component]:
             gltf.accessors[acc].bufferView = view
 
     # an animated bone no part hangs under needs no exact frame: int16 and thinned too
@@ -1180,13 +1209,14 @@ class _TranslationMorph:
     centre: np.ndarray   # [3] the node's constant translation (metres, parent frame)
     offset: np.ndarray   # [F, 3] the displacement in the node's rotated frame (metres)
     d: np.ndarray        # [F, 3] the displacement in mesh units (before the node scale)
+    base: np.ndarray     # [3] the mesh node's constant offset (mesh units)
     axes: tuple[int, ...]    # the mesh axes that move
     steps: tuple[int, ...]   # each axis's target, an index into MORPH_STEPS
 
     @property
     def weights(self) -> np.ndarray:
-        """``[F, k]`` in ``[-1, 1]``: ``d`` on each axis over its target's value."""
-        return np.stack([self.d[:, a] / _step_value(s)
+        """``[F, k]`` in ``[0, 1]``: ``d - base`` on each axis over its target's value."""
+        return np.stack([(self.d[:, a] - self.base[a]) / _step_value(s)
                          for a, s in zip(self.axes, self.steps, strict=True)], axis=1)
 
 
@@ -1196,12 +1226,13 @@ def _translation_morph(rot: np.ndarray, trans: np.ndarray, scale: np.ndarray,
                        only: int | None = None) -> _TranslationMorph | None:
     """A part's changing translation as morph targets: a node at a constant point ``c``
     of a frame (the world, a joint or an animated bone: the one where the translation
-    stays closest to a point, or ``only``), its mesh displaced by up to three targets of
-    one constant displacement each along a mesh axis, whose weights (``d / value`` in
-    ``[-1, 1]``, int16 when that fits) carry ``d = S^-1 Q^T (t - c)`` -- morph targets
+    stays closest to a point, or ``only``), its mesh in a child node at a constant offset
+    ``b`` (mesh units), displaced by up to three targets of one constant displacement
+    each along a mesh axis, whose weights (``(d - b) / value`` in ``[0, 1]``, uint16 when
+    that fits) carry ``d = S^-1 Q^T (t - c)`` -- morph targets and the child's offset
     come before the node's transform, so the node's rotation ``Q`` and scale ``S`` turn
     and scale ``d`` back into ``t - c``.  Each axis's target is the smallest of
-    :data:`MORPH_STEPS` that holds its largest ``|d|``.
+    :data:`MORPH_STEPS` that holds the span of its ``d``, ``b`` centres it.
 
     ``rot`` ``[F, 3, 3]`` (proper), ``trans`` ``[F, 3]`` metres: the part's world pose;
     ``scale`` ``[F, 3]`` the node's scale; ``extra`` as for :func:`_best_parent`.  None
@@ -1222,18 +1253,21 @@ def _translation_morph(rot: np.ndarray, trans: np.ndarray, scale: np.ndarray,
     q = rot_gt[:, k] @ rot                                             # [F, 3, 3]
     offset = np.einsum("fji,fj->fi", q, local_t[:, k] - mid[k])        # Q^T (t - c)
     d = offset / scale
-    top = np.abs(d).max(axis=0)
+    lo, hi = d.min(axis=0), d.max(axis=0)
+    span = hi - lo
     values = np.array([_step_value(s) for s in range(len(MORPH_STEPS))])
     axes, steps = [], []
+    base = 0.5 * (lo + hi)                   # an axis that does not move: its constant
     for a in range(3):
-        if top[a] <= 1e-12 * max(float(top.max()), 1.0):
+        if span[a] <= 1e-12 * max(float(np.abs(d).max()), 1.0):
             continue
-        fits = np.flatnonzero(values >= top[a])
+        fits = np.flatnonzero(values >= span[a])
         if not len(fits):
             return None
         axes.append(a)
         steps.append(int(fits[0]))
-    return _TranslationMorph(k - 1, q, mid[k], offset, d, tuple(axes), tuple(steps))
+        base[a] -= 0.5 * values[fits[0]]
+    return _TranslationMorph(k - 1, q, mid[k], offset, d, base, tuple(axes), tuple(steps))
 
 
 def _rotation_and_scale(part: Part, path: str | None) -> tuple[np.ndarray, np.ndarray]:
@@ -1375,15 +1409,15 @@ def _per_frame(offset: np.ndarray) -> np.ndarray:
     return offset[:, None, :] if offset.ndim == 2 else offset
 
 
-def _int16_weights(weights: np.ndarray) -> np.ndarray:
-    """Morph weights in ``[-1, 1]`` as normalized int16."""
-    return np.round(np.clip(weights, -1.0, 1.0) * 32767.0).astype(np.int16)
+def _uint16_weights(weights: np.ndarray) -> np.ndarray:
+    """Morph weights in ``[0, 1]`` as normalized uint16."""
+    return np.round(np.clip(weights, 0.0, 1.0) * 65535.0).astype(np.uint16)
 
 
 def _rounding_error(weights: np.ndarray, gain: np.ndarray, axis: Sequence[int]) -> float:
-    """The most (metres) int16 rounding of morph ``weights`` ``[F, k]`` moves a vertex:
+    """The most (metres) 16-bit rounding of morph ``weights`` ``[F, k]`` moves a vertex:
     weight ``k`` moves it along mesh axis ``axis[k]`` by ``gain[:, k]`` metres a unit."""
-    dw = np.abs(_int16_weights(weights) / 32767.0 - weights) * gain          # [F, k]
+    dw = np.abs(_uint16_weights(weights) / 65535.0 - weights) * gain         # [F, k]
     onto = (np.asarray(axis)[:, None] == np.arange(3)[None, :]).astype(np.float64)
     return float(np.linalg.norm(dw @ onto, axis=1).max())
 
@@ -1485,9 +1519,9 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
 
     ``scl`` ``[F, 3]``: the part's scale (the vertices' size in the rotated frame);
     ``node_scl``: the node's scale track when there is one (None: a constant scale).
-    ``weights`` ``[F, k]`` in ``[-1, 1]``: the morph weights, each moving the vertices
+    ``weights`` ``[F, k]`` in ``[0, 1]``: the morph weights, each moving the vertices
     along mesh axis ``w_axis[k]`` by at most ``w_gain[:, k]`` metres a unit weight
-    (``[F, k]``); normalized int16 when ``w_int16``, else float.  ``morph_d`` ``[F, 3]``
+    (``[F, k]``); normalized uint16 when ``w_int16``, else float.  ``morph_d`` ``[F, 3]``
     (mesh units): a translation morph's displacement, which the node scale multiplies
     too.  ``offset``: as for :func:`_quantized_rotations` (a pivot's offset is not
     scaled: the scale's error moves ``verts``, already shifted).  A track keeps every
@@ -1540,8 +1574,8 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
             return error_of
 
         if w_int16:
-            w16 = _int16_weights(weights)
-            w32, w_size = w16 / 32767.0, 2 * weights.shape[1]
+            w16 = _uint16_weights(weights)
+            w32, w_size = w16 / 65535.0, 2 * weights.shape[1]
         else:
             w16, w32, w_size = weights, weights.astype(np.float32).astype(np.float64), \
                 4 * weights.shape[1]
