@@ -129,7 +129,7 @@ QUANTIZE_BUDGET_M = 8e-6
 #: its translation and scale tracks share what it leaves
 ROTATION_SHARE = 0.9
 
-#: the most of the budget the int16 rounding of a part's morph weights may take (else its
+#: the most of the budget the 16-bit rounding of a part's morph weights may take (else its
 #: weights are float32, and a translation is not made a morph)
 MORPH_SHARE = 0.25
 
