@@ -440,3 +440,31 @@ def test_cluster_vertices_keeps_the_surface():
     # normals still point outward (a sphere's normal is its position direction)
     assert np.all(np.sum(small.normals * small.vertices / r[:, None], axis=1) > 0.9)
     assert small.faces.max() < small.vertices.shape[0]
+
+
+def test_covered_tiles_matches_a_per_tile_check():
+    """covered_tiles (bisection + a difference grid) against each tile tested against
+    each rectangle directly, on random rectangles, some on tile edges exactly, some
+    empty, outside the image or NaN."""
+    from musclemotion.render.video import covered_tiles
+    rng = np.random.default_rng(7)
+    f, q, nx, ny, tile = 5, 300, 20, 12, 16
+    r = np.empty((f, q, 4))
+    r[..., 0] = rng.uniform(-60, 360, (f, q))
+    r[..., 1] = rng.uniform(-60, 230, (f, q))
+    r[..., 2] = r[..., 0] + rng.uniform(-20, 90, (f, q))
+    r[..., 3] = r[..., 1] + rng.uniform(-20, 90, (f, q))
+    r[:, :80] = np.round(r[:, :80] / tile) * tile
+    r[0, 0] = np.nan
+    r[1, :] = -100.0                                              # a frame with nothing
+    got = covered_tiles(r, nx, ny, tile)
+    want = np.zeros((f, ny, nx), bool)
+    for k in range(f):
+        for x0, y0, x1, y1 in r[k]:
+            for i in range(ny):
+                for j in range(nx):
+                    if j * tile + tile > x0 and j * tile < x1 and \
+                            i * tile + tile > y0 and i * tile < y1:
+                        want[k, i, j] = True
+    assert want.any() and not want[1].any()
+    assert np.array_equal(got, want)

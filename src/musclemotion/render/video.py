@@ -181,7 +181,6 @@ class SceneFrames:
         corners = np.stack([boxes[id(p.mesh)] for p in self.parts]) if self.parts else None
         skin_corners, skin_joints = self._skin_boxes(bits)
         nx, ny = -(-o.width // tile), -(-o.height // tile)
-        edges_x, edges_y = np.arange(nx) * tile, np.arange(ny) * tile   # tile corners
         found = []                                      # (frame, row, first, end) of runs
         for f0 in range(0, n, chunk):
             sl = slice(f0, min(f0 + chunk, n))
@@ -200,7 +199,8 @@ class SceneFrames:
             v = self.views[sl]
             rects = []
             for q in pts:
-                cam = q @ np.swapaxes(v[:, None, :3, :3], -1, -2) + v[:, None, None, :3, 3]
+                flat = q.reshape(q.shape[0], -1, 3) @ np.swapaxes(v[:, :3, :3], -1, -2)
+                cam = flat.reshape(q.shape) + v[:, None, None, :3, 3]        # one matmul
                 depth = np.maximum(-cam[..., 2], self.camera.near)
                 x = 0.5 * o.width + focal * cam[..., 0] / depth
                 y = 0.5 * o.height - focal * cam[..., 1] / depth
@@ -208,9 +208,7 @@ class SceneFrames:
                 rects.append(np.stack([x.min(-1) - grow, y.min(-1) - grow,
                                        x.max(-1) + grow, y.max(-1) + grow], axis=-1))
             r = np.concatenate(rects, axis=1)                                # [f, Q, 4]
-            in_x = ((edges_x + tile > r[..., :1]) & (edges_x < r[..., 2:3])).astype(np.float32)
-            in_y = ((edges_y + tile > r[..., 1:2]) & (edges_y < r[..., 3:4])).astype(np.float32)
-            hit = np.matmul(np.swapaxes(in_y, 1, 2), in_x) > 0               # [f, ny, nx]
+            hit = covered_tiles(r, nx, ny, tile)                             # [f, ny, nx]
             pad = np.zeros((*hit.shape[:2], 1), bool)
             step = np.diff(np.concatenate([pad, hit, pad], axis=2).astype(np.int8), axis=2)
             ff, yy, x0 = np.nonzero(step == 1)
@@ -221,26 +219,36 @@ class SceneFrames:
         out = np.minimum(out, [o.width, o.height, o.width, o.height]).astype(np.float32)
         return np.split(out, np.cumsum(np.bincount(ff, minlength=n))[:-1])
 
-    def _skin_boxes(self, bits: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    def _skin_boxes(self, bits: np.ndarray, chunk: int = 32
+                    ) -> tuple[np.ndarray | None, np.ndarray]:
         """The skin's vertices grouped by their heaviest joint, each group's box in that
         joint's frame over all frames (``[K, 8, 3]`` corners, metres) and the joints'
         indices in the scene (``[K]``), so FXAA's tiles follow the skin per joint, not
-        one box around the body.  ``(None, [])`` without a drawn skin."""
+        one box around the body.  ``(None, [])`` without a drawn skin.  In chunks of
+        ``chunk`` frames, each gathered once with its vertices sorted by joint (the same
+        products as per joint over every frame, a fraction of the memory traffic)."""
         s, skin, b = self.scene, self.skin, self.scene.skin_binding
         if skin is None or b is None:
             return None, np.zeros(0, int)
         x = skin.vertices_m
         heavy = np.asarray(b.joints)[np.arange(x.shape[1]), np.argmax(b.weights, axis=1)]
         joint_of = np.asarray(b.joint_index)[heavy.astype(int)]        # scene joint [V]
-        out, used = [], []
-        for j in np.unique(joint_of):
-            sel = np.flatnonzero(joint_of == j)
-            rot = s.joint_rotations[:, j]                                 # [F, 3, 3]
-            local = (x[:, sel] - s.joint_starts[:, j, None]) @ rot        # R^T (x - o)
-            lo, hi = local.min(axis=(0, 1)), local.max(axis=(0, 1))
-            out.append(np.where(bits, hi, lo))
-            used.append(j)
-        return np.stack(out), np.asarray(used, int)
+        used, count = np.unique(joint_of, return_counts=True)
+        order = np.argsort(joint_of, kind="stable")      # the vertices grouped by joint
+        ends = np.cumsum(count)
+        starts = ends - count
+        lo = np.full((len(used), 3), np.inf)
+        hi = np.full((len(used), 3), -np.inf)
+        for f0 in range(0, x.shape[0], chunk):   # a chunk of frames gathered once, in cache
+            sl = slice(f0, f0 + chunk)
+            xc = np.ascontiguousarray(x[sl].transpose(0, 2, 1))[:, :, order]   # [f, 3, V]
+            rot_t = np.swapaxes(s.joint_rotations[sl], -1, -2)               # [f, J, 3, 3]
+            for g, j in enumerate(used):
+                part = xc[:, :, starts[g]:ends[g]]
+                local = rot_t[:, j] @ (part - s.joint_starts[sl, j, :, None])  # R^T (x - o)
+                lo[g] = np.minimum(lo[g], local.min(axis=(0, 2)))
+                hi[g] = np.maximum(hi[g], local.max(axis=(0, 2)))
+        return np.where(bits, hi[:, None], lo[:, None]), used.astype(int)
 
     def frame(self, i: int) -> FrameInput:
         """The renderer input for frame index ``i``."""
@@ -264,6 +272,34 @@ class SceneFrames:
         o = self.options
         return Overlay(o.width, o.height, _take_name(self.scene.title), legend=self.legend,
                        caption=o.overlay)
+
+
+def covered_tiles(rects: np.ndarray, nx: int, ny: int, tile: int) -> np.ndarray:
+    """``[F, ny, nx]`` bool: the square tiles of side ``tile`` pixels (tile ``(i, k)``
+    spans columns ``[k*tile, (k+1)*tile)`` and rows ``[i*tile, (i+1)*tile)``) that any of
+    the rectangles ``rects [F, Q, 4]`` (x0, y0, x1, y1 pixels, float) overlaps: a tile
+    is hit when ``k*tile + tile > x0`` and ``k*tile < x1`` (rows alike).
+
+    Each rectangle's range of tiles is found by bisection on the tile edges (the same
+    comparisons), then marked with +-1 at its four corners of a per-frame difference grid
+    whose 2-D prefix sum counts the rectangles over every tile: O(F Q + F ny nx), exact
+    (integer counts), vectorised over frames and rectangles."""
+    r = np.asarray(rects, dtype=float)
+    f, q = r.shape[:2]
+    ex, ey = np.arange(nx) * tile, np.arange(ny) * tile
+    x_lo = np.searchsorted(ex + tile, r[..., 0], side="right")    # first k: k*t + t > x0
+    x_hi = np.searchsorted(ex, r[..., 2], side="left")            # k < x_hi: k*t < x1
+    y_lo = np.searchsorted(ey + tile, r[..., 1], side="right")
+    y_hi = np.searchsorted(ey, r[..., 3], side="left")
+    ok = (x_lo < x_hi) & (y_lo < y_hi)                               # [F, Q], NaN: not ok
+    frame = np.broadcast_to(np.arange(f)[:, None], (f, q))[ok] * ((ny + 1) * (nx + 1))
+    x_lo, x_hi, y_lo, y_hi = x_lo[ok], x_hi[ok], y_lo[ok], y_hi[ok]
+    idx = np.concatenate([frame + y_lo * (nx + 1) + x_lo, frame + y_lo * (nx + 1) + x_hi,
+                          frame + y_hi * (nx + 1) + x_lo, frame + y_hi * (nx + 1) + x_hi])
+    sign = np.repeat(np.array([1.0, -1.0, -1.0, 1.0]), len(frame))
+    grid = np.bincount(idx, weights=sign, minlength=f * (ny + 1) * (nx + 1))
+    grid = grid.reshape(f, ny + 1, nx + 1).cumsum(axis=1).cumsum(axis=2)
+    return grid[:, :ny, :nx] > 0.5                   # whole counts, summed exactly
 
 
 #: rings and segments of the coarser unit sphere drawn at ``detail="low"``
