@@ -132,3 +132,41 @@ def test_build_scene_reuses_the_subjects_cached_binding(sample, binding):
     assert scene.skin_binding is binding
     again = build_scene(sk, motion, layers=("bones", "skin"), frames=slice(3, 6))
     assert again.skin_binding is binding
+
+
+def _plain_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``[F, V, 3]`` float64 unit area-weighted vertex normals, summed with np.add.at."""
+    n = np.zeros_like(x)
+    a, b, c = (x[:, faces[:, k]] for k in range(3))
+    fn = np.cross(b - a, c - a)
+    for k in range(3):
+        np.add.at(n, (slice(None), faces[:, k]), fn)
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sample,
+                                                                            binding):
+    """deform_skin's fast path (LBS as one dense product, the LBS normals of the anchored
+    vertices alone, the muscle correction moving only them, float32 storage) against the
+    plain way in float64: each vertex's four matrices blended, every vertex's LBS normal,
+    the full [F, V, 3] muscle correction, normals summed with np.add.at.  LBS within 1
+    micrometre, the skin within 10 (its correction runs along float32 normals), normals
+    within 1e-3: a 720p pixel on the body is about 2-3 mm, and a normal off by 1e-3
+    changes diffuse shading by under a third of an 8-bit level."""
+    from musclemotion.geometry.build import layered_muscle_states
+    from musclemotion.skin.fit import muscle_correction
+    sk, motion = sample
+    poses = forward_kinematics(sk, motion.select(slice(0, 960, 87)), units="m")
+    states = layered_muscle_states(sk, poses, poses.times_s)
+    out = deform_skin(binding, poses, states=states)
+    b = binding
+    m = b.skinning_matrices(poses)[:, b.joints.astype(int)]             # [F, V, 4, 3, 4]
+    blend = np.einsum("vk,fvkij->fvij", b.weights.astype(float), m)
+    x_lbs = np.einsum("fvij,vj->fvi", blend[..., :3], b.bind_vertices_m) + blend[..., 3]
+    n_lbs = _plain_normals(x_lbs, b.faces)
+    x = x_lbs + muscle_correction(b, poses, states, x_lbs, n_lbs)
+    moved = np.linalg.norm(x - x_lbs, axis=-1)
+    assert moved.max() > 0.005 and (moved > 1e-4).mean() < 0.2   # a few vertices move
+    assert np.abs(out.lbs_vertices_m - x_lbs).max() < 1e-6
+    assert np.abs(out.vertices_m - x).max() < 1e-5
+    assert np.abs(out.normals - _plain_normals(x, b.faces)).max() < 1e-3

@@ -89,13 +89,38 @@ def blend_matrices_of(binding: SkinBinding, poses: Poses, vertices: np.ndarray
     return (w @ flat).reshape(len(vertices), f, 3, 4).transpose(1, 0, 2, 3)
 
 
-def lbs(binding: SkinBinding, poses: Poses) -> np.ndarray:
-    """``[F, V, 3]`` float64 linear blend skinning of the bind vertices (see module)."""
-    x = binding.bind_vertices_m
-    out = np.empty((poses.n_frames, binding.n_vertices, 3))
-    for a in range(0, poses.n_frames, _CHUNK):
-        m = blend_matrices(binding, poses.select(slice(a, a + _CHUNK)))
-        out[a:a + _CHUNK] = np.einsum("fvij,vj->fvi", m[..., :3], x) + m[..., 3]
+def _lbs_basis(binding: SkinBinding) -> np.ndarray:
+    """``[J * 4, V]`` float64 ``w_vj * (x_v, 1)_a`` at row ``4 j + a`` (cached on the
+    binding's info dict): LBS is then one dense product with the skinning matrices."""
+    y = binding.info.get("_lbs_basis")
+    if y is None:
+        w = _weight_matrix(binding).toarray()                          # [V, J]
+        xh = np.concatenate([binding.bind_vertices_m,
+                             np.ones((binding.n_vertices, 1))], axis=1)  # [V, 4]
+        y = np.ascontiguousarray((w.T[:, None, :] * xh.T[None]).reshape(-1, binding.n_vertices))
+        binding.info["_lbs_basis"] = y
+    return y
+
+
+def lbs(binding: SkinBinding, poses: Poses, dtype: Any = np.float64,
+        vertices: np.ndarray | None = None) -> np.ndarray:
+    """``[F, V, 3]`` linear blend skinning of the bind vertices (see module), computed in
+    float64 and stored as ``dtype``; ``[F, U, 3]`` of the vertices ``vertices [U]`` only.
+
+    ``x_v = sum_j sum_a M_j[:, a] * (w_vj (x_v, 1)_a)``: per chunk of frames one dense
+    product ``[3 f, 4 J] @ [4 J, V]`` (:func:`_lbs_basis`; BLAS, several times faster
+    than blending each vertex's four matrices, though most weights are zero), the same
+    sums as blending the matrices, up to float64 rounding."""
+    y = _lbs_basis(binding)
+    if vertices is not None:
+        y = np.ascontiguousarray(y[:, vertices])
+    n_f, n_v = poses.n_frames, y.shape[1]
+    out = np.empty((n_f, n_v, 3), dtype=dtype)
+    for a in range(0, n_f, _CHUNK):
+        m = binding.skinning_matrices(poses.select(slice(a, a + _CHUNK)))   # [f, J, 3, 4]
+        f = m.shape[0]
+        mm = np.ascontiguousarray(m.transpose(0, 2, 1, 3)).reshape(3 * f, -1)  # [3f, 4J]
+        out[a:a + f] = (mm @ y).reshape(f, 3, n_v).transpose(0, 2, 1)
     return out
 
 
@@ -113,22 +138,50 @@ def _incidence(binding: SkinBinding):
     return inc
 
 
-def vertex_normals(binding: SkinBinding, vertices: np.ndarray) -> np.ndarray:
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (3), as ``np.cross`` computes it, without its
+    temporaries."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b))
+    np.subtract(a[..., 1] * b[..., 2], a[..., 2] * b[..., 1], out=out[..., 0])
+    np.subtract(a[..., 2] * b[..., 0], a[..., 0] * b[..., 2], out=out[..., 1])
+    np.subtract(a[..., 0] * b[..., 1], a[..., 1] * b[..., 0], out=out[..., 2])
+    return out
+
+
+def _normalise(n: np.ndarray) -> np.ndarray:
+    """``n`` (last axis 3) divided in place by its length (at least 1e-30), the length
+    summed as ``np.linalg.norm`` sums it."""
+    length = np.sqrt(n[..., 0] * n[..., 0] + n[..., 1] * n[..., 1] + n[..., 2] * n[..., 2])
+    n /= np.maximum(length, 1e-30)[..., None]
+    return n
+
+
+def vertex_normals(binding: SkinBinding, vertices: np.ndarray,
+                   only: np.ndarray | None = None) -> np.ndarray:
     """``[F, V, 3]`` float32 unit area-weighted vertex normals of ``vertices [F, V, 3]``
-    (float32 arithmetic, in chunks of frames that stay in cache)."""
-    fa, fb, fc = (np.ascontiguousarray(binding.faces[:, k]) for k in range(3))
-    v = np.asarray(vertices, dtype=np.float32)
-    n_f, n_v = v.shape[:2]
+    (float32 arithmetic, in chunks of frames that stay in cache), or ``[F, U, 3]`` those
+    of the vertices ``only [U]`` (from their faces alone; the same sums, so the same
+    values as the full computation's at those vertices)."""
     inc = _incidence(binding)
+    faces = binding.faces
+    if only is not None:
+        inc = inc[np.asarray(only)]
+        used = np.unique(inc.indices)          # the faces around those vertices, in order
+        inc = inc[:, used]
+        ring, faces = np.unique(faces[used], return_inverse=True)   # their corners
+        faces = faces.reshape(-1, 3)
+        vertices = np.asarray(vertices)[:, ring]
+    v = np.asarray(vertices, dtype=np.float32)
+    n_f, n_v = v.shape[0], inc.shape[0]
+    fa, fb, fc = (np.ascontiguousarray(faces[:, k]) for k in range(3))
     out = np.empty((n_f, n_v, 3), dtype=np.float32)
-    step = 8
+    step = 16
     for a in range(0, n_f, step):
         vt = np.ascontiguousarray(v[a:a + step].transpose(1, 0, 2))        # [V, f, 3]
         p0 = vt[fa]
-        fn = np.cross(vt[fb] - p0, vt[fc] - p0)                             # [T, f, 3]
+        fn = _cross(vt[fb] - p0, vt[fc] - p0)                               # [T, f, 3]
         n = (inc @ fn.reshape(len(fa), -1)).reshape(n_v, -1, 3)
-        n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-30)
-        out[a:a + step] = n.transpose(1, 0, 2)
+        out[a:a + step] = _normalise(n).transpose(1, 0, 2)
     return out
 
 
@@ -152,23 +205,29 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
         raise MusclemotionError("poses do not belong to the skin's skeleton "
                                 "(joint names differ)")
     poses = poses.in_metres()
-    x_lbs = lbs(binding, poses)
+    high = quality == "high"
+    # fast: LBS kept as float32 (what is returned; each value rounded from the same
+    # float64 sums); high: float64 until its volume correction is done, as it needs
+    x_lbs = lbs(binding, poses, dtype=np.float64 if high else np.float32)
     x = x_lbs
     if binding.anchors is not None and len(binding.anchors.vertex):
-        from .fit import muscle_correction
+        from .fit import anchored_vertices, muscle_offsets
         if states is None:
             from ..geometry.build import layered_muscle_states
             states = layered_muscle_states(binding.skeleton, poses, poses.times_s,
                                            anatomy=anatomy)
-        n_lbs = vertex_normals(binding, x_lbs)
-        x = x_lbs + muscle_correction(binding, poses, states, x_lbs, n_lbs)
-    if quality == "high":
+        vert = anchored_vertices(binding, states)
+        if len(vert):      # only the anchored vertices move: their LBS normals alone
+            n_at = vertex_normals(binding, x_lbs, only=vert)              # [F, U, 3]
+            base = x_lbs[:, vert] if high else lbs(binding, poses, vertices=vert)
+            x = x_lbs.copy()
+            x[:, vert] = base + muscle_offsets(binding, poses, states, n_at)[..., None] * n_at
+    if high:
         from .implicit import joint_correction
         x = np.concatenate([joint_correction(binding, poses.select(slice(a, a + _CHUNK)),
                                              x[a:a + _CHUNK])
                             for a in range(0, poses.n_frames, _CHUNK)])
     normals = vertex_normals(binding, x)
-    return SkinFrames(vertices_m=x.astype(np.float32),
-                      lbs_vertices_m=x_lbs.astype(np.float32),
-                      normals=normals.astype(np.float32),
-                      faces=binding.faces)
+    return SkinFrames(vertices_m=x.astype(np.float32, copy=False),
+                      lbs_vertices_m=x_lbs.astype(np.float32, copy=False),
+                      normals=normals, faces=binding.faces)

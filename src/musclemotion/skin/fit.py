@@ -622,19 +622,30 @@ def anchor_muscles(verts: np.ndarray, faces: np.ndarray, inner: InnerParts
                          alpha=alpha)
 
 
-def muscle_correction(binding: Any, poses: Poses, states: Any, x_lbs: np.ndarray,
-                      n_lbs: np.ndarray) -> np.ndarray:
-    """``[F, V, 3]`` the muscle-driven displacement of the LBS skin (module docstring)."""
+def _anchor_rows(an: MuscleAnchors, states: Any) -> np.ndarray:
+    """``[A]`` each anchor's row in ``states`` (-1 where its muscle row is not there)."""
+    keymap = {key: i for i, key in enumerate(states.keys)}
+    return np.array([keymap.get(an.keys[k], -1) for k in an.key], dtype=np.int64)
+
+
+def anchored_vertices(binding: Any, states: Any) -> np.ndarray:
+    """``[U]`` the skin vertices (sorted) with an anchor on a muscle row of ``states``:
+    the only ones :func:`muscle_offsets` moves."""
+    an: MuscleAnchors = binding.anchors
+    return np.unique(an.vertex[_anchor_rows(an, states) >= 0])
+
+
+def muscle_offsets(binding: Any, poses: Poses, states: Any, n_lbs_at: np.ndarray
+                   ) -> np.ndarray:
+    """``[F, U]`` metres: the muscle-driven displacement (module docstring) along the LBS
+    normal of each vertex of :func:`anchored_vertices` (``n_lbs_at [F, U, 3]``: the LBS
+    skin's unit normals there); no other vertex moves."""
     from scipy import sparse
 
     from .deform import blend_matrices_of
     an: MuscleAnchors = binding.anchors
-    out = np.zeros_like(x_lbs)
-    keymap = {key: i for i, key in enumerate(states.keys)}
-    rows = np.array([keymap.get(an.keys[k], -1) for k in an.key])
+    rows = _anchor_rows(an, states)
     ok = rows >= 0
-    if not ok.any():
-        return out
     vert, rows = an.vertex[ok], rows[ok]
     u, p0, alpha = an.direction[ok], an.point_m[ok], an.alpha[ok]
     uniq, inv = np.unique(vert, return_inverse=True)
@@ -644,13 +655,25 @@ def muscle_correction(binding: Any, poses: Poses, states: Any, x_lbs: np.ndarray
     s = _semi_axes(states)[:, rows]                                   # [F, A, 3]
     p_now = states.centre[:, rows] + np.einsum("faij,faj->fai", states.rotation[:, rows],
                                                s * u)
-    n = n_lbs[:, vert]
+    n = n_lbs_at[:, inv]
     follow = np.einsum("fai,fai->fa", p_now - lbs_p0, n)              # [F, A]
     d = alpha * ANCHOR_SATURATION_M * np.tanh(follow / ANCHOR_SATURATION_M)
-    gather = sparse.csr_matrix((np.ones(len(vert)), (vert, np.arange(len(vert)))),
-                               shape=(x_lbs.shape[1], len(vert)))
-    amount = (gather @ d.T).T                                         # [F, V]
-    return amount[..., None] * n_lbs
+    gather = sparse.csr_matrix((np.ones(len(vert)), (inv, np.arange(len(vert)))),
+                               shape=(len(uniq), len(vert)))
+    return (gather @ d.T).T                                           # [F, U]
+
+
+def muscle_correction(binding: Any, poses: Poses, states: Any, x_lbs: np.ndarray,
+                      n_lbs: np.ndarray) -> np.ndarray:
+    """``[F, V, 3]`` the muscle-driven displacement of the LBS skin (module docstring):
+    :func:`muscle_offsets` along ``n_lbs`` at the anchored vertices, zero elsewhere."""
+    out = np.zeros_like(x_lbs)
+    vert = anchored_vertices(binding, states)
+    if not len(vert):
+        return out
+    n = n_lbs[:, vert]
+    out[:, vert] = muscle_offsets(binding, poses, states, n)[..., None] * n
+    return out
 
 
 #: girth fit grid per segment: bins along the bone axis and round it
