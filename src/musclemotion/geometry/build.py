@@ -204,6 +204,18 @@ def layered_muscle_states(skeleton: Skeleton, poses: Poses, times_s: np.ndarray,
                                  feet=feet_from_poses(poses))
 
 
+def _skin(skeleton: Skeleton, poses: Poses, anatomy: AnatomyPoses, states: MuscleStates,
+          muscles: MuscleTable | None, quality: str):
+    """The subject's skin binding and its deformation over ``poses`` (metres)."""
+    from ..skin import bind_skin, deform_skin
+    # the anatomy used the default calibration, so the default-keyed binding (cached in
+    # memory and on disk per subject) is the right one; a custom muscle table binds (and
+    # caches in memory only) over that table
+    binding = bind_skin(skeleton, table=muscles)
+    return binding, deform_skin(binding, poses, anatomy=anatomy, states=states,
+                                quality=quality)
+
+
 def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = PART_LAYERS,
                 frames: slice | None = None, times_s: np.ndarray | None = None,
                 activation: dict[str, float] | None = None, title: str = "",
@@ -254,22 +266,25 @@ def build_scene(skeleton: Skeleton, motion: Motion, *, layers: Iterable[str] = P
     if {"bones", "muscles", "tendons", "skin"} & set(layers):
         from ..anatomy import pose_anatomy
         anatomy = pose_anatomy(skeleton, poses)
-    if "bones" in layers:
-        from .bones import bone_parts
-        parts += bone_parts(skeleton, poses, anatomy, model_meshes=bone_meshes)
     if {"muscles", "tendons", "skin"} & set(layers):   # the skin bulges with the muscles
         states = layered_muscle_states(skeleton, poses, times, activation=activation,
                                        anatomy=anatomy, table=muscles)
+    skin_job = None
+    if "skin" in layers:
+        # the skin deforms in a second thread while the parts are made here: its big
+        # array operations run without the GIL, so the two overlap on two cores
+        from concurrent.futures import ThreadPoolExecutor
+        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="skin")
+        skin_job = pool.submit(_skin, skeleton, poses, anatomy, states, muscles, skin_quality)
+        pool.shutdown(wait=False)
+    if "bones" in layers:
+        from .bones import bone_parts
+        parts += bone_parts(skeleton, poses, anatomy, model_meshes=bone_meshes)
+    if states is not None:
         parts += muscle_parts(states, layers, poses)
     skin = binding = None
-    if "skin" in layers:
-        from ..skin import bind_skin, deform_skin
-        # the anatomy above used the default calibration, so the default-keyed binding
-        # (cached in memory and on disk per subject) is the right one; a custom muscle
-        # table binds (and caches in memory only) over that table
-        binding = bind_skin(skeleton, table=muscles)
-        skin = deform_skin(binding, poses, anatomy=anatomy, states=states,
-                           quality=skin_quality)
+    if skin_job is not None:
+        binding, skin = skin_job.result()
     return Scene(parts=tuple(parts), times_s=times, fps=motion.fps,
                  joint_names=poses.joint_names, joint_parents=poses.parents,
                  joint_positions=poses.ends, joint_starts=poses.starts,
