@@ -1,0 +1,172 @@
+"""Render speed with the skin (issue 12, measure 11): ``musclemotion render`` at 1280x720
+with every muscle and the skin see-through (opacity 0.35) must run >= 30 fps end to end.
+
+On the longest shared take, CMU 55_27 (5003 mocap frames at 120 fps: 1251 video frames
+at 30 fps), or the shipped sample when the shared data is absent.  Printed per line: wall
+time, frames per second (wall clock), and CPU milliseconds per frame of this process (all
+its threads) plus ffmpeg's where it runs.  The baseline, run in this process on the same
+frames, is the same work without the skin layer (bones, muscles, tendons), so each skin
+figure is given as a ratio of it: the pre-build (``build_scene``: poses, anatomy, muscle
+states, parts and, with the skin, its deformation), ``SceneFrames`` (instance data, camera,
+FXAA tiles), the render loop alone (no encoding) and end to end (``render_video`` after
+``build_scene``, encoded).  Then the skin's deformation alone beside plain LBS, and a new
+``musclemotion render`` process each way (start-up, imports, reading and the cached skin
+binding included; the first run fills the disk cache).
+
+Run: ``.venv/bin/python benchmarks/bench_render_skin.py [--frames N] [--repeat 1]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+from bench_render import Clock
+from common import SUBDIR, shared_dir
+
+SKIN = ("bones", "muscles", "tendons", "skin")
+PLAIN = ("bones", "muscles", "tendons")
+
+
+def line(label: str, wall: float, n: int, cpu_ms: float, kids_ms: float = 0.0,
+         base: float | None = None, kids_name: str = "ffmpeg") -> None:
+    extra = f" + {kids_name} {kids_ms:5.1f}" if kids_ms > 0.05 else " " * 15
+    ratio = f"   {wall / base:5.2f}x the time without the skin" if base else ""
+    print(f"  {label:<34} {wall:7.2f} s {n / wall:6.1f} fps {cpu_ms:6.1f} ms CPU/frame"
+          f"{extra}{ratio}", flush=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=0, help="video frames (default: all)")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per figure (best kept)")
+    ap.add_argument("--cli", action=argparse.BooleanOptionalAction, default=True,
+                    help="also time `musclemotion render` processes (default on)")
+    args = ap.parse_args()
+
+    from dataclasses import replace
+
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.geometry.build import build_scene, layered_muscle_states
+    from musclemotion.kinematics import forward_kinematics, resample
+    from musclemotion.render.gl import GLRenderer
+    from musclemotion.render.video import (
+        RenderOptions,
+        SceneFrames,
+        render_frames,
+        render_video,
+        video_times,
+    )
+    from musclemotion.skin import bind_skin, deform_skin, lbs
+
+    folder = shared_dir() / SUBDIR
+    asf, amc = folder / "55.asf", folder / "55_27.amc"
+    if not amc.exists():
+        from musclemotion.sample import sample_paths
+        asf, amc = sample_paths()
+    skeleton = read_asf(asf)
+    motion = read_amc(amc, skeleton)
+    times = video_times(motion.duration_s, 30.0)
+    if args.frames:
+        times = times[:args.frames]
+    n = len(times)
+    print(f"render with the skin: {amc.name}, {n} video frames at 30 fps, 1280x720, "
+          f"best of {args.repeat}, {os.cpu_count()} CPUs, load average "
+          f"{os.getloadavg()[0]:.1f}")
+    bind_skin(skeleton)                                   # fill the caches once
+    build_scene(skeleton, motion, layers=SKIN, times_s=times[:2])   # and warm up imports
+
+    def best(fn):
+        """(wall s, CPU ms/frame, children's CPU ms/frame) of the fastest run."""
+        runs = []
+        for _ in range(args.repeat):
+            c = Clock()
+            fn()
+            fps, cpu, kids = c.stop(n)
+            runs.append((n / fps, cpu, kids))
+        return min(runs)
+
+    base = RenderOptions(width=1280, height=720, skin_opacity=0.35)
+    scenes, walls = {}, {}
+    print("pre-build (build_scene):")
+    for name, layers in (("without the skin", PLAIN), ("with the skin", SKIN)):
+        wall, cpu, _ = best(lambda layers=layers: build_scene(
+            skeleton, motion, layers=layers, times_s=times, title=amc.stem))
+        walls["build", name] = wall
+        line(name, wall, n, cpu, base=walls.get(("build", "without the skin")))
+        scenes[name] = build_scene(skeleton, motion, layers=layers, times_s=times,
+                                   title=amc.stem)
+    print("SceneFrames (instances, camera, FXAA tiles):")
+    for name, layers in (("without the skin", PLAIN), ("with the skin", SKIN)):
+        opts = replace(base, layers=layers)
+        wall, cpu, _ = best(lambda opts=opts, name=name: SceneFrames(scenes[name], opts))
+        walls["frames", name] = wall
+        line(name, wall, n, cpu, base=walls.get(("frames", "without the skin")))
+    print("render loop alone (no encoding):")
+    for name, layers in (("without the skin", PLAIN), ("with the skin", SKIN)):
+        sf = SceneFrames(scenes[name], replace(base, layers=layers))
+        r = GLRenderer(1280, 720, aa="fxaa")
+        list(render_frames(sf, [0], r))                    # warm up: shader compile
+
+        def run(sf=sf, r=r):
+            for _ in render_frames(sf, range(n), r, channels=4):
+                pass
+        wall, cpu, _ = best(run)
+        r.close()
+        walls["render", name] = wall
+        line(name, wall, n, cpu, base=walls.get(("render", "without the skin")))
+    with tempfile.TemporaryDirectory() as tmp:
+        print("end to end (build_scene + render_video, encoded):")
+        for name, layers in (("without the skin", PLAIN), ("with the skin", SKIN)):
+            opts = replace(base, layers=layers)
+
+            def e2e(layers=layers, opts=opts):
+                sc = build_scene(skeleton, motion, layers=layers, times_s=times,
+                                 title=amc.stem)
+                render_video(sc, os.path.join(tmp, "e2e.mp4"), 30.0, opts, quiet=True)
+            wall, cpu, kids = best(e2e)
+            walls["e2e", name] = wall
+            line(name, wall, n, cpu, kids, base=walls.get(("e2e", "without the skin")))
+        fps = n / walls["e2e", "with the skin"]
+        print(f"    with the skin: goal 30 fps {'met' if fps >= 30 else 'not met'} "
+              f"({fps:.1f} fps)")
+
+        poses = resample(forward_kinematics(skeleton, motion, units="m"), times)
+        binding = bind_skin(skeleton)
+        states = layered_muscle_states(skeleton, poses, times)
+        print("the skin's deformation alone (CPU time):")
+        t0 = time.process_time()
+        lbs(binding, poses)
+        plain = time.process_time() - t0
+        t0 = time.process_time()
+        deform_skin(binding, poses, states=states)
+        fast = time.process_time() - t0
+        print(f"  plain LBS (float64)                {1000 * plain / n:6.2f} ms/frame")
+        print(f"  deform_skin fast                   {1000 * fast / n:6.2f} ms/frame   "
+              f"{fast / plain:5.2f}x plain LBS")
+
+        if args.cli:
+            exe = os.path.join(os.path.dirname(sys.executable), "musclemotion")
+            frames = [] if not args.frames else ["--frames", f"0:{args.frames * 4}"]
+            print("musclemotion render (a new process each, --quiet):")
+            for name, layers in (("without the skin", PLAIN), ("with the skin", SKIN)):
+                cmd = [exe, "render", str(asf), str(amc), "-o", os.path.join(tmp, "c.mp4"),
+                       "--quiet", "--layers", ",".join(layers), "--skin-opacity", "0.35",
+                       *frames]
+                wall, cpu, kids = best(lambda cmd=cmd: subprocess.run(
+                    cmd, check=True, stdout=subprocess.DEVNULL))
+                walls["cli", name] = wall
+                line(name, wall, n, 0.0, kids, base=walls.get(("cli", "without the skin")),
+                     kids_name="process")
+            fps = n / walls["cli", "with the skin"]
+            print(f"    with the skin: goal 30 fps {'met' if fps >= 30 else 'not met'} "
+                  f"({fps:.1f} fps)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
