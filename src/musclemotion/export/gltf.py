@@ -1143,6 +1143,20 @@ def _best_parent(rot: np.ndarray, trans: np.ndarray, rot_g: np.ndarray, starts: 
 PIVOT_TOLERANCE_M = 1e-8
 
 
+def _candidate_frames(n: int, rot_g: np.ndarray, starts: np.ndarray,
+                      extra: tuple[np.ndarray, np.ndarray] | None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The frames a part may hang in, over ``n`` frames: the world (index 0, identity at
+    the origin), then the joints (``rot_g`` ``[F, J, 3, 3]``, origins ``starts``
+    ``[F, J, 3]`` metres), then ``extra`` (as for :func:`_best_parent`)."""
+    if extra is not None:
+        rot_g = np.concatenate([rot_g, extra[0]], axis=1)
+        starts = np.concatenate([starts, extra[1]], axis=1)
+    rot_g = np.concatenate([np.broadcast_to(np.eye(3), (n, 1, 3, 3)), rot_g], axis=1)
+    starts = np.concatenate([np.zeros((n, 1, 3)), starts], axis=1)
+    return rot_g, starts
+
+
 def _pivot_fit(rot: np.ndarray, scl: np.ndarray, trans: np.ndarray, rot_g: np.ndarray,
                starts: np.ndarray, verts: np.ndarray,
                extra: tuple[np.ndarray, np.ndarray] | None = None
@@ -1160,12 +1174,8 @@ def _pivot_fit(rot: np.ndarray, scl: np.ndarray, trans: np.ndarray, rot_g: np.nd
     candidate too).  Solved by least squares for every candidate at once; of those
     within :data:`PIVOT_TOLERANCE_M` on every frame, the one whose vertices stay nearest
     the pivot.  Returns ``(joint, Q [F, 3, 3], p, u, c, residual metres)`` or None."""
-    if extra is not None:
-        rot_g = np.concatenate([rot_g, extra[0]], axis=1)
-        starts = np.concatenate([starts, extra[1]], axis=1)
     n = len(rot)
-    rot_g = np.concatenate([np.broadcast_to(np.eye(3), (n, 1, 3, 3)), rot_g], axis=1)
-    starts = np.concatenate([np.zeros((n, 1, 3)), starts], axis=1)
+    rot_g, starts = _candidate_frames(n, rot_g, starts, extra)
     rot_gt = np.swapaxes(rot_g, -1, -2)
     q = rot_gt @ rot[:, None]                                          # [F, K, 3, 3]
     b = (rot_gt @ (trans[:, None] - starts)[..., None])[..., 0]        # [F, K, 3]
@@ -1239,12 +1249,7 @@ def _translation_morph(rot: np.ndarray, trans: np.ndarray, scale: np.ndarray,
     when a scale is 0 or a displacement needs more than the largest step."""
     if np.any(np.abs(scale) < 1e-9):
         return None
-    if extra is not None:
-        rot_g = np.concatenate([rot_g, extra[0]], axis=1)
-        starts = np.concatenate([starts, extra[1]], axis=1)
-    n = len(rot)
-    rot_g = np.concatenate([np.broadcast_to(np.eye(3), (n, 1, 3, 3)), rot_g], axis=1)
-    starts = np.concatenate([np.zeros((n, 1, 3)), starts], axis=1)
+    rot_g, starts = _candidate_frames(len(rot), rot_g, starts, extra)
     rot_gt = np.swapaxes(rot_g, -1, -2)
     local_t = (rot_gt @ (trans[:, None] - starts)[..., None])[..., 0]   # [F, K, 3]
     mid = 0.5 * (local_t.min(axis=0) + local_t.max(axis=0))            # [K, 3]
