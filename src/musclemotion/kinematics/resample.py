@@ -27,7 +27,7 @@ def _mul(a: np.ndarray, b: np.ndarray, *, ta: bool = False) -> np.ndarray:
     return out
 
 
-def _matrix_to_quat(m: np.ndarray) -> np.ndarray:
+def matrix_to_quaternion(m: np.ndarray) -> np.ndarray:
     """Rotations ``[3, 3, ...]`` -> unit quaternions ``[4, ...]`` (x, y, z, w), w >= 0.
 
     Shepperd's method: of the four algebraically equal formulas use the one with the
@@ -71,7 +71,7 @@ def _slerp_matrices(r0: np.ndarray, r1: np.ndarray, alpha: np.ndarray) -> np.nda
     The shortest-arc geodesic between the two rotations (what quaternion slerp gives):
     the relative rotation's quaternion (w >= 0) is raised to the power ``alpha [...]``.
     """
-    q = _matrix_to_quat(_mul(r0, r1, ta=True))
+    q = matrix_to_quaternion(_mul(r0, r1, ta=True))
     v = q[:3]
     s = np.sqrt((v * v).sum(axis=0))                         # sin(theta / 2)
     a_half = alpha * np.arctan2(s, q[3])                     # alpha * theta / 2

@@ -289,9 +289,9 @@ def _blended_rotate(binding, poses: Poses, verts: np.ndarray, vec: np.ndarray
     vertex's blended rotation: its bones' skinning rotations as unit quaternions, each
     put in the hemisphere of the vertex's first bone, averaged with the skinning weights
     and normalised (the rotation part of dual-quaternion blending)."""
-    from ..kinematics.resample import _matrix_to_quat
+    from ..kinematics.resample import matrix_to_quaternion
     rot = binding.skinning_matrices(poses)[..., :3]                         # [F, J, 3, 3]
-    q = _matrix_to_quat(rot.transpose(2, 3, 0, 1)).transpose(1, 2, 0)        # [F, J, 4]
+    q = matrix_to_quaternion(rot.transpose(2, 3, 0, 1)).transpose(1, 2, 0)        # [F, J, 4]
     qk = q[:, binding.joints[verts].astype(np.int64)]                        # [F, U, 4, 4]
     sign = np.where(np.einsum("fukc,fuc->fuk", qk, qk[:, :, 0]) < 0, -1.0, 1.0)
     w = binding.weights[verts].astype(float)
