@@ -55,11 +55,37 @@ def _world(anat, side, bone, pts):
     return anat.to_world(side, bone, pts)
 
 
-#: known failures on real takes, with the measured reason
-KNOWN = {"60_08.amc": (
-    "largest calm step 21.6 mm, left internal_oblique at frame 2931 (no cylinder wrap); "
-    "the left psoas's 272 mm (frame 3062, hip beyond anatomy, OpenSim's constrained wrap "
-    "going round the long way) is 9 mm with the eased constrained wrap")}
+#: known failures on real takes, with the measured reason (none now: 60_08's left internal
+#: oblique, 21.6 mm at step 2931, is a step inside a mocap burst, see ``calm_steps``)
+KNOWN: dict[str, str] = {}
+
+#: deg a bone frame may turn between two frames before the mocap counts as jumping there
+MOCAP_JUMP_DEG = 10.0
+
+
+def calm_steps(rotations, both: np.ndarray) -> np.ndarray:
+    """``[F - 1]`` the frame steps where the mocap is calm: both frames given (``both``) and
+    no step touching either frame jumps (a bone frame turning more than
+    :data:`MOCAP_JUMP_DEG` between two frames, 1200 deg/s at 120 fps).
+
+    A jump between frames i and i+1 says one of them is off, so the steps i-1 -> i and
+    i+1 -> i+2 hold a suspect frame too (a single bad frame makes two steps: into it and
+    back out, and the way back may turn just under the threshold).  Measured on CMU 60_08,
+    steps 2926-2936: the pelvis (root) turns 7.7, 4.9, 17.5, 17.9, 10.1, 9.3, 7.7, 14.4,
+    19.3, 21.8, 14.1 deg a frame while the thorax turns 1.7-2.2 and the pelvis-to-lumbar
+    angle swings 16 -> 115 -> 14 deg within 0.2 s; at step 2931 (9.3 deg, between 10.1 and
+    14.4) the left internal oblique's pelvic origin moves 31.8 mm and its torso insertion
+    10.9 mm, and its length (a straight line between them: no wrap, no via point) steps
+    21.6 mm.  Counting that step calm made 60_08 fail on the mocap, not on the model.
+    """
+    calm = both.copy()
+    for r in rotations:
+        tr = np.einsum("fij,fij->f", r[1:], r[:-1])
+        jump = np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))) > MOCAP_JUMP_DEG
+        calm &= ~jump
+        calm[1:] &= ~jump[:-1]
+        calm[:-1] &= ~jump[1:]
+    return calm
 
 
 @pytest.mark.shared
@@ -115,13 +141,28 @@ def test_real_trial(pair):
     assert n_rows == sum(len(m.segments) for m in table.muscles)
     # no length jumps more than 2 cm between frames at 120 fps, except where the mocap
     # itself jumps (a bone frame turning more than 10 deg between two frames: 1200 deg/s)
-    calm = both.copy()
-    for r in anat.rotations.values():
-        tr = np.einsum("fij,fij->f", r[1:], r[:-1])
-        calm &= np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))) <= 10.0
+    # and on the steps next to such a jump (calm_steps)
+    calm = calm_steps(anat.rotations.values(), both)
     step = np.abs(np.diff(st.length_m, axis=0)) * (mo.fps / 120.0)
     assert calm.sum() > 0.5 * both.sum()
     assert np.max(step[calm], initial=0.0) <= 0.02, float(np.max(step[calm]))
+
+
+def test_calm_steps_leave_out_a_jumps_neighbours():
+    """One bad frame (5) turned 12 deg off a still bone, coming back by 9 deg through frame
+    6: only step 4 turns more than 10 deg, steps 3 and 5 touch its frames and are left out
+    too; a frame the file does not give (``both``) stays out."""
+    from musclemotion.anatomy.calibration import axis_angle
+
+    deg = np.zeros(12)
+    deg[5], deg[6] = 12.0, 3.0
+    r = axis_angle(np.array([0.0, 0.0, 1.0]), np.radians(deg))
+    still = np.broadcast_to(np.eye(3), r.shape)
+    both = np.ones(11, dtype=bool)
+    both[9] = False
+    calm = calm_steps([still, r], both)
+    assert list(np.flatnonzero(~calm)) == [3, 4, 5, 9]
+    assert list(np.flatnonzero(~calm_steps([still], both))) == [9]
 
 
 # ------------------------------------------------------------------ generated sweeps
