@@ -267,18 +267,30 @@ def _radial_mask(binding) -> np.ndarray:
 
 
 def _rest_laplacians(binding) -> tuple:
-    """The uniform one-ring mean ``A`` (sparse ``[V, V]``), the bind skin's Laplacian
-    coordinates ``x - A x`` ``[V, 3]`` (m), and the relaxed vertices with their step
-    weights (``RELAX_MU`` times :func:`blend_mask`), cached on the binding."""
+    """The uniform one-ring mean ``A`` (sparse ``[V, V]``), the normal part of the bind
+    skin's Laplacian coordinates, ``((x - A x) . n) n`` ``[V, 3]`` (m; ``n`` the unit
+    area-weighted bind normal), and the relaxed vertices with their step weights
+    (``RELAX_MU`` times :func:`blend_mask`), cached on the binding.
+
+    Only the normal part: the uniform Laplacian's tangential part is the irregular
+    spacing of the bind mesh (its edges run from 2 to 40 mm), not its shape.  Turned by
+    blended rotations into a bent joint it is no longer consistent with the surface the
+    rigid parts bound (the inner side is shorter than at bind), and the relaxation
+    buckled the crease into new folds; without it the relaxation evens the spacing
+    tangentially and keeps the rest curvature (at the test poses 31/32/116/26 new sharp
+    edges after the whole correction against 37/46/115/50 with the full coordinates)."""
     cached = binding.info.get("_rest_laplacians")
     if cached is not None:
         return cached
+    from .deform import vertex_normals
     from .fit import adjacency
     a = adjacency(binding.faces, binding.n_vertices).tocsr()
     x0 = binding.bind_vertices_m
+    n0 = vertex_normals(binding, x0[None])[0].astype(float)
+    d0 = x0 - a @ x0
     m = blend_mask(binding)
     verts = np.flatnonzero(m > 0)
-    out = (a, x0 - a @ x0, verts, RELAX_MU * m[verts])
+    out = (a, np.einsum("vi,vi->v", d0, n0)[:, None] * n0, verts, RELAX_MU * m[verts])
     binding.info["_rest_laplacians"] = out
     return out
 
