@@ -292,9 +292,11 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high, rest-Laplacian relaxation then volume along smoothed normals): 0 "
-    "inverted outside contact, 35 inside, -314 self-penetrating vertices over rest (LBS 4, "
-    "33, -329; no contact handling yet); target 0, <= 10, <= 20"))
+    "measured (high, relaxation to the rest Laplacians' normal part, volume, new-crease "
+    "relaxation, volume): 0 inverted outside contact, 25 inside, -346 self-penetrating "
+    "vertices over rest (LBS 4, 33, -329; was 0, 35, -314): forearm faces 50-60 mm from "
+    "the elbow folded under into the biceps, most more than 90 deg from their blended "
+    "rotation (no contact handling yet); target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130_high_quality(binding, posed):
     s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
                                                        quality="high"))["skin"]
@@ -317,11 +319,12 @@ def test_few_new_sharp_edges(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high, rest-Laplacian relaxation then volume along smoothed normals): "
-    "37-115 new sharp edges per pose (elbow 37, shoulder 46, knee 115, twist 50; was "
-    "107-127; LBS 51-98); the knee's region volume (LBS -42.6%) is restored by moving its "
-    "crease out, which refolds it; most of the rest are where the crease's two sides pass "
-    "through each other (no contact handling); target <= 10"))
+    "measured (high, relaxation to the rest Laplacians' normal part, volume, new-crease "
+    "relaxation, volume): 10-45 new sharp edges per pose (elbow 35, shoulder 36, knee 45, "
+    "twist 10; was 37/46/115/50; LBS 53/51/65/98); 34 of the elbow's and 37 of the knee's "
+    "lie where the crease's two sides pass through each other (forearm into biceps, calf "
+    "into hamstrings; no contact handling), the shoulder's in the armpit (26 of 36 in "
+    "contact); target <= 10"))
 def test_few_new_sharp_edges_high_quality(binding, posed):
     out = deform_skin(binding, posed[0], quality="high")
     counts = sharp_counts(out.vertices_m.astype(float), binding.faces)

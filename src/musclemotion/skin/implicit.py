@@ -12,6 +12,11 @@
    shape control", the closed-form step without their shape-control field): each limb
    joint region's volume, then the whole body's, brought back to bind.
 
+3. New creases (:func:`relax_new_creases`): the same relaxation again, weighted per
+   frame by how far each edge's dihedral angle has grown over bind (the folds the
+   volume step leaves, the candy wrapper of a twisted wrist), then a few more volume
+   steps.
+
 This is not (yet) the implicit skinning of Vaillant et al. 2013 that the design proposes;
 it has no contact handling (the crease's two sides still pass through each other).
 
@@ -19,8 +24,9 @@ Joint regions.  Per limb joint J (shoulder, elbow, wrist, hip, knee, ankle, each
 centre c = the start of its child bone) the region is the skin of the joint's two sides
 (the parent bone, and the child bone with everything below it:
 :func:`musclemotion.skin.measures.joint_segments`) within ``r_J`` (:data:`JOINTS`) of c at
-bind, with the falloff ``w = share (1 - (d / r_J)^2)^2`` (``d`` the bind distance to c,
-``share`` the vertex's weight on the two sides), so skin of another body part that lies
+bind; it moves with the falloff ``w = share (1 - (d / R_J)^2)^2`` (``d`` the bind distance
+to c, ``share`` the vertex's weight on the two sides, ``R_J = r_J`` times
+:data:`FALLOFF_SCALE`, 1 but at the knee), so skin of another body part that lies
 within ``r_J`` (the trunk's flank at the shoulder, the other thigh at the knee) neither
 counts nor moves.  Per frame, the fan volume of the region's faces from c(t), ``V(t)``,
 returns to its bind value ``V0`` by moving the region along the vertex normals by
@@ -52,6 +58,15 @@ from ..kinematics.poses import Poses
 #: child bone (without the side letter) whose start is the joint centre -> region radius m
 JOINTS = {"humerus": 0.12, "radius": 0.10, "wrist": 0.06, "femur": 0.12, "tibia": 0.10,
           "foot": 0.08}
+#: child bone -> radius of its region's falloff over ``r_J`` (default 1): the volume step
+#: moves the skin within ``scale * r_J`` (its volume is still that of the faces within
+#: ``r_J``).  The knee's region has 24 mm edges and its signed volume must come back
+#: from -78% after the relaxation (LBS -43%): a bump of that size over 10 cm folded its
+#: coarse skin (116 new sharp edges at 120 deg); spread over 16 cm, 47 (before
+#: :func:`relax_new_creases`; region volume +7.1% of rest).  Widening the
+#: elbow's, wrist's or shoulder's falloff left their sharp edges as they were and moved
+#: their regions 6-12% off rest.
+FALLOFF_SCALE = {"tibia": 1.6}
 MAX_DELTA_M = 0.06
 #: a vertex blends when no bone holds more than ``1 - BLEND`` of its weight
 BLEND = 0.15
@@ -60,6 +75,12 @@ MASK_PASSES = 3
 #: damped Jacobi steps of the relaxation towards the rest Laplacians, and their damping
 RELAX_ITERS = 10
 RELAX_MU = 0.8
+#: the relaxation of new creases after the volume step: its damped Jacobi steps, the
+#: dihedral excess over bind (degrees) where a crease starts and where it weighs fully,
+#: and the volume steps after it
+CREASE_ITERS = 10
+CREASE_DEG = (5.0, 25.0)
+CREASE_VOLUME_STEPS = 4
 #: volume steps of quality "high" and the one-ring means that smooth their normals
 VOLUME_STEPS = 6
 NORMAL_PASSES = 8
@@ -130,12 +151,12 @@ def _setup(binding) -> tuple[list[_Region], np.ndarray]:
             c = bind.starts[0, j]
             share = _side_share(binding, joint_segments(bind.parents, j))
             d = np.linalg.norm(x - c, axis=1)
-            verts = np.flatnonzero((d < r) & (share > 0.0))
-            if len(verts) < 10:
+            reach = r * FALLOFF_SCALE.get(bone, 1.0)
+            verts = np.flatnonzero((d < reach) & (share > 0.0))
+            if np.count_nonzero((d < r) & (share > 0.0)) < 10:
                 continue
-            w = share[verts] * (1.0 - (d[verts] / r) ** 2) ** 2
-            own = np.zeros(len(x), dtype=bool)
-            own[verts[share[verts] >= 0.5]] = True
+            w = share[verts] * (1.0 - (d[verts] / reach) ** 2) ** 2
+            own = (d < r) & (share >= 0.5)
             fsel = np.flatnonzero(own[f].all(axis=1))
             if len(fsel) == 0:
                 continue
@@ -191,7 +212,8 @@ def _cross_vmajor(xt: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def volume_correction(binding, poses: Poses, x: np.ndarray, *, steps: int = 2,
-                      normal_passes: int = 0, radial_body: bool = False) -> np.ndarray:
+                      normal_passes: int = 0, radial_body: bool = False,
+                      directions: dict | None = None) -> np.ndarray:
     """``[F, V, 3]`` the skin ``x`` with each limb joint region's volume, then the body's,
     restored to bind (module docstring).  Each step takes the faces' cross products once:
     fan volumes ``sum (p0 - c) . cross / 6`` and the area-weighted vertex normals ``N``
@@ -203,7 +225,10 @@ def volume_correction(binding, poses: Poses, x: np.ndarray, *, steps: int = 2,
     volume the region moves added the same way.  With ``radial_body`` the body step moves
     the blend mask along :func:`_radial` (taken once, at the input) instead of the
     normals: round a bent joint the normals fold, the weight-blended radial directions
-    do not.  Computed vertex-major (``[V, F, 3]``)."""
+    do not.  ``directions``, a dict, keeps the smoothed normals and radial directions
+    taken at this call's input and hands them to a later call given the same dict (for
+    the same frames; a second call then costs only its steps).  Computed vertex-major
+    (``[V, F, 3]``)."""
     from .deform import _incidence
     from .fit import adjacency
     from .measures import mesh_volume
@@ -217,10 +242,14 @@ def volume_correction(binding, poses: Poses, x: np.ndarray, *, steps: int = 2,
     if radial_body:
         mask = _radial_mask(binding)
     active = np.flatnonzero(mask > 0)
+    kept = {} if directions is None else directions
     if radial_body:
-        body_dir = (_radial(binding, poses, np.asarray(x, dtype=float), active)
-                    * mask[active][None, :, None]).transpose(1, 0, 2)        # [U, F, 3]
-    n = None
+        body_dir = kept.get("body_dir")
+        if body_dir is None:
+            body_dir = (_radial(binding, poses, np.asarray(x, dtype=float), active)
+                        * mask[active][None, :, None]).transpose(1, 0, 2)    # [U, F, 3]
+            kept["body_dir"] = body_dir
+    n = kept.get("n") if normal_passes else None
     for _ in range(steps):
         p0, cr = _cross_vmajor(xt, faces)                                    # [T, F, 3]
         big_n = (inc @ cr.reshape(len(faces), -1)).reshape(n_v, n_f, 3)     # 2 x area x n
@@ -233,6 +262,7 @@ def volume_correction(binding, poses: Poses, x: np.ndarray, *, steps: int = 2,
                     flat = adj @ flat
                 n = flat.reshape(n_v, n_f, 3)
                 n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-30)
+                kept["n"] = n
         # first-order volume change of moving each vertex 1 m along n: n . N / 3  [V, F]
         rate = np.einsum("vfi,vfi->vf", n, big_n) / 6.0
         volume = np.einsum("tfi,tfi->f", p0, cr) / 6.0
@@ -337,11 +367,89 @@ def relax_to_rest_laplacians(binding, poses: Poses, x: np.ndarray, *,
     return flat.reshape(n_v, n_f, 3).transpose(1, 0, 2)
 
 
+def _crease_setup(binding) -> tuple:
+    """Each edge's two faces ``[E, 2]``, its bind dihedral angle ``[E]`` (degrees), the
+    sparse ``[U, E]`` incidence of the relaxed vertices (:func:`_rest_laplacians`) on
+    the edges, and the one-ring means among them (cached on the binding)."""
+    cached = binding.info.get("_crease")
+    if cached is not None:
+        return cached
+    from scipy import sparse
+
+    from .measures import dihedral_deg, edge_faces
+    a, _, verts, _ = _rest_laplacians(binding)
+    f = binding.faces.astype(np.int64)
+    pairs = edge_faces(f)
+    d0 = dihedral_deg(binding.bind_vertices_m, f, pairs).astype(np.float32)
+    corners = np.concatenate([f[pairs[:, 0]], f[pairs[:, 1]]], axis=1)        # [E, 6]
+    local = np.full(binding.n_vertices, -1)
+    local[verts] = np.arange(len(verts))
+    rows = local[corners].reshape(-1)
+    cols = np.repeat(np.arange(len(pairs)), 6)
+    keep = rows >= 0
+    inc = sparse.csr_matrix((np.ones(int(keep.sum()), dtype=np.float32),
+                             (rows[keep], cols[keep])), shape=(len(verts), len(pairs)))
+    used = np.flatnonzero(np.asarray(inc.sum(axis=0)).ravel() > 0)
+    out = (pairs[used], d0[used], inc[:, used].tocsr(), a[verts][:, verts].tocsr())
+    binding.info["_crease"] = out
+    return out
+
+
+def relax_new_creases(binding, poses: Poses, x: np.ndarray, *,
+                      iters: int | None = None) -> np.ndarray:
+    """``[F, V, 3]`` the skin ``x`` relaxed, like :func:`relax_to_rest_laplacians`, at
+    the new creases only: per frame, each edge's dihedral angle above its bind angle by
+    more than :data:`CREASE_DEG` ``(lo, hi)`` weighs in with a smoothstep from 0 at
+    ``lo`` to 1 at ``hi``; a vertex takes the sum of its edges' weights (the edges of its
+    faces), at most 1, spread by one one-ring mean, times :data:`RELAX_MU`, as its
+    step weight (continuous in the pose: no switching); ``iters`` (default
+    :data:`CREASE_ITERS`) damped Jacobi steps.  Only where the weights blend
+    (:func:`blend_mask`).  Vectorised over vertices and frames."""
+    from .deform import _cross
+    pairs, d0, inc, a_sub = _crease_setup(binding)
+    a, d_rest, verts, _ = _rest_laplacians(binding)
+    n_f, n_v = x.shape[:2]
+    lo, hi = CREASE_DEG
+    xt = np.ascontiguousarray(np.asarray(x, dtype=float).transpose(1, 0, 2))  # [V, F, 3]
+    faces = binding.faces
+    p0 = xt[faces[:, 0]].astype(np.float32)
+    fn = _cross(xt[faces[:, 1]].astype(np.float32) - p0,
+                xt[faces[:, 2]].astype(np.float32) - p0)                      # [T, F, 3]
+    fn /= np.maximum(np.linalg.norm(fn, axis=-1, keepdims=True), 1e-30)
+    cos = np.einsum("efi,efi->ef", fn[pairs[:, 0]], fn[pairs[:, 1]])          # [E, F]
+    t = (np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))) - d0[:, None] - lo) / (hi - lo)
+    t = np.clip(t, 0.0, 1.0)
+    m = np.minimum(inc @ (t * t * (3.0 - 2.0 * t)), 1.0)                      # [U, F]
+    m = np.maximum(m, a_sub @ m)
+    act = np.flatnonzero(m.max(axis=1) > 0.0)
+    if len(act) == 0:
+        return np.asarray(x, dtype=float)
+    v_act = verts[act]
+    target = _blended_rotate(binding, poses, v_act, d_rest[v_act])          # [F, A, 3]
+    target = np.ascontiguousarray(target.transpose(1, 0, 2)).reshape(len(act), -1)
+    step = np.repeat(RELAX_MU * m[act].astype(float), 3, axis=1)           # [A, 3F]
+    flat = xt.reshape(n_v, -1)
+    av = a[v_act]
+    for _ in range(CREASE_ITERS if iters is None else iters):
+        flat[v_act] += step * (av @ flat + target - flat[v_act])
+    return flat.reshape(n_v, n_f, 3).transpose(1, 0, 2)
+
+
 def joint_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
     """``[F, V, 3]`` quality "high"'s joint correction: :func:`relax_to_rest_laplacians`,
     then :func:`volume_correction` with :data:`VOLUME_STEPS` steps along normals
-    smoothed by :data:`NORMAL_PASSES` one-ring means, the body step radial."""
+    smoothed by :data:`NORMAL_PASSES` one-ring means, the body step radial, then
+    :func:`relax_new_creases` and :data:`CREASE_VOLUME_STEPS` more volume steps along
+    the same directions (none when :data:`CREASE_ITERS` is 0)."""
     poses = poses.in_metres()
     x = relax_to_rest_laplacians(binding, poses, np.asarray(x, dtype=float))
-    return volume_correction(binding, poses, x, steps=VOLUME_STEPS,
-                             normal_passes=NORMAL_PASSES, radial_body=True)
+    directions: dict = {}
+    x = volume_correction(binding, poses, x, steps=VOLUME_STEPS,
+                          normal_passes=NORMAL_PASSES, radial_body=True,
+                          directions=directions)
+    if not CREASE_ITERS:
+        return x
+    x = relax_new_creases(binding, poses, x)
+    return volume_correction(binding, poses, x, steps=CREASE_VOLUME_STEPS,
+                             normal_passes=NORMAL_PASSES, radial_body=True,
+                             directions=directions)
