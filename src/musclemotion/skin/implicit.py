@@ -63,9 +63,9 @@ JOINTS = {"humerus": 0.12, "radius": 0.10, "wrist": 0.06, "femur": 0.12, "tibia"
 #: ``r_J``).  The knee's region has 24 mm edges and its signed volume must come back
 #: from -78% after the relaxation (LBS -43%): a bump of that size over 10 cm folded its
 #: coarse skin (116 new sharp edges at 120 deg); spread over 16 cm, 47 (before
-#: :func:`relax_new_creases`; region volume +7.1% of rest).  Widening the
-#: elbow's, wrist's or shoulder's falloff left their sharp edges as they were and moved
-#: their regions 6-12% off rest.
+#: :func:`relax_new_creases`; region volume +7.1% of rest).  Widening every
+#: joint's falloff so left the elbow's and shoulder's sharp edges as they were (32, 34)
+#: and moved their regions +8.4% and -11.6% off rest.
 FALLOFF_SCALE = {"tibia": 1.6}
 MAX_DELTA_M = 0.06
 #: a vertex blends when no bone holds more than ``1 - BLEND`` of its weight
