@@ -308,7 +308,7 @@ def _rest_laplacians(binding) -> tuple:
     rigid parts bound (the inner side is shorter than at bind), and the relaxation
     buckled the crease into new folds; without it the relaxation evens the spacing
     tangentially and keeps the rest curvature (at the test poses 31/32/116/26 new sharp
-    edges after the whole correction against 37/46/115/50 with the full coordinates)."""
+    edges after it and the volume step, against 37/46/115/50 with the full coordinates)."""
     cached = binding.info.get("_rest_laplacians")
     if cached is not None:
         return cached
