@@ -75,10 +75,11 @@ def test_clearance_at_bind(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: min clearance 0.01 mm, 162 of 67024 points < 2 mm (girth fit, then a "
-    "push-out that no longer inflates whole limbs: the points are in the armpits and "
-    "shoulders, where the A-pose arm's skin meets the trunk's; before, 46 with ~2000 "
-    "vertices pushed out the full 10 cm); target >= 2 mm"))
+    "measured: min clearance 0.00015 mm, 178 of 67024 points < 2 mm (girth fit, then a "
+    "push-out that no longer inflates whole limbs: 141 of the points lie by a sheet of the "
+    "trunk's skin pushed into the A-pose arm at the armpits (biceps short and triceps long "
+    "heads, humerus, latissimus part 2, ribcage), the rest at the toes and heels; before, "
+    "46 with ~2000 vertices pushed out the full 10 cm); target >= 2 mm"))
 def test_clearance_at_bind_reaches_2_mm(sample, binding):
     from musclemotion.skin.fit import inner_parts
     inner = inner_parts(sample[0], binding.bind_poses)
