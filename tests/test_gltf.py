@@ -145,8 +145,9 @@ def test_structure_skin_tracks_materials(tmp_path):
     assert sorted(n.name for n in muscles) == sorted(
         p.name.replace("/", "-") for p in scene.parts if p.layer == "muscles")
     assert len({doc.meshes[n.mesh].primitives[0].attributes.POSITION for n in muscles}) == 1
-    for n in muscles:   # on its node, or on the node that moves it
-        assert (n.name, "scale") in tracked or (f"{n.name}-move", "scale") in tracked
+    for n in muscles:   # a scale track on its node or the node that moves it, or weights
+        assert ((n.name, "scale") in tracked or (f"{n.name}-move", "scale") in tracked
+                or (n.name, "weights") in tracked)
     # a belly fixed in its bone's frame (it only swells) hangs under that joint's node,
     # with no translation/rotation tracks; a sliding one carries its translation in morph
     # weights (its node, under a "-move" node that turns and scales it, has no
@@ -161,13 +162,15 @@ def test_structure_skin_tracks_materials(tmp_path):
     assert move == "muscle-left-biceps_1-0-move"
     assert not any(p == "translation" and n in (move, "muscle-left-biceps_1-0")
                    for n, p in tracked)
-    assert {(move, "rotation"), (move, "scale"), ("muscle-left-biceps_1-0", "weights")
-            } <= tracked
+    assert {(move, "rotation"), ("muscle-left-biceps_1-0", "weights")} <= tracked
+    # (its changing scale: on the move node, or stretch targets: see
+    # test_belly_scale_rides_on_stretch_targets)
     targets = doc.meshes[doc.nodes[m1].mesh].primitives[0].targets
-    assert 1 <= len(targets) <= 3
-    for target in targets:
-        d = f.accessor(target["POSITION"] if isinstance(target, dict) else target.POSITION)
-        assert np.all(d == d[:1]) and np.count_nonzero(d[0]) == 1
+    moves = [d for d in (f.accessor(t["POSITION"] if isinstance(t, dict) else t.POSITION)
+                         for t in targets) if np.all(d == d[:1])]
+    assert 1 <= len(moves) <= 3
+    for d in moves:
+        assert np.count_nonzero(d[0]) == 1
     # bones and sticks are skinned with weight 1 to their joint
     for part in ("bone-rhumerus", "stick-lhumerus"):
         node = doc.nodes[f.node_index(part)]
@@ -551,7 +554,9 @@ def test_straight_belly_hangs_on_a_pivot_without_translation_track(tmp_path):
     channels = f.doc.animations[0].channels
     paths = {(ch.target.node, ch.target.path) for ch in channels}
     assert not any((m, "translation") in paths for m in chain)
-    assert {p for m, p in paths if m in chain} == {"rotation", "scale"}
+    # (the scale: a track on the scale node, or weights of stretch targets on the mesh's)
+    assert {p for m, p in paths if m in chain} in ({"rotation", "scale"},
+                                                   {"rotation", "weights"})
     slider = idx["muscle/left/biceps_1/0"]
     assert (slider, "translation") not in paths and (slider, "weights") in paths
     v = idx[vertebra.name]
@@ -575,3 +580,72 @@ def test_rotation_distance_is_the_spectral_norm():
         ref = np.linalg.norm(_quat_to_matrix_raw(q1) - _quat_to_matrix_raw(q2), ord=2,
                              axis=(1, 2))
         np.testing.assert_allclose(_rotation_distance(q1, q2), ref, rtol=1e-6, atol=1e-14)
+
+
+def _target(t, name: str):
+    return t.get(name) if isinstance(t, dict) else getattr(t, name, None)
+
+
+def test_belly_scale_rides_on_stretch_targets(tmp_path):
+    """A belly whose scale changes on all three axes (volume-preserving, as the sample's
+    fusiform bellies) has no scale track: its node's scale is constant and its mesh has
+    stretch targets (POSITION along one mesh axis, and NORMAL deltas) driven by weights
+    in [0, 1]; every target has NORMAL (three.js would otherwise take the base normals
+    as a delta); every frame is reproduced, and the normals played back (int8 base plus
+    the weighted int8 deltas through the node chain's normal matrix, evaluated here from
+    the file) stay within SCALE_MORPH_NORMAL_DEG of the same int8 normals under the
+    scene's own transform, and near the exact ones."""
+    from musclemotion.export.gltf import SCALE_MORPH_NORMAL_DEG
+    from musclemotion.geometry.scene import Part
+    from test_gltf_helpers import with_straight_belly
+    scene, belly = with_straight_belly(make_scene(n_frames=40))
+    # and a belly bulging more one way than the other: three independent stretches
+    t = scene.times_s
+    sx, sy = 0.03 * (1 + 0.15 * np.sin(3 * t)), 0.02 * (1 + 0.1 * np.cos(2 * t))
+    bulge = Part("muscle/left/bulge/0", "muscles", "muscle", belly.mesh, belly.translation
+                 + 0.02, belly.rotation, np.stack([sx, sy, 0.03 * 0.02 * 0.1 / (sx * sy)], -1),
+                 side="left", muscle="bulge", segment=0)
+    scene = dataclasses.replace(scene, parts=(*scene.parts, bulge))
+    f, idx = _write_reproduced(scene, tmp_path / "stretch.glb")
+    anim = f.doc.animations[0]
+    paths = {(c.target.node, c.target.path) for c in anim.channels}
+    parent_of = {c: i for i, nd in enumerate(f.doc.nodes) for c in (nd.children or [])}
+    checked = 0
+    times = scene.times_s.astype(np.float32).astype(np.float64)
+    world = f.world_matrices(times)
+    for part in scene.parts:
+        s = np.asarray(part.scale)
+        if part.layer != "muscles" or np.sum(np.ptp(s, axis=0) > 1e-6) < 3:
+            continue
+        i = idx[part.name]
+        chain = [i, parent_of.get(i, -1), parent_of.get(parent_of.get(i, -1), -1)]
+        assert not any((m, "scale") in paths for m in chain), part.name
+        assert (i, "weights") in paths
+        prim = f.doc.meshes[f.doc.nodes[i].mesh].primitives[0]
+        assert prim.targets and all(_target(t, "NORMAL") is not None for t in prim.targets)
+        stretch = [k for k, t in enumerate(prim.targets)
+                   if not np.all((d := f.accessor(_target(t, "POSITION"))) == d[:1])]
+        assert len(stretch) == (3 if part is bulge else 2)
+        w = f.weights[i]                                                   # [F, k]
+        assert w.min() >= 0.0 and w.max() <= 1.0
+        n8 = f.accessor(prim.attributes.NORMAL)                           # [V, 3] int8
+        dn = np.stack([f.accessor(_target(t, "NORMAL")) for t in prim.targets])
+        played = n8[None] + np.einsum("fk,kvi->fvi", w, dn)               # mesh space
+        lin = world[:, i, :3, :3]
+        played = np.einsum("fji,fvj->fvi", np.linalg.inv(lin), played)   # inverse transpose
+        # what a scale track plays: the same int8 normals under R diag(s), and the exact
+        track = np.einsum("fij,fvj->fvi", part.rotation, n8[None] / s[:, None, :])
+        exact = np.einsum("fij,fvj->fvi", part.rotation,
+                          np.asarray(part.mesh.normals)[None] / s[:, None, :])
+
+        def degrees(a, b):
+            cos = np.sum(a * b, -1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+            return float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max())
+
+        off_track, off_exact = degrees(played, track), degrees(played, exact)
+        print(f"{part.name}: {len(stretch)} stretch targets, normals within "
+              f"{off_track:.2f} deg of the scale track's, {off_exact:.2f} of the exact")
+        assert off_track <= SCALE_MORPH_NORMAL_DEG + 0.01
+        assert off_exact <= SCALE_MORPH_NORMAL_DEG + 1.0
+        checked += 1
+    assert checked >= 3

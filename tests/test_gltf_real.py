@@ -77,13 +77,6 @@ def test_cmu_thousand_frames_full_body(cmu_thousand):
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(strict=True, reason="measured 8.39 MB (7.13 MB of animation over 935 "
-                   "tracks: int16 rotations 2.95 MB, float32 rotations 1.18 MB (joints, the "
-                   "bones parts hang on, the biggest muscles), 16-bit morph weights 1.55 MB "
-                   "(tendon lengths and translations), float32 muscle scales 1.39 MB; 0.77 MB "
-                   "meshes, 0.49 MB JSON) for 1000 frames of CMU 05_02 with every muscle; "
-                   "target 8 MB: at 120 fps the mocap noise keeps nearly every key within "
-                   "1e-5 m, and core glTF has no quantized scale tracks")
 def test_cmu_thousand_frames_within_8_mb(cmu_thousand):
     """Issue 11's budget: a 1000-frame glTF with every layer <= 8 MB."""
     _, out = cmu_thousand
@@ -92,5 +85,7 @@ def test_cmu_thousand_frames_within_8_mb(cmu_thousand):
     views = {f.doc.accessors[s.output].bufferView for s in anim.samplers}
     anim_mb = sum(f.doc.bufferViews[v].byteLength for v in views) / 1e6
     size = out.stat().st_size
+    print(f"CMU 05_02, 1000 frames: {size / 1e6:.3f} MB ({anim_mb:.2f} MB of animation, "
+          f"{len(anim.channels)} tracks)")
     assert size <= 8e6, (f"{size / 1e6:.2f} MB ({anim_mb:.2f} MB of animation, "
                         f"{len(anim.channels)} tracks)")

@@ -67,7 +67,7 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     muscle = "muscle-left-biceps_1-0"
     # a skinned bone, a tendon whose length is a morph weight, one with int16 rotations,
     # a belly on a pivot and a scale node, a sliding belly whose translation is morph
-    # weights
+    # weights (both bellies' scale: stretch targets with normal deltas)
     meshes = ["bone-rhumerus", "tendon-right-biceps_0-distal-0",
               "tendon-right-biceps_0-proximal-0", "muscle-right-straight-0", muscle]
     with _serve(tmp_path) as base:
@@ -88,8 +88,9 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     for name in ("root", "rhumerus", "rradius", "thorax"):
         assert f"{name}.quaternion" in tracks
     assert "root.position" in tracks
-    assert {f"{muscle}-move.quaternion", f"{muscle}-move.scale",
-            f"{muscle}.morphTargetInfluences"} <= tracks
+    # (its changing scale too: stretch targets, no scale track)
+    assert {f"{muscle}-move.quaternion", f"{muscle}.morphTargetInfluences"} <= tracks
+    assert f"{muscle}-move.scale" not in tracks
     assert result["skinnedMeshes"] == 2 and result["meshes"] == len(scene.parts)
 
     # three.js's sampled poses are ours, frame by frame

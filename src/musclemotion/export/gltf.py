@@ -43,29 +43,39 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   are dropped; a part whose translation its rotation and scale carry from a point fixed on
   a bone (a straight belly on a rigid tendon: ``t = o_j + R_j (p + Q (u + S c))``,
   :func:`_pivot_fit`) hangs there as a pivot node (rotation track) over a scale node
-  (scale track) over its mesh node (the part's name and extras, at ``c``), with no
+  (its scale) over its mesh node (the part's name and extras, at ``c``), with no
   translation track; any other changing translation is carried by morph targets
   (:func:`_translation_morph`): a ``"<part>-move"`` node at a constant point of the frame
-  where the translation stays nearest one (rotation and scale tracks) over the mesh node
+  where the translation stays nearest one (rotation and scale) over the mesh node
   at a constant offset, its mesh displaced by up to three targets of one constant int8
   displacement along a mesh axis each (shared by every mesh of as many vertices), with
   16-bit weights (6 bytes a frame, not 12); a scale that changes on one or two axes only
   (a tendon's length) is a morph-target weight (2 bytes a frame, not 12; node ``weights``
-  hold the first frame; every weight is in [0, 1], as Blender keeps shape keys there); a
-  part's rotations are normalized int16 (8 bytes, not 16) when that moves none of its
-  vertices by more than ``quantize_m`` (default :data:`QUANTIZE_BUDGET_M`, 8e-6 m) in any
-  frame (measured on every vertex), even for a client that uses the quaternion without
-  renormalising; identical tracks share one accessor and sampler. Joint rotations, and
-  those of animated bones other parts hang under, are always float32 (an animated bone no
+  hold the first frame; every weight is in [0, 1], as Blender keeps shape keys there); any
+  other changing scale (a belly's, on all three axes) rides on stretch targets
+  (:func:`_scale_morph`): the node's scale stays at the smallest ``b`` and one target per
+  group of axes that stretch alike adds ``G (v . e_a) e_a`` (``G`` one of
+  :data:`SCALE_MORPH_GAINS`, shared by every part of that mesh), with NORMAL deltas that
+  keep the played-back normals within :data:`SCALE_MORPH_NORMAL_DEG` of a scale track's
+  (exact for up to two groups; else the part keeps its scale track) and 16-bit weights
+  ``(s / b - 1) / G`` (on a pivot, the offset the scale moves rides on constant
+  displacement targets as a translation does; every target of such a mesh has NORMAL
+  deltas, zero where it only moves it); a part's rotations are normalized int16 (8
+  bytes, not 16) when that moves none of its vertices by more than ``quantize_m``
+  (default :data:`QUANTIZE_BUDGET_M`, 8e-6 m) in any frame (measured on every vertex;
+  each frame's budget less that frame's weight rounding), even for a client that uses
+  the quaternion without renormalising; identical tracks share one accessor and
+  sampler. Joint rotations, and those of animated bones other parts hang under, are
+  always float32 (an animated bone no
   other part is fixed on, e.g. a vertebra, is treated as a part). A part's tracks keep
   only the frames LINEAR playback needs (:func:`_thin_part_tracks`): the rotation (int16
   rounding included) may move a vertex by :data:`ROTATION_SHARE` of ``quantize_m`` less
-  the 16-bit weights' rounding (taken first; float32 weights, and no translation morph,
-  when it would take more than :data:`MORPH_SHARE`), translation, weights and scale share
-  the rest, each track with its own key times (identical key times share one accessor)
-  when that saves bytes; a rigid bone's joints and weights share one view per joint. (At
-  120 fps and 1e-5 m, translations of a moving body keep nearly every frame; slow or
-  resampled tracks lose most.)
+  the 16-bit weights' rounding that frame (taken first; float32 weights, and no
+  translation morph, when it would take more than :data:`MORPH_SHARE`), translation,
+  weights and scale share the rest of each frame's budget, each track with its own key
+  times (identical key times share one accessor) when that saves bytes; a rigid bone's
+  joints and weights share one view per joint. (At 120 fps and 1e-5 m, translations of a
+  moving body keep nearly every frame; slow or resampled tracks lose most.)
 * **Skin** (the ``skin`` layer, when the scene has one) -- one mesh skinned to the SAME
   joint nodes with its own glTF ``skin`` (the binding's joints in its order, its inverse
   bind matrices; the joint node's world matrix is the contract's ``G_j = [R_j | start_j]``,
@@ -271,6 +281,12 @@ class _Buffer:
         """Unit normals ``[V, 3]`` as a NORMAL accessor of normalized int8 (KHR_mesh_
         quantization: 4 bytes a vertex, padded, instead of 12; within half a step, 1/254,
         of each component, about 0.4 degrees)."""
+        return self.int8_vectors(n)
+
+    def int8_vectors(self, n: np.ndarray) -> int:
+        """Vectors ``[V, 3]`` with components in ``[-1, 1]`` (normals, morph normal
+        deltas) as a vertex accessor of normalized int8, rounded to nearest
+        (KHR_mesh_quantization)."""
         import pygltflib as g
         q = np.zeros((len(n), 4), np.int8)
         q[:, :3] = np.clip(np.round(np.asarray(n, np.float64) * 127.0), -127, 127)
@@ -506,6 +522,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
     parts = [p for p in scene.parts if p.layer in layers]
     mesh_cache: dict[tuple, int] = {}
     base_cache: dict[tuple, tuple[int, int, int, list[int]]] = {}
+    stretch_cache: dict[tuple, tuple[int, int]] = {}    # a scale morph's targets
     # accessors whose rows are all one value (translation morph targets, a rigid bone's
     # joints and weights): per value one view, as long as the largest accessor on it,
     # written after the parts
@@ -615,18 +632,38 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         # node there carries the rotation, a child the scale, no translation track
         pivot = (_pivot_fit(world_rot, scl, world_t, rot_g, starts, verts, extra)
                  if thin and not axes and not _is_constant(t) else None)
+        # any other changing scale (a belly's) -> morph targets with normal deltas under
+        # a constant node scale; on a pivot, the share of the scale that moves the mesh
+        # node's offset c, (s / b - 1) c, rides on constant-displacement targets
+        smorph = (_scale_morph(scl, part.mesh.normals)
+                  if thin and not axes and not _is_constant(scl) else None)
+        c_steps: tuple[np.ndarray, tuple[int, ...], tuple[int, ...]] | None = None
+        c_still = 0.0
+        if smorph is not None and pivot is not None:
+            d_c = (scl / smorph.base - 1.0) * pivot[4]
+            still = 1e-10 / np.abs(smorph.base)          # (metres, through the node scale)
+            c_steps = _morph_steps(d_c, still)
+            if c_steps is None:
+                smorph = None
+            else:
+                c_still = float(np.linalg.norm(np.where(
+                    np.isin(np.arange(3), c_steps[1]), 0.0, np.ptp(d_c, axis=0) / 2)
+                    * np.abs(smorph.base)))
+        if smorph is not None:
+            node_scale = smorph.base.copy()
+        fixed_scale = bool(axes) or smorph is not None    # the node's scale is constant
+        node_s = np.broadcast_to(node_scale, scl.shape) if fixed_scale else scl
         # else a changing translation -> morph targets of constant displacements
         move = None
         if thin and pivot is None and not _is_constant(t):
             move = _translation_morph(
-                world_rot, world_t, np.broadcast_to(node_scale, scl.shape) if axes else scl,
-                rot_g, starts, extra,
+                world_rot, world_t, node_s, rot_g, starts, extra,
                 only=parent if _is_constant(rot.reshape(n_frames, -1)) else None)
             if move is not None:
-                node_s = np.broadcast_to(node_scale, scl.shape) if axes else scl
                 gain = np.stack([_step_value(s) * np.abs(node_s[:, a])
                                  for a, s in zip(move.axes, move.steps, strict=True)], 1)
-                if _rounding_error(move.weights, gain, move.axes) > MORPH_SHARE * quantize_m:
+                if (_rounding_error(move.weights, _axis_gain(gain, [(a,) for a in move.axes]))
+                        .max() > MORPH_SHARE * quantize_m):
                     move = None
         shift = np.zeros(3)
         offset: np.ndarray | None = None
@@ -634,7 +671,7 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         if pivot is not None:
             parent, rot, p_local, offset, shift, residual = pivot
             t = np.broadcast_to(p_local, t.shape)
-            budget = quantize_m - residual
+            budget = quantize_m - residual - c_still
         if move is not None:
             parent, rot, offset = move.parent, move.rot, move.offset
             t = np.broadcast_to(move.centre, t.shape)
@@ -644,28 +681,49 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
             parent_node = parent                     # joint j is node j (or -1: none)
         reach_v = verts + shift                      # the vertices about the pivot
         # morph weights in [0, 1] (Blender clamps shape keys to [0, 1] beyond the first
-        # frame's): the scale's (s / top) and the translation's; w_gain: metres a unit
-        # weight moves a vertex
-        w_cols, w_gain, w_axis = [], [], []
+        # frame's): the scale's (a tendon's s / top, a belly's (s / b - 1) / G), then the
+        # translation's (or a pivot's offset's); w_gain: metres a unit weight moves a
+        # vertex along each mesh axis
+        w_cols: list[np.ndarray] = []
+        w_gain: list[np.ndarray] = []
         extent = np.abs(verts).max(axis=0)
         for a in axes:
             top = node_scale[a]
             w_cols.append(scl[:, a] / top)
-            w_gain.append(np.full(n_frames, top * extent[a]))
-            w_axis.append(a)
+            w_gain.append(np.zeros((n_frames, 3)))
+            w_gain[-1][:, a] = top * extent[a]
+        if smorph is not None:
+            for grp, gain_g, w in zip(smorph.groups, smorph.gains, smorph.weights.T,
+                                      strict=True):
+                w_cols.append(w)
+                w_gain.append(np.zeros((n_frames, 3)))
+                w_gain[-1][:, list(grp)] = gain_g * np.abs(node_scale[list(grp)]) \
+                    * extent[list(grp)]
+        steps: tuple[tuple[int, int], ...] = ()
+        mesh_offset = shift
         if move is not None:
-            node_s = np.broadcast_to(node_scale, scl.shape) if axes else scl
+            steps = tuple(zip(move.axes, move.steps, strict=True))
             for a, s, w in zip(move.axes, move.steps, move.weights.T, strict=True):
                 w_cols.append(w)
-                w_gain.append(_step_value(s) * np.abs(node_s[:, a]))
-                w_axis.append(a)
+                w_gain.append(np.zeros((n_frames, 3)))
+                w_gain[-1][:, a] = _step_value(s) * np.abs(node_s[:, a])
+        elif c_steps is not None:
+            c_base, c_axes, c_idx = c_steps
+            steps = tuple(zip(c_axes, c_idx, strict=True))
+            mesh_offset = shift + c_base
+            for a, s in steps:
+                w_cols.append((d_c[:, a] - c_base[a]) / _step_value(s))
+                w_gain.append(np.zeros((n_frames, 3)))
+                w_gain[-1][:, a] = _step_value(s) * abs(node_scale[a])
         weights = np.stack(w_cols, axis=1) if w_cols else None
+        gains = np.stack(w_gain, axis=1) if w_gain else None
         # 16-bit weights' rounding comes off the budget first (the rotation gets its share
         # of the rest); float32 weights when it would take more than MORPH_SHARE
-        reserve, w_int16 = 0.0, False
+        reserve: float | np.ndarray = 0.0
+        w_int16 = False
         if weights is not None and thin:
-            reserve = _rounding_error(weights, np.stack(w_gain, axis=1), w_axis)
-            w_int16 = reserve <= MORPH_SHARE * budget
+            reserve = _rounding_error(weights, gains)                    # [F] metres
+            w_int16 = float(reserve.max()) <= MORPH_SHARE * budget
             reserve = reserve if w_int16 else 0.0
         q = _quats(rot)
         q_out: np.ndarray = q
@@ -674,7 +732,6 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                                        ROTATION_SHARE * (budget - reserve), offset)
             if q16 is not None:
                 q_out = q16
-        steps = tuple(zip(move.axes, move.steps, strict=True)) if move is not None else ()
         key = (verts.astype(np.float32).tobytes(), faces.astype(np.int64).tobytes(),
                np.asarray(part.mesh.normals, dtype=np.float32).tobytes(), part.tissue, axes)
         if key not in base_cache:      # positions, normals, indices, scale targets
@@ -690,18 +747,34 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                 buf.accessor(base, "VEC3", target=_ARRAY_BUFFER, minmax=True),
                 buf.normals(_unit_normals(part.mesh.normals)),
                 indices(faces, len(verts)), scale_targets)
-        if (key, steps) not in mesh_cache:
+        spec = smorph.spec if smorph is not None else ()
+        if (key, spec, steps) not in mesh_cache:
             pos, nrm, ind, scale_targets = base_cache[key]
             targets = [g.Attributes(POSITION=acc) for acc in scale_targets]
-            targets += [g.Attributes(POSITION=step_target(a, s, len(verts)))
+            if spec:        # stretch targets (shared by every part of that mesh and gain)
+                deltas = _scale_morph_normals(part.mesh.normals, smorph.groups,
+                                              smorph.gains)
+                for k, (grp, gain_g) in enumerate(spec):
+                    if (key, grp, gain_g) not in stretch_cache:
+                        d = np.zeros_like(verts)
+                        d[:, list(grp)] = gain_g * verts[:, list(grp)]
+                        stretch_cache[key, grp, gain_g] = (
+                            buf.accessor(d, "VEC3", target=_ARRAY_BUFFER, minmax=True),
+                            buf.int8_vectors(deltas[k]))
+                    p_acc, n_acc = stretch_cache[key, grp, gain_g]
+                    targets.append(g.Attributes(POSITION=p_acc, NORMAL=n_acc))
+            # with normal deltas in some target every target has one (three.js takes a
+            # missing one's place with the base normals)
+            zero = constant_rows((0, 0, 0), _BYTE, True, len(verts), False) if spec else None
+            targets += [g.Attributes(POSITION=step_target(a, s, len(verts)), NORMAL=zero)
                         for a, s in steps]
             gltf.meshes.append(g.Mesh(
                 name=f"{part.tissue}-mesh-{len(mesh_cache)}",
                 primitives=[g.Primitive(attributes=g.Attributes(POSITION=pos, NORMAL=nrm),
                                         indices=ind, material=material(part.tissue),
                                         targets=targets or None)]))
-            mesh_cache[key, steps] = len(gltf.meshes) - 1
-        mesh_index = mesh_cache[key, steps]
+            mesh_cache[key, spec, steps] = len(gltf.meshes) - 1
+        mesh_index = mesh_cache[key, spec, steps]
         name = _node_name(part.name, used_names)
         if move is not None:   # node (translation, rotation, scale) -> mesh at the base
             gltf.nodes.append(_node_with_weights()(
@@ -721,8 +794,10 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                 weights=None if weights is None else [float(x) for x in weights[0]]))
             idx = top_node = scale_node = len(gltf.nodes) - 1
         else:   # pivot (translation, rotation) -> scale node (offset, scale) -> mesh
-            gltf.nodes.append(g.Node(name=name, mesh=mesh_index,
-                                     translation=[float(x) for x in shift], extras=extras))
+            gltf.nodes.append(_node_with_weights()(
+                name=name, mesh=mesh_index, translation=[float(x) for x in mesh_offset],
+                extras=extras,
+                weights=None if weights is None else [float(x) for x in weights[0]]))
             idx = len(gltf.nodes) - 1
             gltf.nodes.append(g.Node(name=_node_name(f"{name}-scale", used_names),
                                      translation=[float(x) for x in offset],
@@ -737,14 +812,13 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
         if thin:
             keys, weights = _thin_part_tracks(
                 times, t, rot, q_out, scl, reach_v, budget, offset, weights=weights,
-                w_gain=None if weights is None else np.stack(w_gain, axis=1),
-                w_axis=w_axis, node_scl=None if axes else scl, reserve=reserve,
+                w_gain=gains, node_scl=None if fixed_scale else scl, reserve=reserve,
                 w_int16=w_int16,
                 morph_d=None if move is None else move.d)
         first_track = len(tracks)
         add_track(top_node, "translation", t, keys["t"])
         add_track(top_node, "rotation", q_out, keys["r"])
-        if not axes:
+        if not fixed_scale:
             add_track(scale_node, "scale", scl, keys["s"])
         if weights is not None:
             add_track(idx, "weights", weights, keys["w"])
@@ -1258,13 +1332,27 @@ def _translation_morph(rot: np.ndarray, trans: np.ndarray, scale: np.ndarray,
     q = rot_gt[:, k] @ rot                                             # [F, 3, 3]
     offset = np.einsum("fji,fj->fi", q, local_t[:, k] - mid[k])        # Q^T (t - c)
     d = offset / scale
+    fit = _morph_steps(d, np.full(3, 1e-12 * max(float(np.abs(d).max()), 1.0)))
+    if fit is None:
+        return None
+    base, axes, steps = fit
+    return _TranslationMorph(k - 1, q, mid[k], offset, d, base, axes, steps)
+
+
+def _morph_steps(d: np.ndarray, still: np.ndarray
+                 ) -> tuple[np.ndarray, tuple[int, ...], tuple[int, ...]] | None:
+    """A displacement ``d`` ``[F, 3]`` (mesh units) as a constant ``base`` ``[3]`` plus
+    one :data:`MORPH_STEPS` target per moving axis (the smallest that holds its span,
+    ``base`` centring it), weights ``(d - base) / value`` in ``[0, 1]``: ``(base, axes,
+    steps)``, or None when a span needs more than the largest step.  An axis whose span
+    is at most ``still[a]`` does not move (``base`` holds its midpoint)."""
     lo, hi = d.min(axis=0), d.max(axis=0)
     span = hi - lo
     values = np.array([_step_value(s) for s in range(len(MORPH_STEPS))])
     axes, steps = [], []
     base = 0.5 * (lo + hi)                   # an axis that does not move: its constant
     for a in range(3):
-        if span[a] <= 1e-12 * max(float(np.abs(d).max()), 1.0):
+        if span[a] <= still[a]:
             continue
         fits = np.flatnonzero(values >= span[a])
         if not len(fits):
@@ -1272,7 +1360,110 @@ def _translation_morph(rot: np.ndarray, trans: np.ndarray, scale: np.ndarray,
         axes.append(a)
         steps.append(int(fits[0]))
         base[a] -= 0.5 * values[fits[0]]
-    return _TranslationMorph(k - 1, q, mid[k], offset, d, base, tuple(axes), tuple(steps))
+    return base, tuple(axes), tuple(steps)
+
+
+#: the stretches a scale morph target may carry (the smallest at least the part's
+#: largest relative growth ``s_max / s_min - 1`` on its axes; few, so parts share
+#: targets; a larger growth keeps its scale track: beyond 1 the normal deltas no longer
+#: fit normalized int8)
+SCALE_MORPH_GAINS = (1.0 / 16.0, 0.25, 1.0)
+#: the most (degrees) a scale morph's linear normal deltas (and their int8 rounding) may
+#: turn a played-back normal from the one a scale track plays (the same int8 normal
+#: under the true scale); else the part keeps its scale track
+SCALE_MORPH_NORMAL_DEG = 2.0
+
+
+@dataclass(frozen=True)
+class _ScaleMorph:
+    """A part's changing scale carried by morph targets (see :func:`_scale_morph`)."""
+
+    base: np.ndarray                  # [3] the node's constant scale
+    groups: tuple[tuple[int, ...], ...]   # the mesh axes each target stretches
+    gains: tuple[float, ...]          # each target's stretch G (of SCALE_MORPH_GAINS)
+    weights: np.ndarray               # [F, k] in [0, 1]
+    normal_deg: float                 # the largest normal error (degrees)
+
+    @property
+    def spec(self) -> tuple:
+        return tuple(zip(self.groups, self.gains, strict=True))
+
+
+def _scale_morph_normals(normals: np.ndarray, groups: Sequence[Sequence[int]],
+                         gains: Sequence[float]) -> np.ndarray:
+    """``[k, V, 3]`` the NORMAL deltas of scale targets: target ``k`` stretches the mesh
+    axes ``groups[k]`` by ``1 + w G`` (``G = gains[k]``); a normal of the stretched mesh
+    is ``n / f`` (per axis), the same direction as ``n`` times the other groups'
+    stretches on each axis, whose first order in the weights is ``n + sum_k w_k G_k n``
+    off the axes of group ``k`` (exact with one or two groups)."""
+    n = _unit_normals(normals)
+    out = np.empty((len(groups), *n.shape))
+    for k, (axes, gain) in enumerate(zip(groups, gains, strict=True)):
+        off = np.ones(3)
+        off[list(axes)] = 0.0
+        out[k] = gain * n * off
+    return out
+
+
+def _scale_morph(scl: np.ndarray, normals: np.ndarray) -> _ScaleMorph | None:
+    """A part's changing scale ``scl`` ``[F, 3]`` as morph targets under a constant node
+    scale ``b`` (on each changing axis the value of smallest magnitude): the mesh axes
+    whose ratio ``s / b`` is the same in every frame form one group, stretched by one
+    target ``G (v . e_a) e_a`` on its axes with weight ``(s / b - 1) / G`` in ``[0, 1]``
+    -- positions are linear in the scale, so they are reproduced up to the weights'
+    rounding -- and NORMAL deltas :func:`_scale_morph_normals`.  None when an axis
+    changes sign or reaches 0, a growth needs a gain above the largest of
+    :data:`SCALE_MORPH_GAINS`, or the played-back normals (int8 base and deltas, as a
+    client decodes them, then the node's normal matrix) turn more than
+    :data:`SCALE_MORPH_NORMAL_DEG` in some frame from those a scale track plays (the
+    int8 base under the true scale; measured on every vertex)."""
+    varying = [a for a in range(3) if not _is_constant(scl[:, a], CONSTANT_TOLERANCE)]
+    if not varying:
+        return None
+    mag = np.abs(scl)
+    if np.any(mag[:, varying].min(axis=0) <= 1e-9 * max(float(mag.max()), 1e-300)) \
+            or np.any(np.ptp(np.sign(scl[:, varying]), axis=0) != 0):
+        return None
+    base = scl[0].copy()
+    low = np.argmin(mag, axis=0)
+    base[varying] = scl[low[varying], varying]
+    ratio = scl / base                                                     # >= 1 on varying
+    groups: list[list[int]] = []
+    for a in varying:
+        for g in groups:
+            if np.all(np.abs(ratio[:, a] - ratio[:, g[0]]) <= 1e-12):
+                g.append(a)
+                break
+        else:
+            groups.append([a])
+    gains, cols = [], []
+    for g in groups:
+        grow = float(ratio[:, g[0]].max() - 1.0)
+        fits = [x for x in SCALE_MORPH_GAINS if x >= grow]
+        if not fits:
+            return None
+        gain = float(fits[0])
+        gains.append(gain)
+        cols.append(np.clip((ratio[:, g[0]] - 1.0) / gain, 0.0, 1.0))
+    weights = np.stack(cols, axis=1)
+    groups_t = tuple(tuple(g) for g in groups)
+    # the normals a client plays back: int8 base plus int8 deltas times the 16-bit
+    # weights, through the node's normal matrix diag(1 / b); against the same int8 base
+    # through the true scale (what a scale track plays), in chunks of frames
+    n8 = np.round(_unit_normals(normals) * 127.0) / 127.0
+    deltas = np.round(_scale_morph_normals(normals, groups_t, gains) * 127.0) / 127.0
+    w16 = _uint16_weights(weights) / 65535.0
+    worst = 1.0
+    for lo in range(0, len(scl), 256):
+        played = (n8[None] + np.einsum("fk,kvi->fvi", w16[lo:lo + 256], deltas)) / base
+        track = n8[None] / scl[lo:lo + 256, None, :]
+        cos = np.sum(played * track, axis=2) / (np.linalg.norm(played, axis=2)
+                                                * np.linalg.norm(track, axis=2))
+        worst = min(worst, float(cos.min()))
+    deg = float(np.degrees(np.arccos(np.clip(worst, -1.0, 1.0))))
+    if deg > SCALE_MORPH_NORMAL_DEG:
+        return None
+    return _ScaleMorph(base, groups_t, tuple(gains), weights, deg)
 
 
 def _rotation_and_scale(part: Part, path: str | None) -> tuple[np.ndarray, np.ndarray]:
@@ -1361,10 +1552,11 @@ def _quat_to_matrix_raw(q: np.ndarray) -> np.ndarray:
 
 
 def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts: np.ndarray,
-                         budget_m: float, offset: np.ndarray | None = None
+                         budget_m: float | np.ndarray, offset: np.ndarray | None = None
                          ) -> np.ndarray | None:
     """``[F, 4]`` int16 (normalized) quaternions for ``q``, or None if some vertex would
-    move by more than ``budget_m`` metres in some frame (measured on every vertex, the
+    move by more than ``budget_m`` metres (or ``[F]``, per frame) in some frame (measured
+    on every vertex, the
     stored rotation used un-normalized, the worst a client may do, and normalized).
     Each component is rounded to nearest or one step off, whichever of the 81 choices
     moves the mesh's extreme vertices (the farthest from the node and the extremes along
@@ -1394,7 +1586,7 @@ def _quantized_rotations(q: np.ndarray, rot: np.ndarray, scl: np.ndarray, verts:
     xt = np.swapaxes(x, 1, 2)                                            # [F, 3, V]
     moved = np.maximum(np.sum((raw[frames, best] @ xt) ** 2, axis=1),
                        np.sum((unit[frames, best] @ xt) ** 2, axis=1))    # [F, V] (m^2)
-    if float(np.sqrt(moved.max())) > budget_m:
+    if np.any(np.sqrt(moved.max(axis=1)) > budget_m):
         return None
     return cand[frames, best].astype(np.int16)
 
@@ -1419,12 +1611,22 @@ def _uint16_weights(weights: np.ndarray) -> np.ndarray:
     return np.round(np.clip(weights, 0.0, 1.0) * 65535.0).astype(np.uint16)
 
 
-def _rounding_error(weights: np.ndarray, gain: np.ndarray, axis: Sequence[int]) -> float:
-    """The most (metres) 16-bit rounding of morph ``weights`` ``[F, k]`` moves a vertex:
-    weight ``k`` moves it along mesh axis ``axis[k]`` by ``gain[:, k]`` metres a unit."""
-    dw = np.abs(_uint16_weights(weights) / 65535.0 - weights) * gain         # [F, k]
-    onto = (np.asarray(axis)[:, None] == np.arange(3)[None, :]).astype(np.float64)
-    return float(np.linalg.norm(dw @ onto, axis=1).max())
+def _rounding_error(weights: np.ndarray, gain: np.ndarray) -> np.ndarray:
+    """``[F]`` the most (metres) 16-bit rounding of morph ``weights`` ``[F, k]`` moves a
+    vertex in each frame: a unit of weight ``k`` moves it by at most ``gain[:, k, a]``
+    metres along mesh axis ``a`` (``gain`` ``[F, k, 3]``, see :func:`_axis_gain`)."""
+    dw = np.abs(_uint16_weights(weights) / 65535.0 - weights)                 # [F, k]
+    return np.linalg.norm(np.einsum("fk,fka->fa", dw, gain), axis=1)
+
+
+def _axis_gain(gain: np.ndarray, axes: Sequence[Sequence[int]]) -> np.ndarray:
+    """``[F, k, 3]`` per-axis gains (metres a unit weight) of ``k`` weights: weight ``k``
+    moves a vertex by at most ``gain[:, k]`` metres (``[F, k]``) along each of the mesh
+    axes ``axes[k]``."""
+    onto = np.zeros((len(axes), 3))
+    for k, a in enumerate(axes):
+        onto[k, list(a)] = 1.0
+    return np.asarray(gain, dtype=np.float64)[:, :, None] * onto[None]
 
 
 def _rotation_distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
@@ -1435,37 +1637,41 @@ def _rotation_distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     return 2.0 * c * np.sqrt(np.maximum(1.0 - 0.25 * c * c, 0.0))
 
 
-def _key_frames(n: int, error_of, budget: float) -> tuple[np.ndarray, float]:
+def _key_frames(n: int, error_of, budget: float | np.ndarray, per_frame: bool = False
+                ) -> tuple[np.ndarray, float | np.ndarray]:
     """The frames to keep as LINEAR keys of a track over ``n`` frames so that
     ``error_of(keys)`` (``[n]`` per-frame error, metres, of the track interpolated between
-    ``keys``) stays within ``budget``: starting from the first and last frame, each
-    segment still over budget gets its worst frame as a new key (and, after a few
-    rounds, its midpoint too, so the rounds are O(log n)); vectorised over frames.
-    Returns ``(keys, worst error)`` (a key's own error, its stored value's rounding, is
-    not refined away: the worst error may exceed ``budget`` there)."""
+    ``keys``) stays within ``budget`` (metres, or ``[n]`` per frame): starting from the
+    first and last frame, each segment still over budget gets its worst frame as a new
+    key (and, after a few rounds, its midpoint too, so the rounds are O(log n));
+    vectorised over frames.  Returns ``(keys, worst error)`` -- the error ``[n]`` of
+    every frame when ``per_frame`` -- (a key's own error, its stored value's rounding, is
+    not refined away: the error may exceed ``budget`` there)."""
+    limit = np.broadcast_to(np.asarray(budget, dtype=np.float64), (n,))
     keys = np.array([0, n - 1]) if n > 1 else np.array([0])
     frames = np.arange(n)
     for round_ in range(64):
         e = error_of(keys)
+        over = e - limit
         off_key = np.ones(n, bool)
         off_key[keys] = False
-        if n < 3 or not np.any(e[off_key] > budget):
+        if n < 3 or not np.any(over[off_key] > 0):
             break
         seg = np.clip(np.searchsorted(keys, frames, side="right") - 1, 0, len(keys) - 2)
-        between = e.copy()
+        between = over.copy()
         between[keys] = -np.inf                   # a key's own error is its stored value's
         seg_max = np.maximum.reduceat(between, keys[:-1])
-        bad = (seg_max[seg] > budget) & (between == seg_max[seg])
+        bad = (seg_max[seg] > 0) & (between == seg_max[seg])
         _, first = np.unique(seg[bad], return_index=True)
         new = frames[bad][first]
         if round_ >= 4:
-            bad_seg = np.flatnonzero(seg_max > budget)
+            bad_seg = np.flatnonzero(seg_max > 0)
             new = np.concatenate([new, (keys[bad_seg] + keys[bad_seg + 1]) // 2])
         new = np.setdiff1d(new, keys)
         if not len(new):
             break
         keys = np.union1d(keys, new)
-    return keys, float(e.max())
+    return keys, (e if per_frame else float(e.max()))
 
 
 def _between(times: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray,
@@ -1507,29 +1713,32 @@ def _slerp_keys(times: np.ndarray, keys: np.ndarray, q: np.ndarray) -> np.ndarra
 def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: np.ndarray,
                       scl: np.ndarray | None, verts: np.ndarray, budget_m: float,
                       offset: np.ndarray | None = None, weights: np.ndarray | None = None,
-                      w_gain: np.ndarray | None = None, w_axis: Sequence[int] = (),
+                      w_gain: np.ndarray | None = None,
                       node_scl: np.ndarray | None = None, morph_d: np.ndarray | None = None,
-                      reserve: float = 0.0, w_int16: bool = False
+                      reserve: float | np.ndarray = 0.0, w_int16: bool = False
                       ) -> tuple[dict[str, np.ndarray | None], np.ndarray | None]:
     """Key frames of a part's translation ``"t"``, rotation ``"r"``, scale ``"s"`` and
     morph weights ``"w"`` tracks such that LINEAR playback moves no vertex by more than
-    ``budget_m`` metres in any frame: the rotation gets :data:`ROTATION_SHARE` of the
-    budget less ``reserve`` (the int16 weights' rounding; its error is its stored value
+    ``budget_m`` metres in any frame, each frame's budget shared in turn: the rotation
+    gets :data:`ROTATION_SHARE` of the budget less ``reserve`` (the 16-bit weights'
+    rounding that frame, metres, ``[F]`` or a number; its error is its stored value
     against the true ``rot`` ``dM``, bounded by the smaller of ``|dM|_2`` times the
     part's reach and ``sum_i |dM e_i|`` times its extent along axis ``i`` that frame,
     plus the int16 rounding for a client that does not renormalise, times the reach),
-    the translation half of what the rotation left, the weights (half of the rest when a
-    scale track follows, else all of it, and never less than ``reserve``) and the scale
-    what remains (per-axis error times the mesh's extent on it).
+    the translation half of what the rotation and ``reserve`` leave, the weights (half
+    of the rest when a scale track follows, else all of it -- never less than
+    ``reserve``) and the scale what remains (per-axis error times the mesh's extent on
+    it).
 
     ``scl`` ``[F, 3]``: the part's scale (the vertices' size in the rotated frame);
     ``node_scl``: the node's scale track when there is one (None: a constant scale).
-    ``weights`` ``[F, k]`` in ``[0, 1]``: the morph weights, each moving the vertices
-    along mesh axis ``w_axis[k]`` by at most ``w_gain[:, k]`` metres a unit weight
-    (``[F, k]``); normalized uint16 when ``w_int16``, else float.  ``morph_d`` ``[F, 3]``
-    (mesh units): a translation morph's displacement, which the node scale multiplies
-    too.  ``offset``: as for :func:`_quantized_rotations` (a pivot's offset is not
-    scaled: the scale's error moves ``verts``, already shifted).  A track keeps every
+    ``weights`` ``[F, k]`` in ``[0, 1]``: the morph weights, a unit of weight ``k``
+    moving the vertices by at most ``w_gain[:, k, a]`` metres along mesh axis ``a``
+    (``[F, k, 3]``, :func:`_axis_gain`); normalized uint16 when ``w_int16``, else
+    float.  ``morph_d`` ``[F, 3]`` (mesh units): a translation morph's displacement,
+    which the node scale multiplies too.  ``offset``: as for
+    :func:`_quantized_rotations` (a pivot's offset is not scaled: the scale's error
+    moves ``verts``, already shifted).  A track keeps every
     frame (None) when its own key times would cost more bytes than the keys it drops.
     Returns ``(keys per track, the weights to write)``."""
     n = len(t)
@@ -1559,23 +1768,25 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
         cols = np.sum(np.linalg.norm(d, axis=1) * span, axis=1)
         return np.minimum(_rotation_distance(qi, q_true) * reach, cols) + raw_dev * reach
 
-    keys_r, e_r = _key_frames(n, rot_error, ROTATION_SHARE * (budget_m - reserve))
+    # per-frame budgets: a frame's errors add up to at most budget_m (the rotation's own
+    # int16 rounding at a key is within its share: _quantized_rotations checked it)
+    reserve = np.broadcast_to(np.asarray(reserve, dtype=np.float64), (n,))
+    keys_r, e_r = _key_frames(n, rot_error, ROTATION_SHARE * (budget_m - reserve),
+                              per_frame=True)
     t32 = t.astype(np.float32).astype(np.float64)
     keys_t, e_t = _key_frames(n, lambda k: np.linalg.norm(_lerp_keys(times, k, t32) - t,
                                                           axis=1),
-                              max(budget_m - e_r, 0.0) / 2)
-    rest = max(budget_m - e_r - e_t, 0.0)
-    keys_w, e_w, w_size = None, 0.0, 0
+                              np.maximum(budget_m - e_r - reserve, 0.0) / 2, per_frame=True)
+    rest = np.maximum(budget_m - e_r - e_t, 0.0)                                   # [F]
+    keys_w, e_w, w_size = None, np.zeros(n), 0
     if weights is not None:
-        axis = np.asarray(w_axis, dtype=int)
-        onto = (axis[:, None] == np.arange(3)[None, :]).astype(np.float64)  # [k, 3]
-        share = max(rest / 2 if node_scl is not None else rest, reserve)
+        share = np.maximum(rest / 2 if node_scl is not None else rest, reserve)
         exact = weights
 
         def weight_error(stored: np.ndarray):
             def error_of(keys: np.ndarray) -> np.ndarray:
-                d = np.abs(_lerp_keys(times, keys, stored) - exact) * w_gain       # [F, k]
-                return np.linalg.norm(d @ onto, axis=1)
+                d = np.abs(_lerp_keys(times, keys, stored) - exact)               # [F, k]
+                return np.linalg.norm(np.einsum("fk,fka->fa", d, w_gain), axis=1)
             return error_of
 
         if w_int16:
@@ -1584,7 +1795,7 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
         else:
             w16, w32, w_size = weights, weights.astype(np.float32).astype(np.float64), \
                 4 * weights.shape[1]
-        keys_w, e_w = _key_frames(n, weight_error(w32), share)
+        keys_w, e_w = _key_frames(n, weight_error(w32), share, per_frame=True)
         weights = w16
     keys_s = None
     if node_scl is not None:
@@ -1594,7 +1805,7 @@ def _thin_part_tracks(times: np.ndarray, t: np.ndarray, rot: np.ndarray, q_out: 
         def scale_error(keys: np.ndarray) -> np.ndarray:
             return np.linalg.norm((_lerp_keys(times, keys, s32) - node_scl) * ext, axis=1)
 
-        keys_s, _ = _key_frames(n, scale_error, max(rest - e_w, 0.0))
+        keys_s, _ = _key_frames(n, scale_error, np.maximum(rest - e_w, 0.0))
 
     def worth(keys: np.ndarray | None, size: int) -> np.ndarray | None:
         return keys if keys is not None and (size + 4) * len(keys) < size * n else None
