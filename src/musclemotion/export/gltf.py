@@ -1364,10 +1364,12 @@ def _morph_steps(d: np.ndarray, still: np.ndarray
 
 
 #: the stretches a scale morph target may carry (the smallest at least the part's
-#: largest relative growth ``s_max / s_min - 1`` on its axes; few, so parts share
-#: targets; a larger growth keeps its scale track: beyond 1 the normal deltas no longer
-#: fit normalized int8)
-SCALE_MORPH_GAINS = (1.0 / 16.0, 0.25, 1.0)
+#: largest relative growth ``s_max / s_min - 1`` on its axes): two, so parts share
+#: targets (on CMU 05_02, 1000 frames: 7.93 MB with these; 7.94 with 1 alone, whose
+#: coarser weights cost int16 rotations, 7.95 with 1/4 and 1, 7.97 with 1/16, 1/4 and 1,
+#: whose targets cost more than their finer weights save); a larger growth keeps its
+#: scale track (beyond 1 the normal deltas no longer fit normalized int8)
+SCALE_MORPH_GAINS = (0.5, 1.0)
 #: the most (degrees) a scale morph's linear normal deltas (and their int8 rounding) may
 #: turn a played-back normal from the one a scale track plays (the same int8 normal
 #: under the true scale); else the part keeps its scale track
