@@ -765,7 +765,8 @@ def _build(scene: Scene, layers: Sequence[str] | None, keep_constant: bool,
                     targets.append(g.Attributes(POSITION=p_acc, NORMAL=n_acc))
             # with normal deltas in some target every target has one (three.js takes a
             # missing one's place with the base normals)
-            zero = constant_rows((0, 0, 0), _BYTE, True, len(verts), False) if spec else None
+            zero = (constant_rows((0, 0, 0), _BYTE, True, len(verts), False)
+                    if spec and steps else None)
             targets += [g.Attributes(POSITION=step_target(a, s, len(verts)), NORMAL=zero)
                         for a, s in steps]
             gltf.meshes.append(g.Mesh(
