@@ -14,6 +14,7 @@ with ``R_j = poses.rotations[:, j]`` and ``p_j = poses.starts[:, j]`` in metres.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -185,8 +186,37 @@ def vertex_normals(binding: SkinBinding, vertices: np.ndarray,
     return out
 
 
+def _enclosed(binding: SkinBinding, poses: Poses, states: Any, anatomy: Any,
+              x: np.ndarray, copy: bool) -> np.ndarray:
+    """``x [F, V, 3]`` with its vertices pushed out of the bone and muscle proxies
+    (:mod:`musclemotion.skin.enclose`) along its normals, per chunk of frames; ``copy``:
+    ``x`` is shared and may not be changed in place."""
+    from .enclose import enclosure_proxies, enclosure_push
+    pr = enclosure_proxies(binding)
+    if pr is None or not len(pr.vertices):
+        return x
+    if states is None:
+        from ..geometry.build import layered_muscle_states
+        states = layered_muscle_states(binding.skeleton, poses, poses.times_s,
+                                       anatomy=anatomy)
+    if anatomy is None:
+        from ..anatomy import pose_anatomy
+        anatomy = pose_anatomy(binding.skeleton, poses, binding.calibration)
+    out = x.copy() if copy else x
+    for a in range(0, poses.n_frames, _CHUNK):
+        sl = slice(a, a + _CHUNK)
+        n_at = vertex_normals(binding, out[sl], only=pr.vertices)            # [f, U, 3]
+        anat = SimpleNamespace(origins={k: v[sl] for k, v in anatomy.origins.items()},
+                               rotations={k: v[sl] for k, v in anatomy.rotations.items()})
+        push = enclosure_push(binding, poses.select(sl), states.select(sl), anat, out[sl],
+                              n_at)
+        out[sl, pr.vertices] += (push[..., None] * n_at).astype(out.dtype)
+    return out
+
+
 def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
-                states: Any = None, quality: str = "fast") -> SkinFrames:
+                states: Any = None, quality: str = "fast", enclose: bool = True
+                ) -> SkinFrames:
     """The skin of ``binding`` in every frame of ``poses`` (forward kinematics of the
     binding's skeleton, any unit).
 
@@ -196,7 +226,9 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     here from ``anatomy``/``poses`` when not given; skipped when the binding has no
     anchors) -> with ``quality="high"``, each limb joint region's and then the body's
     volume restored along the normals
-    (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.
+    (:func:`musclemotion.skin.implicit.joint_correction`) -> with ``enclose`` (default),
+    the skin pushed out along its normals wherever a bone or muscle proxy got out of it
+    (:mod:`musclemotion.skin.enclose`) -> normals.
     """
     if quality not in QUALITIES:
         raise MusclemotionError(f"skin quality must be one of {', '.join(QUALITIES)}, "
@@ -227,6 +259,8 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
         x = np.concatenate([joint_correction(binding, poses.select(slice(a, a + _CHUNK)),
                                              x[a:a + _CHUNK])
                             for a in range(0, poses.n_frames, _CHUNK)])
+    if enclose:
+        x = _enclosed(binding, poses, states, anatomy, x, x is x_lbs)
     normals = vertex_normals(binding, x)
     return SkinFrames(vertices_m=x.astype(np.float32, copy=False),
                       lbs_vertices_m=x_lbs.astype(np.float32, copy=False),
