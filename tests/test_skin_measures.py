@@ -98,8 +98,9 @@ def take(sample, binding):
 @pytest.mark.xfail(strict=True, reason=(
     "measured: worst frame 95.35% inside, 25.6 mm outside (every 8th frame of the "
     "sample; the arms raised 120 deg: deltoids, scapulae, ribs out of the LBS shoulder, as "
-    "LBS 95.34%; 98.74% when the push-out inflated the limbs by up to 10 cm); target "
-    ">= 99.9%, <= 2 mm"))
+    "LBS 95.34%; 98.74% when the push-out inflated the limbs by up to 10 cm; 97.49% / "
+    "19.9 mm with the opt-in enclose=True, left out of the default as glTF's morph "
+    "targets miss it by 15 mm); target >= 99.9%, <= 2 mm"))
 def test_enclosure_per_frame_on_the_sample(binding, take):
     scene, out = take
     worst_in, worst_out = 1.0, 0.0
@@ -114,6 +115,64 @@ def test_enclosure_per_frame_on_the_sample(binding, take):
           f"farthest outside {worst_out:.2f} mm")
     assert worst_in >= 0.999
     assert worst_out <= 2.0
+
+
+def worst_enclosure(scene, out) -> tuple[float, float]:
+    """Measure 2 per frame: (worst frame's share of inner points inside, farthest outside
+    mm)."""
+    worst_in, worst_out = 1.0, 0.0
+    for t in range(out.n_frames):
+        q = inner_points(scene, t)
+        w = winding(out.vertices_m[t], out.faces, q)
+        outside = q[w < 0.5]
+        far = depth_mm(out.vertices_m[t], out.faces, outside).min() if len(outside) else 0.0
+        worst_in, worst_out = min(worst_in, float(np.mean(w >= 0.5))), max(worst_out, -far)
+    return worst_in, worst_out
+
+
+@pytest.fixture(scope="module")
+def enclosed_take(sample, binding, take):
+    """The sample take (every 8th frame) with the enclosure push (``enclose=True``)."""
+    sk, motion = sample
+    scene, _ = take
+    m = motion.select(np.arange(0, motion.n_frames, 8))
+    poses = forward_kinematics(sk, m, units="m")
+    return deform_skin(binding, poses, states=scene.muscle_states, enclose=True)
+
+
+def test_enclosure_push_lets_fewer_parts_out(take, enclosed_take):
+    """``enclose=True`` (fast): the worst frame of the sample has at least 1.5 points
+    more of its bone and muscle vertices inside than without it, and none as far out
+    (measured 95.35% -> 97.49%, 25.6 -> 19.9 mm; the rest lie in the LBS shoulder's
+    folds, where the skin is inside out and pushing its vertices out of the deltoids
+    does not unfold it)."""
+    scene, plain = take
+    before = worst_enclosure(scene, plain)
+    after = worst_enclosure(scene, enclosed_take)
+    print(f"\nmeasure 2 per frame, enclose=True: worst frame {100 * after[0]:.3f}% inside, "
+          f"farthest outside {after[1]:.2f} mm (without: {100 * before[0]:.3f}%, "
+          f"{before[1]:.2f} mm)")
+    assert after[0] >= before[0] + 0.015
+    assert after[1] < before[1] - 2.0
+
+
+def test_enclosure_push_moves_nothing_at_bind(binding):
+    """The proxies' rooms are their bind clearances: the bind pose is not moved."""
+    out = deform_skin(binding, binding.bind_poses, enclose=True)
+    plain = deform_skin(binding, binding.bind_poses)
+    assert np.abs(out.vertices_m - plain.vertices_m).max() < 1e-6
+
+
+def test_no_popping_with_the_enclosure_push(binding, sample):
+    """Measure 10 for ``enclose=True``: its pushes are continuous in the pose and
+    saturate, so no vertex jumps more than 3x plain LBS's largest second difference."""
+    sk, motion = sample
+    out = deform_skin(binding, forward_kinematics(sk, motion, units="m"), enclose=True)
+    skin = M.max_second_difference(out.vertices_m)
+    lbs = M.max_second_difference(out.lbs_vertices_m)
+    print(f"\nmeasure 10 (enclose=True): largest second difference {1000 * skin:.2f} mm, "
+          f"LBS {1000 * lbs:.2f} mm ({skin / lbs:.2f}x)")
+    assert skin <= 3.0 * lbs
 
 
 @pytest.mark.xfail(strict=True, reason=(

@@ -191,7 +191,7 @@ def _enclosed(binding: SkinBinding, poses: Poses, states: Any, anatomy: Any,
     """``x [F, V, 3]`` with its vertices pushed out of the bone and muscle proxies
     (:mod:`musclemotion.skin.enclose`) along its normals, per chunk of frames; ``copy``:
     ``x`` is shared and may not be changed in place."""
-    from .enclose import enclosure_proxies, enclosure_push
+    from .enclose import enclosure_proxies, enclosure_push, spread_push
     pr = enclosure_proxies(binding)
     if pr is None or not len(pr.vertices):
         return x
@@ -208,14 +208,14 @@ def _enclosed(binding: SkinBinding, poses: Poses, states: Any, anatomy: Any,
         n_at = vertex_normals(binding, out[sl], only=pr.vertices)            # [f, U, 3]
         anat = SimpleNamespace(origins={k: v[sl] for k, v in anatomy.origins.items()},
                                rotations={k: v[sl] for k, v in anatomy.rotations.items()})
-        push = enclosure_push(binding, poses.select(sl), states.select(sl), anat, out[sl],
-                              n_at)
+        push = spread_push(binding, enclosure_push(binding, poses.select(sl),
+                                                   states.select(sl), anat, out[sl], n_at))
         out[sl, pr.vertices] += (push[..., None] * n_at).astype(out.dtype)
     return out
 
 
 def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
-                states: Any = None, quality: str = "fast", enclose: bool = True
+                states: Any = None, quality: str = "fast", enclose: bool = False
                 ) -> SkinFrames:
     """The skin of ``binding`` in every frame of ``poses`` (forward kinematics of the
     binding's skeleton, any unit).
@@ -224,11 +224,12 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     rides on it and bulges with it: :func:`musclemotion.skin.fit.muscle_correction`; needs
     ``states``, the :class:`~musclemotion.muscles.MuscleStates` of these poses, computed
     here from ``anatomy``/``poses`` when not given; skipped when the binding has no
-    anchors) -> with ``quality="high"``, each limb joint region's and then the body's
-    volume restored along the normals
-    (:func:`musclemotion.skin.implicit.joint_correction`) -> with ``enclose`` (default),
-    the skin pushed out along its normals wherever a bone or muscle proxy got out of it
-    (:mod:`musclemotion.skin.enclose`) -> normals.
+    anchors) -> with ``enclose`` (off by default: the glTF's 32 morph targets miss it by
+    up to 15 mm; only bindings pushed out over their bones and muscles, those with
+    anchors), the skin pushed out along its normals wherever a bone
+    or muscle proxy got out of it (:mod:`musclemotion.skin.enclose`) -> with
+    ``quality="high"``, each limb joint region's and then the body's volume restored
+    along the normals (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.
     """
     if quality not in QUALITIES:
         raise MusclemotionError(f"skin quality must be one of {', '.join(QUALITIES)}, "
@@ -254,13 +255,13 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
             base = x_lbs[:, vert] if high else lbs(binding, poses, vertices=vert)
             x = x_lbs.copy()
             x[:, vert] = base + muscle_offsets(binding, poses, states, n_at)[..., None] * n_at
+    if enclose and binding.anchors is not None:
+        x = _enclosed(binding, poses, states, anatomy, x, x is x_lbs)
     if high:
         from .implicit import joint_correction
         x = np.concatenate([joint_correction(binding, poses.select(slice(a, a + _CHUNK)),
                                              x[a:a + _CHUNK])
                             for a in range(0, poses.n_frames, _CHUNK)])
-    if enclose:
-        x = _enclosed(binding, poses, states, anatomy, x, x is x_lbs)
     normals = vertex_normals(binding, x)
     return SkinFrames(vertices_m=x.astype(np.float32, copy=False),
                       lbs_vertices_m=x_lbs.astype(np.float32, copy=False),

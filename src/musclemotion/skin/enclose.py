@@ -39,6 +39,8 @@ CLEARANCE_M = 0.002
 NEAR_M = 0.08
 #: bone spheres push only the skin vertices this near them at bind
 NEAR_BONE_M = 0.03
+#: a proxy pushes skin with at least this weight on its own part (its home joint's group)
+OWN_WEIGHT = 0.05
 #: a vertex keeps its this many nearest spheres of each bone (at bind)
 SPHERE_RANK = 4
 #: bone meshes are covered by one sphere per cube of this side of their vertices
@@ -47,6 +49,8 @@ BONE_VOXEL_M = 0.02
 KAPPA = 2.0
 #: pushes saturate smoothly at this length, ``L tanh(s / L)``
 PUSH_SATURATION_M = 0.025
+#: max-then-mean passes that spread a frame's pushes over the skin
+SPREAD_RINGS = 2
 #: bisection steps of a ray's exit from a cone
 CONE_STEPS = 18
 
@@ -176,7 +180,7 @@ def _build(binding: Any) -> EnclosureProxies | None:
     from ..geometry.bones import bone_parts
     from ..muscles import compute_muscle_states
     from .bind import _skin_parents, girth_parts
-    from .fit import home_joints, reach_mask
+    from .fit import group_weights, home_joints, reach_mask
 
     sk, bind = binding.skeleton, binding.bind_poses
     cal = binding.calibration if binding.calibration is not None else calibrate(sk)
@@ -259,6 +263,10 @@ def _build(binding: Any) -> EnclosureProxies | None:
     v_idx = np.concatenate([np.asarray(a, dtype=np.int64) for a in near]) if len(near) \
         else np.zeros(0, np.int64)
     keep = ok[home[p_idx], v_idx]
+    # a proxy pushes only skin that rides its own part (at least OWN_WEIGHT on it): the
+    # upper arm's brachialis never pushes the forearm's skin in a bent elbow's crease
+    gw = group_weights(binding.joints, binding.weights, group)                # [V, J]
+    keep &= gw[v_idx, group[home[p_idx]]] >= OWN_WEIGHT
     p_idx, v_idx = p_idx[keep], v_idx[keep]
     y = np.einsum("pji,pj->pi", rot[p_idx], verts[v_idx] - cen[p_idx])
     delta = _inflation(y, semi[p_idx], is_cone[p_idx], NEAR_M + 1e-3)
@@ -389,3 +397,23 @@ def _cone_exit(y: np.ndarray, d: np.ndarray, semi: np.ndarray, room: np.ndarray
         hi = np.where(inn, hi, mid)
     out[inside] = hi
     return out
+
+
+def spread_push(binding: Any, push: np.ndarray) -> np.ndarray:
+    """``[F, U]`` the pushes ``push [F, U]`` of the proxies' vertices spread over their
+    neighbours among them by :data:`SPREAD_RINGS` max-then-mean passes (never below
+    what was asked), so a pushed patch meets the skin round it without a crease."""
+    pr: EnclosureProxies = binding.info["_enclosure"]
+    avg = binding.info.get("_enclosure_avg")
+    if avg is None:
+        from .fit import adjacency
+        u = pr.vertices
+        sub = adjacency(binding.faces, binding.n_vertices).tocsr()[u][:, u]
+        # the mean over all one-ring neighbours, those outside the set counting as 0
+        avg = sub.astype(np.float64).tocsr()
+        binding.info["_enclosure_avg"] = avg
+    d = np.ascontiguousarray(push.T)                                   # [U, F]
+    p0 = d
+    for _ in range(SPREAD_RINGS):
+        d = np.maximum(p0, avg @ d)
+    return d.T
