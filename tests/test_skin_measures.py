@@ -100,7 +100,7 @@ def take(sample, binding):
     "sample; the arms raised 120 deg: deltoids, scapulae, ribs out of the LBS shoulder, as "
     "LBS 95.34%; 98.74% when the push-out inflated the limbs by up to 10 cm; 97.49% / "
     "19.9 mm with the opt-in enclose=True, left out of the default as glTF's morph "
-    "targets miss it by 15 mm); target >= 99.9%, <= 2 mm"))
+    "targets missed it by 15 mm); target >= 99.9%, <= 2 mm"))
 def test_enclosure_per_frame_on_the_sample(binding, take):
     scene, out = take
     worst_in, worst_out = 1.0, 0.0

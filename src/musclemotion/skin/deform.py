@@ -224,7 +224,7 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     rides on it and bulges with it: :func:`musclemotion.skin.fit.muscle_correction`; needs
     ``states``, the :class:`~musclemotion.muscles.MuscleStates` of these poses, computed
     here from ``anatomy``/``poses`` when not given; skipped when the binding has no
-    anchors) -> with ``enclose`` (off by default: the glTF's 32 morph targets miss it by
+    anchors) -> with ``enclose`` (off by default: the glTF's 32 morph targets missed it by
     up to 15 mm; only bindings pushed out over their bones and muscles, those with
     anchors), the skin pushed out along its normals wherever a bone
     or muscle proxy got out of it (:mod:`musclemotion.skin.enclose`) -> with
