@@ -189,8 +189,8 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
 
 
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
-    """Measured on the whole-body bind: 0.688 mm max played back (RMS 0.008 mm, 30 targets)
-    on 1000 frames of the sample's real skin, whose correction reaches 37 mm."""
+    """Measured on the whole-body bind: 1.952 mm max played back (RMS 0.022 mm, 32 targets)
+    on 1000 frames of the sample's real skin, whose correction reaches 48.7 mm."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 
