@@ -392,10 +392,12 @@ def vertex_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 
 
 def surface_depth(points: np.ndarray, v: np.ndarray, faces: np.ndarray,
-                  vf: np.ndarray, k: int = 6) -> tuple[np.ndarray, np.ndarray]:
+                  vf: np.ndarray, k: int = 6, closest: bool = False
+                  ) -> tuple[np.ndarray, ...]:
     """Signed depth ``[P]`` of each point below the skin surface (positive inside) and the
     face ``[P]`` nearest to it, searched among the faces round its ``k`` nearest
-    vertices; the sign is the side of that face's plane, seen from the nearest point."""
+    vertices; the sign is the side of that face's plane, seen from the nearest point.
+    With ``closest``, also that nearest point ``[P, 3]``."""
     from scipy.spatial import cKDTree
     _, near = cKDTree(v).query(points, k=k)
     cand = vf[near].reshape(len(points), -1)                             # [P, k * K]
@@ -412,7 +414,63 @@ def surface_depth(points: np.ndarray, v: np.ndarray, faces: np.ndarray,
     rel = q[rows, best] - points
     dist = np.sqrt(d2[rows, best])
     sign = np.where(np.einsum("pi,pi->p", rel, fn) >= 0, 1.0, -1.0)
+    if closest:
+        return sign * dist, cand[rows, best], q[rows, best]
     return sign * dist, cand[rows, best]
+
+
+#: in the exact passes, a point up to this far outside its nearest face's plane asks it
+#: out past itself when its winding number says it is outside the skin (6 mm before, with
+#: no winding number: CMU subject 05 kept 50 points up to 11.6 mm outside at bind, 2 now)
+OUTER_SIDE_M = 0.03
+
+
+def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.ndarray,
+                   clearance_m: float, inside: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """``[V, 3]`` metres: how each skin vertex must move so that each of ``points``
+    keeps ``clearance_m`` from its nearest face (:func:`surface_depth`); each of the
+    three vertices of that face takes the largest ask on it.  Also returns ``inside``
+    ``[P]`` (1 inside the skin, 0 outside, nan not known), filled in where it was needed.
+
+    A point on the inner side of its nearest face asks it away from itself (along the
+    line from the point to the face's nearest point, which at a toe tip or a heel is not
+    the smoothed normal) by what is missing.  One on its outer side within
+    :data:`OUTER_SIDE_M` is either outside the skin (its winding number below 1/2:
+    :func:`~musclemotion.geometry.bones.winding_numbers`), and asks the face out along its
+    normal past it, or inside all the same: the face is a sheet of skin folded into the
+    body (the trunk's side pushed into the A-pose arm at the armpit, a fold over the
+    toes), and the point asks nothing of it.  (Pushed out, such a sheet went deeper into
+    the arm; pulled in, away from the point, it met the points on its other side: 161
+    points under 2 mm on the sample against 134.)"""
+    from ..geometry.bones import winding_numbers
+    from ..geometry.scene import Mesh
+    out = np.zeros_like(v)
+    inside = np.full(len(points), np.nan) if inside is None else inside.copy()
+    if not len(points):
+        return out, inside
+    depth, face, near = surface_depth(points, v, faces, vf, k=16, closest=True)
+    dist = np.abs(depth)
+    f64 = np.asarray(faces, dtype=np.int64)
+    tri = v[f64[face]]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-12)
+    away = np.where((dist > 1e-5)[:, None], (near - points) / np.maximum(dist, 1e-12)[:, None],
+                    fn)
+    outer = (depth < 0) & (dist < OUTER_SIDE_M)
+    unknown = np.flatnonzero(outer & np.isnan(inside))
+    if len(unknown):
+        mesh = Mesh(vertices=v, faces=f64, normals=np.zeros_like(v))
+        inside[unknown] = winding_numbers(points[unknown], mesh, chunk=1024) > 0.5
+    amt = np.where(depth >= 0, clearance_m - dist, 0.0)
+    amt = np.where(outer & (inside == 0), clearance_m + dist, amt)
+    direction = np.where((depth >= 0)[:, None], away, fn)
+    hit = np.flatnonzero(amt > 0)
+    order = hit[np.argsort(amt[hit])]                  # the largest ask written last
+    for k in range(3):
+        out[f64[face[order], k]] = amt[order, None] * direction[order]
+    inside[(depth >= 0) & (inside == 0)] = np.nan          # passed: reckon it again
+    return out, inside
 
 
 def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
@@ -489,12 +547,13 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
         d = np.minimum(d, np.maximum(max_push_m - total, 0.0))   # a runaway stops here
         v += d[:, None] * n
         total += d
-    # exact passes: each point's depth to the surface (faces, not vertices); the three
-    # vertices of its nearest face are asked for what is missing, mouth or not.  Only the
-    # points of ``exact`` (the bind pose's own) ask here: the clearance is measured there
+    # exact passes: each point's distance to the surface (faces, not vertices); the
+    # vertices of its nearest face are moved away from it by what is missing
+    # (:func:`clearance_asks`).  Only the points of ``exact`` (the bind pose's own) ask
+    # here: the clearance is measured there
     vf = vertex_faces(faces, len(v))
-    f64 = np.asarray(faces, dtype=np.int64)
     exact_pts = (exact if exact is not None else inner).points
+    known = np.full(len(exact_pts), np.nan)
     n_exact = 0
     for n_exact in range(1, EXACT_PASSES + 1):  # noqa: B007 - reported below
         vs = v
@@ -502,22 +561,21 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
             vs = avg @ vs
         n = _normals(vs, faces)
         _, _, vdepth = push_asks(v, n, exact_pts, c, depths=True, side_m=None)
-        near_pts = exact_pts[np.abs(vdepth) < 0.02]
-        depth, face = surface_depth(near_pts, v, faces, vf, k=16)
-        # a point more than 1 cm outside its nearest face is inside a neighbouring limb
-        short = np.where(depth > -0.006, clearance_m + 0.0005 - depth, 0.0)
-        hit = short > 0
-        if not hit.any():
+        sel = np.abs(vdepth) < 0.02
+        # a point's side (winding number) is reckoned once: the skin moves little here
+        ask, known[sel] = clearance_asks(exact_pts[sel], v, faces, vf, clearance_m + 0.0005,
+                                         inside=known[sel])
+        asked = np.linalg.norm(ask, axis=1) > 0
+        if not asked.any():
             break
-        ask = np.zeros(len(v))
-        for k in range(3):
-            np.maximum.at(ask, f64[face[hit], k], short[hit])
         d = ask
         for _ in range(3):
-            d = np.maximum(ask, avg @ d)
-        d = np.minimum(np.minimum(d, 0.5 * step_m), np.maximum(max_push_m - total, 0.0))
-        v += d[:, None] * n
-        total += d
+            d = np.where(asked[:, None], ask, avg @ d)
+        size = np.linalg.norm(d, axis=1)
+        cap = np.minimum(0.5 * step_m, np.maximum(max_push_m - total, 0.0))
+        d *= (np.minimum(size, cap) / np.maximum(size, 1e-12))[:, None]
+        v += d
+        total += np.linalg.norm(d, axis=1)
     # weights: a vertex a rigid bone pushed rides on that bone
     skin_joint = {nm: i for i, nm in enumerate(names)}
     jt = joints.astype(np.int64)
