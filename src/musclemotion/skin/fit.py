@@ -22,11 +22,14 @@ between vertices.  The push field is the largest ask per vertex, spread over its
 neighbours by :data:`SPREAD_RINGS` max-then-mean passes (smooth, never smaller than
 asked), capped per pass and applied along the normals of a smoothed copy of the skin;
 this repeats, with fresh normals, until no vertex is asked to move (a vertex whose ask
-stops shrinking is stuck and asks no more).  Then up to three exact passes: each point's signed
-depth to the surface itself (its nearest face, :func:`surface_depth`); the vertices of
-the face nearest to a point less than the clearance (+ 0.5 mm) inside are pushed by
-what is missing, the mouth's too.  A vertex moved by a rigid bone part blends
-its weights towards that bone's joint (fully at 5 mm), so skin a bone pushed rides on it.
+stops shrinking is stuck and asks no more).  Then up to :data:`EXACT_PASSES` exact
+passes (:func:`clearance_asks`): each point's distance to the surface itself (its nearest
+face, :func:`surface_depth`); a point on the face's inner side less than the clearance
+(+ 0.5 mm) from it moves the face's vertices away from itself by what is missing, one on
+its outer side and outside the skin (winding number) moves them out past itself, and one
+beside a sheet folded into the body asks nothing.  A vertex moved by a rigid bone part
+blends its weights towards that bone's joint (fully at 5 mm), so skin a bone pushed rides
+on it.
 
 Muscle anchors ("sticky", after Scheepers et al. 1997 and Maya Muscle).  A skin vertex v
 over a belly m (an ellipsoid with centre c, frame R, semi-axes s = (b, a, c_len) at bind)
@@ -56,8 +59,9 @@ from ..skeleton import Skeleton
 #: an inner point asks its nearest skin vertex only if it lies within this distance (plus
 #: half its depth) of the vertex's normal line
 SIDE_M = 0.008
-#: at most this many exact passes (surface depth) after the push-out
-EXACT_PASSES = 8
+#: at most this many exact passes (surface depth) after the push-out (8 left CMU subject
+#: 05's skull 5 mm outside at the face)
+EXACT_PASSES = 24
 #: max-then-mean passes that spread each pass's push over the skin (15 before the girth
 #: fit: a stuck point then inflated a whole limb)
 SPREAD_RINGS = 5
@@ -465,6 +469,7 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     amt = np.where(depth >= 0, clearance_m - dist, 0.0)
     amt = np.where(outer & (inside == 0), clearance_m + dist, amt)
     direction = np.where((depth >= 0)[:, None], away, fn)
+
     hit = np.flatnonzero(amt > 0)
     order = hit[np.argsort(amt[hit])]                  # the largest ask written last
     for k in range(3):
@@ -873,7 +878,8 @@ def girth_fit(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     :func:`home_joints`).  In a grid of :data:`GIRTH_AXIAL_BINS` bins along the
     segment's axis by :data:`GIRTH_SECTORS` sectors round it, the scale a bin needs is
     ``max (r_point + c) / mean r_vertex`` (distances from the axis), at least 1 and at most
-    :data:`GIRTH_MAX_SCALE`; the grid is spread to its neighbours (max, then two means).
+    :data:`GIRTH_MAX_SCALE`; the grid is spread to its neighbours (two means along and
+    round the axis).
     A vertex moves by ``sum_k w_k (s_k - 1) r_k``, its radial offset ``r_k`` from each of
     its joints' axes scaled by that segment's grid at its place, the field then averaged
     over one-rings, so the scale blends across joints as the weights do.  Returns the new
@@ -891,16 +897,11 @@ def girth_fit(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     need = np.ones(n_j * nb * ns)
     np.maximum.at(need, cp[ok], (r_p[ok] + c) / r_skin[cp[ok]])
     s = np.minimum(need, GIRTH_MAX_SCALE).reshape(n_j, nb, ns)
-    grown = s.copy()                                     # spread to the neighbours
-    for da in (-1, 0, 1):
-        for dt in (-1, 0, 1):
-            sh = np.roll(s, dt, axis=2)
-            sh = np.roll(sh, da, axis=1)
-            if da == 1:
-                sh[:, 0] = s[:, 0]
-            elif da == -1:
-                sh[:, -1] = s[:, -1]
-            grown = np.maximum(grown, sh)
+    # spread to the neighbours by two means only: a 3 x 3 max first carried the ribcage's
+    # and scapulae's scale onto the trunk's side and the armpit, whose skin went into
+    # the A-pose arm (the sample's bind: 122.8 L and 136 points under 2 mm with it, 106.8 L
+    # and 10 without)
+    grown = s.copy()
     for _ in range(2):
         pad = np.concatenate([grown[:, :1], grown, grown[:, -1:]], axis=1)
         grown = (pad[:, :-2] + pad[:, 1:-1] + pad[:, 2:]) / 3.0
