@@ -26,8 +26,8 @@ centre c = the start of its child bone) the region is the skin of the joint's tw
 :func:`musclemotion.skin.measures.joint_segments`) within ``r_J`` (:data:`JOINTS`) of c at
 bind; it moves with the falloff ``w = share (1 - (d / R_J)^2)^2`` (``d`` the bind distance
 to c, ``share`` the vertex's weight on the two sides, ``R_J = r_J`` times
-:data:`FALLOFF_SCALE`, 1 but at the knee), so skin of another body part that lies
-within ``r_J`` (the trunk's flank at the shoulder, the other thigh at the knee) neither
+:data:`FALLOFF_SCALE`, 1 but at the knee and shoulder), so skin of another body part
+that lies within ``r_J`` (the trunk's flank at the shoulder, the other thigh at the knee) neither
 counts nor moves.  Per frame, the fan volume of the region's faces from c(t), ``V(t)``,
 returns to its bind value ``V0`` by moving the region along the vertex normals by
 ``delta * w`` with ``delta = (V0 - V) / sum_v(w_v n_v . N_v / 3)`` (``N_v`` the
@@ -63,10 +63,17 @@ JOINTS = {"humerus": 0.12, "radius": 0.10, "wrist": 0.06, "femur": 0.12, "tibia"
 #: ``r_J``).  The knee's region has 24 mm edges and its signed volume must come back
 #: from -78% after the relaxation (LBS -43%): a bump of that size over 10 cm folded its
 #: coarse skin (116 new sharp edges at 120 deg); spread over 16 cm, 47 (before
-#: :func:`relax_new_creases`; region volume +7.1% of rest).  Widening every
-#: joint's falloff so left the elbow's and shoulder's sharp edges as they were (32, 34)
-#: and moved their regions +8.4% and -11.6% off rest.
-FALLOFF_SCALE = {"tibia": 1.6}
+#: :func:`relax_new_creases`; region volume +7.1% of rest).  The shoulder's region is
+#: taken at bind, arm in the A-pose; the arm hanging (the rest pose) and abducted brings
+#: other armpit skin within ``r_J`` (measure 5's region at rest shares 136 of its 201
+#: faces with the one at bind), and the relaxation takes that skin in (-34% of bind at
+#: rest) where a 12 cm falloff does not reach: on the slimmer, closer bind (skin fit
+#: CACHE_VERSION 12) the shoulder went +28.3% at 100 deg abduction (LBS +13.7%).
+#: Spread over 19 cm as the knee's, -5.2% (+10.2/+2.2/0.0/-3.3/-4.5% at scale
+#: 1.1/1.2/1.3/1.4/1.5), its new sharp edges 15 -> 14.  Widening every joint's falloff
+#: (on the earlier bind) left the elbow's sharp edges as they were and moved its region
+#: +8.4% off rest.
+FALLOFF_SCALE = {"tibia": 1.6, "humerus": 1.6}
 MAX_DELTA_M = 0.06
 #: a vertex blends when no bone holds more than ``1 - BLEND`` of its weight
 BLEND = 0.15
