@@ -17,6 +17,7 @@ import pytest
 import skin_standin
 from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.export.gltf import (
+    MAX_SKIN_MORPHS,
     MORPH_BUDGET_M,
     quantized_weights,
     rest_corrections,
@@ -189,8 +190,9 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
 
 
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
-    """Measured on the whole-body bind: 0.688 mm max played back (RMS 0.008 mm, 30 targets)
-    on 1000 frames of the sample's real skin, whose correction reaches 37 mm."""
+    """Measured on the closer bind (skin fit CACHE_VERSION 12, 909 vertices anchored):
+    0.400 mm max played back (RMS 0.004 mm, 60 targets; 2.74 mm at the old cap of 32) on
+    1000 frames of the sample's real skin, whose correction reaches 36.1 mm."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 
@@ -216,4 +218,4 @@ def test_cli_convert_writes_the_skin(tmp_path, monkeypatch):
     assert not any(isinstance(n.extras, dict) and n.extras.get("layer") == "muscles"
                    for n in f.doc.nodes)
     assert main(["convert", str(asf), str(amc), "-o", str(tmp_path / "x.glb"),
-                 "--skin-morphs", "40"]) == 2
+                 "--skin-morphs", str(MAX_SKIN_MORPHS + 1)]) == 2

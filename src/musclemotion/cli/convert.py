@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import MusclemotionError
+from ..export.gltf import MAX_SKIN_MORPHS
 from ..motion import Motion
 from ..skeleton import Skeleton
 from .common import (
@@ -93,7 +94,7 @@ def _gltf(job: ConvertJob) -> None:
     """glTF 2.0 (.glb binary, .gltf JSON with embedded buffer): skinned skeleton, bones,
     muscles and tendons animated, and the skin (skinned, with morph targets for its
     correction) when ``--layers`` has it (metres; ``--layers`` picks the layers)."""
-    from ..export.gltf import MAX_SKIN_MORPHS, write_gltf
+    from ..export.gltf import write_gltf
     from ..geometry.build import build_scene
 
     if job.units != "m":
@@ -131,16 +132,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--units", choices=("m", "asf"), default="m",
                    help="lengths in metres (default) or in the ASF file's unit")
     add_scene_args(p, what="export (glTF only)")
-    p.add_argument("--skin-morphs", type=_morphs, default=32, metavar="K",
+    p.add_argument("--skin-morphs", type=_morphs, default=MAX_SKIN_MORPHS, metavar="K",
                    help="glTF with the skin layer: at most K morph targets for the skin's "
-                        "correction (0..32, default 32; 8 for viewers that morph only "
-                        "the glTF minimum of 8 attributes; 0: plain skinning)")
+                        f"correction (0..{MAX_SKIN_MORPHS}, default {MAX_SKIN_MORPHS}; 8 for "
+                        "viewers that morph only the glTF minimum of 8 attributes; 0: plain "
+                        "skinning)")
     p.set_defaults(func=run)
 
 
 def _morphs(text: str) -> int:
-    if not text.strip().isdigit() or not 0 <= int(text) <= 32:
-        raise argparse.ArgumentTypeError(f"expected 0..32 morph targets, got {text!r}")
+    if not text.strip().isdigit() or not 0 <= int(text) <= MAX_SKIN_MORPHS:
+        raise argparse.ArgumentTypeError(f"expected 0..{MAX_SKIN_MORPHS} morph targets, "
+                                         f"got {text!r}")
     return int(text)
 
 

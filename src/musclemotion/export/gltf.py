@@ -136,8 +136,10 @@ MORPH_SHARE = 0.25
 #: the skin's morph targets: the largest rest-space error (metres) the SVD truncation
 #: may leave (a client's float32 and 16-bit weights add a little more)
 MORPH_BUDGET_M = 1.0e-3
-#: default and largest number of skin morph targets
-MAX_SKIN_MORPHS = 32
+#: default and largest number of skin morph targets: the sample's closer bind (909 of 13380
+#: skin vertices anchored to muscles) leaves 3.9 mm at 32 targets, 2.2 at 40, 0.71 at 64
+#: (1000 frames; each sparse target is ~11 kB there)
+MAX_SKIN_MORPHS = 64
 #: a vertex whose blended LBS matrix has a condition number above this is taken to rest
 #: space by its heaviest joint's rotation instead (the blend nearly collapses there)
 MAX_LBS_CONDITION = 10.0
