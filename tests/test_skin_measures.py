@@ -75,10 +75,11 @@ def test_clearance_at_bind(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: min clearance 0.01 mm, 162 of 67024 points < 2 mm (girth fit, then a "
-    "push-out that no longer inflates whole limbs: the points are in the armpits and "
-    "shoulders, where the A-pose arm's skin meets the trunk's; before, 46 with ~2000 "
-    "vertices pushed out the full 10 cm); target >= 2 mm"))
+    "measured: min clearance 0.12 mm, 10 of 67024 points < 2 mm (girth fit whose bin "
+    "scales spread by two means only, then a push-out that no longer inflates whole "
+    "limbs: the points are at the toes and heels; 162, in the armpits and shoulders, "
+    "before the spread lost its 3x3 max; 46 with ~2000 vertices pushed out the full "
+    "10 cm); target >= 2 mm"))
 def test_clearance_at_bind_reaches_2_mm(sample, binding):
     from musclemotion.skin.fit import inner_parts
     inner = inner_parts(sample[0], binding.bind_poses)
@@ -96,10 +97,10 @@ def take(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: worst frame 95.35% inside, 25.6 mm outside (every 8th frame of the "
-    "sample; the arms raised 120 deg: deltoids, scapulae, ribs out of the LBS shoulder, as "
-    "LBS 95.34%; 98.74% when the push-out inflated the limbs by up to 10 cm); target "
-    ">= 99.9%, <= 2 mm"))
+    "measured: worst frame 96.151% inside, 27.81 mm outside (every 8th frame of the "
+    "sample; the arms raised 120 deg: deltoids, scapulae, ribs out of the LBS shoulder; "
+    "95.35% / 25.6 mm on the fuller bind, 98.74% when the push-out inflated the limbs by "
+    "up to 10 cm); target >= 99.9%, <= 2 mm"))
 def test_enclosure_per_frame_on_the_sample(binding, take):
     scene, out = take
     worst_in, worst_out = 1.0, 0.0
@@ -117,8 +118,8 @@ def test_enclosure_per_frame_on_the_sample(binding, take):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): +0.18% .. +6.26% of bind over the sample and "
-    "the test poses (LBS +0.62% .. +6.46%; the bind holds 124 L); target within 1%"))
+    "measured (fast): -1.95% .. +3.07% of bind over the sample and "
+    "the test poses (LBS -1.21% .. +3.75%; the bind holds 106.9 L); target within 1%"))
 def test_body_volume_within_one_percent_of_bind(binding, take, posed):
     f = binding.faces
     v0 = M.mesh_volume(binding.bind_vertices_m, f)
@@ -205,8 +206,8 @@ def test_joint_region_is_the_joints_own_skin(binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): elbow 130 -16.0%, shoulder 100 +5.2%, "
-    "knee 120 -42.7%, wrist twist 90 -18.3% (LBS -23.7/+4.5/-42.7/-18.3%); "
+    "measured (fast): elbow 130 -11.6%, shoulder 100 +13.6%, "
+    "knee 120 -41.0%, wrist twist 90 -18.8% (LBS -20.8/+13.7/-40.8/-18.8%); "
     "target +-10%"))
 def test_no_joint_collapse(binding, posed):
     poses, out = posed
@@ -283,8 +284,8 @@ def contact_figures(binding, poses, out) -> dict[str, tuple[int, int, int]]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 3 inverted outside contact, 55 inside, "
-    "-325 self-penetrating vertices over rest (LBS 4, 33, -329); target 0, <= 10, <= 20"))
+    "measured (fast): 6 inverted outside contact, 53 inside, "
+    "-303 self-penetrating vertices over rest (LBS 9, 34, -319); target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
     s = contact_figures(binding, *posed)["skin"]
     assert s[0] == 0 and s[1] <= 10
@@ -293,10 +294,10 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (high, relaxation to the rest Laplacians' normal part, volume, new-crease "
-    "relaxation, volume): 0 inverted outside contact, 25 inside, -346 self-penetrating "
-    "vertices over rest (LBS 4, 33, -329; was 0, 35, -314): forearm faces 50-60 mm from "
-    "the elbow folded under into the biceps, most more than 90 deg from their blended "
-    "rotation (no contact handling yet); target 0, <= 10, <= 20"))
+    "relaxation, volume): 4 inverted outside contact, 26 inside, -281 self-penetrating "
+    "vertices over rest (LBS 9, 34, -319; 0, 25, -346 on the fuller bind): forearm faces "
+    "50-60 mm from the elbow folded under into the biceps, most more than 90 deg from "
+    "their blended rotation (no contact handling yet); target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130_high_quality(binding, posed):
     s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
                                                        quality="high"))["skin"]
@@ -309,7 +310,7 @@ def sharp_counts(x: np.ndarray, faces: np.ndarray) -> dict[str, int]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 54-103 new sharp edges per pose (LBS 51-98); "
+    "measured (fast): 37-120 new sharp edges per pose (LBS 33-96); "
     "target <= 10"))
 def test_few_new_sharp_edges(binding, posed):
     poses, out = posed
@@ -320,11 +321,10 @@ def test_few_new_sharp_edges(binding, posed):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (high, relaxation to the rest Laplacians' normal part, volume, new-crease "
-    "relaxation, volume): 10-45 new sharp edges per pose (elbow 35, shoulder 36, knee 45, "
-    "twist 10; was 37/46/115/50; LBS 53/51/65/98); 34 of the elbow's and 37 of the knee's "
-    "lie where the crease's two sides pass through each other (forearm into biceps, calf "
-    "into hamstrings; no contact handling), the shoulder's in the armpit (26 of 36 in "
-    "contact); target <= 10"))
+    "relaxation, volume): 11-53 new sharp edges per pose (elbow 38, shoulder 14, knee 53, "
+    "twist 11; LBS 65/33/62/96; on the fuller bind 35/36/45/10, of which 34 of the elbow's "
+    "and 37 of the knee's lay where the crease's two sides pass through each other: "
+    "forearm into biceps, calf into hamstrings, no contact handling); target <= 10"))
 def test_few_new_sharp_edges_high_quality(binding, posed):
     out = deform_skin(binding, posed[0], quality="high")
     counts = sharp_counts(out.vertices_m.astype(float), binding.faces)
@@ -431,8 +431,8 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 94.77% inside / 63.4 mm out, 07_05 99.23% / 24.3 mm, 135_06 "
-    "96.79% / 37.7 mm (the skin fitted close, no longer inflated); target >= 99.9%, "
+    "measured: 05_02 93.50% inside / 63.6 mm out, 07_05 99.15% / 18.0 mm, 135_06 "
+    "95.94% / 37.9 mm (the skin fitted close, no longer inflated); target >= 99.9%, "
     "<= 2 mm"))
 def test_enclosure_on_shared_takes(asfamc_dir):
     pairs = _shared_takes(asfamc_dir, limit=3)
