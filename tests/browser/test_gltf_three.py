@@ -26,7 +26,7 @@ THREE = JS / "node_modules" / "three"
 sys.path.insert(0, str(TESTS))
 
 from musclemotion.export.gltf import write_gltf  # noqa: E402
-from test_gltf_helpers import make_scene, with_straight_belly  # noqa: E402
+from test_gltf_helpers import GltfFile, make_scene, with_straight_belly  # noqa: E402
 
 pytestmark = pytest.mark.browser
 
@@ -156,6 +156,60 @@ def test_three_plays_the_skin_with_its_morph_targets(page, artifacts_dir, tmp_pa
     for f, sample in zip(frames, got["skin.glb"]["samples"], strict=True):
         want = scene.skin.vertices_m[f, picked]
         np.testing.assert_allclose(sample["skin"], want, atol=2e-3)
+    plain = np.asarray(got["plain.glb"]["samples"][1]["skin"])
+    off = np.linalg.norm(plain[:3] - scene.skin.vertices_m[bent, picked[:3]], axis=1)
+    assert off.min() > 4e-3
+
+
+def test_three_plays_the_real_skin_with_every_morph_target(page, artifacts_dir, tmp_path):
+    """The real skin (the shipped sample's bind) with as many morph targets as the
+    exporter keeps by default (up to ``MAX_SKIN_MORPHS``, 60 measured): three.js plays
+    them all (its morph texture), so the vertices the correction moves most land on our
+    skin's within 2 mm, and off it by more than 4 mm with the morphs left out."""
+    if not (THREE / "build" / "three.module.js").is_file():
+        pytest.skip("tests/js/node_modules/three missing: run `npm ci --prefix tests/js` "
+                    "(.ci/run does)")
+    try:
+        import musclemotion.skin  # noqa: F401
+    except ImportError:
+        pytest.skip("the skin layer (musclemotion.skin) is not installed")
+    from musclemotion.acclaim import read_amc, read_asf
+    from musclemotion.export.gltf import MAX_SKIN_MORPHS
+    from musclemotion.geometry.build import build_scene
+    from musclemotion.geometry.scene import DEFAULT_LAYERS
+    from musclemotion.sample import sample_paths
+    asf, amc = sample_paths()
+    sk = read_asf(asf)
+    mo = read_amc(amc, sk)
+    times = np.linspace(0.0, (mo.n_frames - 1) / mo.fps, 200)
+    scene = build_scene(sk, mo, times_s=times, layers=(*DEFAULT_LAYERS, "skin"))
+    corr = np.abs(scene.skin.correction_mm)
+    bent = int(np.argmax(corr.max(axis=1)))
+    picked = [int(v) for v in np.argsort(corr[bent])[-3:]] + [0]
+    assert corr[bent, picked[:3]].min() > 10.0
+    (tmp_path / "three").symlink_to(THREE, target_is_directory=True)
+    (tmp_path / "index.html").write_bytes((JS / "gltf_three.html").read_bytes())
+    write_gltf(scene, tmp_path / "skin.glb")
+    write_gltf(scene, tmp_path / "plain.glb", skin_morphs=0)
+    node = next(n for n in GltfFile(tmp_path / "skin.glb").doc.nodes if n.name == "skin")
+    n_targets = node.extras["morph_targets"]
+    print(f"\nreal skin in three.js: {n_targets} morph targets (cap {MAX_SKIN_MORPHS})")
+    assert n_targets > 32            # more than an older three.js's per-draw limit of 8
+    frames = [0, bent]
+    stamp = ",".join(repr(float(scene.times_s[f])) for f in frames)
+    got = {}
+    with _serve(tmp_path) as base:
+        for name in ("skin.glb", "plain.glb"):
+            page.goto(f"{base}/index.html?model={name}&times={stamp}"
+                      f"&verts=skin:{':'.join(map(str, picked))}")
+            page.wait_for_function("window.result !== null", timeout=120_000)
+            got[name] = page.evaluate("window.result")
+            assert "error" not in got[name], got[name]
+        page.screenshot(path=str(artifacts_dir / "gltf_three_real_skin.png"))
+    assert page.console_errors == []
+    for f, sample in zip(frames, got["skin.glb"]["samples"], strict=True):
+        np.testing.assert_allclose(sample["skin"], scene.skin.vertices_m[f, picked],
+                                   atol=2e-3)
     plain = np.asarray(got["plain.glb"]["samples"][1]["skin"])
     off = np.linalg.norm(plain[:3] - scene.skin.vertices_m[bent, picked[:3]], axis=1)
     assert off.min() > 4e-3
