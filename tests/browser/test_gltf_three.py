@@ -115,6 +115,24 @@ def test_three_gltfloader_loads_and_plays(page, artifacts_dir, tmp_path, suffix)
     assert result["drawnFraction"] > 0.01 and result["redFraction"] > 0.002
 
 
+def _play_skin(page, folder: Path, times_s: np.ndarray, picked: list[int],
+               screenshot: Path) -> dict:
+    """Play ``skin.glb`` and ``plain.glb`` in ``folder`` in three.js at ``times_s``
+    (seconds) and sample the skin's vertices ``picked``: the page's result per file."""
+    stamp = ",".join(repr(float(t)) for t in times_s)
+    got = {}
+    with _serve(folder) as base:
+        for name in ("skin.glb", "plain.glb"):
+            page.goto(f"{base}/index.html?model={name}&times={stamp}"
+                      f"&verts=skin:{':'.join(map(str, picked))}")
+            page.wait_for_function("window.result !== null", timeout=120_000)
+            got[name] = page.evaluate("window.result")
+            assert "error" not in got[name], got[name]
+        page.screenshot(path=str(screenshot))
+    assert page.console_errors == []
+    return got
+
+
 def test_three_plays_the_skin_with_its_morph_targets(page, artifacts_dir, tmp_path):
     """The skin (the tests' capsule stand-in on the sample's right arm): three.js morphs
     it (the weights track) and skins it to the same joints; its most bulging vertices
@@ -141,17 +159,8 @@ def test_three_plays_the_skin_with_its_morph_targets(page, artifacts_dir, tmp_pa
     for name, morphs in (("skin.glb", 32), ("plain.glb", 0)):
         write_gltf(scene, tmp_path / name, skin_morphs=morphs)
     frames = [0, bent]
-    times = ",".join(repr(float(scene.times_s[f])) for f in frames)
-    got = {}
-    with _serve(tmp_path) as base:
-        for name in ("skin.glb", "plain.glb"):
-            page.goto(f"{base}/index.html?model={name}&times={times}"
-                      f"&verts=skin:{':'.join(map(str, picked))}")
-            page.wait_for_function("window.result !== null", timeout=60_000)
-            got[name] = page.evaluate("window.result")
-            assert "error" not in got[name], got[name]
-        page.screenshot(path=str(artifacts_dir / "gltf_three_skin.png"))
-    assert page.console_errors == []
+    got = _play_skin(page, tmp_path, scene.times_s[frames], picked,
+                     artifacts_dir / "gltf_three_skin.png")
     assert "skin.morphTargetInfluences" in got["skin.glb"]["tracks"]
     for f, sample in zip(frames, got["skin.glb"]["samples"], strict=True):
         want = scene.skin.vertices_m[f, picked]
@@ -196,17 +205,8 @@ def test_three_plays_the_real_skin_with_every_morph_target(page, artifacts_dir, 
     print(f"\nreal skin in three.js: {n_targets} morph targets (cap {MAX_SKIN_MORPHS})")
     assert n_targets > 32            # more than an older three.js's per-draw limit of 8
     frames = [0, bent]
-    stamp = ",".join(repr(float(scene.times_s[f])) for f in frames)
-    got = {}
-    with _serve(tmp_path) as base:
-        for name in ("skin.glb", "plain.glb"):
-            page.goto(f"{base}/index.html?model={name}&times={stamp}"
-                      f"&verts=skin:{':'.join(map(str, picked))}")
-            page.wait_for_function("window.result !== null", timeout=120_000)
-            got[name] = page.evaluate("window.result")
-            assert "error" not in got[name], got[name]
-        page.screenshot(path=str(artifacts_dir / "gltf_three_real_skin.png"))
-    assert page.console_errors == []
+    got = _play_skin(page, tmp_path, scene.times_s[frames], picked,
+                     artifacts_dir / "gltf_three_real_skin.png")
     for f, sample in zip(frames, got["skin.glb"]["samples"], strict=True):
         np.testing.assert_allclose(sample["skin"], scene.skin.vertices_m[f, picked],
                                    atol=2e-3)
