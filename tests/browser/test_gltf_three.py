@@ -203,7 +203,8 @@ def test_three_plays_the_real_skin_with_every_morph_target(page, artifacts_dir, 
     node = next(n for n in GltfFile(tmp_path / "skin.glb").doc.nodes if n.name == "skin")
     n_targets = node.extras["morph_targets"]
     print(f"\nreal skin in three.js: {n_targets} morph targets (cap {MAX_SKIN_MORPHS})")
-    assert n_targets > 32            # more than an older three.js's per-draw limit of 8
+    assert n_targets > 32            # more than the exporter's old cap (three.js r187 morphs
+                                     # through a texture, not 8 attributes a draw)
     frames = [0, bent]
     got = _play_skin(page, tmp_path, scene.times_s[frames], picked,
                      artifacts_dir / "gltf_three_real_skin.png")
