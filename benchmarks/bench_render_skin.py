@@ -13,7 +13,14 @@ FXAA tiles), the render loop alone (no encoding) and end to end (``render_video`
 ``musclemotion render`` process each way (start-up, imports, reading and the cached skin
 binding included; the first run fills the disk cache).
 
-Run: ``.venv/bin/python benchmarks/bench_render_skin.py [--frames N] [--repeat 1]``.
+``--stages`` prints instead where the render loop's CPU goes with the skin: the loop drawn
+as it is and with one thing left out (the skin, the floor with its grid and shadow, FXAA,
+each group of instanced meshes), interleaved in blocks of frames in one process so that a
+loaded machine disturbs every variant alike, as CPU milliseconds a frame (all threads) and
+the difference from the full frame; then how the full frame's CPU splits between the
+calling thread (Python, Mesa's vertex stage and binning) and llvmpipe's rasteriser threads.
+
+Run: ``.venv/bin/python benchmarks/bench_render_skin.py [--frames N] [--repeat 1] [--stages]``.
 """
 
 from __future__ import annotations
@@ -46,6 +53,8 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=1, help="runs per figure (best kept)")
     ap.add_argument("--cli", action=argparse.BooleanOptionalAction, default=True,
                     help="also time `musclemotion render` processes (default on)")
+    ap.add_argument("--stages", action="store_true",
+                    help="only the render loop's CPU by stage (interleaved variants)")
     args = ap.parse_args()
 
     from dataclasses import replace
@@ -78,6 +87,8 @@ def main() -> int:
           f"best of {args.repeat}, {os.cpu_count()} CPUs, load average "
           f"{os.getloadavg()[0]:.1f}")
     bind_skin(skeleton)                                   # fill the caches once
+    if args.stages:
+        return stages(skeleton, motion, times[:args.frames or 300], amc.stem)
     build_scene(skeleton, motion, layers=SKIN, times_s=times[:2])   # and warm up imports
 
     def best(fn):
@@ -165,6 +176,86 @@ def main() -> int:
             fps = n / walls["cli", "with the skin"]
             print(f"    with the skin: goal 30 fps {'met' if fps >= 30 else 'not met'} "
                   f"({fps:.1f} fps)")
+    return 0
+
+
+def thread_cpu() -> dict[str, float]:
+    """CPU seconds so far of each thread of this process (Linux), by ``name:tid``."""
+    out = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for tid in os.listdir("/proc/self/task"):
+        with open(f"/proc/self/task/{tid}/stat") as f:
+            st = f.read()
+        fields = st[st.rindex(")") + 2:].split()
+        out[f"{st[st.index('(') + 1:st.rindex(')')]}:{tid}"] = (
+            int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
+def stages(skeleton, motion, times, title: str, block: int = 10) -> int:
+    """Print the render loop's CPU per frame with the skin, whole and with one stage left
+    out (variants interleaved in blocks of ``block`` frames), and its split by thread."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from musclemotion.geometry.build import build_scene
+    from musclemotion.render.gl import GLRenderer
+    from musclemotion.render.video import RenderOptions, SceneFrames
+
+    n = len(times)
+    scene = build_scene(skeleton, motion, layers=SKIN, times_s=times, title=title)
+    sf = SceneFrames(scene, RenderOptions(width=1280, height=720, skin_opacity=0.35,
+                                          layers=SKIN))
+    r = GLRenderer(1280, 720, aa="fxaa")
+    r.load_meshes(sf.meshes)
+    lod = sf.skin_lod
+    if lod is not None:
+        r.load_skin(lod.faces, lod.n_vertices)
+    else:
+        r.load_skin(sf.skin.faces, sf.skin.vertices_m.shape[1])
+    ov = sf.overlay()
+    none = np.zeros((0, 4), np.float32)
+    variants = {"the full frame": lambda f: f,
+                "without the skin": lambda f: replace(f, skin=None),
+                "without the floor (grid, shadow)": lambda f: replace(f, floor_y=None),
+                "without FXAA": lambda f: replace(f, aa_tiles=none)}
+    for g, (mesh, packed) in enumerate(zip(sf.meshes, sf.packed, strict=True)):
+        k = packed.shape[1]
+        if k > 1 or mesh.faces.shape[0] * k > 2000:
+            variants[f"without mesh {g} ({mesh.faces.shape[0]} tris x {k})"] = (
+                lambda f, g=g: replace(f, instances=[a[:0] if j == g else a
+                                                     for j, a in enumerate(f.instances)]))
+    singles = [g for g, p in enumerate(sf.packed) if p.shape[1] == 1]
+    tris = sum(sf.meshes[g].faces.shape[0] for g in singles)
+    variants[f"without the {len(singles)} one-off meshes ({tris} tris)"] = (
+        lambda f: replace(f, instances=[a[:0] if j in singles else a
+                                        for j, a in enumerate(f.instances)]))
+    variants["without any mesh"] = lambda f: replace(f, instances=[a[:0] for a in f.instances])
+    for fn in variants.values():                          # warm up: shader variants
+        r.collect(r.submit(fn(sf.frame(0))), 4)
+    cpu = dict.fromkeys(variants, 0.0)
+    split: dict[str, float] = {}
+    for b0 in range(0, n, block):
+        idx = range(b0, min(b0 + block, n))
+        for name, fn in variants.items():
+            th0 = thread_cpu() if name == "the full frame" else None
+            t0 = time.process_time()
+            for i in idx:
+                img = r.collect(r.submit(fn(sf.frame(i))), 4)
+                ov.apply(img, float(scene.times_s[i]), float(scene.frame_numbers[i]))
+            cpu[name] += time.process_time() - t0
+            if th0 is not None:
+                for k, v in thread_cpu().items():
+                    split[k.split(":")[0]] = split.get(k.split(":")[0], 0.0) + v - th0.get(k, 0.0)
+    r.close()
+    print(f"render loop with the skin by stage, {n} frames, blocks of {block} interleaved, "
+          f"load average {os.getloadavg()[0]:.1f}:")
+    full = cpu["the full frame"] / n
+    for name, c in cpu.items():
+        print(f"  {name:<44} {1000 * c / n:6.1f} ms CPU/frame  ({1000 * (c / n - full):+6.1f})")
+    print("  the full frame by thread (1/100 s ticks): " + ", ".join(
+        f"{k} {1000 * v / n:.1f}" for k, v in sorted(split.items()) if v > 0) + " ms/frame")
     return 0
 
 
