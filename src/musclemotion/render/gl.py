@@ -495,6 +495,10 @@ class GLRenderer:
                                               depth_attachment=ctx.depth_renderbuffer(size))
             self._resolve_fbo = None
         self._out_fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)])
+        #: the scene's depth buffer alone, for the see-through skin's depth pre-pass: with
+        #: no colour buffer bound llvmpipe skips the colour tiles (0.8-0.9 ms a frame less
+        #: on CMU 55_27 at 720p than a colour mask, the same image)
+        self._depth_fbo = ctx.framebuffer(depth_attachment=self._scene_fbo.depth_attachment)
         self._tile_cap = 256
         self._tile_buf = ctx.buffer(reserve=16 * self._tile_cap, dynamic=True)
         self._post_vao = ctx.vertex_array(self._post_prog,
@@ -599,12 +603,10 @@ class GLRenderer:
             return
         fbo = self._scene_fbo
         dp = self._depth_prog                               # depth of the nearest surface
-        dp["u_view"].write(view)                            # only (colour left as it is)
-        dp["u_proj"].write(proj)
-        fbo.color_mask = (False, False, False, False)
-        fbo.use()                                           # (applies the mask)
+        dp["u_view"].write(view)                            # only, into the depth buffer
+        dp["u_proj"].write(proj)                            # alone (colour left as it is)
+        self._depth_fbo.use()
         depth_vao.render(moderngl.TRIANGLES)
-        fbo.color_mask = (True, True, True, True)
         fbo.use()
         ctx.enable(moderngl.BLEND)
         fbo.depth_mask = False
