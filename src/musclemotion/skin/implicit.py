@@ -93,6 +93,8 @@ VOLUME_STEPS = 6
 NORMAL_PASSES = 8
 #: largest scale of the radial body step per step (a fraction of the radial offsets)
 MAX_BODY_SCALE = 0.5
+#: the contact step at the elbows and knees (:mod:`musclemotion.skin.contact`)
+CONTACT = True
 
 
 @dataclass(frozen=True)
@@ -454,9 +456,13 @@ def joint_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
     x = volume_correction(binding, poses, x, steps=VOLUME_STEPS,
                           normal_passes=NORMAL_PASSES, radial_body=True,
                           directions=directions)
+    if CONTACT:
+        from .contact import contact_correction
+        x = contact_correction(binding, poses, x)
     if not CREASE_ITERS:
         return x
     x = relax_new_creases(binding, poses, x)
-    return volume_correction(binding, poses, x, steps=CREASE_VOLUME_STEPS,
-                             normal_passes=NORMAL_PASSES, radial_body=True,
-                             directions=directions)
+    x = volume_correction(binding, poses, x, steps=CREASE_VOLUME_STEPS,
+                          normal_passes=NORMAL_PASSES, radial_body=True,
+                          directions=directions)
+    return x
