@@ -267,43 +267,52 @@ def _project(ct: _Contact, xv: np.ndarray, mats: np.ndarray, level: np.ndarray
 
 def contact_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
     """``[F, V, 3]`` the skin ``x`` kept out of each contact joint's composed field and
-    relaxed tangentially (module docstring)."""
+    relaxed tangentially (module docstring).  Only the frames a joint bends in and its
+    own vertices with their one ring are touched."""
     from .deform import vertex_normals
     from .fit import adjacency
     contacts = _setup(binding)
     if not contacts:
         return x
+    poses = poses.in_metres()
     x = np.array(x, dtype=float)
-    mats = binding.skinning_matrices(poses.in_metres())                     # [F, J, 3, 4]
+    mats = binding.skinning_matrices(poses)                                 # [F, J, 3, 4]
     adj = adjacency(binding.faces, binding.n_vertices).tocsr()
-    n_f, n_v = x.shape[:2]
     for ct in contacts:
         v = ct.verts
-        gate = _smoothstep((_bend(poses.in_metres(), *ct.bones) - ct.bend0 - GATE_DEG[0])
+        gate = _smoothstep((_bend(poses, *ct.bones) - ct.bend0 - GATE_DEG[0])
                            / (GATE_DEG[1] - GATE_DEG[0]))                   # [F]
-        if not (gate > 0).any():
+        fr = np.flatnonzero(gate > 0)
+        if not len(fr):
             continue
-        x_in = x[:, v].copy()
-        _, _, own = _compose(ct, x[:, v], mats)
+        g = gate[fr][:, None, None]
+        m = mats[fr]
+        x_in = x[fr][:, v]                                                  # [f, U, 3]
+        _, _, own = _compose(ct, x_in, m)
         level = own - ct.excess0
-        x[:, v] = _project(ct, x[:, v], mats, level)
-        moved = np.linalg.norm(x[:, v] - x_in, axis=-1)                    # [F, U]
-        x[:, v] = x_in + gate[:, None, None] * (x[:, v] - x_in)
-        if not CONTACT_RELAX:
-            continue
-        av = adj[v]
-        sub = adj[v][:, v]
-        wgt = _smoothstep(moved / RELAX_MM * 1000.0).T                      # [U, F]
-        for _ in range(2):
-            wgt = np.maximum(wgt, sub @ wgt)
-        mu = (CONTACT_MU * ct.fade[:, None] * wgt * gate[None]).T[..., None]
-        n = vertex_normals(binding, x, only=v).astype(float)                # [F, U, 3]
-        for _ in range(CONTACT_RELAX):
-            mean = (av @ x.transpose(1, 0, 2).reshape(n_v, -1)).reshape(
-                len(v), n_f, 3).transpose(1, 0, 2)
-            step = mean - x[:, v]
-            step -= np.einsum("fvi,fvi->fv", step, n)[..., None] * n
-            x[:, v] += mu * step
-            pre = x[:, v]
-            x[:, v] = pre + gate[:, None, None] * (_project(ct, pre, mats, level) - pre)
+        xv = x_in + g * (_project(ct, x_in, m, level) - x_in)
+        if CONTACT_RELAX:
+            av = adj[v]
+            ring = np.unique(np.concatenate([v, av.indices]))
+            at = np.searchsorted(ring, v)
+            a_ring = av[:, ring]
+            wgt = _smoothstep(np.linalg.norm(xv - x_in, axis=-1) / RELAX_MM * 1000.0).T
+            sub = av[:, v]
+            for _ in range(2):
+                wgt = np.maximum(wgt, sub @ wgt)                            # [U, f]
+            mu = (CONTACT_MU * ct.fade[:, None] * wgt * gate[fr][None]).T[..., None]
+            xs = x[fr]
+            xs[:, v] = xv
+            n = vertex_normals(binding, xs, only=v).astype(float)            # [f, U, 3]
+            xr = np.ascontiguousarray(xs[:, ring].transpose(1, 0, 2))       # [R, f, 3]
+            n_f = len(fr)
+            for _ in range(CONTACT_RELAX):
+                mean = (a_ring @ xr.reshape(len(ring), -1)).reshape(len(v), n_f, 3)
+                cur = xr[at].transpose(1, 0, 2)                              # [f, U, 3]
+                step = mean.transpose(1, 0, 2) - cur
+                step -= np.einsum("fvi,fvi->fv", step, n)[..., None] * n
+                pre = cur + mu * step
+                xr[at] = (pre + g * (_project(ct, pre, m, level) - pre)).transpose(1, 0, 2)
+            xv = xr[at].transpose(1, 0, 2)
+        x[np.ix_(fr, v)] = xv
     return x
