@@ -353,15 +353,24 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high, relaxation to the rest Laplacians' normal part, volume, new-crease "
-    "relaxation, volume): 4 inverted outside contact, 26 inside, -281 self-penetrating "
-    "vertices over rest (LBS 9, 34, -319; 0, 25, -346 on the fuller bind): forearm faces "
-    "50-60 mm from the elbow folded under into the biceps, most more than 90 deg from "
-    "their blended rotation (no contact handling yet); target 0, <= 10, <= 20"))
+    "measured (high, relaxation to the rest Laplacians' normal part, volume, contact, "
+    "new-crease relaxation, volume): 3 inverted outside contact, 16 inside, -296 "
+    "self-penetrating vertices over rest (LBS 9, 34, -319; 4, 26, -281 before the contact "
+    "step): the 3 are radius faces 27-35 mm from the elbow centre at the crease's apex, "
+    "the 16 forearm faces 50-65 mm from it folded under in the crease; target 0, <= 10, "
+    "<= 20 (measure 7 alone passes: the test below)"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130_high_quality(binding, posed):
     s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
                                                        quality="high"))["skin"]
     assert s[0] == 0 and s[1] <= 10
+    assert s[2] <= 20
+
+
+def test_self_penetration_at_elbow_130_high_quality(binding, posed):
+    """Measure 7 alone with quality "high": at most 20 self-penetrating vertices more at
+    elbow 130 than at rest (the winding number of the point 1 mm out along the normal)."""
+    s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
+                                                       quality="high"))["skin"]
     assert s[2] <= 20
 
 
@@ -380,11 +389,11 @@ def test_few_new_sharp_edges(binding, posed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (high, relaxation to the rest Laplacians' normal part, volume, new-crease "
-    "relaxation, volume): 11-53 new sharp edges per pose (elbow 38, shoulder 14, knee 53, "
-    "twist 11; LBS 65/33/62/96; on the fuller bind 35/36/45/10, of which 34 of the elbow's "
-    "and 37 of the knee's lay where the crease's two sides pass through each other: "
-    "forearm into biceps, calf into hamstrings, no contact handling); target <= 10"))
+    "measured (high, relaxation to the rest Laplacians' normal part, volume, contact, "
+    "new-crease relaxation, volume): 11-44 new sharp edges per pose (elbow 30, shoulder 14, "
+    "knee 44, twist 11; LBS 65/33/62/96; 38/14/53/11 before the contact step): most at the "
+    "apex of the elbow's and the knee's crease, where the skin folds back on itself; "
+    "target <= 10"))
 def test_few_new_sharp_edges_high_quality(binding, posed):
     out = deform_skin(binding, posed[0], quality="high")
     counts = sharp_counts(out.vertices_m.astype(float), binding.faces)
