@@ -14,22 +14,31 @@ negative inside.  A posed point is taken into each part's bind frame by the inve
 that bone's skinning matrix, so the fields move rigidly with the bones.
 
 The composition is a smooth union ``f = smin(d_A, d_B; k)`` (polynomial smooth minimum,
-fillet width ``k`` :data:`FILLET_M`): where the crease's two sides pass through each
-other, the skin inside the union (the pocket LBS folds into the crease) is pushed out to
-its iso-surface, which rounds the crease with a fillet.  Each vertex compares the
-composition with its own part's field ``f_own = s_A d_A + s_B d_B`` (its weight shares
-on the two sides): it must keep ``f >= f_own(x_in) - (f_own - f)_bind`` (``x_in`` where
-it came in, the second term its bind excess, so the bind and straight poses move
-nothing) and is moved along ``grad f`` by Newton steps where it does not.  So only the
-composition moves the skin: the bulge and the thinning of the muscle correction, which
-are the vertex's own part's, stay.  Then a few damped Jacobi steps relax the moved skin
-tangentially (the normal component of the step to the one-ring mean removed), each
-followed by the contact again, so the skin crowded onto the fillet spreads and its
-triangles do not fold.
+fillet width ``k`` :data:`FILLET_M`).  Each vertex compares it with its own part's
+field ``f_own = s_A d_A + s_B d_B`` (its weight shares on the two sides): it must keep
+``f >= f_own(x_in) - (f_own - f)_bind`` (``x_in`` where it came in, the second term its
+bind excess, so the bind pose moves nothing) and is moved along ``grad f`` by Newton
+steps where it does not.  So only the composition moves the skin: the bulge and the
+thinning of the muscle correction, which are the vertex's own part's, stay; but a vertex
+already inside its own part's field is held at that depth, so the pocket where the
+crease's two sides pass through each other is narrowed, not removed.  The step fades in
+with the bend over bind (:data:`GATE_DEG`; the sample's bind has its elbows bent 47
+degrees).  Then a few damped Jacobi steps relax the moved skin (weighted by how far it
+moved, spread over two rings) tangentially (the normal component of the step to the
+one-ring mean removed), each followed by the contact again, so the skin it crowded
+spreads and its triangles do not fold.
 
-Continuous in the pose (max, smooth minimum, no switching); vectorised over vertices and
-frames (loops over the contact joints, the two parts, the four bins of a splat and the
-Newton and relaxation steps)."""
+Tried and left out (more new sharp edges at the test poses): the same union with the
+skin pushed to its iso-surface (``f >= 0``) near the other part, a hard contact (each
+vertex kept on its side of ``d_A = d_B``, the pocket collapsed to a sheet, whose apex
+then folds sharply), and any of these after the last volume steps.
+
+The size of each push is continuous in the pose (max, smooth minimum, smoothstep fades);
+its direction switches where a cap takes over from a part's side (the sample's largest
+second difference in quality "high" went from 1.15x to 1.45x plain LBS's; blending the
+two gradients over 10 mm of their difference gave 1.49x).  Vectorised
+over vertices and frames (loops over the contact joints, the two parts, the four bins of
+a splat and the Newton and relaxation steps)."""
 
 from __future__ import annotations
 

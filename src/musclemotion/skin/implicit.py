@@ -12,13 +12,18 @@
    shape control", the closed-form step without their shape-control field): each limb
    joint region's volume, then the whole body's, brought back to bind.
 
-3. New creases (:func:`relax_new_creases`): the same relaxation again, weighted per
+3. Contact (:func:`musclemotion.skin.contact.contact_correction`, with :data:`CONTACT`):
+   at the elbows and knees the skin is kept out of the smooth union of the two sides'
+   bind-skin fields, after implicit skinning (Vaillant et al. 2013), and relaxed
+   tangentially where it moved.
+
+4. New creases (:func:`relax_new_creases`): the same relaxation again, weighted per
    frame by how far each edge's dihedral angle has grown over bind (the folds the
    volume step leaves, the candy wrapper of a twisted wrist), then a few more volume
    steps.
 
-This is not (yet) the implicit skinning of Vaillant et al. 2013 that the design proposes;
-it has no contact handling (the crease's two sides still pass through each other).
+The contact does not remove the pocket where the crease's two sides pass through each
+other (vertices already inside their own side's field are held at that depth).
 
 Joint regions.  Per limb joint J (shoulder, elbow, wrist, hip, knee, ankle, each side; its
 centre c = the start of its child bone) the region is the skin of the joint's two sides
@@ -447,9 +452,10 @@ def relax_new_creases(binding, poses: Poses, x: np.ndarray, *,
 def joint_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
     """``[F, V, 3]`` quality "high"'s joint correction: :func:`relax_to_rest_laplacians`,
     then :func:`volume_correction` with :data:`VOLUME_STEPS` steps along normals
-    smoothed by :data:`NORMAL_PASSES` one-ring means, the body step radial, then
-    :func:`relax_new_creases` and :data:`CREASE_VOLUME_STEPS` more volume steps along
-    the same directions (none when :data:`CREASE_ITERS` is 0)."""
+    smoothed by :data:`NORMAL_PASSES` one-ring means, the body step radial, then the
+    contact at elbows and knees (:mod:`musclemotion.skin.contact`, with
+    :data:`CONTACT`), then :func:`relax_new_creases` and :data:`CREASE_VOLUME_STEPS`
+    more volume steps along the same directions (none when :data:`CREASE_ITERS` is 0)."""
     poses = poses.in_metres()
     x = relax_to_rest_laplacians(binding, poses, np.asarray(x, dtype=float))
     directions: dict = {}
