@@ -144,15 +144,62 @@ def _plain_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
+def _plain_fast_volume(b, poses, x: np.ndarray) -> np.ndarray:
+    """Quality "fast"'s volume step written out plainly in float64 (np.add.at normals,
+    a loop over the regions): FAST_STEPS Jacobi rounds in which every joint region
+    (implicit._setup: its vertices, falloff, own faces and bind fan volume) takes
+    ``delta = (V0 - fan) / sum(w |N| / 6)`` from the same skin along the unit normals,
+    then one body step over blend_mask * thickness * (1 - the largest falloff)."""
+    from musclemotion.skin import implicit as I
+    from musclemotion.skin.measures import mesh_volume
+    regions, _ = I._setup(b)
+    f = b.faces
+    x = x.astype(float).copy()
+
+    def raw_normals(y):
+        n = np.zeros_like(y)
+        a, bb, c = (y[:, f[:, k]] for k in range(3))
+        fn = np.cross(bb - a, c - a)
+        for k in range(3):
+            np.add.at(n, (slice(None), f[:, k]), fn)
+        return n, a, fn
+
+    for _ in range(I.FAST_STEPS):
+        big_n, p0, fn = raw_normals(x)
+        length = np.linalg.norm(big_n, axis=-1)
+        move = np.zeros_like(x)
+        for r in regions:
+            c = poses.starts[:, r.joint][:, None]
+            fan = np.einsum("fti,fti->f", p0[:, r.faces] - c, fn[:, r.faces]) / 6
+            gain = (r.falloff * length[:, r.verts]).sum(axis=1) / 6
+            delta = np.clip((r.v0 - fan) / gain, -I.MAX_DELTA_M, I.MAX_DELTA_M)
+            move[:, r.verts] += ((r.falloff * delta[:, None])[..., None]
+                                 * big_n[:, r.verts] / length[:, r.verts, None])
+        x += move
+    w_max = np.zeros(b.n_vertices)
+    for r in regions:
+        w_max[r.verts] = np.maximum(w_max[r.verts], r.falloff)
+    m = I.blend_mask(b) * I._thickness(b) * (1 - w_max)
+    big_n, _, _ = raw_normals(x)
+    length = np.linalg.norm(big_n, axis=-1)
+    v = np.array([mesh_volume(xi, f) for xi in x])
+    delta = (mesh_volume(b.bind_vertices_m, f) - v) / ((m * length).sum(axis=1) / 6)
+    return x + (m * np.clip(delta, -I.MAX_DELTA_M, I.MAX_DELTA_M)[:, None])[..., None] * (
+        big_n / length[..., None])
+
+
 def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sample,
                                                                             binding):
     """deform_skin's fast path (LBS as one dense product, the LBS normals of the anchored
-    vertices alone, the muscle correction moving only them, float32 storage) against the
-    plain way in float64: each vertex's four matrices blended, every vertex's LBS normal,
-    the full [F, V, 3] muscle correction, normals summed with np.add.at.  LBS within 1
-    micrometre, the skin within 10 (its correction runs along float32 normals), normals
-    within 1e-3: a 720p pixel on the body is about 2-3 mm, and a normal off by 1e-3
-    changes diffuse shading by under a third of an 8-bit level."""
+    vertices alone, the muscle correction moving only them, the volume step on the
+    concatenated regions in float32, float32 storage) against the plain way in float64:
+    each vertex's four matrices blended, every vertex's LBS normal, the full [F, V, 3]
+    muscle correction, the volume step region by region (:func:`_plain_fast_volume`),
+    normals summed with np.add.at.  LBS within 1 micrometre, the skin before the volume
+    step within 10 (its correction runs along float32 normals), after it within 50
+    (float32 volumes of a 0.1 m^3 body), normals within 1e-3: a 720p pixel on the body
+    is about 2-3 mm, and a normal off by 1e-3 changes diffuse shading by under a third
+    of an 8-bit level."""
     from musclemotion.geometry.build import layered_muscle_states
     from musclemotion.skin.fit import muscle_correction
     sk, motion = sample
@@ -168,5 +215,11 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     moved = np.linalg.norm(x - x_lbs, axis=-1)
     assert moved.max() > 0.005 and (moved > 1e-4).mean() < 0.2   # a few vertices move
     assert np.abs(out.lbs_vertices_m - x_lbs).max() < 1e-6
-    assert np.abs(out.vertices_m - x).max() < 1e-5
+    plain = deform_skin(binding, poses, states=states, volume=False)
+    assert np.abs(plain.vertices_m - x).max() < 1e-5
+    assert np.abs(plain.normals - _plain_normals(x, b.faces)).max() < 1e-3
+    x = _plain_fast_volume(b, poses, x)
+    assert np.linalg.norm(x - plain.vertices_m, axis=-1).max() > 0.005   # it moves the skin
+    print(f"\nfast against plain float64: {1e6 * np.abs(out.vertices_m - x).max():.1f} um")
+    assert np.abs(out.vertices_m - x).max() < 5e-5
     assert np.abs(out.normals - _plain_normals(x, b.faces)).max() < 1e-3

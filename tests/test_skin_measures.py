@@ -143,19 +143,20 @@ def enclosed_take(sample, binding, take):
 
 
 def test_enclosure_push_lets_fewer_parts_out(take, enclosed_take):
-    """``enclose=True`` (fast): the worst frame of the sample has at least 1.5 points
-    more of its bone and muscle vertices inside than without it, and none as far out
-    (measured 96.15% -> 98.00%, 27.8 -> 20.7 mm; the rest lie in the LBS shoulder's
-    folds, where the skin is inside out and pushing its vertices out of the deltoids
-    does not unfold it)."""
+    """``enclose=True`` (fast): the worst frame of the sample has more of its bone and
+    muscle vertices inside than without it, and none as far out (measured 98.97% ->
+    99.40%, 14.6 -> 12.8 mm; before fast had its volume step, which restores the
+    shoulder region and so lets fewer parts out on its own, 96.15% -> 98.00%, 27.8 ->
+    20.7 mm; the rest lie in the LBS shoulder's folds, where the skin is inside out and
+    pushing its vertices out of the deltoids does not unfold it)."""
     scene, plain = take
     before = worst_enclosure(scene, plain)
     after = worst_enclosure(scene, enclosed_take)
     print(f"\nmeasure 2 per frame, enclose=True: worst frame {100 * after[0]:.3f}% inside, "
           f"farthest outside {after[1]:.2f} mm (without: {100 * before[0]:.3f}%, "
           f"{before[1]:.2f} mm)")
-    assert after[0] >= before[0] + 0.015
-    assert after[1] < before[1] - 2.0
+    assert after[0] >= before[0] + 0.003
+    assert after[1] < before[1] - 1.0
 
 
 def test_enclosure_push_moves_nothing_at_bind(binding):
@@ -177,10 +178,9 @@ def test_no_popping_with_the_enclosure_push(binding, sample):
     assert skin <= 3.0 * lbs
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): -1.95% .. +3.07% of bind over the sample and "
-    "the test poses (LBS -1.21% .. +3.75%; the bind holds 106.9 L); target within 1%"))
 def test_body_volume_within_one_percent_of_bind(binding, take, posed):
+    """Measure 4 (fast, the default): every frame of the sample (every 8th) and every
+    test pose within 1% of bind, where plain LBS of the same skin misses (checked)."""
     f = binding.faces
     v0 = M.mesh_volume(binding.bind_vertices_m, f)
     ratios = [M.mesh_volume(take[1].vertices_m.astype(float), f) / v0 - 1,
@@ -191,7 +191,8 @@ def test_body_volume_within_one_percent_of_bind(binding, take, posed):
     print(f"\nmeasure 4: body volume {100 * r.min():+.2f}% .. {100 * r.max():+.2f}% of bind "
           f"(LBS {100 * np.concatenate(lbs).min():+.2f}% .. "
           f"{100 * np.concatenate(lbs).max():+.2f}%)")
-    assert np.abs(ratios[0]).max() <= 0.01                    # every frame of the take
+    assert np.abs(np.concatenate(lbs)).max() > 0.01
+    assert np.abs(r).max() <= 0.01                  # every frame of the take, every pose
 
 
 def test_high_quality_keeps_body_volume_at_the_test_poses(sample, binding, posed):
@@ -265,16 +266,15 @@ def test_joint_region_is_the_joints_own_skin(binding):
     assert {"rfemur", "rtibia", "rfoot"} <= names and not any(n[0] == "l" for n in names)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): elbow 130 -11.6%, shoulder 100 +13.6%, "
-    "knee 120 -41.0%, wrist twist 90 -18.8% (LBS -20.8/+13.7/-40.8/-18.8%); "
-    "target +-10%"))
 def test_no_joint_collapse(binding, posed):
+    """Measure 5 (fast, the default): every joint region within 10% of rest, where
+    plain LBS of the same skin misses (checked too)."""
     poses, out = posed
     skin = region_changes(binding, poses, out.vertices_m.astype(float))
     lbs = region_changes(binding, poses, out.lbs_vertices_m.astype(float))
     print("\nmeasure 5: " + ", ".join(f"{k} {100 * v:+.1f}% (LBS {100 * lbs[k]:+.1f}%)"
                                       for k, v in skin.items()))
+    assert max(abs(v) for v in lbs.values()) > 0.10
     assert all(abs(v) <= 0.10 for v in skin.values())
 
 

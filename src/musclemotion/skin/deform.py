@@ -215,8 +215,8 @@ def _enclosed(binding: SkinBinding, poses: Poses, states: Any, anatomy: Any,
 
 
 def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
-                states: Any = None, quality: str = "fast", enclose: bool = False
-                ) -> SkinFrames:
+                states: Any = None, quality: str = "fast", enclose: bool = False,
+                volume: bool = True) -> SkinFrames:
     """The skin of ``binding`` in every frame of ``poses`` (forward kinematics of the
     binding's skeleton, any unit).
 
@@ -262,7 +262,13 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
         x = np.concatenate([joint_correction(binding, poses.select(slice(a, a + _CHUNK)),
                                              x[a:a + _CHUNK])
                             for a in range(0, poses.n_frames, _CHUNK)])
-    normals = vertex_normals(binding, x)
+        normals = vertex_normals(binding, x)
+    elif volume:
+        from .implicit import fast_volume_correction
+        x, normals = fast_volume_correction(binding, poses, x,
+                                            out=None if x is x_lbs else x)
+    else:
+        normals = vertex_normals(binding, x)
     return SkinFrames(vertices_m=x.astype(np.float32, copy=False),
                       lbs_vertices_m=x_lbs.astype(np.float32, copy=False),
                       normals=normals, faces=binding.faces)

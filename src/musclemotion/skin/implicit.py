@@ -294,6 +294,155 @@ def volume_correction(binding, poses: Poses, x: np.ndarray, *, steps: int = 2,
     return xt.transpose(1, 0, 2)
 
 
+#: volume steps of quality "fast" (:func:`fast_volume_correction`)
+FAST_STEPS = 3
+
+
+@dataclass(frozen=True)
+class _Fast:
+    """Quality "fast"'s volume step, set up once per binding (:func:`_fast_setup`)."""
+
+    corners: np.ndarray   # [T_u, 3] the faces round any region vertex (vertex indices)
+    inc: object           # sparse [U, T_u] incidence of the region vertices on them
+    verts: np.ndarray     # [U] the regions' vertices, region after region (may repeat)
+    falloff: np.ndarray   # [U] float32 each one's falloff w
+    region: np.ndarray    # [U] the region of each
+    of_vert: object       # sparse [R, U] float32: which region each vertex is in
+    own: np.ndarray       # [T_o] the regions' own faces, indices into ``corners``
+    own_region: np.ndarray  # [T_o] the region of each
+    of_own: object        # sparse [R, T_o] float32: which region each own face is in
+    v0: np.ndarray        # [R] bind fan volumes, m^3
+    joints: np.ndarray    # [R] Poses index of each region's centre bone
+    moved: np.ndarray     # [W] the distinct region vertices
+    scatter: object       # sparse [W, U] float32: sums the regions' moves per vertex
+    body: np.ndarray      # [B] the vertices of the body step
+    body_w: np.ndarray    # [B] float32 their weight
+    body_inc: object      # sparse [B, T] float32 their incidence on all faces
+    v_body: float         # bind body volume, m^3
+
+
+def _fast_setup(binding) -> _Fast:
+    """The joint regions (:func:`_setup`) concatenated for quality "fast"'s step and its
+    body mask (cached on the binding's info dict): the blend mask times
+    :func:`_thickness` times ``1 - w_max``, ``w_max`` the largest region falloff at the
+    vertex, so the body step leaves the joint regions' restored volume alone."""
+    cached = binding.info.get("_fast_volume")
+    if cached is not None:
+        return cached
+    from scipy import sparse
+
+    from .deform import _incidence
+    from .measures import mesh_volume
+    regions, _ = _setup(binding)
+    inc = _incidence(binding)
+    f = binding.faces.astype(np.int64)
+    n_v = binding.n_vertices
+
+    def cat(parts: list, dtype: type) -> np.ndarray:
+        return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype)
+
+    verts = cat([r.verts for r in regions], np.int64)
+    region = cat([np.full(len(r.verts), k) for k, r in enumerate(regions)], np.int64)
+    falloff = cat([r.falloff for r in regions], np.float64)
+    rows = inc[verts].tocsr()
+    used = np.unique(rows.indices)
+    own_faces = cat([r.faces for r in regions], np.int64)
+    own_region = cat([np.full(len(r.faces), k) for k, r in enumerate(regions)], np.int64)
+    n_r, n_u, n_o = len(regions), len(verts), len(own_faces)
+    moved, slot = np.unique(verts, return_inverse=True)
+    w_max = np.zeros(n_v)
+    np.maximum.at(w_max, verts, falloff)
+    mask = blend_mask(binding) * _thickness(binding) * (1.0 - w_max)
+    body = np.flatnonzero(mask > 0)
+
+    def member(of: np.ndarray, n: int):
+        return sparse.csr_matrix((np.ones(n, np.float32), (of, np.arange(n))),
+                                 shape=(n_r, n))
+
+    out = _Fast(corners=np.ascontiguousarray(f[used]),
+                inc=rows[:, used].astype(np.float32).tocsr(),
+                verts=verts,
+                falloff=falloff.astype(np.float32),
+                region=region, of_vert=member(region, n_u), own=np.searchsorted(used, own_faces),
+                own_region=own_region, of_own=member(own_region, n_o),
+                v0=np.array([r.v0 for r in regions], dtype=float),
+                joints=np.array([r.joint for r in regions], dtype=np.int64),
+                moved=moved,
+                scatter=sparse.csr_matrix((np.ones(n_u, np.float32), (slot, np.arange(n_u))),
+                                          shape=(len(moved), n_u)),
+                body=body, body_w=mask[body].astype(np.float32),
+                body_inc=inc[body].tocsr(),
+                v_body=float(mesh_volume(binding.bind_vertices_m, binding.faces)))
+    binding.info["_fast_volume"] = out
+    return out
+
+
+def fast_volume_correction(binding, poses: Poses, x: np.ndarray, *,
+                           steps: int = FAST_STEPS, out: np.ndarray | None = None,
+                           chunk: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Quality "fast"'s volume step: ``(x [F, V, 3] float32, normals [F, V, 3] float32)``,
+    the skin ``x`` with each limb joint region's volume, then the body's, brought back
+    towards bind, and the unit area-weighted vertex normals of the result.
+
+    ``steps`` rounds of the joint regions (module docstring), every region at once
+    (Jacobi: each takes its ``delta`` from the same skin and the moves of overlapping
+    regions add): the region vertices' normals ``N`` and the fan volumes of their own
+    faces from their centres, ``delta = (V0 - V) / sum_v(w_v |N_v| / 6)`` along the unit
+    normals, clipped to :data:`MAX_DELTA_M`; then one body step along the unit normals
+    weighted by the body mask (:func:`_fast_setup`: where the weights blend, scaled by the
+    part's thickness, not in the regions), from the closed skin's volume.  No
+    relaxation, so it costs three small and two full passes over the faces per frame;
+    the normals come from the last.  In float32, in chunks of ``chunk`` frames,
+    vertex-major; ``out`` (may be ``x``) takes the result."""
+    from .deform import _cross, _incidence, _normalise
+    poses = poses.in_metres()
+    fs = _fast_setup(binding)
+    faces = binding.faces
+    fa, fb, fc = (np.ascontiguousarray(faces[:, k]) for k in range(3))
+    inc = _incidence(binding)
+    ca, cb, cc = (np.ascontiguousarray(fs.corners[:, k]) for k in range(3))
+    n_f, n_v = x.shape[:2]
+    if out is None:
+        out = np.empty((n_f, n_v, 3), dtype=np.float32)
+    normals = np.empty((n_f, n_v, 3), dtype=np.float32)
+    v0 = fs.v0.astype(np.float32)[:, None]
+    w = fs.falloff[:, None]
+    for a in range(0, n_f, chunk):
+        xt = np.array(x[a:a + chunk].transpose(1, 0, 2), dtype=np.float32, order="C")
+        f = xt.shape[1]
+        centre = np.ascontiguousarray(
+            poses.starts[a:a + f][:, fs.joints].transpose(1, 0, 2), dtype=np.float32)
+        for _ in range(steps if len(fs.verts) else 0):
+            p0 = xt[ca]
+            cr = _cross(xt[cb] - p0, xt[cc] - p0)                          # [T_u, f, 3]
+            n = (fs.inc @ cr.reshape(len(ca), -1)).reshape(len(fs.verts), f, 3)
+            length = np.sqrt(np.einsum("ufi,ufi->uf", n, n))
+            n /= np.maximum(length, 1e-30)[..., None]
+            gain = (fs.of_vert @ (w * length)) / 6.0                        # [R, f]
+            q = p0[fs.own] - centre[fs.own_region]
+            fan = (fs.of_own @ np.einsum("tfi,tfi->tf", q, cr[fs.own])) / 6.0
+            delta = np.clip((v0 - fan) / np.maximum(gain, 1e-12), -MAX_DELTA_M, MAX_DELTA_M)
+            n *= (w * delta[fs.region])[..., None]
+            xt[fs.moved] += (fs.scatter @ n.reshape(len(fs.verts), -1)).reshape(-1, f, 3)
+        if len(fs.body):
+            p0 = xt[fa]
+            cr = _cross(xt[fb] - p0, xt[fc] - p0)                          # [T, f, 3]
+            origin = poses.starts[a:a + f, 0].astype(np.float32)            # [f, 3]
+            volume = np.einsum("tfi,tfi->f", p0 - origin, cr) / 6.0
+            n = (fs.body_inc @ cr.reshape(len(fa), -1)).reshape(len(fs.body), f, 3)
+            length = np.sqrt(np.einsum("bfi,bfi->bf", n, n))
+            gain = fs.body_w @ length / 6.0
+            delta = np.clip((np.float32(fs.v_body) - volume) / np.maximum(gain, 1e-12),
+                            -MAX_DELTA_M, MAX_DELTA_M).astype(np.float32)
+            n *= (fs.body_w[:, None] * delta[None] / np.maximum(length, 1e-30))[..., None]
+            xt[fs.body] += n
+        p0 = xt[fa]
+        nn = (inc @ _cross(xt[fb] - p0, xt[fc] - p0).reshape(len(fa), -1)).reshape(n_v, f, 3)
+        normals[a:a + f] = _normalise(nn).transpose(1, 0, 2)
+        out[a:a + f] = xt.transpose(1, 0, 2)
+    return out, normals
+
+
 def _radial_mask(binding) -> np.ndarray:
     """``[V]`` the blend mask of the radial body step (:func:`blend_mask`, cached)."""
     m = binding.info.get("_radial_mask")
