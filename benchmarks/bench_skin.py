@@ -2,7 +2,8 @@
 shipped sample (960 frames, 13,380 vertices), CPU time best of N in this process.
 
 Rows: plain LBS (the baseline, what glTF plays); LBS + normals; ``deform_skin`` fast
-(LBS + muscle correction + normals, the muscle states given, as the renderer has them);
+(LBS + muscle correction + volume step + normals, the muscle states given, as the
+renderer has them) and the same without its volume step (``volume=False``);
 the same with the muscle states computed inside; quality "high"; a cold and a cached
 bind.  Targets: fast <= 8 ms a frame, high <= 40 ms a frame on 2 cores."""
 
@@ -42,7 +43,9 @@ def main() -> int:
     t, _ = best_time(lambda: vertex_normals(binding, lbs(binding, poses)), repeat)
     rows.append(("LBS + normals", t))
     t, _ = best_time(lambda: deform_skin(binding, poses, states=states), repeat)
-    rows.append(("fast: LBS + muscle correction + normals", t))
+    rows.append(("fast: LBS + muscle + volume + normals", t))
+    t, _ = best_time(lambda: deform_skin(binding, poses, states=states, volume=False), repeat)
+    rows.append(("fast without the volume step", t))
     t, _ = best_time(lambda: deform_skin(binding, poses), 1)
     rows.append(("fast, muscle states computed inside", t))
     sub = poses.select(slice(0, 120))

@@ -195,9 +195,9 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     concatenated regions in float32, float32 storage) against the plain way in float64:
     each vertex's four matrices blended, every vertex's LBS normal, the full [F, V, 3]
     muscle correction, the volume step region by region (:func:`_plain_fast_volume`),
-    normals summed with np.add.at.  LBS within 1 micrometre, the skin before the volume
-    step within 10 (its correction runs along float32 normals), after it within 50
-    (float32 volumes of a 0.1 m^3 body), normals within 1e-3: a 720p pixel on the body
+    normals summed with np.add.at.  LBS within 1 micrometre, the skin within 10 before
+    and after the volume step (its corrections run along float32 normals; measured 1.6
+    after it), normals within 1e-3: a 720p pixel on the body
     is about 2-3 mm, and a normal off by 1e-3 changes diffuse shading by under a third
     of an 8-bit level."""
     from musclemotion.geometry.build import layered_muscle_states
@@ -221,5 +221,7 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     x = _plain_fast_volume(b, poses, x)
     assert np.linalg.norm(x - plain.vertices_m, axis=-1).max() > 0.005   # it moves the skin
     print(f"\nfast against plain float64: {1e6 * np.abs(out.vertices_m - x).max():.1f} um")
-    assert np.abs(out.vertices_m - x).max() < 5e-5
-    assert np.abs(out.normals - _plain_normals(x, b.faces)).max() < 1e-3
+    assert np.abs(out.vertices_m - x).max() < 1e-5
+    # normals of the skin returned (a micrometre moves a 2 mm face's normal by ~1e-3)
+    assert np.abs(out.normals - _plain_normals(out.vertices_m.astype(float), b.faces)
+                  ).max() < 1e-3

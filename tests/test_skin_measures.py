@@ -97,10 +97,11 @@ def take(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: worst frame 96.151% inside, 27.81 mm outside (every 8th frame of the "
-    "sample; the arms raised 120 deg: deltoids, scapulae, ribs out of the LBS shoulder; "
+    "measured: worst frame 98.969% inside, 14.60 mm outside (every 8th frame of the "
+    "sample; 96.151% / 27.81 mm before fast's volume step restored the shoulder region; "
+    "the arms raised 120 deg: deltoids, scapulae, ribs out of the LBS shoulder; "
     "95.35% / 25.6 mm on the fuller bind, 98.74% when the push-out inflated the limbs by "
-    "up to 10 cm; 98.00% / 20.7 mm with the opt-in enclose=True, left out of the default "
+    "up to 10 cm; 99.40% / 12.8 mm with the opt-in enclose=True, left out of the default "
     "as glTF's morph targets missed it by 15 mm on the fuller bind); target "
     ">= 99.9%, <= 2 mm"))
 def test_enclosure_per_frame_on_the_sample(binding, take):
@@ -344,8 +345,9 @@ def contact_figures(binding, poses, out) -> dict[str, tuple[int, int, int]]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 6 inverted outside contact, 53 inside, "
-    "-303 self-penetrating vertices over rest (LBS 9, 34, -319); target 0, <= 10, <= 20"))
+    "measured (fast): 6 inverted outside contact, 47 inside, "
+    "-288 self-penetrating vertices over rest (LBS 9, 34, -319; 6, 53, -303 before fast's "
+    "volume step); target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
     s = contact_figures(binding, *posed)["skin"]
     assert s[0] == 0 and s[1] <= 10
@@ -370,7 +372,9 @@ def sharp_counts(x: np.ndarray, faces: np.ndarray) -> dict[str, int]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 37-120 new sharp edges per pose (LBS 33-96); "
+    "measured (fast): 43-139 new sharp edges per pose (elbow 139, shoulder 43, knee 75, "
+    "twist 114; LBS 65/33/62/96; 37-120 before fast's volume step, which moves the crease "
+    "along its own raw normals; normals smoothed over 1-4 one-ring means left 99-132); "
     "target <= 10"))
 def test_few_new_sharp_edges(binding, posed):
     poses, out = posed
