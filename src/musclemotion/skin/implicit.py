@@ -392,8 +392,8 @@ def fast_volume_correction(binding, poses: Poses, x: np.ndarray, *,
     weighted by the body mask (:func:`_fast_setup`: where the weights blend, scaled by the
     part's thickness, not in the regions), from the closed skin's volume.  No
     relaxation, so it costs three small and two full passes over the faces per frame;
-    the normals come from the last.  In float32, in chunks of ``chunk`` frames,
-    vertex-major; ``out`` (may be ``x``) takes the result."""
+    the normals come from the last.  In float32 about the root joint, in chunks of
+    ``chunk`` frames, vertex-major; ``out`` (may be ``x``) takes the result."""
     from .deform import _cross, _incidence, _normalise
     poses = poses.in_metres()
     fs = _fast_setup(binding)
@@ -410,8 +410,11 @@ def fast_volume_correction(binding, poses: Poses, x: np.ndarray, *,
     for a in range(0, n_f, chunk):
         xt = np.array(x[a:a + chunk].transpose(1, 0, 2), dtype=np.float32, order="C")
         f = xt.shape[1]
+        origin = poses.starts[a:a + f, 0].astype(np.float32)              # [f, 3]
+        xt -= origin                     # about the root: float32 volumes lose less
         centre = np.ascontiguousarray(
-            poses.starts[a:a + f][:, fs.joints].transpose(1, 0, 2), dtype=np.float32)
+            poses.starts[a:a + f][:, fs.joints].transpose(1, 0, 2) - origin,
+            dtype=np.float32)                                             # [R, f, 3]
         for _ in range(steps if len(fs.verts) else 0):
             p0 = xt[ca]
             cr = _cross(xt[cb] - p0, xt[cc] - p0)                          # [T_u, f, 3]
@@ -427,8 +430,7 @@ def fast_volume_correction(binding, poses: Poses, x: np.ndarray, *,
         if len(fs.body):
             p0 = xt[fa]
             cr = _cross(xt[fb] - p0, xt[fc] - p0)                          # [T, f, 3]
-            origin = poses.starts[a:a + f, 0].astype(np.float32)            # [f, 3]
-            volume = np.einsum("tfi,tfi->f", p0 - origin, cr) / 6.0
+            volume = np.einsum("tfi,tfi->f", p0, cr) / 6.0
             n = (fs.body_inc @ cr.reshape(len(fa), -1)).reshape(len(fs.body), f, 3)
             length = np.sqrt(np.einsum("bfi,bfi->bf", n, n))
             gain = fs.body_w @ length / 6.0
@@ -439,6 +441,7 @@ def fast_volume_correction(binding, poses: Poses, x: np.ndarray, *,
         p0 = xt[fa]
         nn = (inc @ _cross(xt[fb] - p0, xt[fc] - p0).reshape(len(fa), -1)).reshape(n_v, f, 3)
         normals[a:a + f] = _normalise(nn).transpose(1, 0, 2)
+        xt += origin
         out[a:a + f] = xt.transpose(1, 0, 2)
     return out, normals
 
