@@ -1,5 +1,6 @@
-"""The skin in every frame: LBS, then the muscle-driven correction, then (quality
-``"high"``) the joint regions' and the body's volume restored, then normals.  Vectorised
+"""The skin in every frame: LBS, then the muscle-driven correction, then the joint
+regions' and the body's volume restored (quality ``"fast"``: closed-form steps alone;
+``"high"``: with relaxations), then normals.  Vectorised
 over vertices and
 over chunks of frames (the only loops run over frame chunks, the four influences and the
 projection iterations).
@@ -227,9 +228,13 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     anchors) -> with ``enclose`` (off by default: the glTF's 32 morph targets missed it by
     up to 15 mm; only bindings pushed out over their bones and muscles, those with
     anchors), the skin pushed out along its normals wherever a bone
-    or muscle proxy got out of it (:mod:`musclemotion.skin.enclose`) -> with
-    ``quality="high"``, each limb joint region's and then the body's volume restored
-    along the normals (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.
+    or muscle proxy got out of it (:mod:`musclemotion.skin.enclose`) -> each limb joint
+    region's and then the body's volume restored towards bind: quality ``"fast"`` (with
+    ``volume``, the default) by three closed-form region steps and one body step
+    without relaxation (:func:`musclemotion.skin.implicit.fast_volume_correction`),
+    ``"high"`` with relaxations and smoothed directions
+    (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.  ``volume=False``
+    skips fast's step (plain LBS plus the muscle correction).
     """
     if quality not in QUALITIES:
         raise MusclemotionError(f"skin quality must be one of {', '.join(QUALITIES)}, "

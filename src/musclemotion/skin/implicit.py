@@ -1,4 +1,6 @@
-"""Quality "high"'s joint correction, in two passes.
+"""The joint correction.  Quality "fast" takes only the closed-form volume steps below
+(:func:`fast_volume_correction`: three region rounds along unit normals, one body step,
+no relaxation); quality "high" takes these passes:
 
 1. Relaxation (:func:`relax_to_rest_laplacians`).  Where the skin's weights blend
    (:func:`blend_mask`) its vertices take a few damped Jacobi steps towards the bind
