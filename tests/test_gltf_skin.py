@@ -19,8 +19,12 @@ from musclemotion.acclaim import read_amc, read_asf
 from musclemotion.export.gltf import (
     MAX_SKIN_MORPHS,
     MORPH_BUDGET_M,
+    SKIN_ENCODE_BUDGET_M,
+    SkinMorphs,
+    encode_skin_targets,
     quantized_weights,
     rest_corrections,
+    skin_morphs,
     write_gltf,
 )
 from musclemotion.geometry.build import build_scene
@@ -195,6 +199,99 @@ def test_real_skin_plays_back_within_2_mm_everywhere(real):
     1000 frames of the sample's real skin, whose correction reaches 36.1 mm."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
+
+
+def _targets(f, node):
+    prim = f.doc.meshes[f.doc.nodes[node].mesh].primitives[0]
+    return [f.doc.accessors[t["POSITION"] if isinstance(t, dict) else t.POSITION]
+            for t in prim.targets]
+
+
+def test_stored_targets_play_the_truncated_correction_within_their_budget(scene):
+    """int8 / int16 targets over the vertices that matter, with thinned weights, play
+    ``sum_k w_k T_k`` (the SVD's targets, float64) in rest space within the reported
+    error, itself within the budget: checked by decoding what is stored."""
+    b, sk = scene.skin_binding, scene.skin
+    morphs = skin_morphs(b, sk, scene.joint_rotations)
+    n_v = len(b.bind_vertices_m)
+    enc = encode_skin_targets(morphs, n_v, scene.times_s)
+    exact = np.zeros((scene.n_frames, n_v, 3))
+    exact[:, morphs.active] = np.einsum("fk,kav->fav", morphs.weights, morphs.targets)
+    dec = np.stack([t.decoded(n_v) for t in enc.targets])
+    t32 = scene.times_s.astype(np.float32).astype(np.float64)
+    w = np.stack([np.interp(t32, t32[enc.keys], enc.weights[enc.keys, k].astype(np.float32))
+                  for k in range(len(enc.targets))], axis=1)
+    played = np.einsum("fk,kvi->fvi", w, dec)
+    worst = float(np.linalg.norm(played - exact, axis=-1).max())
+    print(f"stand-in: {len(enc.targets)} targets, {sum(t.n_bytes for t in enc.targets)} "
+          f"bytes, {len(enc.keys)} of {scene.n_frames} weight keys; played change "
+          f"{1000 * worst:.4f} mm (reported {1000 * enc.error_m:.4f})")
+    assert worst <= enc.error_m + 1e-7
+    assert enc.error_m <= SKIN_ENCODE_BUDGET_M
+    assert all(t.component in (5120, 5122) for t in enc.targets)
+    # fewer bytes than float32 over the moved vertices (12 + 2 bytes each a target)
+    assert sum(t.n_bytes for t in enc.targets) < 0.6 * 14 * morphs.targets[:, :, 0].size
+
+
+def test_small_targets_are_int8_and_still_vertices_left_out():
+    """Three made-up targets over 1000 of 2000 vertices: one moving 50 mm (int16), one
+    0.2 mm at most (int8: its rounding is 0.8 um), one that moves only 10 vertices by
+    more than a micrometre (sparse over those)."""
+    rng = np.random.default_rng(3)
+    n_a, n_f = 1000, 50
+    targets = rng.normal(size=(3, n_a, 3))
+    targets[2, 10:] *= 1e-9
+    targets /= np.linalg.norm(targets.reshape(3, -1), axis=1)[:, None, None]
+    gains = np.array([0.05, 2e-4, 0.02]) / np.abs(targets).max(axis=(1, 2))
+    weights = np.sin(np.linspace(0, 3, n_f))[:, None] * gains[None]
+    morphs = SkinMorphs(targets, np.arange(0, 2 * n_a, 2), weights, 0.0, 0)
+    enc = encode_skin_targets(morphs, 2 * n_a, np.linspace(0.0, 1.0, n_f))
+    big, small, local = enc.targets
+    assert big.component == 5122 and small.component == 5120
+    assert local.indices is not None and len(local.indices) == 10
+    assert np.all(local.indices == np.arange(0, 20, 2))
+    assert enc.error_m <= SKIN_ENCODE_BUDGET_M
+
+
+@pytest.fixture(scope="module")
+def real_high(sample, tmp_path_factory):
+    """200 frames of the sample with skeleton, muscles and the real skin in quality
+    ``high`` (its joint and contact correction moves most of the skin, not only what
+    rides on the bellies), written to glTF: ``(scene, path)``."""
+    try:
+        import musclemotion.skin  # noqa: F401
+    except ImportError:
+        pytest.skip("the skin layer (musclemotion.skin) is not installed")
+    sk, mo = sample
+    times = np.linspace(0.0, (mo.n_frames - 1) / mo.fps, 200)
+    scene = build_scene(sk, mo, times_s=times, layers=(*DEFAULT_LAYERS, "skin"),
+                        skin_quality="high")
+    out = tmp_path_factory.mktemp("high") / "high.glb"
+    write_gltf(scene, out)
+    return scene, out
+
+
+def test_high_quality_skin_plays_back_within_budget_and_valid(real_high):
+    """``--skin-quality high``: every frame played back (morph targets, then skinning)
+    within 0.5 mm RMS and 2 mm of our skin, within what the file reports (truncation
+    plus storing, rest space, which skinning does not enlarge), stored as normalized
+    int8 / int16 targets; the validator reports no errors."""
+    scene, out = real_high
+    played, _, f, node = play(out, scene)
+    rms, worst = errors_mm(played, scene.skin.vertices_m)
+    extras = f.doc.nodes[node].extras
+    size = out.stat().st_size
+    print(f"high, 200 frames: {size / 1e6:.2f} MB, {extras}; played back RMS {rms:.4f} mm, "
+          f"max {worst:.3f} mm; correction up to "
+          f"{np.abs(scene.skin.correction_mm).max():.1f} mm")
+    assert rms <= 0.5 and worst <= 2.0
+    assert worst <= extras["morph_max_error_mm"] + extras["morph_encoding_error_mm"] + 0.02
+    accs = _targets(f, node)
+    assert {a.componentType for a in accs} <= {5120, 5122}
+    assert all(a.normalized for a in accs)
+    report = _validate(out)
+    print(_report_summary(report))
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
 
 
 def test_budget_is_what_the_targets_are_cut_to():

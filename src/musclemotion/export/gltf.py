@@ -148,8 +148,11 @@ MORPH_SHARE = 0.25
 MORPH_BUDGET_M = 1.0e-3
 #: default and largest number of skin morph targets: the sample's closer bind (909 of 13380
 #: skin vertices anchored to muscles) leaves 3.9 mm at 32 targets, 2.2 at 40, 0.71 at 64
-#: (1000 frames; each sparse target is ~11 kB there)
-MAX_SKIN_MORPHS = 64
+#: (1000 frames, fast); with ``--skin-quality high`` (7,296 vertices moved) 2.49 mm at
+#: 64, 1.32 at 80, 0.85 at 96, 0.39 at 128 (rest space).  Stored sparse as int8 / int16
+#: (:func:`encode_skin_targets`) a tail target costs a few kB; 128 influences stay well
+#: within WebGL 2's minimum of 256 vertex uniform vectors (three.js keeps one a target)
+MAX_SKIN_MORPHS = 128
 #: a vertex whose blended LBS matrix has a condition number above this is taken to rest
 #: space by its heaviest joint's rotation instead (the blend nearly collapses there)
 MAX_LBS_CONDITION = 10.0
@@ -158,6 +161,12 @@ MAX_LBS_CONDITION = 10.0
 MAX_REST_CORRECTION_M = 0.25
 #: a vertex whose correction never exceeds this (metres) is left out of the targets
 MORPH_ACTIVE_M = 1e-5
+#: the most (metres, rest space, any vertex in any frame) that storing the skin's targets
+#: as normalized int8 / int16 over the vertices where they matter
+#: (:func:`encode_skin_targets`) and thinning their weights track may move a played vertex
+#: on top of the SVD's truncation (:data:`MORPH_BUDGET_M`); three quarters of it go to
+#: the targets, what they leave to the weights' keys
+SKIN_ENCODE_BUDGET_M = 1.0e-4
 
 _FLOAT, _BYTE, _UBYTE, _SHORT, _USHORT, _UINT = 5126, 5120, 5121, 5122, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -963,34 +972,20 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
         attrs.TEXCOORD_0 = buf.accessor(np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]), "VEC2",
                                         target=_ARRAY_BUFFER)
     extras = {"layer": "skin", "tissue": "skin", "morph_targets": 0}
-    targets, weights = [], None
+    targets, weights, weight_keys = [], None, None
     if max_morphs > 0 and scene.n_frames > 1:
         morphs = skin_morphs(b, sk, scene.joint_rotations, max_morphs=max_morphs)
         extras.update(morph_targets=morphs.n_targets,
                       morph_max_error_mm=round(1000.0 * morphs.max_error_m, 4),
                       morph_clamped_vertices=morphs.clamped)
         if morphs.n_targets:
-            comp = _USHORT if len(bind_v) < 65536 else _UINT
-            for k in range(morphs.n_targets):
-                on = np.flatnonzero(np.abs(morphs.targets[k]).max(axis=1) > 0)
-                idx = buf.view(morphs.active[on].astype(
-                    np.uint16 if comp == _USHORT else np.uint32).tobytes())
-                vals = morphs.targets[k, on]                         # [A_k, 3]
-                lo = np.minimum(vals.min(axis=0), 0.0) if len(vals) < len(bind_v) else \
-                    vals.min(axis=0)
-                hi = np.maximum(vals.max(axis=0), 0.0) if len(vals) < len(bind_v) else \
-                    vals.max(axis=0)
-                val_view = buf.view(np.ascontiguousarray(vals, np.float32).tobytes())
-                gltf.accessors.append(g.Accessor(
-                    byteOffset=None, componentType=_FLOAT, count=len(bind_v), type="VEC3",
-                    min=_short(lo),
-                    max=_short(hi),
-                    sparse=g.Sparse(count=len(vals),
-                                    indices=g.AccessorSparseIndices(bufferView=idx,
-                                                                    componentType=comp),
-                                    values=g.AccessorSparseValues(bufferView=val_view))))
-                targets.append(g.Attributes(POSITION=len(gltf.accessors) - 1))
-            weights = morphs.weights
+            enc = encode_skin_targets(morphs, len(bind_v), np.asarray(scene.times_s))
+            extras.update(morph_targets=len(enc.targets),
+                          morph_encoding_error_mm=round(1000.0 * enc.error_m, 4))
+            for target in enc.targets:
+                targets.append(g.Attributes(POSITION=_stored_target(gltf, buf, target,
+                                                                    len(bind_v))))
+            weights, weight_keys = enc.weights, enc.keys
     gltf.meshes.append(g.Mesh(name="skin", primitives=[g.Primitive(
         attributes=attrs, indices=indices(faces, len(bind_v)), material=material,
         targets=targets or None)]))
@@ -999,8 +994,47 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
         weights=None if weights is None else [float(x) for x in weights[0]]))
     node = len(gltf.nodes) - 1
     if weights is not None:
-        add_track(node, "weights", weights)
+        add_track(node, "weights", weights,
+                  None if weight_keys is None or len(weight_keys) == len(weights)
+                  else weight_keys)
     return node
+
+
+def _stored_target(gltf, buf: _Buffer, target: StoredTarget, n_vertices: int) -> int:
+    """Add one skin morph target (:class:`StoredTarget`) as a POSITION accessor of
+    normalized int8 / int16 (``KHR_mesh_quantization``): sparse (uint16 / uint32 indices,
+    tightly packed values) or dense (rows padded to 4 / 8 bytes); its bounds are the
+    stored integers, zero included where a sparse accessor leaves vertices out."""
+    import pygltflib as g
+    vals = np.asarray(target.values)
+    lo, hi = vals.min(axis=0).astype(int), vals.max(axis=0).astype(int)
+    if target.indices is not None and len(vals) < n_vertices:
+        lo, hi = np.minimum(lo, 0), np.maximum(hi, 0)
+    width = 4 if target.component == _BYTE else 8
+    if target.indices is None:
+        rows = np.zeros((n_vertices, width // vals.itemsize), vals.dtype)
+        rows[:, :3] = vals
+        view = buf.view(rows.tobytes(), _ARRAY_BUFFER)
+        gltf.bufferViews[view].byteStride = width
+        acc = g.Accessor(bufferView=view, componentType=target.component,
+                         count=n_vertices, type="VEC3", normalized=True)
+    else:
+        idx_comp = _USHORT if target.indices.dtype == np.uint16 else _UINT
+        idx = buf.view(np.ascontiguousarray(target.indices).tobytes())
+        val_view = buf.view(np.ascontiguousarray(vals).tobytes())
+        acc = g.Accessor(
+            byteOffset=None, componentType=target.component, count=n_vertices, type="VEC3",
+            normalized=True,
+            sparse=g.Sparse(count=len(vals),
+                            indices=g.AccessorSparseIndices(bufferView=idx,
+                                                            componentType=idx_comp),
+                            values=g.AccessorSparseValues(bufferView=val_view)))
+    acc.min, acc.max = [int(x) for x in lo], [int(x) for x in hi]
+    gltf.accessors.append(acc)
+    for ext in ("extensionsUsed", "extensionsRequired"):
+        if "KHR_mesh_quantization" not in getattr(gltf, ext):
+            getattr(gltf, ext).append("KHR_mesh_quantization")
+    return len(gltf.accessors) - 1
 
 
 def quantized_weights(weights: np.ndarray) -> np.ndarray:
@@ -1127,6 +1161,125 @@ def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_S
         return SkinMorphs(empty.targets, active, empty.weights, err, clamped)
     return SkinMorphs(vt[:k].reshape(k, len(active), 3), active, u[:, :k] * s[:k], err,
                       clamped)
+
+
+@dataclass(frozen=True)
+class StoredTarget:
+    """One skin morph target as written: normalized ``component`` (``5120`` int8 or
+    ``5122`` int16) displacements ``values`` ``[n, 3]`` (metres once divided by 127 or
+    32767) at the vertices ``indices`` ``[n]`` (a sparse accessor), or at every vertex
+    (``indices`` None: a dense one)."""
+
+    component: int
+    indices: np.ndarray | None
+    values: np.ndarray
+
+    def decoded(self, n_vertices: int) -> np.ndarray:
+        """``[n_vertices, 3]`` the displacements (metres) a client reads."""
+        out = np.zeros((n_vertices, 3))
+        scale = 127.0 if self.component == _BYTE else 32767.0
+        rows = slice(None) if self.indices is None else self.indices
+        out[rows] = np.maximum(self.values / scale, -1.0)
+        return out
+
+    @property
+    def n_bytes(self) -> int:
+        """Bytes in the buffer (sparse: uint16 or uint32 indices and packed values;
+        dense: rows padded to 4 or 8 bytes)."""
+        if self.indices is None:
+            return len(self.values) * (4 if self.component == _BYTE else 8)
+        size = 1 if self.component == _BYTE else 2
+        return len(self.values) * 3 * size + self.indices.nbytes
+
+
+@dataclass(frozen=True)
+class EncodedSkinMorphs:
+    """The skin's targets as written (:func:`encode_skin_targets`): ``targets`` in the
+    order of ``weights`` ``[F, K]`` (what a client's weights track holds, float32),
+    ``keys`` the frames the weights track keeps (LINEAR in between), and the most the
+    storing moved a played vertex in rest space, ``error_m`` (metres; the targets'
+    rounding and dropped vertices, measured over every frame and vertex, plus a bound
+    on the thinned weights')."""
+
+    targets: list[StoredTarget]
+    weights: np.ndarray
+    keys: np.ndarray
+    error_m: float
+
+
+def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray, *,
+                        budget_m: float = SKIN_ENCODE_BUDGET_M) -> EncodedSkinMorphs:
+    """Store ``morphs`` compactly (``KHR_mesh_quantization``): each target is scaled so
+    that its largest component is 1 (its weights carry the scale, so they play the same
+    displacement), then written as normalized int8 where that target's largest
+    displacement in any frame, ``M_k`` metres, rounds to within ``tau`` (``M_k sqrt(3) /
+    254``), else int16; a vertex is left out of a target (sparse) where that target never
+    moves it by more than ``tau``, or its value rounds to zero; dense when that takes
+    fewer bytes.  ``tau`` is the largest of a halving sequence from ``budget_m`` for
+    which the measured change of the played rest-space skin (``sum_k w_k(t) (stored_k -
+    exact_k)`` over every frame and vertex) stays within three quarters of ``budget_m``.
+    The weights track then keeps only the frames LINEAR playback needs to stay within the
+    rest of the budget (bounded per frame by ``sum_k |dw_k| max_v |stored_kv|``).
+    ``times_s`` ``[F]``: the frames' times (seconds)."""
+    t_all = np.asarray(morphs.targets, dtype=np.float64)                     # [K, A, 3]
+    w_all = np.asarray(morphs.weights, dtype=np.float64)                     # [F, K]
+    n_f = len(w_all)
+    scale = np.abs(t_all).max(axis=(1, 2))
+    live = scale > 0
+    t_all, w_all, scale = t_all[live], w_all[:, live], scale[live]
+    unit = t_all / scale[:, None, None]
+    w = w_all * scale                                     # plays w @ unit = w_all @ t_all
+    reach = np.abs(w).max(axis=0)                                                 # [K]
+    moves = reach[:, None] * np.linalg.norm(unit, axis=2)                        # [K, A]
+    active = np.asarray(morphs.active)
+    idx_type = np.uint16 if n_vertices <= 65536 else np.uint32
+
+    def store(tau: float) -> tuple[list[StoredTarget], np.ndarray]:
+        stored, dec = [], np.zeros_like(unit)
+        for k in range(len(unit)):
+            byte = reach[k] * np.sqrt(3.0) * 0.5 / 127.0 <= tau
+            q_max = 127 if byte else 32767
+            q = np.clip(np.round(unit[k] * q_max), -q_max, q_max)
+            keep = (moves[k] > tau) & np.any(q != 0, axis=1)
+            q[~keep] = 0
+            dec[k] = q / q_max
+            comp, dtype = (_BYTE, np.int8) if byte else (_SHORT, np.int16)
+            sparse = StoredTarget(comp, active[keep].astype(idx_type),
+                                  q[keep].astype(dtype))
+            if sparse.n_bytes > n_vertices * (4 if byte else 8):
+                full = np.zeros((n_vertices, 3), dtype)
+                full[active] = q.astype(dtype)
+                sparse = StoredTarget(comp, None, full)
+            stored.append(sparse)
+        return stored, dec
+
+    def played_change(dec: np.ndarray) -> float:
+        err = (dec - unit).reshape(len(unit), -1)
+        worst = 0.0
+        for f0 in range(0, n_f, 128):
+            e = (w[f0:f0 + 128] @ err).reshape(-1, unit.shape[1], 3)
+            worst = max(worst, float(np.sqrt(np.max(np.sum(e * e, axis=2)))))
+        return worst
+
+    share = 0.75 * budget_m
+    tau = budget_m
+    for _ in range(24):
+        stored, dec = store(tau)
+        change = played_change(dec)
+        if change <= share:
+            break
+        tau /= 2.0
+    kept = [k for k, t in enumerate(stored) if len(t.values)]    # (a sparse accessor
+    stored, dec, w = [stored[k] for k in kept], dec[kept], w[:, kept]  # needs a vertex)
+    norms = np.linalg.norm(dec, axis=2).max(axis=1)                              # [K]
+    w32 = w.astype(np.float32).astype(np.float64)
+
+    def thinning(keys: np.ndarray) -> np.ndarray:
+        return np.abs(_lerp_keys(times_s, keys, w32) - w) @ norms
+
+    keys, thin = _key_frames(n_f, thinning, max(budget_m - change, 0.0)) if n_f > 1 \
+        else (np.arange(n_f), 0.0)
+    return EncodedSkinMorphs(stored, w, keys, change + thin)
 
 
 def _area_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
