@@ -195,8 +195,9 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
 
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
     """Measured on the closer bind (skin fit CACHE_VERSION 12, 909 vertices anchored):
-    0.400 mm max played back (RMS 0.004 mm, 60 targets; 2.74 mm at the old cap of 32) on
-    1000 frames of the sample's real skin, whose correction reaches 36.1 mm."""
+    0.404 mm max played back (RMS 0.005 mm, 60 int8 / int16 targets; 0.400 mm with float32
+    targets, 2.74 mm at the old cap of 32) on 1000 frames of the sample's real skin, whose
+    correction reaches 36.1 mm."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 

@@ -172,8 +172,8 @@ def test_three_plays_the_skin_with_its_morph_targets(page, artifacts_dir, tmp_pa
 
 def test_three_plays_the_real_skin_with_every_morph_target(page, artifacts_dir, tmp_path):
     """The real skin (the shipped sample's bind) with as many morph targets as the
-    exporter keeps by default (up to ``MAX_SKIN_MORPHS``, 60 measured): three.js plays
-    them all (its morph texture), so the vertices the correction moves most land on our
+    exporter keeps by default (up to ``MAX_SKIN_MORPHS``, 50 measured, int8 / int16): three.js
+    plays them all (its morph texture), so the vertices the correction moves most land on our
     skin's within 2 mm, and off it by more than 4 mm with the morphs left out."""
     if not (THREE / "build" / "three.module.js").is_file():
         pytest.skip("tests/js/node_modules/three missing: run `npm ci --prefix tests/js` "

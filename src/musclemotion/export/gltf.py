@@ -88,10 +88,14 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   where that matrix is ill-conditioned, the heaviest joint's rotation is used instead;
   never more than :data:`MAX_REST_CORRECTION_M`), then truncated by SVD to the smallest
   number of targets (at most ``skin_morphs``) whose largest rest-space error is within
-  :data:`MORPH_BUDGET_M`.  Targets are sparse accessors over the vertices the correction
-  ever moves.  Morph targets come before skinning in a client (as the spec orders), so
-  it plays ``LBS(x_bind + sum_k w_k(t) T_k)``; the node's ``extras`` hold the count, the
-  measured rest-space error and the clamped vertices.
+  :data:`MORPH_BUDGET_M`.  Targets are normalized int8 / int16 (``KHR_mesh_quantization``;
+  each scaled to a largest component of 1, its weights carrying the scale), sparse over
+  the vertices they move by more than a threshold (:func:`encode_skin_targets`: the
+  stored targets and the thinned weights track change the played rest-space skin by at
+  most :data:`SKIN_ENCODE_BUDGET_M`, measured).  Morph targets come before skinning in a
+  client (as the spec orders), so it plays ``LBS(x_bind + sum_k w_k(t) T_k)``; the node's
+  ``extras`` hold the count, the measured rest-space error of the truncation and of the
+  storing, and the clamped vertices.
 * **Materials** -- one PBR metallic-roughness material per tissue (bone ivory, muscle
   red, tendon white, stick grey, skin).
 * Normals are normalized int8 (``KHR_mesh_quantization``, declared required; 4 bytes a
