@@ -170,3 +170,37 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     assert np.abs(out.lbs_vertices_m - x_lbs).max() < 1e-6
     assert np.abs(out.vertices_m - x).max() < 1e-5
     assert np.abs(out.normals - _plain_normals(x, b.faces)).max() < 1e-3
+
+
+def _two_spheres(r_a: float, c_b: float, r_b: float):
+    """Sphere A (radius ``r_a`` m at the origin) and sphere B (radius ``r_b`` at
+    ``(c_b, 0, 0)``) as one outward-wound mesh of two closed parts that overlap."""
+    from musclemotion.geometry.primitives import unit_sphere
+    s = unit_sphere(32, 48)
+    v = np.asarray(s.vertices, dtype=float)
+    f = np.asarray(s.faces, dtype=np.int64)
+    verts = np.concatenate([v * r_a, v * r_b + [c_b, 0.0, 0.0]])
+    return verts, np.concatenate([f, f + len(v)])
+
+
+@pytest.mark.parametrize("r_b, c_b, exit_m", [(0.010, 0.012, 0.0115), (0.050, 0.055, None)])
+def test_a_sheet_folded_into_the_body_is_pushed_out_past_its_far_surface(r_b, c_b, exit_m):
+    """Measure 3's folds (the overlap of two toes): a point 0.5 mm outside sphere A but
+    inside sphere B, nearest to A's wall, asks that wall out past B's surface beyond it
+    (11.5 mm away along +x, analytically) by the clearance; where B's surface lies
+    farther than FOLD_EXIT_M (a wall pushed into a whole arm), the point asks nothing."""
+    from musclemotion.skin.fit import FOLD_STEP_M, clearance_asks, vertex_faces
+    verts, faces = _two_spheres(0.010, c_b, r_b)
+    p = np.array([[0.0105, 0.0, 0.0]])
+    c = 0.0025
+    ask, inside = clearance_asks(p, verts, faces, vertex_faces(faces, len(verts)), c)
+    assert inside[0] == 1.0                                   # inside B: a fold, not outside
+    moved = np.flatnonzero(np.linalg.norm(ask, axis=1) > 0)
+    if exit_m is None:
+        assert len(moved) == 0
+        return
+    assert len(moved) == 3 and np.all(moved < len(verts) // 2)     # A's nearest face
+    size = np.linalg.norm(ask[moved], axis=1)
+    np.testing.assert_allclose(ask[moved] / size[:, None], [[1.0, 0.0, 0.0]] * 3, atol=0.1)
+    want = 0.0005 + exit_m + c                 # to the wall, on to B's surface, then c
+    assert np.all(size >= want - 0.0005) and np.all(size <= want + FOLD_STEP_M + 0.0005)

@@ -74,13 +74,10 @@ def test_clearance_at_bind(sample, binding):
     assert d.min() > 0.0                       # inside everywhere (measure 2, by distance)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: min clearance 0.12 mm, 10 of 67024 points < 2 mm (girth fit whose bin "
-    "scales spread by two means only, then a push-out that no longer inflates whole "
-    "limbs: the points are at the toes and heels; 162, in the armpits and shoulders, "
-    "before the spread lost its 3x3 max; 46 with ~2000 vertices pushed out the full "
-    "10 cm); target >= 2 mm"))
 def test_clearance_at_bind_reaches_2_mm(sample, binding):
+    """Measure 3 (2.50 mm on the sample; 0.12 mm, 10 points under 2 mm at the toe bases
+    and metatarsal heads, while the exact passes left alone the walls of toes that
+    overlap one another round the toe bones)."""
     from musclemotion.skin.fit import inner_parts
     inner = inner_parts(sample[0], binding.bind_poses)
     assert depth_mm(binding.bind_vertices_m, binding.faces, inner.points).min() >= 2.0

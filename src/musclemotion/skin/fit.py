@@ -27,9 +27,11 @@ passes (:func:`clearance_asks`): each point's distance to the surface itself (it
 face, :func:`surface_depth`); a point on the face's inner side less than the clearance
 (+ 0.5 mm) from it moves the face's vertices away from itself by what is missing, one on
 its outer side and outside the skin (winding number) moves them out past itself, and one
-beside a sheet folded into the body asks nothing.  A vertex moved by a rigid bone part
-blends its weights towards that bone's joint (fully at 5 mm), so skin a bone pushed rides
-on it.
+beside a sheet folded into the body (inside by its winding number, less than the
+clearance from the sheet) moves the sheet out past the body's surface beyond itself
+when that lies within :data:`FOLD_EXIT_M`, else asks nothing.  A vertex moved by a rigid
+bone part blends its weights towards that bone's joint (fully at 5 mm), so skin a bone
+pushed rides on it.
 
 Muscle anchors ("sticky", after Scheepers et al. 1997 and Maya Muscle).  A skin vertex v
 over a belly m (an ellipsoid with centre c, frame R, semi-axes s = (b, a, c_len) at bind)
@@ -60,8 +62,9 @@ from ..skeleton import Skeleton
 #: half its depth) of the vertex's normal line
 SIDE_M = 0.008
 #: at most this many exact passes (surface depth) after the push-out (8 left CMU subject
-#: 05's skull 5 mm outside at the face)
-EXACT_PASSES = 24
+#: 05's skull 5 mm outside at the face; 24 left the sample's overlapping toes with folds
+#: under 2 mm, which took 37 passes to push out)
+EXACT_PASSES = 48
 #: max-then-mean passes that spread each pass's push over the skin (15 before the girth
 #: fit: a stuck point then inflated a whole limb)
 SPREAD_RINGS = 5
@@ -429,9 +432,18 @@ def surface_depth(points: np.ndarray, v: np.ndarray, faces: np.ndarray,
 OUTER_SIDE_M = 0.03
 
 
+#: in the exact passes, a sheet folded into the body less than the clearance from a point
+#: is pushed out past the body's surface beyond the point when that lies within this
+#: distance along the sheet's normal (probed by winding number every FOLD_STEP_M): the
+#: overlap of two toes pushed out over the toe bones (20 mm: 16 points under 2 mm on the
+#: sample), not another limb's skin pushed into an arm
+FOLD_EXIT_M = 0.03
+FOLD_STEP_M = 0.002
+
+
 def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.ndarray,
-                   clearance_m: float, inside: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                   clearance_m: float, inside: np.ndarray | None = None,
+                   depths: bool = False) -> tuple[np.ndarray, ...]:
     """``[V, 3]`` metres: how each skin vertex must move so that each of ``points``
     keeps ``clearance_m`` from its nearest face (:func:`surface_depth`); each of the
     three vertices of that face takes the largest ask on it.  Also returns ``inside``
@@ -443,16 +455,25 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     :data:`OUTER_SIDE_M` is either outside the skin (its winding number below 1/2:
     :func:`~musclemotion.geometry.bones.winding_numbers`), and asks the face out along its
     normal past it, or inside all the same: the face is a sheet of skin folded into the
-    body (the trunk's side pushed into the A-pose arm at the armpit, a fold over the
-    toes), and the point asks nothing of it.  (Pushed out, such a sheet went deeper into
-    the arm; pulled in, away from the point, it met the points on its other side: 161
-    points under 2 mm on the sample against 134.)"""
+    body.  Where the point is less than the clearance from such a sheet and the body's
+    surface beyond it, along the sheet's normal, lies within :data:`FOLD_EXIT_M` (its
+    winding number probed every :data:`FOLD_STEP_M`), the sheet is asked out past that
+    surface by the clearance: the template's toes are separate and the toe bones one
+    block, so the toes, pushed out over it, overlap one another, and the wall of one toe
+    inside its neighbour passed within 0.12 mm of the toe bases and metatarsal heads.
+    Farther from the surface (the trunk's side pushed into the A-pose arm at the armpit)
+    the point asks nothing of the sheet.  (Pushed out past the point only, the sheets of
+    the point's own part went deeper into the trunk and the toes' walls into the next
+    toe: 146 points under 2 mm on the sample against 10; pulled in, away from the point,
+    such a sheet met the points on its other side: 161 against 134 in an earlier bind.)
+    With ``depths``, also returns each point's signed depth ``[P]`` (metres, positive
+    inside its nearest face)."""
     from ..geometry.bones import winding_numbers
     from ..geometry.scene import Mesh
     out = np.zeros_like(v)
     inside = np.full(len(points), np.nan) if inside is None else inside.copy()
     if not len(points):
-        return out, inside
+        return (out, inside, np.zeros(0)) if depths else (out, inside)
     depth, face, near = surface_depth(points, v, faces, vf, k=16, closest=True)
     dist = np.abs(depth)
     f64 = np.asarray(faces, dtype=np.int64)
@@ -468,6 +489,17 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
         inside[unknown] = winding_numbers(points[unknown], mesh, chunk=1024) > 0.5
     amt = np.where(depth >= 0, clearance_m - dist, 0.0)
     amt = np.where(outer & (inside == 0), clearance_m + dist, amt)
+    fold = np.flatnonzero(outer & (inside == 1) & (dist < clearance_m))
+    if len(fold):
+        mesh = Mesh(vertices=v, faces=f64, normals=np.zeros_like(v))
+        steps = np.arange(1, int(round(FOLD_EXIT_M / FOLD_STEP_M)) + 1) * FOLD_STEP_M
+        probe = points[fold, None, :] + steps[None, :, None] * fn[fold, None, :]
+        w = winding_numbers(probe.reshape(-1, 3), mesh, chunk=1024).reshape(len(fold), -1)
+        out_at = w < 0.5
+        found = out_at.any(axis=1)
+        exit_m = steps[np.argmax(out_at, axis=1)]
+        amt[fold[found]] = dist[fold[found]] + exit_m[found] + clearance_m
+
     direction = np.where((depth >= 0)[:, None], away, fn)
 
     hit = np.flatnonzero(amt > 0)
@@ -475,7 +507,7 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     for k in range(3):
         out[f64[face[order], k]] = amt[order, None] * direction[order]
     inside[(depth >= 0) & (inside == 0)] = np.nan          # passed: reckon it again
-    return out, inside
+    return (out, inside, depth) if depths else (out, inside)
 
 
 def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
@@ -559,6 +591,11 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     vf = vertex_faces(faces, len(v))
     exact_pts = (exact if exact is not None else inner).points
     known = np.full(len(exact_pts), np.nan)
+    # how far each point is known to lie beyond the depth it asks for (the surface moves
+    # by at most the largest vertex move of a pass, so a point this far in asks nothing
+    # until the moves add up to it: it is not measured again till then)
+    slack = np.full(len(exact_pts), -np.inf)
+    want = clearance_m + 0.0005
     n_exact = 0
     for n_exact in range(1, EXACT_PASSES + 1):  # noqa: B007 - reported below
         vs = v
@@ -566,10 +603,11 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
             vs = avg @ vs
         n = _normals(vs, faces)
         _, _, vdepth = push_asks(v, n, exact_pts, c, depths=True, side_m=None)
-        sel = np.abs(vdepth) < 0.02
+        sel = (np.abs(vdepth) < 0.02) & (slack <= 0)
         # a point's side (winding number) is reckoned once: the skin moves little here
-        ask, known[sel] = clearance_asks(exact_pts[sel], v, faces, vf, clearance_m + 0.0005,
-                                         inside=known[sel])
+        ask, known[sel], sdepth = clearance_asks(exact_pts[sel], v, faces, vf, want,
+                                                 inside=known[sel], depths=True)
+        slack[sel] = np.where(sdepth >= 0, sdepth - want, -np.inf)
         asked = np.linalg.norm(ask, axis=1) > 0
         if not asked.any():
             break
@@ -580,7 +618,9 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
         cap = np.minimum(0.5 * step_m, np.maximum(max_push_m - total, 0.0))
         d *= (np.minimum(size, cap) / np.maximum(size, 1e-12))[:, None]
         v += d
-        total += np.linalg.norm(d, axis=1)
+        step = np.linalg.norm(d, axis=1)
+        total += step
+        slack -= step.max()
     # weights: a vertex a rigid bone pushed rides on that bone
     skin_joint = {nm: i for i, nm in enumerate(names)}
     jt = joints.astype(np.int64)
