@@ -517,6 +517,28 @@ def test_enclosure_on_shared_takes(asfamc_dir):
     assert all(w >= 0.999 and f <= 2.0 for _, w, f in lines)
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "measured: 05 min 0.07 mm, 10 of 67024 points < 2 mm (8 in the armpits, 2 at the "
+    "toes; 18 before the fold passes); 07 min 0.08 mm, 6 < 2 mm (16 before); 135 min "
+    "1.72 mm, 1 < 2 mm in an armpit (8 before); target >= 2 mm"))
+def test_clearance_at_bind_on_shared_subjects(asfamc_dir):
+    """Measure 3 on the CMU subjects of :data:`SHARED_TAKES` (their bindings are the
+    enclosure test's, cached)."""
+    from musclemotion.skin.fit import inner_parts
+    pairs = _shared_takes(asfamc_dir, limit=3)
+    if not pairs:
+        pytest.skip("no ASF/AMC pair found in the shared data")
+    lines = []
+    for asf, _ in pairs:
+        sk = read_asf(asf)
+        b = bind_skin(sk)
+        d = depth_mm(b.bind_vertices_m, b.faces, inner_parts(sk, b.bind_poses).points)
+        lines.append((asf.name, float(d.min()), int(np.count_nonzero(d < 2.0))))
+    print("\nmeasure 3 on shared subjects: " + "; ".join(
+        f"{n} min {m:.2f} mm, {k} < 2 mm" for n, m, k in lines))
+    assert all(m >= 2.0 for _, m, _ in lines)
+
+
 #: real takes the enclosure is checked on (different CMU subjects and kinds of motion)
 SHARED_TAKES = ("cmu-via-cyrochak-CSCI-4611/05_02.amc",
                 "cmu-via-Visdoom-mocapPlayer/07_05-walk.amc",
