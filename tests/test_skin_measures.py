@@ -74,13 +74,10 @@ def test_clearance_at_bind(sample, binding):
     assert d.min() > 0.0                       # inside everywhere (measure 2, by distance)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: min clearance 0.12 mm, 10 of 67024 points < 2 mm (girth fit whose bin "
-    "scales spread by two means only, then a push-out that no longer inflates whole "
-    "limbs: the points are at the toes and heels; 162, in the armpits and shoulders, "
-    "before the spread lost its 3x3 max; 46 with ~2000 vertices pushed out the full "
-    "10 cm); target >= 2 mm"))
 def test_clearance_at_bind_reaches_2_mm(sample, binding):
+    """Measure 3 (2.50 mm on the sample; 0.12 mm, 10 points under 2 mm at the toe bases
+    and metatarsal heads, while the exact passes left alone the walls of toes that
+    overlap one another round the toe bones)."""
     from musclemotion.skin.fit import inner_parts
     inner = inner_parts(sample[0], binding.bind_poses)
     assert depth_mm(binding.bind_vertices_m, binding.faces, inner.points).min() >= 2.0
@@ -531,6 +528,28 @@ def test_enclosure_on_shared_takes(asfamc_dir):
     print("\nmeasure 2 on shared takes: " + "; ".join(
         f"{n} {100 * w:.2f}% inside, {f:.1f} mm out" for n, w, f in lines))
     assert all(w >= 0.999 and f <= 2.0 for _, w, f in lines)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "measured: 05 min 0.07 mm, 10 of 67024 points < 2 mm (8 in the armpits, 2 at the "
+    "toes; 18 before the fold passes); 07 min 0.08 mm, 6 < 2 mm (16 before); 135 min "
+    "1.72 mm, 1 < 2 mm in an armpit (8 before); target >= 2 mm"))
+def test_clearance_at_bind_on_shared_subjects(asfamc_dir):
+    """Measure 3 on the CMU subjects of :data:`SHARED_TAKES` (their bindings are the
+    enclosure test's, cached)."""
+    from musclemotion.skin.fit import inner_parts
+    pairs = _shared_takes(asfamc_dir, limit=3)
+    if not pairs:
+        pytest.skip("no ASF/AMC pair found in the shared data")
+    lines = []
+    for asf, _ in pairs:
+        sk = read_asf(asf)
+        b = bind_skin(sk)
+        d = depth_mm(b.bind_vertices_m, b.faces, inner_parts(sk, b.bind_poses).points)
+        lines.append((asf.name, float(d.min()), int(np.count_nonzero(d < 2.0))))
+    print("\nmeasure 3 on shared subjects: " + "; ".join(
+        f"{n} min {m:.2f} mm, {k} < 2 mm" for n, m, k in lines))
+    assert all(m >= 2.0 for _, m, _ in lines)
 
 
 #: real takes the enclosure is checked on (different CMU subjects and kinds of motion)
