@@ -166,11 +166,9 @@ def real(sample, tmp_path_factory):
     return scene, out
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: 11.88 MB for 1000 frames with skeleton, muscles and skin (6.70 MB before "
-    "fast's volume step: it moves 6,613 skin vertices more than 10 um, against the 909 "
-    "anchored before, and takes all 64 float32 targets, 5.08 MB of them); target <= 10 MB"))
 def test_real_skin_thousand_frames_under_10_mb_and_valid(real):
+    """Measure 12's size: 7.30 MB measured (87 int8 / int16 targets; the fast skin's volume
+    step moves 6,617 vertices: 11.88 MB with float32 targets, 6.70 MB before the step)."""
     scene, out = real
     size = out.stat().st_size
     report = _validate(out)
@@ -198,11 +196,11 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
 
 
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
-    """Measured with fast's volume step (6,613 vertices move): 0.774 mm max played back
-    (RMS 0.010 mm, 64 targets, rest-space truncation 1.88 mm) on 1000 frames of the
-    sample's real skin, whose correction reaches 39.2 mm; before it, on the closer bind
-    (skin fit CACHE_VERSION 12, 909 vertices anchored), 0.400 mm (RMS 0.004 mm, 60
-    targets; 2.74 mm at the old cap of 32)."""
+    """Measured with fast's volume step (6,617 vertices move): 0.542 mm max played back
+    (RMS 0.008 mm, 87 int8 / int16 targets, rest-space truncation 0.99 mm) on 1000 frames
+    of the sample's real skin, whose correction reaches 39.2 mm; 0.774 mm with 64 float32
+    targets; before the step, on the closer bind (909 vertices anchored), 0.400 mm (RMS
+    0.004 mm, 60 targets; 2.74 mm at the old cap of 32)."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 
