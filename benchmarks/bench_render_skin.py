@@ -201,19 +201,14 @@ def stages(skeleton, motion, times, title: str, block: int = 10) -> int:
 
     from musclemotion.geometry.build import build_scene
     from musclemotion.render.gl import GLRenderer
-    from musclemotion.render.video import RenderOptions, SceneFrames
+    from musclemotion.render.video import RenderOptions, SceneFrames, load_scene
 
     n = len(times)
     scene = build_scene(skeleton, motion, layers=SKIN, times_s=times, title=title)
     sf = SceneFrames(scene, RenderOptions(width=1280, height=720, skin_opacity=0.35,
                                           layers=SKIN))
     r = GLRenderer(1280, 720, aa="fxaa")
-    r.load_meshes(sf.meshes)
-    lod = sf.skin_lod
-    if lod is not None:
-        r.load_skin(lod.faces, lod.n_vertices)
-    else:
-        r.load_skin(sf.skin.faces, sf.skin.vertices_m.shape[1])
+    load_scene(r, sf)
     ov = sf.overlay()
     none = np.zeros((0, 4), np.float32)
     variants = {"the full frame": lambda f: f,

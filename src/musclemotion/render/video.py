@@ -517,6 +517,18 @@ class VideoWriter:
         self._log.close()
 
 
+def load_scene(renderer: GLRenderer, frames: SceneFrames) -> None:
+    """Give ``renderer`` the meshes of ``frames`` and, when it has a skin, the skin's
+    triangles (its lighter level of detail where there is one) for per-frame vertices."""
+    renderer.load_meshes(frames.meshes)
+    if frames.skin is not None:
+        lod = frames.skin_lod
+        if lod is not None:
+            renderer.load_skin(lod.faces, lod.n_vertices)
+        else:
+            renderer.load_skin(frames.skin.faces, frames.skin.vertices_m.shape[1])
+
+
 def render_frames(frames: SceneFrames, indices: Iterable[int] | None = None,
                   renderer: GLRenderer | None = None, *,
                   channels: int = 3) -> Iterable[np.ndarray]:
@@ -529,13 +541,7 @@ def render_frames(frames: SceneFrames, indices: Iterable[int] | None = None,
     own = renderer is None
     r = renderer if renderer is not None else GLRenderer(o.width, o.height, aa=o.aa)
     try:
-        r.load_meshes(frames.meshes)
-        if frames.skin is not None:
-            lod = frames.skin_lod
-            if lod is not None:
-                r.load_skin(lod.faces, lod.n_vertices)
-            else:
-                r.load_skin(frames.skin.faces, frames.skin.vertices_m.shape[1])
+        load_scene(r, frames)
         ov = frames.overlay()
         scene = frames.scene
         for i in (range(frames.n_frames) if indices is None else indices):
