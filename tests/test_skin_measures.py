@@ -343,7 +343,7 @@ def contact_figures(binding, poses, out) -> dict[str, tuple[int, int, int]]:
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (fast): 6 inverted outside contact, 47 inside, "
-    "-288 self-penetrating vertices over rest (LBS 9, 34, -319; 6, 53, -303 before fast's "
+    "-287 self-penetrating vertices over rest (LBS 9, 34, -319; 6, 53, -303 before fast's "
     "volume step); target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
     s = contact_figures(binding, *posed)["skin"]
@@ -353,7 +353,7 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (high, relaxation to the rest Laplacians' normal part, volume, contact, "
-    "new-crease relaxation, volume): 3 inverted outside contact, 16 inside, -296 "
+    "new-crease relaxation, volume): 3 inverted outside contact, 16 inside, -295 "
     "self-penetrating vertices over rest (LBS 9, 34, -319; 4, 26, -281 before the contact "
     "step): the 3 are radius faces 27-35 mm from the elbow centre at the crease's apex, "
     "the 16 forearm faces 50-65 mm from it folded under in the crease; target 0, <= 10, "
@@ -378,8 +378,8 @@ def sharp_counts(x: np.ndarray, faces: np.ndarray) -> dict[str, int]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 43-139 new sharp edges per pose (elbow 139, shoulder 43, knee 75, "
-    "twist 114; LBS 65/33/62/96; 37-120 before fast's volume step, which moves the crease "
+    "measured (fast): 41-137 new sharp edges per pose (elbow 137, shoulder 41, knee 75, "
+    "twist 115; LBS 65/33/62/96; 37-120 before fast's volume step, which moves the crease "
     "along its own raw normals; normals smoothed over 1-4 one-ring means left 99-132); "
     "target <= 10"))
 def test_few_new_sharp_edges(binding, posed):
@@ -391,8 +391,8 @@ def test_few_new_sharp_edges(binding, posed):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (high, relaxation to the rest Laplacians' normal part, volume, contact, "
-    "new-crease relaxation, volume): 11-44 new sharp edges per pose (elbow 30, shoulder 14, "
-    "knee 44, twist 11; LBS 65/33/62/96; 38/14/53/11 before the contact step): most at the "
+    "new-crease relaxation, volume): 11-38 new sharp edges per pose (elbow 30, shoulder 14, "
+    "knee 38, twist 11; LBS 65/33/62/96; 38/14/53/11 before the contact step): most at the "
     "apex of the elbow's and the knee's crease, where the skin folds back on itself; "
     "target <= 10"))
 def test_few_new_sharp_edges_high_quality(binding, posed):
