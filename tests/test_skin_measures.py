@@ -95,26 +95,56 @@ def take(sample, binding):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured: worst frame 98.969% inside, 14.60 mm outside (every 8th frame of the "
-    "sample; 96.151% / 27.81 mm before fast's volume step restored the shoulder region; "
-    "the arms raised 120 deg: deltoids, scapulae, ribs out of the LBS shoulder; "
-    "95.35% / 25.6 mm on the fuller bind, 98.74% when the push-out inflated the limbs by "
-    "up to 10 cm; 99.40% / 12.8 mm with the opt-in enclose=True, left out of the default "
-    "as glTF's morph targets missed it by 15 mm on the fuller bind); target "
-    ">= 99.9%, <= 2 mm"))
+    "sample; frame 601, arms raised 120 deg: deltoid segments, scapulae, trapezius out "
+    "under the humerus and clavicle skin, 34 of the 729 points out under an inverted face: "
+    "the LBS shoulder sinks, it does not fold; 99.92% / 7.3 mm already at frame 1, the ASF "
+    "T-pose; 96.151% / 27.81 mm before fast's volume step; 99.40% / 12.8 mm with the "
+    "opt-in enclose=True, which costs ~15 ms a frame and glTF's morph targets missed by "
+    "15 mm; tried and left out: dual quaternions 99.06% / 27.8 mm, blended vertices kept "
+    "at their rest distance from the parent-child pivot 98.68% / 16.8 mm, deltoid and "
+    "gluteal segments anchored like fusiform bellies 99.27% / 13.5 mm but 4.26x LBS's "
+    "popping; the right posterior deltoid's centre jumps 36 mm at frame 579, 5x any "
+    "joint, as its humeral-head sphere wrap flips side); target >= 99.9%, <= 2 mm"))
 def test_enclosure_per_frame_on_the_sample(binding, take):
     scene, out = take
     worst_in, worst_out = 1.0, 0.0
+    worst_t = 0
     for t in range(out.n_frames):
         q = inner_points(scene, t)
         w = winding(out.vertices_m[t], out.faces, q)
         inside = float(np.mean(w >= 0.5))
         outside = q[w < 0.5]
         far = depth_mm(out.vertices_m[t], out.faces, outside).min() if len(outside) else 0.0
+        if inside < worst_in:
+            worst_t = t
         worst_in, worst_out = min(worst_in, inside), max(worst_out, -far)
     print(f"\nmeasure 2 per frame: worst frame {100 * worst_in:.3f}% inside, "
-          f"farthest outside {worst_out:.2f} mm")
+          f"farthest outside {worst_out:.2f} mm; {outside_breakdown(scene, out, binding, worst_t)}")
     assert worst_in >= 0.999
     assert worst_out <= 2.0
+
+
+def outside_breakdown(scene, out, binding, frame: int, top: int = 6) -> str:
+    """Which parts are outside the skin at ``frame`` (their vertices outside, by part)
+    and the skin they poke through (its nearest faces' first corners, by dominant joint),
+    largest first: what to look at when measure 2 fails."""
+    parts = [p for p in scene.parts if p.layer in ("bones", "muscles")]
+    names = np.concatenate([[p.name] * len(p.world_vertices(frame)) for p in parts])
+    q = inner_points(scene, frame)
+    v = np.ascontiguousarray(out.vertices_m[frame], dtype=np.float64)
+    f = np.ascontiguousarray(out.faces, dtype=np.int64)
+    o = winding(v, f, q) < 0.5
+    if not o.any():
+        return "none outside"
+    face = igl.signed_distance(q[o], v, f)[1]
+    corner = binding.faces[face, 0]
+    dom = binding.joints[corner, np.argmax(binding.weights[corner], axis=1)]
+    joints = np.array(binding.joint_names)[dom]
+
+    def count(x: np.ndarray) -> str:
+        u, c = np.unique(x, return_counts=True)
+        return ", ".join(f"{u[i]} {c[i]}" for i in np.argsort(-c)[:top])
+    return f"frame {frame}: parts out: {count(names[o])}; under skin of: {count(joints)}"
 
 
 def worst_enclosure(scene, out) -> tuple[float, float]:
@@ -501,9 +531,11 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 96.57% inside / 36.9 mm out, 07_05 99.11% / 18.1 mm, 135_06 "
-    "97.62% / 34.1 mm (93.50 / 99.15 / 95.94% before fast's volume step); target "
-    ">= 99.9%, <= 2 mm"))
+    "measured: 05_02 96.57% inside / 36.9 mm out (its worst frame: the right radius and "
+    "all eight right deltoid segments out under clavicle, humerus and forearm skin), "
+    "07_05 99.11% / 18.1 mm (clavicle, deltoids, trapezius), 135_06 97.62% / 34.1 mm "
+    "(tensor fasciae latae, deltoids, clavicle) (93.50 / 99.15 / 95.94% before fast's "
+    "volume step); target >= 99.9%, <= 2 mm"))
 def test_enclosure_on_shared_takes(asfamc_dir):
     pairs = _shared_takes(asfamc_dir, limit=3)
     if not pairs:
@@ -515,19 +547,23 @@ def test_enclosure_on_shared_takes(asfamc_dir):
         m = motion.select(np.arange(0, motion.n_frames, max(1, motion.n_frames // 12)))
         scene = build_scene(sk, m, layers=("bones", "muscles"))
         poses = forward_kinematics(sk, m, units="m")
-        out = deform_skin(bind_skin(sk), poses, states=scene.muscle_states)
+        b = bind_skin(sk)
+        out = deform_skin(b, poses, states=scene.muscle_states)
         worst = 1.0
         far = 0.0
+        worst_t = 0
         for t in range(out.n_frames):
             q = inner_points(scene, t)
             w = winding(out.vertices_m[t], out.faces, q)
+            if float(np.mean(w >= 0.5)) < worst:
+                worst_t = t
             worst = min(worst, float(np.mean(w >= 0.5)))
             if (w < 0.5).any():
                 far = max(far, -depth_mm(out.vertices_m[t], out.faces, q[w < 0.5]).min())
-        lines.append((amc.name, worst, far))
+        lines.append((amc.name, worst, far, outside_breakdown(scene, out, b, worst_t)))
     print("\nmeasure 2 on shared takes: " + "; ".join(
-        f"{n} {100 * w:.2f}% inside, {f:.1f} mm out" for n, w, f in lines))
-    assert all(w >= 0.999 and f <= 2.0 for _, w, f in lines)
+        f"{n} {100 * w:.2f}% inside, {f:.1f} mm out ({why})" for n, w, f, why in lines))
+    assert all(w >= 0.999 and f <= 2.0 for _, w, f, _ in lines)
 
 
 @pytest.mark.xfail(strict=True, reason=(
