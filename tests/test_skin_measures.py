@@ -104,7 +104,8 @@ def take(sample, binding):
     "at their rest distance from the parent-child pivot 98.68% / 16.8 mm, deltoid and "
     "gluteal segments anchored like fusiform bellies 99.27% / 13.5 mm but 4.26x LBS's "
     "popping; the right posterior deltoid's centre jumps 36 mm at frame 579, 5x any "
-    "joint, as its humeral-head sphere wrap flips side); target >= 99.9%, <= 2 mm"))
+    "joint, as its humeral-head sphere wrap flips side: test_belly_continuity's xfail); "
+    "target >= 99.9%, <= 2 mm"))
 def test_enclosure_per_frame_on_the_sample(binding, take):
     scene, out = take
     worst_in, worst_out = 1.0, 0.0
