@@ -8,7 +8,7 @@ it) is smooth.  A wrap that flips to the other side of a sphere moves the centre
 the sphere's diameter (54 mm for the humeral head) in one frame while the length stays
 continuous.  The bound: per frame and segment, |d2 centre| - max over the path's bone-fixed
 points |d2 point| <= 6 mm at 120 fps (scaled by (120 / fps)^2); on the sample, every muscle
-but the flipping deltoid segment stays below 3.5 mm (the flip: 34.6 mm).
+stays below 3.5 mm (34.6 mm for deltoid 7 before the sphere ease, see below).
 
 Only the path's ends were the reference until branch bellypop: the gluteus maximus then
 "popped" by 7.3-12.8 mm on 143_35, 55_27, 01_01 and 17_10 while it exceeded its own via
@@ -22,6 +22,11 @@ sphere = the humeral head wrap flips sides where the via-insertion leg passes it
 (belly on the path jumps, length continuous); seed = the segment frame's height axis (the
 seed's neighbour cross product) turns by 80-175 deg in a frame where the insertion comes
 into line with the neighbouring origins (path smooth, the offset belly moves).
+
+Branch wrapflip eases the sphere wrap (``wrapping.SPHERE_EASE``): a leg passing within half
+the radius of the centre wraps a sphere shrunk in proportion to its distance, so the path
+passes through the head instead of flipping round it; the sample's deltoid 7 went from
+34.6 mm to below the sample's other muscles (worst now 3.5 mm, left deltoid 2).
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from musclemotion.anatomy import pose_anatomy
 from musclemotion.errors import MusclemotionError
 from musclemotion.geometry.build import layered_muscle_states
 from musclemotion.kinematics import forward_kinematics
-from musclemotion.muscles import load_muscle_table
+from musclemotion.muscles import load_muscle_table, wrapping
 from musclemotion.muscles.reference import MIRROR
 from musclemotion.muscles.table import MIDLINE_BONES
 from musclemotion.sample import sample_paths
@@ -47,19 +52,20 @@ BOUND_MM = 6.0
 MOCAP_JUMP_DEG = 10.0
 
 #: takes whose largest excess is measured above the bound (mm, segment, cause; branch
-#: bellypop, mocap jump frames left out), see the module docstring for the causes
+#: bellypop, re-measured on branch wrapflip; mocap jump frames left out), see the module
+#: docstring for the causes.  The sphere ease (branch wrapflip) brought 05_02 (13.6 mm,
+#: left deltoid 6) to 3.1 mm and 11_01 (8.8 mm, left deltoid 6) to 2.7 mm
 XFAIL = {
-    "05_02.amc": "13.6 mm left deltoid 6 (sphere)",
-    "05_10.amc": "82.1 mm left deltoid 4 (seed: 144 deg in a frame; sphere: right deltoid 7 "
-                 "31.6)",
+    "05_10.amc": "82.1 mm left deltoid 4 (seed: 144 deg in a frame; right deltoid 7 22.8, "
+                 "unchanged by the sphere ease)",
     "17_10.amc": "20.6 mm right deltoid 4 (seed: 43 deg in a frame)",
     "60_08.amc": "71.0 mm left gluteus_maximus 1 (segment 0's quadrant-constrained pelvic "
                  "cylinder, 85.3 mm before it was eased, no longer the worst; the hip is "
                  "flexed beyond anatomy there; cause of segment 1 not analysed)",
     "61_09.amc": "96.0 mm right deltoid 4 (seed: 175 deg in a frame; sphere: right deltoid "
-                 "6 39.7)",
-    "135_06-martialArts.amc": "82.8 mm left deltoid 7 (sphere)",
-    "11_01.amc": "8.8 mm left deltoid 6 (sphere)",
+                 "6 39.3 -> 18.3 with the sphere ease, the rest not analysed)",
+    "135_06-martialArts.amc": "17.8 mm right deltoid 4 (cause not analysed; 82.8 mm left "
+                              "deltoid 7, sphere, before the sphere ease)",
     "HDM_bd_rotateArmsBothBackward1Reps_001_120.amc": "30.0 mm right deltoid 7 (seed: 83 deg "
                                                       "in a frame)",
 }
@@ -115,18 +121,20 @@ def excess_mm(asf, amc, allow_nan: bool = False, *, ends_only: bool = False
     return float(worst[k]), st.keys[k]
 
 
-@pytest.mark.xfail(strict=True, reason="measured 34.6 mm (sphere: deltoid 7 flips over the "
-                   "humeral head sphere, its via-insertion leg passes 0.5 mm from the "
-                   "centre); target 6 mm")
 def test_sample_bellies_do_not_pop():
+    """Measured 3.5 mm (left deltoid 2) with the sphere wrap eased near its centre (34.6 mm
+    before, the deltoid 7 flip: see :data:`~musclemotion.muscles.wrapping.SPHERE_EASE`)."""
     ex, key = excess_mm(*sample_paths())
     assert ex <= BOUND_MM, (ex, key)
 
 
-def test_bound_catches_a_flip():
-    """The measure is not blind: the sample's deltoid 7 flip is far above the bound."""
+def test_bound_catches_a_flip(monkeypatch):
+    """The measure is not blind: without the sphere ease the sample's deltoid 7 flips over
+    the humeral head sphere (its via-insertion leg passes 0.6 mm from the centre), far
+    above the bound (34.6 mm)."""
+    monkeypatch.setattr(wrapping, "SPHERE_EASE", 0.0)
     ex, key = excess_mm(*sample_paths())
-    assert key[1:] == ("deltoid", 7) and ex > 5 * BOUND_MM
+    assert key[1:] == ("deltoid", 7) and ex > 5 * BOUND_MM, (ex, key)
 
 
 PAIRS = amc_pairs_if_present()

@@ -200,7 +200,7 @@ def test_arc_samples_match_their_angles_evaluated_directly(n):
     q = c + dist[:, None] * (np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2)
     alpha = np.arccos(r / dist)
     keep = theta > 2 * alpha + 0.05
-    got = wrap_sphere(p, q, c, r, n)[keep]
+    got = wrap_sphere(p, q, c, r, n, ease=0.0)[keep]
     phi = (theta - 2 * alpha)[keep]
     frac, rad, _ = _polygon(phi, n)
     beta = alpha[keep, None] + phi[:, None] * frac

@@ -20,6 +20,7 @@ from musclemotion.muscles.fusiform import semi_axes
 from musclemotion.muscles.reference import MIRROR, ReferenceArm
 from musclemotion.muscles.table import parse_muscle_table
 from musclemotion.muscles.wrapping import (
+    SPHERE_EASE,
     cumulative_length,
     points_at,
     push_out_of_ellipsoid,
@@ -74,7 +75,7 @@ def test_sphere_wrap_matches_closed_form():
     e1, e2 = basis[:, :, 0], basis[:, :, 1]
     p = centre + d[:, None] * e1
     q = centre + d[:, None] * (np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2)
-    inner = wrap_sphere(p, q, centre, rad, n)
+    inner = wrap_sphere(p, q, centre, rad, n, ease=0.0)
     path = np.concatenate([p[:, None], inner, q[:, None]], axis=1)
     length = cumulative_length(path)[:, -1]
     alpha = np.arccos(rad / d)
@@ -89,6 +90,38 @@ def test_sphere_wrap_matches_closed_form():
         rad[wraps, None], (wraps.sum(), 2)), rtol=1e-9)
     fine = _densify(path)
     assert np.all(np.linalg.norm(fine - centre[:, None], axis=-1) >= rad[:, None] * (1 - 1e-4))
+
+
+def test_sphere_wrap_eases_through_the_centre_instead_of_flipping():
+    """A leg swept across the centre of a sphere: the shortest way (``ease=0``) flips to
+    the opposite side (its arc's midpoint jumps by about the diameter in one step); eased,
+    the arc shrinks onto the straight leg, every step moves it by at most the leg's step
+    over ``SPHERE_EASE`` (plus the polygon's excess), and legs clear of the eased band keep
+    the exact shortest path."""
+    rad, k = 0.027, 401
+    off = np.linspace(-0.02, 0.02, k)                  # the leg's signed distance, m
+    centre = np.zeros((k, 3))
+    p = np.stack([np.full(k, -0.05), off, np.zeros(k)], axis=1)
+    q = np.stack([np.full(k, 0.05), off + 0.004, np.zeros(k)], axis=1)
+    exact = wrap_sphere(p, q, centre, rad, 9, ease=0.0)
+    eased = wrap_sphere(p, q, centre, rad, 9)
+    mid_exact, mid_eased = exact[:, 4], eased[:, 4]
+    step = np.linalg.norm(np.diff(p, axis=0), axis=-1).max()
+    assert np.linalg.norm(np.diff(mid_exact, axis=0), axis=-1).max() > 1.5 * rad
+    assert np.linalg.norm(np.diff(mid_eased, axis=0), axis=-1).max() <= (
+        1.2 * step / SPHERE_EASE)
+    # the leg's distance from the centre (from its nearest point, an independent formula)
+    dist = np.abs(off + 0.002) / np.sqrt(1 + (0.004 / 0.1) ** 2)
+    clear = dist > SPHERE_EASE * rad * 1.01
+    assert clear.any() and (~clear).any()
+    np.testing.assert_allclose(eased[clear], exact[clear], atol=1e-12)
+    # inside the band the arc keeps to a sphere of radius dist / SPHERE_EASE
+    band = (dist < SPHERE_EASE * rad * 0.99) & (dist > 1e-4)
+    r_in = np.linalg.norm(eased[band][:, [0, -1]], axis=-1)
+    np.testing.assert_allclose(r_in, np.broadcast_to((dist[band] / SPHERE_EASE)[:, None],
+                                                     r_in.shape), rtol=1e-6)
+    with pytest.raises(ValueError):
+        wrap_sphere(p, q, centre, rad, 9, ease=1.0)
 
 
 def _densify(path, k=20):
@@ -312,7 +345,19 @@ def test_triceps_never_cuts_through_the_elbow():
             assert np.all(np.diff(st.length_m[:, k]) > 0)     # lengthens all the way
 
 
+def _leg_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Distance (m) of ``c`` from the segments ``a`` -> ``b`` [F, 3]."""
+    d = b - a
+    t = np.clip(np.einsum("fi,fi->f", c - a, d) / np.einsum("fi,fi->f", d, d), 0.0, 1.0)
+    return np.linalg.norm(a + t[:, None] * d - c, axis=-1)
+
+
 def test_deltoid_passes_over_the_humeral_head():
+    """Every deltoid path keeps outside the humeral head sphere, except where one of its
+    straight legs passes within SPHERE_EASE of the radius from the centre: there it keeps
+    outside the eased sphere, radius (leg distance) / SPHERE_EASE.  The price of not
+    flipping: on these sweeps a leg passes 1.1 mm from the centre and its path 24.9 mm into
+    the 27.2 mm head (measured; none went in before the ease)."""
     sweep = np.linspace(0, 120, 61)
     table = load_muscle_table()
     sph = table.surfaces["humeral_head_sphere"]
@@ -322,9 +367,18 @@ def test_deltoid_passes_over_the_humeral_head():
         for side in ("right", "left"):
             c = arm.to_world(side, "humerus", sph.centre[None])[:, 0]
             for s in range(8):
+                pts = [arm.to_world(side, pt.bone, np.asarray(pt.at)[None])[:, 0]
+                       for pt in table.muscle("deltoid").segments[s].points]
+                leg = np.minimum.reduce([_leg_distance(a, b, c)
+                                         for a, b in zip(pts[:-1], pts[1:], strict=True)])
+                ends = np.min([np.linalg.norm(x - c, axis=-1) for x in pts], axis=0)
+                allowed = np.minimum.reduce([np.full(len(c), sph.radii_m[0]), ends,
+                                             leg / SPHERE_EASE])
                 fine = _densify(st.paths[(side, "deltoid", s)], 30)
-                d = np.linalg.norm(fine - c[:, None], axis=-1)
-                assert np.min(d) >= sph.radii_m[0] * (1 - 1e-6), (side, s)
+                d = np.linalg.norm(fine - c[:, None], axis=-1).min(axis=1)
+                assert np.all(d >= allowed * (1 - 1e-6)), (side, s)
+                clear = leg >= SPHERE_EASE * sph.radii_m[0]
+                assert np.all(d[clear] >= sph.radii_m[0] * (1 - 1e-6)), (side, s)
 
 
 def test_tendons_have_their_length_and_end_at_the_belly():
