@@ -57,15 +57,16 @@ MOCAP_JUMP_DEG = 10.0
 #: left deltoid 6) to 3.1 mm and 11_01 (8.8 mm, left deltoid 6) to 2.7 mm
 XFAIL = {
     "05_10.amc": "82.1 mm left deltoid 4 (seed: 144 deg in a frame; right deltoid 7 22.8, "
-                 "unchanged by the sphere ease)",
+                 "seed too: its path's midpoint 2.0 mm, the belly frame turns 70 deg)",
     "17_10.amc": "20.6 mm right deltoid 4 (seed: 43 deg in a frame)",
     "60_08.amc": "71.0 mm left gluteus_maximus 1 (segment 0's quadrant-constrained pelvic "
                  "cylinder, 85.3 mm before it was eased, no longer the worst; the hip is "
                  "flexed beyond anatomy there; cause of segment 1 not analysed)",
-    "61_09.amc": "96.0 mm right deltoid 4 (seed: 175 deg in a frame; sphere: right deltoid "
-                 "6 39.3 -> 18.3 with the sphere ease, the rest not analysed)",
-    "135_06-martialArts.amc": "17.8 mm right deltoid 4 (cause not analysed; 82.8 mm left "
-                              "deltoid 7, sphere, before the sphere ease)",
+    "61_09.amc": "96.0 mm right deltoid 4 (seed: 175 deg in a frame; right deltoid 6: 39.3 "
+                 "sphere, 18.3 with the ease, now seed: path midpoint 0.5 mm, 59 deg)",
+    "135_06-martialArts.amc": "17.8 mm right deltoid 4 (seed: path midpoint 1.5 mm, the "
+                              "belly frame turns 18 deg; 82.8 mm left deltoid 7, sphere, "
+                              "before the sphere ease)",
     "HDM_bd_rotateArmsBothBackward1Reps_001_120.amc": "30.0 mm right deltoid 7 (seed: 83 deg "
                                                       "in a frame)",
 }
