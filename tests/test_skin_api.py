@@ -144,6 +144,52 @@ def _plain_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
+def _plain_fast_relax(b, poses, x: np.ndarray, x_lbs: np.ndarray) -> np.ndarray:
+    """Quality "fast"'s relaxation (skin.crease) written out plainly in float64 with a
+    one-ring mean built from the edges: the blend mask ``m`` (smoothstep of
+    ``(1 - max weight) / BLEND``, MASK_PASSES times the larger of it and its one-ring
+    mean), the bind
+    Laplacians' normal part ``d0``, turned by each vertex's linearly blended skinning
+    rotation and scaled back to ``|d0|``, plus ``L(u - m (u - A^p u))`` of the
+    correction ``u = x - x_lbs``; FAST_RELAX_ITERS Jacobi steps with ``RELAX_MU m``."""
+    from scipy import sparse
+
+    from musclemotion.skin import crease as K
+    from musclemotion.skin import implicit as I
+    n_v = b.n_vertices
+    f = b.faces.astype(np.int64)
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
+                  axis=0)
+    adj = sparse.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]],
+                                                   np.r_[e[:, 1], e[:, 0]])),
+                            shape=(n_v, n_v)).tocsr()
+    a = sparse.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
+    t = np.clip((1.0 - b.weights.astype(float).max(axis=1)) / I.BLEND, 0.0, 1.0)
+    m = t * t * (3.0 - 2.0 * t)
+    for _ in range(I.MASK_PASSES):
+        m = np.maximum(m, a @ m)
+    x0 = b.bind_vertices_m
+    n0 = _plain_normals(x0[None], b.faces)[0]
+    d0 = np.einsum("vi,vi->v", x0 - a @ x0, n0)[:, None] * n0
+    rot = b.skinning_matrices(poses)[..., :3][:, b.joints.astype(np.int64)]   # [F, V, 4, 3, 3]
+    turned = np.einsum("vk,fvkij,vj->fvi", b.weights.astype(float), rot, d0)
+    turned *= (np.linalg.norm(d0, axis=1)[None] / np.maximum(
+        np.linalg.norm(turned, axis=-1), 1e-12))[..., None]
+    u = x - x_lbs
+    low = u.copy()
+    for _ in range(K.DETAIL_PASSES):
+        low = np.stack([a @ low[k] for k in range(len(low))])
+    kept = u - m[None, :, None] * (u - low)
+    lap = kept - np.stack([a @ kept[k] for k in range(len(kept))])
+    target = turned + lap
+    mu = (I.RELAX_MU * m)[None, :, None]
+    out = x.copy()
+    for _ in range(K.FAST_RELAX_ITERS):
+        mean = np.stack([a @ out[k] for k in range(len(out))])
+        out = out + mu * (mean + target - out)
+    return out
+
+
 def _plain_fast_volume(b, poses, x: np.ndarray) -> np.ndarray:
     """Quality "fast"'s volume step written out plainly in float64 (np.add.at normals,
     a loop over the regions): FAST_STEPS Jacobi rounds in which every joint region
@@ -194,7 +240,8 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     vertices alone, the muscle correction moving only them, the volume step on the
     concatenated regions in float32, float32 storage) against the plain way in float64:
     each vertex's four matrices blended, every vertex's LBS normal, the full [F, V, 3]
-    muscle correction, the volume step region by region (:func:`_plain_fast_volume`),
+    muscle correction, the relaxation (:func:`_plain_fast_relax`) and the volume step
+    region by region (:func:`_plain_fast_volume`),
     normals summed with np.add.at.  LBS within 1 micrometre, the skin within 10 before
     and after the volume step (its corrections run along float32 normals; measured 1.6
     after it), normals within 1e-3: a 720p pixel on the body
@@ -218,7 +265,7 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     plain = deform_skin(binding, poses, states=states, volume=False)
     assert np.abs(plain.vertices_m - x).max() < 1e-5
     assert np.abs(plain.normals - _plain_normals(x, b.faces)).max() < 1e-3
-    x = _plain_fast_volume(b, poses, x)
+    x = _plain_fast_volume(b, poses, _plain_fast_relax(b, poses, x, x_lbs))
     assert np.linalg.norm(x - plain.vertices_m, axis=-1).max() > 0.005   # it moves the skin
     print(f"\nfast against plain float64: {1e6 * np.abs(out.vertices_m - x).max():.1f} um")
     assert np.abs(out.vertices_m - x).max() < 1e-5
