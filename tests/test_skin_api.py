@@ -144,14 +144,14 @@ def _plain_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
-def _plain_fast_relax(b, poses, x: np.ndarray, x_lbs: np.ndarray) -> np.ndarray:
+def _plain_fast_relax(b, poses, x: np.ndarray, x_lbs: np.ndarray, iters: int) -> np.ndarray:
     """Quality "fast"'s relaxation (skin.crease) written out plainly in float64 with a
     one-ring mean built from the edges: the blend mask ``m`` (smoothstep of
     ``(1 - max weight) / BLEND``, MASK_PASSES times the larger of it and its one-ring
     mean), the bind
     Laplacians' normal part ``d0``, turned by each vertex's linearly blended skinning
     rotation and scaled back to ``|d0|``, plus ``L(u - m (u - A^p u))`` of the
-    correction ``u = x - x_lbs``; FAST_RELAX_ITERS Jacobi steps with ``RELAX_MU m``."""
+    correction ``u = x - x_lbs``; ``iters`` Jacobi steps with ``RELAX_MU m``."""
     from scipy import sparse
 
     from musclemotion.skin import crease as K
@@ -184,7 +184,7 @@ def _plain_fast_relax(b, poses, x: np.ndarray, x_lbs: np.ndarray) -> np.ndarray:
     target = turned + lap
     mu = (I.RELAX_MU * m)[None, :, None]
     out = x.copy()
-    for _ in range(K.FAST_RELAX_ITERS):
+    for _ in range(iters):
         mean = np.stack([a @ out[k] for k in range(len(out))])
         out = out + mu * (mean + target - out)
     return out
@@ -240,8 +240,7 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     vertices alone, the muscle correction moving only them, the volume step on the
     concatenated regions in float32, float32 storage) against the plain way in float64:
     each vertex's four matrices blended, every vertex's LBS normal, the full [F, V, 3]
-    muscle correction, the relaxation (:func:`_plain_fast_relax`) and the volume step
-    region by region (:func:`_plain_fast_volume`),
+    muscle correction, the volume step region by region (:func:`_plain_fast_volume`),
     normals summed with np.add.at.  LBS within 1 micrometre, the skin within 10 before
     and after the volume step (its corrections run along float32 normals; measured 1.6
     after it), normals within 1e-3: a 720p pixel on the body
@@ -265,13 +264,35 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     plain = deform_skin(binding, poses, states=states, volume=False)
     assert np.abs(plain.vertices_m - x).max() < 1e-5
     assert np.abs(plain.normals - _plain_normals(x, b.faces)).max() < 1e-3
-    x = _plain_fast_volume(b, poses, _plain_fast_relax(b, poses, x, x_lbs))
+    x = _plain_fast_volume(b, poses, x)
     assert np.linalg.norm(x - plain.vertices_m, axis=-1).max() > 0.005   # it moves the skin
     print(f"\nfast against plain float64: {1e6 * np.abs(out.vertices_m - x).max():.1f} um")
     assert np.abs(out.vertices_m - x).max() < 1e-5
     # normals of the skin returned (a micrometre moves a 2 mm face's normal by ~1e-3)
     assert np.abs(out.normals - _plain_normals(out.vertices_m.astype(float), b.faces)
                   ).max() < 1e-3
+
+
+def test_fast_relaxation_equals_a_plain_float64_computation(sample, binding):
+    """The optional crease relaxation of quality "fast" (skin.crease, off by default),
+    8 steps on a few frames of the sample, against :func:`_plain_fast_relax` in float64
+    with its own one-ring mean: within 10 micrometres, and it moves the skin."""
+    from musclemotion.geometry.build import layered_muscle_states
+    from musclemotion.skin import lbs
+    from musclemotion.skin.crease import fast_relaxation
+    from musclemotion.skin.deform import vertex_normals
+    from musclemotion.skin.fit import anchored_vertices, muscle_correction
+    sk, motion = sample
+    poses = forward_kinematics(sk, motion.select(slice(0, 960, 160)), units="m")
+    states = layered_muscle_states(sk, poses, poses.times_s)
+    x_lbs = lbs(binding, poses)
+    x = x_lbs + muscle_correction(binding, poses, states, x_lbs, vertex_normals(binding, x_lbs))
+    ours = fast_relaxation(binding, poses, x.astype(np.float32), x_lbs=x_lbs.astype(np.float32),
+                           detail=anchored_vertices(binding, states), iters=8)
+    plain = _plain_fast_relax(binding, poses, x, x_lbs, 8)
+    assert np.linalg.norm(plain - x, axis=-1).max() > 0.005
+    print(f"\nfast relaxation against plain float64: {1e6 * np.abs(ours - plain).max():.1f} um")
+    assert np.abs(ours - plain).max() < 1e-5
 
 
 def _two_spheres(r_a: float, c_b: float, r_b: float):

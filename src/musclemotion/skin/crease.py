@@ -1,4 +1,5 @@
-"""Quality "fast"'s crease relaxation: before its closed-form volume step
+"""Quality "fast"'s crease relaxation, off by default (:data:`FAST_RELAX_ITERS`, which
+says why): before its closed-form volume step
 (:func:`musclemotion.skin.implicit.fast_volume_correction`), the skin where its weights
 blend takes a few damped Jacobi steps towards the bind skin's Laplacian coordinates'
 normal part turned by each vertex's blended bone rotation, the relaxation quality
@@ -34,8 +35,14 @@ import numpy as np
 
 from ..kinematics.poses import Poses
 
-#: damped Jacobi steps of quality "fast"'s relaxation (0: none)
-FAST_RELAX_ITERS = 8
+#: damped Jacobi steps of quality "fast"'s relaxation (0: none, the default).  At 8 the
+#: test poses' new sharp edges went 137/41/75/115 -> 74/17/69/37 and the elbow's inverted
+#: triangles 6 outside / 47 inside contact -> 7 / 28, the biceps bulge ratio 0.81 -> 0.94
+#: and the sample's worst enclosure frame 98.97% / 14.6 mm -> 99.35% / 12.3 mm, for about
+#: 1.1 ms a frame (3.7 -> 4.8 ms at load 15-20); but the triceps half of measure 9 failed:
+#: the skin over its peak, where the weights blend fully, moved in 0.28 mm against the
+#: 1.59 mm asked (4.05 without), so it is off until that is solved
+FAST_RELAX_ITERS = 0
 #: one-ring means that low-pass the muscle correction the relaxation keeps where the
 #: weights blend
 DETAIL_PASSES = 4

@@ -230,10 +230,10 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     anchors), the skin pushed out along its normals wherever a bone
     or muscle proxy got out of it (:mod:`musclemotion.skin.enclose`) -> each limb joint
     region's and then the body's volume restored towards bind: quality ``"fast"`` (with
-    ``volume``, the default) by a short relaxation of the blended skin that keeps the
-    muscle correction's low frequencies (:func:`musclemotion.skin.crease.fast_relaxation`)
-    and then three closed-form region steps and one body step
-    (:func:`musclemotion.skin.implicit.fast_volume_correction`),
+    ``volume``, the default) by three closed-form region steps and one body step
+    (:func:`musclemotion.skin.implicit.fast_volume_correction`), after an optional
+    relaxation of the blended skin (:func:`musclemotion.skin.crease.fast_relaxation`,
+    off by default: :data:`musclemotion.skin.crease.FAST_RELAX_ITERS`),
     ``"high"`` with relaxations and smoothed directions
     (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.  ``volume=False``
     skips fast's relaxation and volume step (plain LBS plus the muscle correction).
@@ -272,11 +272,13 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
                             for a in range(0, poses.n_frames, _CHUNK)])
         normals = vertex_normals(binding, x)
     elif volume:
-        from .crease import fast_relaxation
+        from .crease import FAST_RELAX_ITERS, fast_relaxation
         from .implicit import fast_volume_correction
-        x = fast_relaxation(binding, poses, x.copy() if x is x_lbs else x, x_lbs=x_lbs,
-                            detail=vert if x is not x_lbs else None)
-        x, normals = fast_volume_correction(binding, poses, x, out=x)
+        if FAST_RELAX_ITERS > 0:
+            x = fast_relaxation(binding, poses, x.copy() if x is x_lbs else x, x_lbs=x_lbs,
+                                detail=vert if x is not x_lbs else None)
+        x, normals = fast_volume_correction(binding, poses, x,
+                                            out=None if x is x_lbs else x)
     else:
         normals = vertex_normals(binding, x)
     return SkinFrames(vertices_m=x.astype(np.float32, copy=False),

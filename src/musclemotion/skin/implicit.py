@@ -1,7 +1,7 @@
 """The joint correction.  Quality "fast" takes the closed-form volume steps below
 (:func:`fast_volume_correction`: three region rounds along unit normals, one body step)
-after a short relaxation (:mod:`musclemotion.skin.crease`); quality "high" takes these
-passes:
+after an optional relaxation (:mod:`musclemotion.skin.crease`, off by default); quality
+"high" takes these passes:
 
 1. Relaxation (:func:`relax_to_rest_laplacians`).  Where the skin's weights blend
    (:func:`blend_mask`) its vertices take a few damped Jacobi steps towards the bind
