@@ -344,7 +344,8 @@ def contact_figures(binding, poses, out) -> dict[str, tuple[int, int, int]]:
 @pytest.mark.xfail(strict=True, reason=(
     "measured (fast): 6 inverted outside contact, 47 inside, "
     "-287 self-penetrating vertices over rest (LBS 9, 34, -319; 6, 53, -303 before fast's "
-    "volume step); target 0, <= 10, <= 20"))
+    "volume step; 7, 28, -292 with the opt-in crease relaxation, skin.crease at 8 steps, "
+    "off by default as it loses the triceps' thinning); target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
     s = contact_figures(binding, *posed)["skin"]
     assert s[0] == 0 and s[1] <= 10
@@ -380,8 +381,10 @@ def sharp_counts(x: np.ndarray, faces: np.ndarray) -> dict[str, int]:
 @pytest.mark.xfail(strict=True, reason=(
     "measured (fast): 41-137 new sharp edges per pose (elbow 137, shoulder 41, knee 75, "
     "twist 115; LBS 65/33/62/96; 37-120 before fast's volume step, which moves the crease "
-    "along its own raw normals; normals smoothed over 1-4 one-ring means left 99-132); "
-    "target <= 10"))
+    "along its own raw normals; normals smoothed over 1-4 one-ring means left 99-132; "
+    "74/17/69/37 with the opt-in crease relaxation before it, skin.crease at 8 steps, off "
+    "by default as it loses the triceps' thinning; 50/17/65/36 with the muscle correction "
+    "relaxed too, which flattened the biceps bulge to 0.57); target <= 10"))
 def test_few_new_sharp_edges(binding, posed):
     poses, out = posed
     counts = sharp_counts(out.vertices_m.astype(float), binding.faces)
