@@ -144,6 +144,52 @@ def _plain_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
+def _plain_fast_relax(b, poses, x: np.ndarray, x_lbs: np.ndarray, iters: int) -> np.ndarray:
+    """Quality "fast"'s relaxation (skin.crease) written out plainly in float64 with a
+    one-ring mean built from the edges: the blend mask ``m`` (smoothstep of
+    ``(1 - max weight) / BLEND``, MASK_PASSES times the larger of it and its one-ring
+    mean), the bind
+    Laplacians' normal part ``d0``, turned by each vertex's linearly blended skinning
+    rotation and scaled back to ``|d0|``, plus ``L(u - m (u - A^p u))`` of the
+    correction ``u = x - x_lbs``; ``iters`` Jacobi steps with ``RELAX_MU m``."""
+    from scipy import sparse
+
+    from musclemotion.skin import crease as K
+    from musclemotion.skin import implicit as I
+    n_v = b.n_vertices
+    f = b.faces.astype(np.int64)
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
+                  axis=0)
+    adj = sparse.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]],
+                                                   np.r_[e[:, 1], e[:, 0]])),
+                            shape=(n_v, n_v)).tocsr()
+    a = sparse.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
+    t = np.clip((1.0 - b.weights.astype(float).max(axis=1)) / I.BLEND, 0.0, 1.0)
+    m = t * t * (3.0 - 2.0 * t)
+    for _ in range(I.MASK_PASSES):
+        m = np.maximum(m, a @ m)
+    x0 = b.bind_vertices_m
+    n0 = _plain_normals(x0[None], b.faces)[0]
+    d0 = np.einsum("vi,vi->v", x0 - a @ x0, n0)[:, None] * n0
+    rot = b.skinning_matrices(poses)[..., :3][:, b.joints.astype(np.int64)]   # [F, V, 4, 3, 3]
+    turned = np.einsum("vk,fvkij,vj->fvi", b.weights.astype(float), rot, d0)
+    turned *= (np.linalg.norm(d0, axis=1)[None] / np.maximum(
+        np.linalg.norm(turned, axis=-1), 1e-12))[..., None]
+    u = x - x_lbs
+    low = u.copy()
+    for _ in range(K.DETAIL_PASSES):
+        low = np.stack([a @ low[k] for k in range(len(low))])
+    kept = u - m[None, :, None] * (u - low)
+    lap = kept - np.stack([a @ kept[k] for k in range(len(kept))])
+    target = turned + lap
+    mu = (I.RELAX_MU * m)[None, :, None]
+    out = x.copy()
+    for _ in range(iters):
+        mean = np.stack([a @ out[k] for k in range(len(out))])
+        out = out + mu * (mean + target - out)
+    return out
+
+
 def _plain_fast_volume(b, poses, x: np.ndarray) -> np.ndarray:
     """Quality "fast"'s volume step written out plainly in float64 (np.add.at normals,
     a loop over the regions): FAST_STEPS Jacobi rounds in which every joint region
@@ -225,6 +271,28 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     # normals of the skin returned (a micrometre moves a 2 mm face's normal by ~1e-3)
     assert np.abs(out.normals - _plain_normals(out.vertices_m.astype(float), b.faces)
                   ).max() < 1e-3
+
+
+def test_fast_relaxation_equals_a_plain_float64_computation(sample, binding):
+    """The optional crease relaxation of quality "fast" (skin.crease, off by default),
+    8 steps on a few frames of the sample, against :func:`_plain_fast_relax` in float64
+    with its own one-ring mean: within 10 micrometres, and it moves the skin."""
+    from musclemotion.geometry.build import layered_muscle_states
+    from musclemotion.skin import lbs
+    from musclemotion.skin.crease import fast_relaxation
+    from musclemotion.skin.deform import vertex_normals
+    from musclemotion.skin.fit import anchored_vertices, muscle_correction
+    sk, motion = sample
+    poses = forward_kinematics(sk, motion.select(slice(0, 960, 160)), units="m")
+    states = layered_muscle_states(sk, poses, poses.times_s)
+    x_lbs = lbs(binding, poses)
+    x = x_lbs + muscle_correction(binding, poses, states, x_lbs, vertex_normals(binding, x_lbs))
+    ours = fast_relaxation(binding, poses, x.astype(np.float32), x_lbs=x_lbs.astype(np.float32),
+                           detail=anchored_vertices(binding, states), iters=8)
+    plain = _plain_fast_relax(binding, poses, x, x_lbs, 8)
+    assert np.linalg.norm(plain - x, axis=-1).max() > 0.005
+    print(f"\nfast relaxation against plain float64: {1e6 * np.abs(ours - plain).max():.1f} um")
+    assert np.abs(ours - plain).max() < 1e-5
 
 
 def _two_spheres(r_a: float, c_b: float, r_b: float):
