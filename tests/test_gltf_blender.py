@@ -23,7 +23,7 @@ import pytest
 
 from conftest import skip_unless_required
 from musclemotion.export.gltf import write_gltf
-from test_gltf_helpers import make_scene, with_straight_belly
+from test_gltf_helpers import GltfFile, make_scene, with_straight_belly
 
 TOL_M = 1e-5  # as the issue asks (Blender keeps float32 and re-keys bones in its own frames)
 
@@ -125,8 +125,18 @@ def test_blender_plays_the_skin_with_its_shape_keys(tmp_path):
     assert any(m.type == "ARMATURE" for m in obj.modifiers)
     start = min(a.frame_range[0] for a in bpy.data.actions)
     bent = int(np.argmax(np.abs(scene.skin.correction_mm).max(axis=1)))
-    for f in sorted({0, 30, bent, 89}):
+    # the file's weights at the frames (our own reading of its track): Blender keeps a
+    # shape key within [slider_min, slider_max], so a weight outside [0, 1] would be lost
+    gf = GltfFile(out)
+    gf.world_matrices(np.asarray(scene.times_s, dtype=np.float64))
+    node = next(i for i, n in enumerate(gf.doc.nodes) if n.name == "skin")
+    file_w = np.asarray(gf.weights[node])
+    assert file_w.min() >= 0.0 and file_w.max() <= 1.0
+    extras = gf.doc.nodes[node].extras
+    for f in sorted({0, 15, 30, bent, 89}):
         bpy.context.scene.frame_set(int(round(start)) + f)
+        played_w = np.array([kb.value for kb in keys.key_blocks[1:]])
+        np.testing.assert_allclose(played_w, file_w[f], atol=1e-6)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         ev = obj.evaluated_get(depsgraph)
         mesh = ev.to_mesh()
@@ -137,6 +147,10 @@ def test_blender_plays_the_skin_with_its_shape_keys(tmp_path):
         print(f"frame {f}: skin RMS {1000 * np.sqrt(np.mean(dist ** 2)):.3f} mm, "
               f"max {1000 * dist.max():.3f} mm")
         assert np.sqrt(np.mean(dist ** 2)) <= 5e-4 and dist.max() <= 2e-3
+        # within what the file reports (truncation plus storing, rest space), as our own
+        # player of test_gltf_skin is (1.6 mm while negative weights played as 0)
+        limit = extras["morph_max_error_mm"] + extras["morph_encoding_error_mm"] + 0.05
+        assert 1000 * dist.max() <= limit
     # with the shape keys muted the most bent frame is off by its bulge: they are played
     for kb in keys.key_blocks[1:]:
         kb.mute = True

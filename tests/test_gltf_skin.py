@@ -232,6 +232,8 @@ def test_stored_targets_play_the_truncated_correction_within_their_budget(scene)
           f"{1000 * worst:.4f} mm (reported {1000 * enc.error_m:.4f})")
     assert worst <= enc.error_m + 1e-7
     assert enc.error_m <= SKIN_ENCODE_BUDGET_M
+    # every weight within Blender's default shape-key range (it clamps to it)
+    assert enc.weights.min() >= 0.0 and enc.weights.max() <= 1.0
     assert all(t.component in (5120, 5122) for t in enc.targets)
     # fewer bytes than float32 over the moved vertices (12 + 2 bytes each a target)
     assert sum(t.n_bytes for t in enc.targets) < 0.6 * 14 * morphs.targets[:, :, 0].size
@@ -255,6 +257,32 @@ def test_small_targets_are_int8_and_still_vertices_left_out():
     assert local.indices is not None and len(local.indices) == 10
     assert np.all(local.indices == np.arange(0, 20, 2))
     assert enc.error_m <= SKIN_ENCODE_BUDGET_M
+
+
+def test_weights_crossing_zero_or_past_one_play_within_zero_and_one():
+    """Made-up targets whose weights change sign (the SVD's do) and one whose weight
+    reaches 1.6 (a 1.6 m displacement): stored, every weight is in [0, 1] (Blender keeps
+    shape keys there), an offset target carries the shifts, and the played rest-space
+    displacement is the exact one within the reported error."""
+    rng = np.random.default_rng(5)
+    n_a, n_f, n_v = 300, 40, 700
+    targets = rng.normal(size=(3, n_a, 3))
+    targets /= np.abs(targets).max(axis=(1, 2))[:, None, None]
+    t = np.linspace(0.0, 2.0 * np.pi, n_f)
+    weights = np.column_stack([0.03 * np.sin(t), -0.01 + 0.004 * np.cos(2 * t),
+                               0.2 + 1.4 * np.sin(t / 2)])
+    active = np.arange(n_a) * 2
+    morphs = SkinMorphs(targets, active, weights, 0.0, 0)
+    enc = encode_skin_targets(morphs, n_v, np.linspace(0.0, 1.0, n_f))
+    assert enc.weights.min() >= 0.0 and enc.weights.max() <= 1.0
+    assert len(enc.targets) == 5              # 3, one more copy of the third, the offset
+    dec = np.stack([tg.decoded(n_v) for tg in enc.targets])
+    w = np.stack([np.interp(np.arange(n_f), enc.keys, enc.weights[enc.keys, k])
+                  for k in range(len(enc.targets))], axis=1)
+    played = np.einsum("fk,kvi->fvi", w, dec)[:, active]
+    exact = np.einsum("fk,kai->fai", weights, targets)
+    worst = float(np.linalg.norm(played - exact, axis=-1).max())
+    assert worst <= enc.error_m + 1e-7 and enc.error_m <= SKIN_ENCODE_BUDGET_M
 
 
 @pytest.fixture(scope="module")

@@ -978,12 +978,24 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
     extras = {"layer": "skin", "tissue": "skin", "morph_targets": 0}
     targets, weights, weight_keys = [], None, None
     if max_morphs > 0 and scene.n_frames > 1:
-        morphs = skin_morphs(b, sk, scene.joint_rotations, max_morphs=max_morphs)
-        extras.update(morph_targets=morphs.n_targets,
+        # one target is kept for the weights' offsets (encode_skin_targets); should
+        # copies of a target still take the file past max_morphs, fewer components
+        cap = max(max_morphs - 1, 1)
+        while True:
+            morphs = skin_morphs(b, sk, scene.joint_rotations, max_morphs=cap)
+            enc = (encode_skin_targets(morphs, len(bind_v), np.asarray(scene.times_s))
+                   if morphs.n_targets else None)
+            over = 0 if enc is None else len(enc.targets) - max_morphs
+            if over <= 0 or cap <= 1:
+                break
+            cap = max(cap - over, 1)
+        extras.update(morph_targets=morphs.n_targets, morph_components=morphs.n_targets,
                       morph_max_error_mm=round(1000.0 * morphs.max_error_m, 4),
                       morph_clamped_vertices=morphs.clamped)
-        if morphs.n_targets:
-            enc = encode_skin_targets(morphs, len(bind_v), np.asarray(scene.times_s))
+        if enc is not None and len(enc.targets) > max_morphs:
+            enc = None                  # (max_morphs 1 and an offset: nothing fits)
+            extras.update(morph_targets=0, morph_max_error_mm=None)
+        if enc is not None:
             extras.update(morph_targets=len(enc.targets),
                           morph_encoding_error_mm=round(1000.0 * enc.error_m, 4))
             for target in enc.targets:
@@ -1222,21 +1234,43 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
     fewer bytes.  ``tau`` is the largest of a halving sequence from ``budget_m`` for
     which the measured change of the played rest-space skin (``sum_k w_k(t) (stored_k -
     exact_k)`` over every frame and vertex) stays within three quarters of ``budget_m``.
+
+    Every weight written is in ``[0, 1]``: Blender's importer (4.5) keeps a shape key's
+    value within ``[slider_min, slider_max]``, ``[0, 1]`` unless the node's default
+    weights or the track's first key lie outside, so a negative weight later in a take
+    plays as 0 (measured: 8.3e-3 lost, 1.6 mm, on the tests' stand-in).  Each target's
+    sign is chosen so that its weights' offset below zero is the smaller, the weights
+    are shifted up by it, and the shifts' sum ``sum_k o_k stored_k`` is one more target
+    (stored the same way, int16) whose weight is its scale in every frame; a target whose
+    shifted weights would exceed 1 is written as several copies sharing them.
+
     The weights track then keeps only the frames LINEAR playback needs to stay within the
     rest of the budget (bounded per frame by ``sum_k |dw_k| max_v |stored_kv|``).
     ``times_s`` ``[F]``: the frames' times (seconds)."""
     t_all = np.asarray(morphs.targets, dtype=np.float64)                     # [K, A, 3]
     w_all = np.asarray(morphs.weights, dtype=np.float64)                     # [F, K]
     n_f = len(w_all)
-    scale = np.abs(t_all).max(axis=(1, 2))
+    scale = np.abs(t_all).max(axis=(1, 2)) if t_all.size else np.zeros(len(t_all))
     live = scale > 0
     t_all, w_all, scale = t_all[live], w_all[:, live], scale[live]
     unit = t_all / scale[:, None, None]
     w = w_all * scale                                     # plays w @ unit = w_all @ t_all
-    reach = np.abs(w).max(axis=0)                                                 # [K]
+    if n_f:                           # each target's sign: the smaller shift below zero
+        flip = np.maximum(w.max(axis=0), 0.0) < -np.minimum(w.min(axis=0), 0.0)
+        unit[flip], w[:, flip] = -unit[flip], -w[:, flip]
+    reach = np.abs(w).max(axis=0) if n_f else np.zeros(len(unit))                # [K]
     moves = reach[:, None] * np.linalg.norm(unit, axis=2)                        # [K, A]
     active = np.asarray(morphs.active)
     idx_type = np.uint16 if n_vertices <= 65536 else np.uint32
+
+    def stored_target(q: np.ndarray, keep: np.ndarray, byte: bool) -> StoredTarget:
+        comp, dtype = (_BYTE, np.int8) if byte else (_SHORT, np.int16)
+        sparse = StoredTarget(comp, active[keep].astype(idx_type), q[keep].astype(dtype))
+        if sparse.n_bytes > n_vertices * (4 if byte else 8):
+            full = np.zeros((n_vertices, 3), dtype)
+            full[active] = q.astype(dtype)
+            sparse = StoredTarget(comp, None, full)
+        return sparse
 
     def store(tau: float) -> tuple[list[StoredTarget], np.ndarray]:
         stored, dec = [], np.zeros_like(unit)
@@ -1247,14 +1281,7 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
             keep = (moves[k] > tau) & np.any(q != 0, axis=1)
             q[~keep] = 0
             dec[k] = q / q_max
-            comp, dtype = (_BYTE, np.int8) if byte else (_SHORT, np.int16)
-            sparse = StoredTarget(comp, active[keep].astype(idx_type),
-                                  q[keep].astype(dtype))
-            if sparse.n_bytes > n_vertices * (4 if byte else 8):
-                full = np.zeros((n_vertices, 3), dtype)
-                full[active] = q.astype(dtype)
-                sparse = StoredTarget(comp, None, full)
-            stored.append(sparse)
+            stored.append(stored_target(q, keep, byte))
         return stored, dec
 
     def played_change(dec: np.ndarray) -> float:
@@ -1275,6 +1302,24 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
         tau /= 2.0
     kept = [k for k, t in enumerate(stored) if len(t.values)]    # (a sparse accessor
     stored, dec, w = [stored[k] for k in kept], dec[kept], w[:, kept]  # needs a vertex)
+    # non-negative weights in [0, 1]: shift each up by its offset below zero; the shifts
+    # played in every frame become one more target
+    offset = np.minimum(w.min(axis=0), 0.0) if n_f else np.zeros(w.shape[1])
+    w = w - offset
+    base = np.einsum("k,kai->ai", offset, dec)
+    if np.any(base != 0):
+        b_scale = float(np.abs(base).max())
+        q = np.clip(np.round(base / b_scale * 32767), -32767, 32767)
+        keep = np.any(q != 0, axis=1)
+        b_dec = np.where(keep[:, None], q / 32767, 0.0)
+        change += float(np.linalg.norm(b_dec * b_scale - base, axis=1).max())
+        stored.append(stored_target(q, keep, False))
+        dec = np.concatenate([dec, b_dec[None]])
+        w = np.column_stack([w, np.full(n_f, b_scale)])
+    copies = np.maximum(np.ceil(w.max(axis=0, initial=0.0) - 1e-12), 1).astype(int)
+    if np.any(copies > 1):                  # a weight above 1: copies that share it
+        rep = np.repeat(np.arange(len(stored)), copies)
+        stored, dec, w = [stored[k] for k in rep], dec[rep], w[:, rep] / copies[rep]
     norms = np.linalg.norm(dec, axis=2).max(axis=1)                              # [K]
     w32 = w.astype(np.float32).astype(np.float64)
 
