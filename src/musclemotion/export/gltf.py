@@ -1151,7 +1151,8 @@ def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_S
     """The skin's correction as at most ``max_morphs`` morph targets: the rest-space
     corrections (:func:`rest_corrections`) of the vertices that ever move more than
     :data:`MORPH_ACTIVE_M`, truncated by SVD to the smallest K whose largest error (over
-    vertices and frames, metres) is within ``budget_m`` (or K = ``max_morphs``).  (Per
+    vertices and frames, metres) is within ``budget_m`` (or K = ``max_morphs``), found by
+    bisection on K (about log2 ``max_morphs`` error evaluations).  (Per
     region SVDs, targets given to the worst region first, did worse on the real skin:
     13 mm against 4.4 mm with 32 targets; its correction is correlated across the
     body.)"""
@@ -1164,19 +1165,70 @@ def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_S
     if not len(active):
         return empty
     m = d.reshape(n_f, -1).astype(np.float64)                              # [F, 3A]
-    u, s, vt = np.linalg.svd(m, full_matrices=False)
-    k_max = min(max_morphs, len(s))
-    residual = m.copy()
-    err = float(np.linalg.norm(residual.reshape(n_f, -1, 3), axis=-1).max())
-    k = 0
-    while k < k_max and err > budget_m:
-        residual -= np.outer(u[:, k] * s[k], vt[k])
-        k += 1
-        err = float(np.linalg.norm(residual.reshape(n_f, -1, 3), axis=-1).max())
+    u, s, vt = _leading_svd(m, max_morphs)
+    k_max = len(s)
+
+    def error(k: int) -> float:
+        return _truncation_error(m, u[:, :k] * s[:k], vt[:k])
+
+    # the smallest K within budget, by bisection: the largest error falls with K (each
+    # added term removes the residual's largest remaining direction)
+    err = error(k_max)
+    k = k_max
+    if err <= budget_m:
+        lo, hi = 0, k_max                        # error(lo) > budget >= error(hi)
+        err_lo = error(0)
+        if err_lo <= budget_m:
+            k, err = 0, err_lo
+        else:
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                e = error(mid)
+                if e <= budget_m:
+                    hi, err = mid, e
+                else:
+                    lo = mid
+            k = hi
     if k == 0:
         return SkinMorphs(empty.targets, active, empty.weights, err, clamped)
     return SkinMorphs(vt[:k].reshape(k, len(active), 3), active, u[:, :k] * s[:k], err,
                       clamped)
+
+
+def _leading_svd(m: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``k`` leading singular triplets ``(u [F, k], s [k], vt [k, N])`` of ``m``
+    ``[F, N]`` (F frames, N much larger), from the eigenvectors of the ``[F, F]`` Gram
+    matrix ``m m^T`` (a few times cheaper than a full SVD when N is tens of thousands).
+    Directions whose singular value is below ``1e-6`` of the largest are dropped: the
+    Gram matrix squares the condition number, so they would not be accurate."""
+    if m.shape[1] <= m.shape[0]:                        # few columns: a plain thin SVD
+        u, s, vt = np.linalg.svd(m, full_matrices=False)
+        keep = int(np.count_nonzero(s > 1e-6 * max(float(s[0]) if len(s) else 0.0, 1e-300)))
+        k = min(k, keep)
+        return u[:, :k], s[:k], vt[:k]
+    gram = m @ m.T
+    w, u = np.linalg.eigh(gram)
+    order = np.argsort(w)[::-1]
+    s = np.sqrt(np.maximum(w[order], 0.0))
+    keep = int(np.count_nonzero(s > 1e-6 * max(float(s[0]) if len(s) else 0.0, 1e-300)))
+    k = min(k, keep)
+    u = u[:, order[:k]]
+    s = s[:k]
+    vt = (u.T @ m) / s[:, None]
+    return u, s, vt
+
+
+def _truncation_error(m: np.ndarray, weights: np.ndarray, targets: np.ndarray,
+                      chunk: int = 128) -> float:
+    """The largest per-vertex length (metres) of ``m - weights @ targets`` over frames
+    and vertices; ``m`` ``[F, 3A]``, ``weights`` ``[F, K]``, ``targets`` ``[K, 3A]``,
+    in chunks of ``chunk`` frames."""
+    worst = 0.0
+    for f0 in range(0, m.shape[0], chunk):
+        r = m[f0:f0 + chunk] - weights[f0:f0 + chunk] @ targets
+        r = r.reshape(len(r), -1, 3)
+        worst = max(worst, float(np.sqrt(np.einsum("fvi,fvi->fv", r, r).max())))
+    return worst
 
 
 @dataclass(frozen=True)
