@@ -22,6 +22,7 @@ from musclemotion.export.gltf import (
     SKIN_ENCODE_BUDGET_M,
     SkinMorphs,
     encode_skin_targets,
+    export_skin_weights,
     quantized_weights,
     rest_corrections,
     skin_morphs,
@@ -130,6 +131,60 @@ def test_rest_corrections_skin_back_to_the_final_surface(scene):
                   for k in range(0, scene.n_frames, 10)])
     assert clamped == 0
     assert np.abs(x - sk.vertices_m[::10]).max() < 1e-5
+
+
+def test_rest_corrections_over_other_weights_skin_back_with_them(scene):
+    """Written with other weights (as :func:`export_skin_weights` gives where LBS
+    collapses), the rest-space correction is taken over that skinning: skinning
+    ``x_bind + d`` with them (the stand-in's independent LBS) gives the final skin."""
+    b, sk = scene.skin_binding, scene.skin
+    w = np.asarray(b.weights, dtype=np.float64).copy()
+    blended = np.flatnonzero(np.count_nonzero(w > 0, axis=1) > 1)[::3]
+    w[blended] = 0.5 * w[blended] + 0.5 * np.eye(4)[np.argmax(w[blended], axis=1)]
+    d_active, active, clamped = rest_corrections(b, sk, scene.joint_rotations, weights=w,
+                                                 starts=scene.joint_starts)
+    assert set(blended) <= set(active) and clamped == 0
+    d = np.zeros(sk.vertices_m.shape)
+    d[:, active] = d_active
+    other = replace(b, weights=w.astype(np.float32))
+    x = np.stack([skin_standin.lbs(replace(other, bind_vertices_m=b.bind_vertices_m + d[k]),
+                                   scene.joint_rotations[k:k + 1],
+                                   scene.joint_starts[k:k + 1])[0]
+                  for k in range(0, scene.n_frames, 10)])
+    assert np.abs(x - sk.vertices_m[::10]).max() < 1e-5
+
+
+def test_export_weights_move_towards_the_heaviest_joint_where_lbs_collapses():
+    """Two joints, a vertex blended 0.55 / 0.45 and one 0.9 / 0.1: as the second joint
+    turns half a turn the first vertex's blended matrix nearly collapses (condition
+    number far above the bound), so its weights move part of the way to the heavier
+    joint, the least eighth that keeps the condition number (numpy's, Frobenius) within
+    the bound in every frame; the other vertex keeps its weights."""
+    from types import SimpleNamespace
+    angles = np.linspace(0.0, np.radians(178.0), 30)
+    c, s_ = np.cos(angles), np.sin(angles)
+    rot = np.zeros((30, 2, 3, 3))
+    rot[:, 0] = np.eye(3)
+    rot[:, 1] = np.stack([np.stack([np.ones(30), 0 * c, 0 * c], -1),
+                          np.stack([0 * c, c, -s_], -1), np.stack([0 * c, s_, c], -1)], 1)
+    b = SimpleNamespace(joint_index=np.array([0, 1]),
+                        joints=np.array([[0, 1, 0, 0], [1, 0, 0, 0]]),
+                        weights=np.array([[0.55, 0.45, 0, 0], [0.9, 0.1, 0, 0]]),
+                        bind_globals=np.tile(np.eye(4), (2, 1, 1)))
+    out = export_skin_weights(b, rot, max_condition=10.0)
+
+    def worst_cond(wv):
+        a = wv[0] * rot[:, 0] + wv[1] * rot[:, 1]
+        return max(np.linalg.cond(x, "fro") for x in a)
+
+    assert worst_cond(b.weights[0]) > 10.0 and worst_cond(b.weights[1]) <= 10.0
+    np.testing.assert_array_equal(out[1], b.weights[1])
+    share = (out[0, 0] - 0.55) / 0.45
+    assert share * 8 == pytest.approx(round(share * 8)) and 0 < share <= 1
+    assert worst_cond(out[0]) <= 10.0
+    less = (1 - (share - 1 / 8)) * b.weights[0] + (share - 1 / 8) * np.array([1, 0, 0, 0])
+    assert worst_cond(less) > 10.0
+    assert out[0].sum() == pytest.approx(1.0)
 
 
 def test_quantized_weights_sum_to_one_exactly():

@@ -160,6 +160,14 @@ MAX_SKIN_MORPHS = 128
 #: a vertex whose blended LBS matrix has a condition number above this is taken to rest
 #: space by its heaviest joint's rotation instead (the blend nearly collapses there)
 MAX_LBS_CONDITION = 10.0
+#: a vertex whose blended LBS matrix ever has a Frobenius condition number above this
+#: (3 for a rotation) is written with its weights moved towards its heaviest joint
+#: (:func:`export_skin_weights`), so that the correction skins back from rest space
+#: (CMU 05_02's armpits: the humerus half turned against the thorax, singular values
+#: down to 0.03, 44 mm of the correction across them out of reach: played back 27.7 mm
+#: off at the fallback below; 30 re-weights 3 vertices and leaves 12 vertex-frames
+#: longer than :data:`MAX_REST_CORRECTION_M`, 8.9 mm off; 10 re-weights 19, none left)
+EXPORT_MAX_CONDITION = 10.0
 #: a rest-space correction is never longer than this (metres; the sample's real skin
 #: needs more than 0.1 m under the armpit, where LBS shrinks what the correction restores)
 MAX_REST_CORRECTION_M = 0.25
@@ -962,7 +970,9 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
         skeleton=root,
         inverseBindMatrices=buf.accessor(ibm.transpose(0, 2, 1).reshape(-1, 16), "MAT4")))
     n_j = len(b.joint_names)
-    qw = quantized_weights(b.weights)
+    w_file = export_skin_weights(b, scene.joint_rotations) if scene.n_frames > 1 \
+        else np.asarray(b.weights, dtype=np.float64)
+    qw = quantized_weights(w_file)
     joints = np.where(qw > 0, np.asarray(b.joints), 0)     # unused slots name joint 0
     attrs = g.Attributes(
         POSITION=buf.accessor(bind_v, "VEC3", target=_ARRAY_BUFFER, minmax=True),
@@ -982,14 +992,17 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
         # copies of a target still take the file past max_morphs, fewer components
         cap = max(max_morphs - 1, 1)
         while True:
-            morphs = skin_morphs(b, sk, scene.joint_rotations, max_morphs=cap)
+            morphs = skin_morphs(b, sk, scene.joint_rotations, max_morphs=cap,
+                                 weights=w_file, starts=scene.joint_starts)
             enc = (encode_skin_targets(morphs, len(bind_v), np.asarray(scene.times_s))
                    if morphs.n_targets else None)
             over = 0 if enc is None else len(enc.targets) - max_morphs
             if over <= 0 or cap <= 1:
                 break
             cap = max(cap - over, 1)
+        reweighted = int(np.count_nonzero(np.any(w_file != b.weights, axis=1)))
         extras.update(morph_targets=morphs.n_targets, morph_components=morphs.n_targets,
+                      reweighted_vertices=reweighted,
                       morph_max_error_mm=round(1000.0 * morphs.max_error_m, 4),
                       morph_clamped_vertices=morphs.clamped)
         if enc is not None and len(enc.targets) > max_morphs:
@@ -1086,7 +1099,73 @@ class SkinMorphs:
         return int(self.targets.shape[0])
 
 
-def rest_corrections(binding, skin, rotations: np.ndarray, *, chunk: int = 64
+def _blend_linear(binding, rotations: np.ndarray, weights: np.ndarray, joints: np.ndarray
+                  ) -> np.ndarray:
+    """``[F, U, 3, 3]`` the linear part ``sum_k w_k R_jk(t) R_jk(bind)^T`` of the blended
+    LBS matrices of vertices with ``weights`` / ``joints`` ``[U, 4]``, for ``rotations``
+    ``[F, J_all, 3, 3]`` (the scene's joints)."""
+    jidx = np.asarray(binding.joint_index)
+    bind_r = np.asarray(binding.bind_globals, dtype=np.float64)[:, :3, :3]      # [J, 3, 3]
+    lin = np.asarray(rotations[:, jidx], np.float64) @ np.swapaxes(bind_r, -1, -2)
+    a = np.zeros((lin.shape[0], len(weights), 3, 3))
+    for k in range(joints.shape[1]):
+        a += weights[None, :, k, None, None] * lin[:, joints[:, k]]
+    return a
+
+
+def _condition(a: np.ndarray) -> np.ndarray:
+    """Frobenius condition numbers ``|a| |a^-1|`` of ``a`` ``[..., 3, 3]`` (inf where
+    singular)."""
+    inv, det = _inverse3(a)
+    cond = np.linalg.norm(a, axis=(-2, -1)) * np.linalg.norm(inv, axis=(-2, -1))
+    return np.where(np.abs(det) > 1e-12, cond, np.inf)
+
+
+def export_skin_weights(binding, rotations: np.ndarray, *,
+                        max_condition: float = EXPORT_MAX_CONDITION, chunk: int = 64
+                        ) -> np.ndarray:
+    """``[V, 4]`` the skin weights to write: the binding's, but where a vertex's blended
+    LBS matrix (:func:`_blend_linear`) has a Frobenius condition number above
+    ``max_condition`` in some frame of ``rotations`` ``[F, J_all, 3, 3]`` (two of its
+    bones about half a turn apart: plain LBS collapses the skin there towards a line, and
+    no rest-space displacement reaches the correction across it) its weights move a share
+    ``s`` of the way to its heaviest joint, the least of 1/8, 2/8, ... 1 that keeps the
+    condition number within ``max_condition`` in every frame.  The file's plain skinning
+    then differs from ours at those vertices, and their morph targets carry the
+    difference (:func:`rest_corrections`).  Vectorised over vertices; chunks of
+    ``chunk`` frames."""
+    w = np.asarray(binding.weights, dtype=np.float64)
+    joints = np.asarray(binding.joints).astype(int)
+    n_f = len(rotations)
+    blended = np.flatnonzero(np.count_nonzero(w > 0, axis=1) > 1)
+    worst = np.zeros(len(blended))
+    for f0 in range(0, n_f, chunk):
+        a = _blend_linear(binding, rotations[f0:f0 + chunk], w[blended], joints[blended])
+        worst = np.maximum(worst, _condition(a).max(axis=0))
+    bad = blended[~(worst <= max_condition)]
+    out = w.copy()
+    if not len(bad):
+        return out
+    heavy = np.zeros_like(w[bad])
+    heavy[np.arange(len(bad)), np.argmax(w[bad], axis=1)] = 1.0
+    share = np.ones(len(bad))                 # at 1 the heaviest joint's rotation: 3
+    todo = np.arange(len(bad))
+    for s in np.arange(1, 8) / 8.0:           # the least share that keeps it in bounds
+        ws = (1.0 - s) * w[bad[todo]] + s * heavy[todo]
+        ok = np.ones(len(todo), bool)
+        for f0 in range(0, n_f, chunk):
+            a = _blend_linear(binding, rotations[f0:f0 + chunk], ws, joints[bad[todo]])
+            ok &= _condition(a).max(axis=0) <= max_condition
+        share[todo[ok]] = s
+        todo = todo[~ok]
+        if not len(todo):
+            break
+    out[bad] = (1.0 - share[:, None]) * w[bad] + share[:, None] * heavy
+    return out
+
+
+def rest_corrections(binding, skin, rotations: np.ndarray, *, chunk: int = 64,
+                     weights: np.ndarray | None = None, starts: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray, int]:
     """The skin's correction (final - LBS, metres) taken to rest space: ``A_v(t)^-1
     c_v(t)``, ``A_v = sum_k w_k R_jk(t) R_jk(bind)^T`` the linear part of the vertex's
@@ -1095,31 +1174,58 @@ def rest_corrections(binding, skin, rotations: np.ndarray, *, chunk: int = 64
     3 :data:`MAX_LBS_CONDITION`; a rotation's is 3) the heaviest joint's rotation is
     inverted instead, and no result is longer than :data:`MAX_REST_CORRECTION_M`.
 
+    ``weights`` ``[V, 4]`` (with the binding's joints): the weights the file skins with
+    (:func:`export_skin_weights`) when they are not the binding's; where they differ the
+    correction is taken over that skinning, for which ``starts`` ``[F, J_all, 3]`` (the
+    joints' positions, metres) is needed.
+
     Returns ``(d [F, A, 3] float32, active [A], clamped)``: only the ``active`` vertices,
     those whose correction ever exceeds :data:`MORPH_ACTIVE_M`, and how many
     vertex-frames were clamped.  Vectorised over vertices (a closed-form 3x3 inverse), in
     chunks of ``chunk`` frames."""
     n_f, n_v = skin.vertices_m.shape[:2]
+    w0 = np.asarray(binding.weights, dtype=np.float64)
+    w_all = w0 if weights is None else np.asarray(weights, dtype=np.float64)
+    changed = np.flatnonzero(np.any(np.abs(w_all - w0) > 0, axis=1))
+    if len(changed) and starts is None:
+        raise ValueError("rest_corrections: other weights need the joints' starts")
     moved = np.zeros(n_v, bool)
+    moved[changed] = True
     for f0 in range(0, n_f, chunk):
         c = skin.vertices_m[f0:f0 + chunk] - skin.lbs_vertices_m[f0:f0 + chunk]
         moved |= (np.abs(c) > 0.5 * MORPH_ACTIVE_M).any(axis=(0, 2))
     active = np.flatnonzero(moved)
-    jidx = np.asarray(binding.joint_index)
     joints = np.asarray(binding.joints).astype(int)[active]
-    w = np.asarray(binding.weights, dtype=np.float64)[active]
-    bind_r = np.asarray(binding.bind_globals, dtype=np.float64)[:, :3, :3]       # [J, 3, 3]
+    w = w_all[active]
+    dw = (w0 - w_all)[active]
+    redo = np.flatnonzero(np.any(dw != 0, axis=1))          # rows of active re-weighted
+    if len(redo):
+        jidx = np.asarray(binding.joint_index)
+        ibm = np.asarray(binding.inverse_bind, dtype=np.float64)
+        xh = np.concatenate([np.asarray(binding.bind_vertices_m, np.float64)[active[redo]],
+                             np.ones((len(redo), 1))], axis=1)
+    bind_r = np.asarray(binding.bind_globals, dtype=np.float64)[:, :3, :3]
     heavy = joints[np.arange(len(w)), np.argmax(w, axis=1)]
     out = np.empty((n_f, len(active), 3), np.float32)
     clamped = 0
     for f0 in range(0, n_f, chunk):
         sl = slice(f0, min(f0 + chunk, n_f))
-        lin = np.asarray(rotations[sl][:, jidx], np.float64) @ np.swapaxes(bind_r, -1, -2)
+        lin = (np.asarray(rotations[sl][:, np.asarray(binding.joint_index)], np.float64)
+               @ np.swapaxes(bind_r, -1, -2))
         a = np.zeros((lin.shape[0], len(active), 3, 3))
         for k in range(joints.shape[1]):
             a += w[None, :, k, None, None] * lin[:, joints[:, k]]
         c = (np.asarray(skin.vertices_m[sl][:, active], np.float64)
              - np.asarray(skin.lbs_vertices_m[sl][:, active], np.float64))
+        if len(redo):                 # ours minus the file's skinning: sum_k dw_k M_k x
+            rot = np.asarray(rotations[sl][:, jidx], np.float64)
+            m = np.empty((len(rot), len(jidx), 3, 4))
+            m[..., :3] = rot @ ibm[:, :3, :3]
+            m[..., 3] = (np.einsum("fjab,jb->fja", rot, ibm[:, :3, 3])
+                         + np.asarray(starts[sl][:, jidx], np.float64))
+            for k in range(joints.shape[1]):
+                mk = m[:, joints[redo, k]]                               # [f, R, 3, 4]
+                c[:, redo] += dw[redo, k, None] * np.einsum("frab,rb->fra", mk, xh)
         inv, det = _inverse3(a)
         cond = np.linalg.norm(a, axis=(-2, -1)) * np.linalg.norm(inv, axis=(-2, -1))
         bad = ~(np.abs(det) > 1e-12) | ~(cond <= 3.0 * MAX_LBS_CONDITION)
@@ -1147,16 +1253,20 @@ def _inverse3(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_SKIN_MORPHS,
-                budget_m: float = MORPH_BUDGET_M) -> SkinMorphs:
+                budget_m: float = MORPH_BUDGET_M, weights: np.ndarray | None = None,
+                starts: np.ndarray | None = None) -> SkinMorphs:
     """The skin's correction as at most ``max_morphs`` morph targets: the rest-space
     corrections (:func:`rest_corrections`) of the vertices that ever move more than
     :data:`MORPH_ACTIVE_M`, truncated by SVD to the smallest K whose largest error (over
     vertices and frames, metres) is within ``budget_m`` (or K = ``max_morphs``), found by
-    bisection on K (about log2 ``max_morphs`` error evaluations).  (Per
+    bisection on K (about log2 ``max_morphs`` error evaluations).  ``weights`` /
+    ``starts``: the weights the file skins with and the joints' positions
+    (:func:`rest_corrections`).  (Per
     region SVDs, targets given to the worst region first, did worse on the real skin:
     13 mm against 4.4 mm with 32 targets; its correction is correlated across the
     body.)"""
-    d, active, clamped = rest_corrections(binding, skin, rotations)
+    d, active, clamped = rest_corrections(binding, skin, rotations, weights=weights,
+                                          starts=starts)
     n_f = d.shape[0]
     keep = np.linalg.norm(d, axis=-1).max(axis=0) > MORPH_ACTIVE_M
     d, active = d[:, keep], active[keep]
