@@ -166,8 +166,10 @@ MAX_LBS_CONDITION = 10.0
 #: (CMU 05_02's armpits: the humerus half turned against the thorax, singular values
 #: down to 0.03, 44 mm of the correction across them out of reach: played back 27.7 mm
 #: off at the fallback below; 30 re-weights 3 vertices and leaves 12 vertex-frames
-#: longer than :data:`MAX_REST_CORRECTION_M`, 8.9 mm off; 10 re-weights 19, none left)
-EXPORT_MAX_CONDITION = 10.0
+#: longer than :data:`MAX_REST_CORRECTION_M`, 8.9 mm off; 10 re-weights 19, none left in
+#: fast, but 56 in high, whose correction is longer, 28.2 mm off; 5 re-weights 61 and
+#: leaves none in either: high played back within 1.47 mm)
+EXPORT_MAX_CONDITION = 5.0
 #: a rest-space correction is never longer than this (metres; the sample's real skin
 #: needs more than 0.1 m under the armpit, where LBS shrinks what the correction restores)
 MAX_REST_CORRECTION_M = 0.25
@@ -1301,8 +1303,58 @@ def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_S
             k = hi
     if k == 0:
         return SkinMorphs(empty.targets, active, empty.weights, err, clamped)
-    return SkinMorphs(vt[:k].reshape(k, len(active), 3), active, u[:, :k] * s[:k], err,
-                      clamped)
+    targets, weights = vt[:k], u[:, :k] * s[:k]
+    if err > budget_m and k == k_max:
+        targets, weights, err = _reweighted_truncation(m, k, budget_m, targets, weights,
+                                                       err)
+    return SkinMorphs(targets.reshape(k, len(active), 3), active, weights, err, clamped)
+
+
+#: rounds of :func:`_reweighted_truncation` (each a Gram eigendecomposition; on CMU
+#: 05_02's fast skin, 127 targets: 3.56 mm, then 1.79, 1.73, 1.38 mm after three rounds)
+REWEIGHT_ROUNDS = 4
+
+
+def _reweighted_truncation(m: np.ndarray, k: int, budget_m: float, targets: np.ndarray,
+                           weights: np.ndarray, err: float
+                           ) -> tuple[np.ndarray, np.ndarray, float]:
+    """``k`` targets for ``m`` ``[F, 3A]`` (metres) with a smaller largest error than the
+    SVD's when the SVD's ``err`` is over ``budget_m``: the SVD minimises the sum of
+    squares, so a few vertices and frames far over budget weigh little in it.  Each of
+    :data:`REWEIGHT_ROUNDS` rounds multiplies every vertex's column weight and every
+    frame's row weight by ``sqrt(max(1, its largest error / budget))``, takes the leading
+    ``k`` right singular vectors of the weighted matrix (back in metres, no longer
+    orthonormal) and fits the weights to them by least squares; the round with the
+    smallest largest error is kept (the SVD's when none does better).  Returns
+    ``(targets [k, 3A], weights [F, k], largest error)``."""
+    n_f = m.shape[0]
+    col = np.ones(m.shape[1] // 3)
+    row = np.ones(n_f)
+    t, w = targets, weights
+    for _ in range(REWEIGHT_ROUNDS):
+        r = _residual_norms(m, w, t)                                           # [F, A]
+        col *= np.sqrt(np.maximum(r.max(axis=0) / budget_m, 1.0))
+        row *= np.sqrt(np.maximum(r.max(axis=1) / budget_m, 1.0))
+        c3 = np.repeat(col, 3)
+        _, s, vt = _leading_svd(row[:, None] * m * c3[None], k)
+        if len(s) < k:
+            break
+        t = vt / c3[None]
+        w = np.linalg.solve(t @ t.T, t @ m.T).T
+        e = float(_residual_norms(m, w, t).max())
+        if e < err:
+            targets, weights, err = t, w, e
+    return targets, weights, err
+
+
+def _residual_norms(m: np.ndarray, weights: np.ndarray, targets: np.ndarray,
+                    chunk: int = 128) -> np.ndarray:
+    """``[F, A]`` per-vertex lengths (metres) of ``m - weights @ targets``."""
+    out = np.empty((m.shape[0], m.shape[1] // 3))
+    for f0 in range(0, m.shape[0], chunk):
+        r = (m[f0:f0 + chunk] - weights[f0:f0 + chunk] @ targets).reshape(-1, out.shape[1], 3)
+        out[f0:f0 + chunk] = np.sqrt(np.einsum("fvi,fvi->fv", r, r))
+    return out
 
 
 def _leading_svd(m: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
