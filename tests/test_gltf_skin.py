@@ -222,8 +222,9 @@ def real(sample, tmp_path_factory):
 
 
 def test_real_skin_thousand_frames_under_10_mb_and_valid(real):
-    """Measure 12's size: 7.30 MB measured (87 int8 / int16 targets; the fast skin's volume
-    step moves 6,617 vertices: 11.88 MB with float32 targets, 6.70 MB before the step)."""
+    """Measure 12's size: 7.35 MB measured (88 int8 / int16 targets: 87 and the weights'
+    offsets; 7.30 MB with 87 before the offsets; the fast skin's volume step moves 6,617
+    vertices: 11.88 MB with float32 targets, 6.70 MB before the step)."""
     scene, out = real
     size = out.stat().st_size
     report = _validate(out)
@@ -252,10 +253,12 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
 
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
     """Measured with fast's volume step (6,617 vertices move): 0.542 mm max played back
-    (RMS 0.008 mm, 87 int8 / int16 targets, rest-space truncation 0.99 mm) on 1000 frames
-    of the sample's real skin, whose correction reaches 39.2 mm; 0.774 mm with 64 float32
-    targets; before the step, on the closer bind (909 vertices anchored), 0.400 mm (RMS
-    0.004 mm, 60 targets; 2.74 mm at the old cap of 32)."""
+    at these 40 frames (0.918 mm over all 1000, RMS 0.008 mm, played back independently of
+    this reader), 87 int8 / int16 targets and the offsets', rest-space truncation
+    0.99 mm, on 1000 frames of the sample's real skin, whose correction reaches
+    39.2 mm; 0.774 mm with 64 float32 targets; before the step, on the closer bind (909
+    vertices anchored), 0.400 mm (RMS 0.004 mm, 60 targets; 2.74 mm at the old cap of
+    32)."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 
@@ -403,3 +406,38 @@ def test_cli_convert_writes_the_skin(tmp_path, monkeypatch):
                    for n in f.doc.nodes)
     assert main(["convert", str(asf), str(amc), "-o", str(tmp_path / "x.glb"),
                  "--skin-morphs", str(MAX_SKIN_MORPHS + 1)]) == 2
+
+
+@pytest.fixture(scope="module")
+def cmu_skin(asfamc_dir, tmp_path_factory):
+    """The first 1000 frames of CMU 05_02 (the dance: arms raised past the head, the
+    humerus half a turn against the thorax, where plain LBS collapses the armpit) with
+    skeleton, muscles and the real skin (fast), written to glTF: ``(scene, path)``."""
+    try:
+        import musclemotion.skin  # noqa: F401
+    except ImportError:
+        pytest.skip("the skin layer (musclemotion.skin) is not installed")
+    d = asfamc_dir / "cmu-via-cyrochak-CSCI-4611"
+    if not (d / "05_02.amc").is_file():
+        pytest.skip("CMU 05_02 is not in the shared data set")
+    sk = read_asf(d / "05.asf")
+    scene = build_scene(sk, read_amc(d / "05_02.amc", sk), frames=slice(0, 1000),
+                        layers=(*DEFAULT_LAYERS, "skin"))
+    out = tmp_path_factory.mktemp("cmu_skin") / "05_02.glb"
+    write_gltf(scene, out)
+    return scene, out
+
+
+def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
+    """Every 5th frame and the frames where the armpits collapse (560-562) played back
+    within 0.5 mm RMS and 2 mm: measured RMS 0.018 mm, max 1.36 mm over all 1000 frames
+    (re-weighted export, 127 targets by reweighted truncation; 27.7 mm at the collapse
+    before the re-weighting, 3.3 mm with the plain SVD's 127 targets)."""
+    scene, out = cmu_skin
+    frames = np.union1d(np.arange(0, scene.n_frames, 5), [560, 561, 562])
+    played, _, f, node = play(out, replace(scene, times_s=scene.times_s[frames]))
+    rms, worst = errors_mm(played, scene.skin.vertices_m[frames])
+    extras = f.doc.nodes[node].extras
+    print(f"CMU 05_02 skin played back: {extras}; RMS {rms:.3f} mm, max {worst:.3f} mm")
+    assert extras["reweighted_vertices"] > 0 and extras["morph_clamped_vertices"] == 0
+    assert rms <= 0.5 and worst <= 2.0
