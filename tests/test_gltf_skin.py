@@ -22,6 +22,7 @@ from musclemotion.export.gltf import (
     SKIN_ENCODE_BUDGET_M,
     SkinMorphs,
     encode_skin_targets,
+    export_skin_weights,
     quantized_weights,
     rest_corrections,
     skin_morphs,
@@ -132,6 +133,60 @@ def test_rest_corrections_skin_back_to_the_final_surface(scene):
     assert np.abs(x - sk.vertices_m[::10]).max() < 1e-5
 
 
+def test_rest_corrections_over_other_weights_skin_back_with_them(scene):
+    """Written with other weights (as :func:`export_skin_weights` gives where LBS
+    collapses), the rest-space correction is taken over that skinning: skinning
+    ``x_bind + d`` with them (the stand-in's independent LBS) gives the final skin."""
+    b, sk = scene.skin_binding, scene.skin
+    w = np.asarray(b.weights, dtype=np.float64).copy()
+    blended = np.flatnonzero(np.count_nonzero(w > 0, axis=1) > 1)[::3]
+    w[blended] = 0.5 * w[blended] + 0.5 * np.eye(4)[np.argmax(w[blended], axis=1)]
+    d_active, active, clamped = rest_corrections(b, sk, scene.joint_rotations, weights=w,
+                                                 starts=scene.joint_starts)
+    assert set(blended) <= set(active) and clamped == 0
+    d = np.zeros(sk.vertices_m.shape)
+    d[:, active] = d_active
+    other = replace(b, weights=w.astype(np.float32))
+    x = np.stack([skin_standin.lbs(replace(other, bind_vertices_m=b.bind_vertices_m + d[k]),
+                                   scene.joint_rotations[k:k + 1],
+                                   scene.joint_starts[k:k + 1])[0]
+                  for k in range(0, scene.n_frames, 10)])
+    assert np.abs(x - sk.vertices_m[::10]).max() < 1e-5
+
+
+def test_export_weights_move_towards_the_heaviest_joint_where_lbs_collapses():
+    """Two joints, a vertex blended 0.55 / 0.45 and one 0.9 / 0.1: as the second joint
+    turns half a turn the first vertex's blended matrix nearly collapses (condition
+    number far above the bound), so its weights move part of the way to the heavier
+    joint, the least eighth that keeps the condition number (numpy's, Frobenius) within
+    the bound in every frame; the other vertex keeps its weights."""
+    from types import SimpleNamespace
+    angles = np.linspace(0.0, np.radians(178.0), 30)
+    c, s_ = np.cos(angles), np.sin(angles)
+    rot = np.zeros((30, 2, 3, 3))
+    rot[:, 0] = np.eye(3)
+    rot[:, 1] = np.stack([np.stack([np.ones(30), 0 * c, 0 * c], -1),
+                          np.stack([0 * c, c, -s_], -1), np.stack([0 * c, s_, c], -1)], 1)
+    b = SimpleNamespace(joint_index=np.array([0, 1]),
+                        joints=np.array([[0, 1, 0, 0], [1, 0, 0, 0]]),
+                        weights=np.array([[0.55, 0.45, 0, 0], [0.9, 0.1, 0, 0]]),
+                        bind_globals=np.tile(np.eye(4), (2, 1, 1)))
+    out = export_skin_weights(b, rot, max_condition=10.0)
+
+    def worst_cond(wv):
+        a = wv[0] * rot[:, 0] + wv[1] * rot[:, 1]
+        return max(np.linalg.cond(x, "fro") for x in a)
+
+    assert worst_cond(b.weights[0]) > 10.0 and worst_cond(b.weights[1]) <= 10.0
+    np.testing.assert_array_equal(out[1], b.weights[1])
+    share = (out[0, 0] - 0.55) / 0.45
+    assert share * 8 == pytest.approx(round(share * 8)) and 0 < share <= 1
+    assert worst_cond(out[0]) <= 10.0
+    less = (1 - (share - 1 / 8)) * b.weights[0] + (share - 1 / 8) * np.array([1, 0, 0, 0])
+    assert worst_cond(less) > 10.0
+    assert out[0].sum() == pytest.approx(1.0)
+
+
 def test_quantized_weights_sum_to_one_exactly():
     rng = np.random.default_rng(1)
     w = rng.dirichlet(np.ones(4), 1000)
@@ -167,8 +222,9 @@ def real(sample, tmp_path_factory):
 
 
 def test_real_skin_thousand_frames_under_10_mb_and_valid(real):
-    """Measure 12's size: 7.30 MB measured (87 int8 / int16 targets; the fast skin's volume
-    step moves 6,617 vertices: 11.88 MB with float32 targets, 6.70 MB before the step)."""
+    """Measure 12's size: 7.35 MB measured (88 int8 / int16 targets: 87 and the weights'
+    offsets; 7.30 MB with 87 before the offsets; the fast skin's volume step moves 6,617
+    vertices: 11.88 MB with float32 targets, 6.70 MB before the step)."""
     scene, out = real
     size = out.stat().st_size
     report = _validate(out)
@@ -197,10 +253,12 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
 
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
     """Measured with fast's volume step (6,617 vertices move): 0.542 mm max played back
-    (RMS 0.008 mm, 87 int8 / int16 targets, rest-space truncation 0.99 mm) on 1000 frames
-    of the sample's real skin, whose correction reaches 39.2 mm; 0.774 mm with 64 float32
-    targets; before the step, on the closer bind (909 vertices anchored), 0.400 mm (RMS
-    0.004 mm, 60 targets; 2.74 mm at the old cap of 32)."""
+    at these 40 frames (0.918 mm over all 1000, RMS 0.008 mm, played back independently of
+    this reader), 87 int8 / int16 targets and the offsets', rest-space truncation
+    0.99 mm, on 1000 frames of the sample's real skin, whose correction reaches
+    39.2 mm; 0.774 mm with 64 float32 targets; before the step, on the closer bind (909
+    vertices anchored), 0.400 mm (RMS 0.004 mm, 60 targets; 2.74 mm at the old cap of
+    32)."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 
@@ -232,6 +290,8 @@ def test_stored_targets_play_the_truncated_correction_within_their_budget(scene)
           f"{1000 * worst:.4f} mm (reported {1000 * enc.error_m:.4f})")
     assert worst <= enc.error_m + 1e-7
     assert enc.error_m <= SKIN_ENCODE_BUDGET_M
+    # every weight within Blender's default shape-key range (it clamps to it)
+    assert enc.weights.min() >= 0.0 and enc.weights.max() <= 1.0
     assert all(t.component in (5120, 5122) for t in enc.targets)
     # fewer bytes than float32 over the moved vertices (12 + 2 bytes each a target)
     assert sum(t.n_bytes for t in enc.targets) < 0.6 * 14 * morphs.targets[:, :, 0].size
@@ -255,6 +315,32 @@ def test_small_targets_are_int8_and_still_vertices_left_out():
     assert local.indices is not None and len(local.indices) == 10
     assert np.all(local.indices == np.arange(0, 20, 2))
     assert enc.error_m <= SKIN_ENCODE_BUDGET_M
+
+
+def test_weights_crossing_zero_or_past_one_play_within_zero_and_one():
+    """Made-up targets whose weights change sign (the SVD's do) and one whose weight
+    reaches 1.6 (a 1.6 m displacement): stored, every weight is in [0, 1] (Blender keeps
+    shape keys there), an offset target carries the shifts, and the played rest-space
+    displacement is the exact one within the reported error."""
+    rng = np.random.default_rng(5)
+    n_a, n_f, n_v = 300, 40, 700
+    targets = rng.normal(size=(3, n_a, 3))
+    targets /= np.abs(targets).max(axis=(1, 2))[:, None, None]
+    t = np.linspace(0.0, 2.0 * np.pi, n_f)
+    weights = np.column_stack([0.03 * np.sin(t), -0.01 + 0.004 * np.cos(2 * t),
+                               0.2 + 1.4 * np.sin(t / 2)])
+    active = np.arange(n_a) * 2
+    morphs = SkinMorphs(targets, active, weights, 0.0, 0)
+    enc = encode_skin_targets(morphs, n_v, np.linspace(0.0, 1.0, n_f))
+    assert enc.weights.min() >= 0.0 and enc.weights.max() <= 1.0
+    assert len(enc.targets) == 5              # 3, one more copy of the third, the offset
+    dec = np.stack([tg.decoded(n_v) for tg in enc.targets])
+    w = np.stack([np.interp(np.arange(n_f), enc.keys, enc.weights[enc.keys, k])
+                  for k in range(len(enc.targets))], axis=1)
+    played = np.einsum("fk,kvi->fvi", w, dec)[:, active]
+    exact = np.einsum("fk,kai->fai", weights, targets)
+    worst = float(np.linalg.norm(played - exact, axis=-1).max())
+    assert worst <= enc.error_m + 1e-7 and enc.error_m <= SKIN_ENCODE_BUDGET_M
 
 
 @pytest.fixture(scope="module")
@@ -320,3 +406,38 @@ def test_cli_convert_writes_the_skin(tmp_path, monkeypatch):
                    for n in f.doc.nodes)
     assert main(["convert", str(asf), str(amc), "-o", str(tmp_path / "x.glb"),
                  "--skin-morphs", str(MAX_SKIN_MORPHS + 1)]) == 2
+
+
+@pytest.fixture(scope="module")
+def cmu_skin(asfamc_dir, tmp_path_factory):
+    """The first 1000 frames of CMU 05_02 (the dance: arms raised past the head, the
+    humerus half a turn against the thorax, where plain LBS collapses the armpit) with
+    skeleton, muscles and the real skin (fast), written to glTF: ``(scene, path)``."""
+    try:
+        import musclemotion.skin  # noqa: F401
+    except ImportError:
+        pytest.skip("the skin layer (musclemotion.skin) is not installed")
+    d = asfamc_dir / "cmu-via-cyrochak-CSCI-4611"
+    if not (d / "05_02.amc").is_file():
+        pytest.skip("CMU 05_02 is not in the shared data set")
+    sk = read_asf(d / "05.asf")
+    scene = build_scene(sk, read_amc(d / "05_02.amc", sk), frames=slice(0, 1000),
+                        layers=(*DEFAULT_LAYERS, "skin"))
+    out = tmp_path_factory.mktemp("cmu_skin") / "05_02.glb"
+    write_gltf(scene, out)
+    return scene, out
+
+
+def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
+    """Every 5th frame and the frames where the armpits collapse (560-562) played back
+    within 0.5 mm RMS and 2 mm: measured RMS 0.018 mm, max 1.36 mm over all 1000 frames
+    (re-weighted export, 127 targets by reweighted truncation; 27.7 mm at the collapse
+    before the re-weighting, 3.3 mm with the plain SVD's 127 targets)."""
+    scene, out = cmu_skin
+    frames = np.union1d(np.arange(0, scene.n_frames, 5), [560, 561, 562])
+    played, _, f, node = play(out, replace(scene, times_s=scene.times_s[frames]))
+    rms, worst = errors_mm(played, scene.skin.vertices_m[frames])
+    extras = f.doc.nodes[node].extras
+    print(f"CMU 05_02 skin played back: {extras}; RMS {rms:.3f} mm, max {worst:.3f} mm")
+    assert extras["reweighted_vertices"] > 0 and extras["morph_clamped_vertices"] == 0
+    assert rms <= 0.5 and worst <= 2.0

@@ -160,6 +160,16 @@ MAX_SKIN_MORPHS = 128
 #: a vertex whose blended LBS matrix has a condition number above this is taken to rest
 #: space by its heaviest joint's rotation instead (the blend nearly collapses there)
 MAX_LBS_CONDITION = 10.0
+#: a vertex whose blended LBS matrix ever has a Frobenius condition number above this
+#: (3 for a rotation) is written with its weights moved towards its heaviest joint
+#: (:func:`export_skin_weights`), so that the correction skins back from rest space
+#: (CMU 05_02's armpits: the humerus half turned against the thorax, singular values
+#: down to 0.03, 44 mm of the correction across them out of reach: played back 27.7 mm
+#: off at the fallback below; 30 re-weights 3 vertices and leaves 12 vertex-frames
+#: longer than :data:`MAX_REST_CORRECTION_M`, 8.9 mm off; 10 re-weights 19, none left in
+#: fast, but 56 in high, whose correction is longer, 28.2 mm off; 5 re-weights 61 and
+#: leaves none in either: high played back within 1.47 mm)
+EXPORT_MAX_CONDITION = 5.0
 #: a rest-space correction is never longer than this (metres; the sample's real skin
 #: needs more than 0.1 m under the armpit, where LBS shrinks what the correction restores)
 MAX_REST_CORRECTION_M = 0.25
@@ -962,7 +972,9 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
         skeleton=root,
         inverseBindMatrices=buf.accessor(ibm.transpose(0, 2, 1).reshape(-1, 16), "MAT4")))
     n_j = len(b.joint_names)
-    qw = quantized_weights(b.weights)
+    w_file = export_skin_weights(b, scene.joint_rotations) if scene.n_frames > 1 \
+        else np.asarray(b.weights, dtype=np.float64)
+    qw = quantized_weights(w_file)
     joints = np.where(qw > 0, np.asarray(b.joints), 0)     # unused slots name joint 0
     attrs = g.Attributes(
         POSITION=buf.accessor(bind_v, "VEC3", target=_ARRAY_BUFFER, minmax=True),
@@ -978,12 +990,27 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
     extras = {"layer": "skin", "tissue": "skin", "morph_targets": 0}
     targets, weights, weight_keys = [], None, None
     if max_morphs > 0 and scene.n_frames > 1:
-        morphs = skin_morphs(b, sk, scene.joint_rotations, max_morphs=max_morphs)
-        extras.update(morph_targets=morphs.n_targets,
+        # one target is kept for the weights' offsets (encode_skin_targets); should
+        # copies of a target still take the file past max_morphs, fewer components
+        cap = max(max_morphs - 1, 1)
+        while True:
+            morphs = skin_morphs(b, sk, scene.joint_rotations, max_morphs=cap,
+                                 weights=w_file, starts=scene.joint_starts)
+            enc = (encode_skin_targets(morphs, len(bind_v), np.asarray(scene.times_s))
+                   if morphs.n_targets else None)
+            over = 0 if enc is None else len(enc.targets) - max_morphs
+            if over <= 0 or cap <= 1:
+                break
+            cap = max(cap - over, 1)
+        reweighted = int(np.count_nonzero(np.any(w_file != b.weights, axis=1)))
+        extras.update(morph_targets=morphs.n_targets, morph_components=morphs.n_targets,
+                      reweighted_vertices=reweighted,
                       morph_max_error_mm=round(1000.0 * morphs.max_error_m, 4),
                       morph_clamped_vertices=morphs.clamped)
-        if morphs.n_targets:
-            enc = encode_skin_targets(morphs, len(bind_v), np.asarray(scene.times_s))
+        if enc is not None and len(enc.targets) > max_morphs:
+            enc = None                  # (max_morphs 1 and an offset: nothing fits)
+            extras.update(morph_targets=0, morph_max_error_mm=None)
+        if enc is not None:
             extras.update(morph_targets=len(enc.targets),
                           morph_encoding_error_mm=round(1000.0 * enc.error_m, 4))
             for target in enc.targets:
@@ -1074,7 +1101,73 @@ class SkinMorphs:
         return int(self.targets.shape[0])
 
 
-def rest_corrections(binding, skin, rotations: np.ndarray, *, chunk: int = 64
+def _blend_linear(binding, rotations: np.ndarray, weights: np.ndarray, joints: np.ndarray
+                  ) -> np.ndarray:
+    """``[F, U, 3, 3]`` the linear part ``sum_k w_k R_jk(t) R_jk(bind)^T`` of the blended
+    LBS matrices of vertices with ``weights`` / ``joints`` ``[U, 4]``, for ``rotations``
+    ``[F, J_all, 3, 3]`` (the scene's joints)."""
+    jidx = np.asarray(binding.joint_index)
+    bind_r = np.asarray(binding.bind_globals, dtype=np.float64)[:, :3, :3]      # [J, 3, 3]
+    lin = np.asarray(rotations[:, jidx], np.float64) @ np.swapaxes(bind_r, -1, -2)
+    a = np.zeros((lin.shape[0], len(weights), 3, 3))
+    for k in range(joints.shape[1]):
+        a += weights[None, :, k, None, None] * lin[:, joints[:, k]]
+    return a
+
+
+def _condition(a: np.ndarray) -> np.ndarray:
+    """Frobenius condition numbers ``|a| |a^-1|`` of ``a`` ``[..., 3, 3]`` (inf where
+    singular)."""
+    inv, det = _inverse3(a)
+    cond = np.linalg.norm(a, axis=(-2, -1)) * np.linalg.norm(inv, axis=(-2, -1))
+    return np.where(np.abs(det) > 1e-12, cond, np.inf)
+
+
+def export_skin_weights(binding, rotations: np.ndarray, *,
+                        max_condition: float = EXPORT_MAX_CONDITION, chunk: int = 64
+                        ) -> np.ndarray:
+    """``[V, 4]`` the skin weights to write: the binding's, but where a vertex's blended
+    LBS matrix (:func:`_blend_linear`) has a Frobenius condition number above
+    ``max_condition`` in some frame of ``rotations`` ``[F, J_all, 3, 3]`` (two of its
+    bones about half a turn apart: plain LBS collapses the skin there towards a line, and
+    no rest-space displacement reaches the correction across it) its weights move a share
+    ``s`` of the way to its heaviest joint, the least of 1/8, 2/8, ... 1 that keeps the
+    condition number within ``max_condition`` in every frame.  The file's plain skinning
+    then differs from ours at those vertices, and their morph targets carry the
+    difference (:func:`rest_corrections`).  Vectorised over vertices; chunks of
+    ``chunk`` frames."""
+    w = np.asarray(binding.weights, dtype=np.float64)
+    joints = np.asarray(binding.joints).astype(int)
+    n_f = len(rotations)
+    blended = np.flatnonzero(np.count_nonzero(w > 0, axis=1) > 1)
+    worst = np.zeros(len(blended))
+    for f0 in range(0, n_f, chunk):
+        a = _blend_linear(binding, rotations[f0:f0 + chunk], w[blended], joints[blended])
+        worst = np.maximum(worst, _condition(a).max(axis=0))
+    bad = blended[~(worst <= max_condition)]
+    out = w.copy()
+    if not len(bad):
+        return out
+    heavy = np.zeros_like(w[bad])
+    heavy[np.arange(len(bad)), np.argmax(w[bad], axis=1)] = 1.0
+    share = np.ones(len(bad))                 # at 1 the heaviest joint's rotation: 3
+    todo = np.arange(len(bad))
+    for s in np.arange(1, 8) / 8.0:           # the least share that keeps it in bounds
+        ws = (1.0 - s) * w[bad[todo]] + s * heavy[todo]
+        ok = np.ones(len(todo), bool)
+        for f0 in range(0, n_f, chunk):
+            a = _blend_linear(binding, rotations[f0:f0 + chunk], ws, joints[bad[todo]])
+            ok &= _condition(a).max(axis=0) <= max_condition
+        share[todo[ok]] = s
+        todo = todo[~ok]
+        if not len(todo):
+            break
+    out[bad] = (1.0 - share[:, None]) * w[bad] + share[:, None] * heavy
+    return out
+
+
+def rest_corrections(binding, skin, rotations: np.ndarray, *, chunk: int = 64,
+                     weights: np.ndarray | None = None, starts: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray, int]:
     """The skin's correction (final - LBS, metres) taken to rest space: ``A_v(t)^-1
     c_v(t)``, ``A_v = sum_k w_k R_jk(t) R_jk(bind)^T`` the linear part of the vertex's
@@ -1083,31 +1176,58 @@ def rest_corrections(binding, skin, rotations: np.ndarray, *, chunk: int = 64
     3 :data:`MAX_LBS_CONDITION`; a rotation's is 3) the heaviest joint's rotation is
     inverted instead, and no result is longer than :data:`MAX_REST_CORRECTION_M`.
 
+    ``weights`` ``[V, 4]`` (with the binding's joints): the weights the file skins with
+    (:func:`export_skin_weights`) when they are not the binding's; where they differ the
+    correction is taken over that skinning, for which ``starts`` ``[F, J_all, 3]`` (the
+    joints' positions, metres) is needed.
+
     Returns ``(d [F, A, 3] float32, active [A], clamped)``: only the ``active`` vertices,
     those whose correction ever exceeds :data:`MORPH_ACTIVE_M`, and how many
     vertex-frames were clamped.  Vectorised over vertices (a closed-form 3x3 inverse), in
     chunks of ``chunk`` frames."""
     n_f, n_v = skin.vertices_m.shape[:2]
+    w0 = np.asarray(binding.weights, dtype=np.float64)
+    w_all = w0 if weights is None else np.asarray(weights, dtype=np.float64)
+    changed = np.flatnonzero(np.any(np.abs(w_all - w0) > 0, axis=1))
+    if len(changed) and starts is None:
+        raise ValueError("rest_corrections: other weights need the joints' starts")
     moved = np.zeros(n_v, bool)
+    moved[changed] = True
     for f0 in range(0, n_f, chunk):
         c = skin.vertices_m[f0:f0 + chunk] - skin.lbs_vertices_m[f0:f0 + chunk]
         moved |= (np.abs(c) > 0.5 * MORPH_ACTIVE_M).any(axis=(0, 2))
     active = np.flatnonzero(moved)
-    jidx = np.asarray(binding.joint_index)
     joints = np.asarray(binding.joints).astype(int)[active]
-    w = np.asarray(binding.weights, dtype=np.float64)[active]
-    bind_r = np.asarray(binding.bind_globals, dtype=np.float64)[:, :3, :3]       # [J, 3, 3]
+    w = w_all[active]
+    dw = (w0 - w_all)[active]
+    redo = np.flatnonzero(np.any(dw != 0, axis=1))          # rows of active re-weighted
+    if len(redo):
+        jidx = np.asarray(binding.joint_index)
+        ibm = np.asarray(binding.inverse_bind, dtype=np.float64)
+        xh = np.concatenate([np.asarray(binding.bind_vertices_m, np.float64)[active[redo]],
+                             np.ones((len(redo), 1))], axis=1)
+    bind_r = np.asarray(binding.bind_globals, dtype=np.float64)[:, :3, :3]
     heavy = joints[np.arange(len(w)), np.argmax(w, axis=1)]
     out = np.empty((n_f, len(active), 3), np.float32)
     clamped = 0
     for f0 in range(0, n_f, chunk):
         sl = slice(f0, min(f0 + chunk, n_f))
-        lin = np.asarray(rotations[sl][:, jidx], np.float64) @ np.swapaxes(bind_r, -1, -2)
+        lin = (np.asarray(rotations[sl][:, np.asarray(binding.joint_index)], np.float64)
+               @ np.swapaxes(bind_r, -1, -2))
         a = np.zeros((lin.shape[0], len(active), 3, 3))
         for k in range(joints.shape[1]):
             a += w[None, :, k, None, None] * lin[:, joints[:, k]]
         c = (np.asarray(skin.vertices_m[sl][:, active], np.float64)
              - np.asarray(skin.lbs_vertices_m[sl][:, active], np.float64))
+        if len(redo):                 # ours minus the file's skinning: sum_k dw_k M_k x
+            rot = np.asarray(rotations[sl][:, jidx], np.float64)
+            m = np.empty((len(rot), len(jidx), 3, 4))
+            m[..., :3] = rot @ ibm[:, :3, :3]
+            m[..., 3] = (np.einsum("fjab,jb->fja", rot, ibm[:, :3, 3])
+                         + np.asarray(starts[sl][:, jidx], np.float64))
+            for k in range(joints.shape[1]):
+                mk = m[:, joints[redo, k]]                               # [f, R, 3, 4]
+                c[:, redo] += dw[redo, k, None] * np.einsum("frab,rb->fra", mk, xh)
         inv, det = _inverse3(a)
         cond = np.linalg.norm(a, axis=(-2, -1)) * np.linalg.norm(inv, axis=(-2, -1))
         bad = ~(np.abs(det) > 1e-12) | ~(cond <= 3.0 * MAX_LBS_CONDITION)
@@ -1135,15 +1255,20 @@ def _inverse3(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_SKIN_MORPHS,
-                budget_m: float = MORPH_BUDGET_M) -> SkinMorphs:
+                budget_m: float = MORPH_BUDGET_M, weights: np.ndarray | None = None,
+                starts: np.ndarray | None = None) -> SkinMorphs:
     """The skin's correction as at most ``max_morphs`` morph targets: the rest-space
     corrections (:func:`rest_corrections`) of the vertices that ever move more than
     :data:`MORPH_ACTIVE_M`, truncated by SVD to the smallest K whose largest error (over
-    vertices and frames, metres) is within ``budget_m`` (or K = ``max_morphs``).  (Per
+    vertices and frames, metres) is within ``budget_m`` (or K = ``max_morphs``), found by
+    bisection on K (about log2 ``max_morphs`` error evaluations).  ``weights`` /
+    ``starts``: the weights the file skins with and the joints' positions
+    (:func:`rest_corrections`).  (Per
     region SVDs, targets given to the worst region first, did worse on the real skin:
     13 mm against 4.4 mm with 32 targets; its correction is correlated across the
     body.)"""
-    d, active, clamped = rest_corrections(binding, skin, rotations)
+    d, active, clamped = rest_corrections(binding, skin, rotations, weights=weights,
+                                          starts=starts)
     n_f = d.shape[0]
     keep = np.linalg.norm(d, axis=-1).max(axis=0) > MORPH_ACTIVE_M
     d, active = d[:, keep], active[keep]
@@ -1152,19 +1277,120 @@ def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_S
     if not len(active):
         return empty
     m = d.reshape(n_f, -1).astype(np.float64)                              # [F, 3A]
-    u, s, vt = np.linalg.svd(m, full_matrices=False)
-    k_max = min(max_morphs, len(s))
-    residual = m.copy()
-    err = float(np.linalg.norm(residual.reshape(n_f, -1, 3), axis=-1).max())
-    k = 0
-    while k < k_max and err > budget_m:
-        residual -= np.outer(u[:, k] * s[k], vt[k])
-        k += 1
-        err = float(np.linalg.norm(residual.reshape(n_f, -1, 3), axis=-1).max())
+    u, s, vt = _leading_svd(m, max_morphs)
+    k_max = len(s)
+
+    def error(k: int) -> float:
+        return _truncation_error(m, u[:, :k] * s[:k], vt[:k])
+
+    # the smallest K within budget, by bisection: the largest error falls with K (each
+    # added term removes the residual's largest remaining direction)
+    err = error(k_max)
+    k = k_max
+    if err <= budget_m:
+        lo, hi = 0, k_max                        # error(lo) > budget >= error(hi)
+        err_lo = error(0)
+        if err_lo <= budget_m:
+            k, err = 0, err_lo
+        else:
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                e = error(mid)
+                if e <= budget_m:
+                    hi, err = mid, e
+                else:
+                    lo = mid
+            k = hi
     if k == 0:
         return SkinMorphs(empty.targets, active, empty.weights, err, clamped)
-    return SkinMorphs(vt[:k].reshape(k, len(active), 3), active, u[:, :k] * s[:k], err,
-                      clamped)
+    targets, weights = vt[:k], u[:, :k] * s[:k]
+    if err > budget_m and k == k_max:
+        targets, weights, err = _reweighted_truncation(m, k, budget_m, targets, weights,
+                                                       err)
+    return SkinMorphs(targets.reshape(k, len(active), 3), active, weights, err, clamped)
+
+
+#: rounds of :func:`_reweighted_truncation` (each a Gram eigendecomposition; on CMU
+#: 05_02's fast skin, 127 targets: 3.56 mm, then 1.79, 1.73, 1.38 mm after three rounds)
+REWEIGHT_ROUNDS = 4
+
+
+def _reweighted_truncation(m: np.ndarray, k: int, budget_m: float, targets: np.ndarray,
+                           weights: np.ndarray, err: float
+                           ) -> tuple[np.ndarray, np.ndarray, float]:
+    """``k`` targets for ``m`` ``[F, 3A]`` (metres) with a smaller largest error than the
+    SVD's when the SVD's ``err`` is over ``budget_m``: the SVD minimises the sum of
+    squares, so a few vertices and frames far over budget weigh little in it.  Each of
+    :data:`REWEIGHT_ROUNDS` rounds multiplies every vertex's column weight and every
+    frame's row weight by ``sqrt(max(1, its largest error / budget))``, takes the leading
+    ``k`` right singular vectors of the weighted matrix (back in metres, no longer
+    orthonormal) and fits the weights to them by least squares; the round with the
+    smallest largest error is kept (the SVD's when none does better).  Returns
+    ``(targets [k, 3A], weights [F, k], largest error)``."""
+    n_f = m.shape[0]
+    col = np.ones(m.shape[1] // 3)
+    row = np.ones(n_f)
+    t, w = targets, weights
+    for _ in range(REWEIGHT_ROUNDS):
+        r = _residual_norms(m, w, t)                                           # [F, A]
+        col *= np.sqrt(np.maximum(r.max(axis=0) / budget_m, 1.0))
+        row *= np.sqrt(np.maximum(r.max(axis=1) / budget_m, 1.0))
+        c3 = np.repeat(col, 3)
+        _, s, vt = _leading_svd(row[:, None] * m * c3[None], k)
+        if len(s) < k:
+            break
+        t = vt / c3[None]
+        w = np.linalg.solve(t @ t.T, t @ m.T).T
+        e = float(_residual_norms(m, w, t).max())
+        if e < err:
+            targets, weights, err = t, w, e
+    return targets, weights, err
+
+
+def _residual_norms(m: np.ndarray, weights: np.ndarray, targets: np.ndarray,
+                    chunk: int = 128) -> np.ndarray:
+    """``[F, A]`` per-vertex lengths (metres) of ``m - weights @ targets``."""
+    out = np.empty((m.shape[0], m.shape[1] // 3))
+    for f0 in range(0, m.shape[0], chunk):
+        r = (m[f0:f0 + chunk] - weights[f0:f0 + chunk] @ targets).reshape(-1, out.shape[1], 3)
+        out[f0:f0 + chunk] = np.sqrt(np.einsum("fvi,fvi->fv", r, r))
+    return out
+
+
+def _leading_svd(m: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``k`` leading singular triplets ``(u [F, k], s [k], vt [k, N])`` of ``m``
+    ``[F, N]`` (F frames, N much larger), from the eigenvectors of the ``[F, F]`` Gram
+    matrix ``m m^T`` (a few times cheaper than a full SVD when N is tens of thousands).
+    Directions whose singular value is below ``1e-6`` of the largest are dropped: the
+    Gram matrix squares the condition number, so they would not be accurate."""
+    if m.shape[1] <= m.shape[0]:                        # few columns: a plain thin SVD
+        u, s, vt = np.linalg.svd(m, full_matrices=False)
+        keep = int(np.count_nonzero(s > 1e-6 * max(float(s[0]) if len(s) else 0.0, 1e-300)))
+        k = min(k, keep)
+        return u[:, :k], s[:k], vt[:k]
+    gram = m @ m.T
+    w, u = np.linalg.eigh(gram)
+    order = np.argsort(w)[::-1]
+    s = np.sqrt(np.maximum(w[order], 0.0))
+    keep = int(np.count_nonzero(s > 1e-6 * max(float(s[0]) if len(s) else 0.0, 1e-300)))
+    k = min(k, keep)
+    u = u[:, order[:k]]
+    s = s[:k]
+    vt = (u.T @ m) / s[:, None]
+    return u, s, vt
+
+
+def _truncation_error(m: np.ndarray, weights: np.ndarray, targets: np.ndarray,
+                      chunk: int = 128) -> float:
+    """The largest per-vertex length (metres) of ``m - weights @ targets`` over frames
+    and vertices; ``m`` ``[F, 3A]``, ``weights`` ``[F, K]``, ``targets`` ``[K, 3A]``,
+    in chunks of ``chunk`` frames."""
+    worst = 0.0
+    for f0 in range(0, m.shape[0], chunk):
+        r = m[f0:f0 + chunk] - weights[f0:f0 + chunk] @ targets
+        r = r.reshape(len(r), -1, 3)
+        worst = max(worst, float(np.sqrt(np.einsum("fvi,fvi->fv", r, r).max())))
+    return worst
 
 
 @dataclass(frozen=True)
@@ -1222,21 +1448,43 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
     fewer bytes.  ``tau`` is the largest of a halving sequence from ``budget_m`` for
     which the measured change of the played rest-space skin (``sum_k w_k(t) (stored_k -
     exact_k)`` over every frame and vertex) stays within three quarters of ``budget_m``.
+
+    Every weight written is in ``[0, 1]``: Blender's importer (4.5) keeps a shape key's
+    value within ``[slider_min, slider_max]``, ``[0, 1]`` unless the node's default
+    weights or the track's first key lie outside, so a negative weight later in a take
+    plays as 0 (measured: 8.3e-3 lost, 1.6 mm, on the tests' stand-in).  Each target's
+    sign is chosen so that its weights' offset below zero is the smaller, the weights
+    are shifted up by it, and the shifts' sum ``sum_k o_k stored_k`` is one more target
+    (stored the same way, int16) whose weight is its scale in every frame; a target whose
+    shifted weights would exceed 1 is written as several copies sharing them.
+
     The weights track then keeps only the frames LINEAR playback needs to stay within the
     rest of the budget (bounded per frame by ``sum_k |dw_k| max_v |stored_kv|``).
     ``times_s`` ``[F]``: the frames' times (seconds)."""
     t_all = np.asarray(morphs.targets, dtype=np.float64)                     # [K, A, 3]
     w_all = np.asarray(morphs.weights, dtype=np.float64)                     # [F, K]
     n_f = len(w_all)
-    scale = np.abs(t_all).max(axis=(1, 2))
+    scale = np.abs(t_all).max(axis=(1, 2)) if t_all.size else np.zeros(len(t_all))
     live = scale > 0
     t_all, w_all, scale = t_all[live], w_all[:, live], scale[live]
     unit = t_all / scale[:, None, None]
     w = w_all * scale                                     # plays w @ unit = w_all @ t_all
-    reach = np.abs(w).max(axis=0)                                                 # [K]
+    if n_f:                           # each target's sign: the smaller shift below zero
+        flip = np.maximum(w.max(axis=0), 0.0) < -np.minimum(w.min(axis=0), 0.0)
+        unit[flip], w[:, flip] = -unit[flip], -w[:, flip]
+    reach = np.abs(w).max(axis=0) if n_f else np.zeros(len(unit))                # [K]
     moves = reach[:, None] * np.linalg.norm(unit, axis=2)                        # [K, A]
     active = np.asarray(morphs.active)
     idx_type = np.uint16 if n_vertices <= 65536 else np.uint32
+
+    def stored_target(q: np.ndarray, keep: np.ndarray, byte: bool) -> StoredTarget:
+        comp, dtype = (_BYTE, np.int8) if byte else (_SHORT, np.int16)
+        sparse = StoredTarget(comp, active[keep].astype(idx_type), q[keep].astype(dtype))
+        if sparse.n_bytes > n_vertices * (4 if byte else 8):
+            full = np.zeros((n_vertices, 3), dtype)
+            full[active] = q.astype(dtype)
+            sparse = StoredTarget(comp, None, full)
+        return sparse
 
     def store(tau: float) -> tuple[list[StoredTarget], np.ndarray]:
         stored, dec = [], np.zeros_like(unit)
@@ -1247,14 +1495,7 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
             keep = (moves[k] > tau) & np.any(q != 0, axis=1)
             q[~keep] = 0
             dec[k] = q / q_max
-            comp, dtype = (_BYTE, np.int8) if byte else (_SHORT, np.int16)
-            sparse = StoredTarget(comp, active[keep].astype(idx_type),
-                                  q[keep].astype(dtype))
-            if sparse.n_bytes > n_vertices * (4 if byte else 8):
-                full = np.zeros((n_vertices, 3), dtype)
-                full[active] = q.astype(dtype)
-                sparse = StoredTarget(comp, None, full)
-            stored.append(sparse)
+            stored.append(stored_target(q, keep, byte))
         return stored, dec
 
     def played_change(dec: np.ndarray) -> float:
@@ -1275,6 +1516,24 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
         tau /= 2.0
     kept = [k for k, t in enumerate(stored) if len(t.values)]    # (a sparse accessor
     stored, dec, w = [stored[k] for k in kept], dec[kept], w[:, kept]  # needs a vertex)
+    # non-negative weights in [0, 1]: shift each up by its offset below zero; the shifts
+    # played in every frame become one more target
+    offset = np.minimum(w.min(axis=0), 0.0) if n_f else np.zeros(w.shape[1])
+    w = w - offset
+    base = np.einsum("k,kai->ai", offset, dec)
+    if np.any(base != 0):
+        b_scale = float(np.abs(base).max())
+        q = np.clip(np.round(base / b_scale * 32767), -32767, 32767)
+        keep = np.any(q != 0, axis=1)
+        b_dec = np.where(keep[:, None], q / 32767, 0.0)
+        change += float(np.linalg.norm(b_dec * b_scale - base, axis=1).max())
+        stored.append(stored_target(q, keep, False))
+        dec = np.concatenate([dec, b_dec[None]])
+        w = np.column_stack([w, np.full(n_f, b_scale)])
+    copies = np.maximum(np.ceil(w.max(axis=0, initial=0.0) - 1e-12), 1).astype(int)
+    if np.any(copies > 1):                  # a weight above 1: copies that share it
+        rep = np.repeat(np.arange(len(stored)), copies)
+        stored, dec, w = [stored[k] for k in rep], dec[rep], w[:, rep] / copies[rep]
     norms = np.linalg.norm(dec, axis=2).max(axis=1)                              # [K]
     w32 = w.astype(np.float32).astype(np.float64)
 
