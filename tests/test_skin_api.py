@@ -259,3 +259,83 @@ def test_a_sheet_folded_into_the_body_is_pushed_out_past_its_far_surface(r_b, c_
     np.testing.assert_allclose(ask[moved] / size[:, None], [[1.0, 0.0, 0.0]] * 3, atol=0.1)
     want = 0.0005 + exit_m + c                 # to the wall, on to B's surface, then c
     assert np.all(size >= want - 0.0005) and np.all(size <= want + FOLD_STEP_M + 0.0005)
+
+
+@pytest.mark.parametrize("behind_m, pulled", [(None, True), (0.003, False)])
+def test_a_buried_sheet_with_no_surface_near_beyond_is_pulled_back_where_there_is_room(
+        behind_m, pulled):
+    """Measure 3 at the armpit: sphere A's wall buried deep in sphere B (B's surface
+    farther than FOLD_EXIT_M beyond), a point 0.5 mm outside A's wall: with the inner
+    points' tree (``room``) the wall is asked back, away from the point (-x), by what
+    the clearance misses, but only when the place it would move to keeps the clearance
+    from every inner point; with a point 3 mm behind the wall it asks nothing (pulled
+    back it would close that gap)."""
+    from scipy.spatial import cKDTree
+
+    from musclemotion.skin.fit import clearance_asks, vertex_faces
+    verts, faces = _two_spheres(0.010, 0.055, 0.050)
+    p = np.array([[0.0105, 0.0, 0.0]])
+    inner = p if behind_m is None else np.concatenate([p, [[0.010 - behind_m, 0.0, 0.0]]])
+    c = 0.0025
+    ask, inside = clearance_asks(p, verts, faces, vertex_faces(faces, len(verts)), c,
+                                 room=cKDTree(inner))
+    assert inside[0] == 1.0
+    moved = np.flatnonzero(np.linalg.norm(ask, axis=1) > 0)
+    if not pulled:
+        assert len(moved) == 0
+        return
+    assert len(moved) == 3 and np.all(moved < len(verts) // 2)       # A's nearest face
+    size = np.linalg.norm(ask[moved], axis=1)
+    np.testing.assert_allclose(ask[moved] / size[:, None], [[-1.0, 0.0, 0.0]] * 3, atol=0.1)
+    np.testing.assert_allclose(size, c - 0.0005, atol=0.0003)        # 2.5 - 0.5 mm
+
+
+def test_ray_exit_matches_winding_numbers_along_the_ray():
+    """:func:`ray_exit` (crossings of the skin) against winding numbers probed along each
+    ray (:func:`winding_numbers`, solid angles): two overlapping spheres, rays from
+    points inside both, in random directions."""
+    from musclemotion.geometry.bones import winding_numbers
+    from musclemotion.geometry.scene import Mesh
+    from musclemotion.skin.fit import ray_exit
+    verts, faces = _two_spheres(0.010, 0.012, 0.010)
+    rng = np.random.default_rng(3)
+    p = rng.uniform([-0.008, -0.006, -0.006], [0.016, 0.006, 0.006], size=(60, 3))
+    mesh = Mesh(vertices=verts, faces=faces, normals=np.zeros_like(verts))
+    w0 = winding_numbers(p, mesh)
+    p, w0 = p[w0 > 0.5], np.round(w0[w0 > 0.5])
+    d = rng.normal(size=(len(p), 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t = ray_exit(p, d, 0.03, verts, faces)
+    steps = np.arange(1, 61) * 0.0005
+    w = winding_numbers((p[:, None] + steps[None, :, None] * d[:, None]).reshape(-1, 3),
+                        mesh).reshape(len(p), -1)
+    first = steps[np.argmax(w < 0.5, axis=1)]
+    assert np.all(np.isfinite(t)) and len(p) > 20
+    assert np.all((t <= first + 1e-9) & (t > first - 0.0005 - 1e-9))
+
+
+def test_surface_depth_fine_finds_a_long_face_far_from_its_vertices():
+    """The exact passes' nearest face (:func:`surface_depth` with ``fine``) against a
+    brute-force search over every face: a fine sphere (1 cm) and one long face (0.6 m
+    edges, as the overlapping toes stretch them) passing 1 mm from points 5 mm off the
+    sphere, whose nearest vertices are all the sphere's."""
+    from musclemotion.geometry.primitives import unit_sphere
+    from musclemotion.skin.fit import closest_on_triangles, surface_depth, vertex_faces
+    s = unit_sphere(32, 48)
+    v = np.asarray(s.vertices, dtype=float) * 0.01
+    f = np.asarray(s.faces, dtype=np.int64)
+    big = np.array([[-0.3, 0.016, -0.3], [0.3, 0.016, -0.3], [0.0, 0.016, 0.4]])
+    v = np.concatenate([v, big])
+    f = np.concatenate([f, [[len(v) - 3, len(v) - 1, len(v) - 2]]])
+    rng = np.random.default_rng(5)
+    xz = rng.uniform(-0.004, 0.004, size=(20, 2))
+    p = np.stack([xz[:, 0], np.full(20, 0.015), xz[:, 1]], axis=1)
+    q = closest_on_triangles(p[:, None], v[f[:, 0]][None], v[f[:, 1]][None],
+                             v[f[:, 2]][None])
+    brute = np.sqrt(((q - p[:, None]) ** 2).sum(-1).min(axis=1))
+    vf = vertex_faces(f, len(v))
+    coarse, _ = surface_depth(p, v, f, vf, k=16)
+    fine, face = surface_depth(p, v, f, vf, k=16, fine=True)
+    assert np.all(np.abs(coarse) > brute + 0.003)            # the vertices' faces miss it
+    np.testing.assert_allclose(np.abs(fine), brute, atol=1e-9)
+    assert np.all(face == len(f) - 1)

@@ -341,7 +341,7 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
 GIRTH_MARGIN_M = 0.004
 
 #: bump when the binding's computation changes (invalidates the disk cache)
-CACHE_VERSION = "13"
+CACHE_VERSION = "14"
 
 
 def cache_dir() -> Path | None:
@@ -462,7 +462,8 @@ def bind_skin(skeleton: Skeleton, *, table: Any = None, calibration: Any = None,
         verts, joints, weights, pushed, stats = push_out_skin(
             verts, np.asarray(tpl.faces), joints, weights, names, both, clearance_m,
             cavity=tpl.cavity, exact=inner,
-            reach=Reach(home=home, ok=reach_mask(joints, weights, parents, group)))
+            reach=Reach(home=home, ok=reach_mask(joints, weights, parents, group),
+                        own=reach_mask(joints, weights, parents, group, min_weight=0.5)))
         info.update(stats)
         anchors = anchor_muscles(verts, np.asarray(tpl.faces), inner)
     if disk is not None and cached is None:

@@ -29,9 +29,15 @@ face, :func:`surface_depth`); a point on the face's inner side less than the cle
 its outer side and outside the skin (winding number) moves them out past itself, and one
 beside a sheet folded into the body (inside by its winding number, less than the
 clearance from the sheet) moves the sheet out past the body's surface beyond itself
-when that lies within :data:`FOLD_EXIT_M`, else asks nothing.  A vertex moved by a rigid
-bone part blends its weights towards that bone's joint (fully at 5 mm), so skin a bone
-pushed rides on it.
+when that lies within :data:`FOLD_EXIT_M` (found by the ray's crossings of the skin,
+:func:`ray_exit`), else, when the sheet is another part's skin (the A-pose arm's inner
+skin buried in the trunk at the armpit) and the place the clearance asks for behind it
+keeps the clearance from every inner point, pulls the sheet back from itself, else
+asks nothing.  The nearest face is searched among those round the point's nearest
+vertices and samples of the long faces (:func:`surface_depth` with ``fine``).  The
+passes stop when no vertex is asked to move more than :data:`EXACT_TOL_M`.  A vertex
+moved by a rigid bone part blends its weights towards that bone's joint (fully at 5 mm),
+so skin a bone pushed rides on it.
 
 Muscle anchors ("sticky", after Scheepers et al. 1997 and Maya Muscle).  A skin vertex v
 over a belly m (an ellipsoid with centre c, frame R, semi-axes s = (b, a, c_len) at bind)
@@ -65,6 +71,9 @@ SIDE_M = 0.008
 #: 05's skull 5 mm outside at the face; 24 left the sample's overlapping toes with folds
 #: under 2 mm, which took 37 passes to push out)
 EXACT_PASSES = 48
+#: the exact passes stop when no vertex is asked to move more than this (of the 0.5 mm
+#: they ask beyond the clearance): asks of micrometres went on to the last pass
+EXACT_TOL_M = 1e-5
 #: max-then-mean passes that spread each pass's push over the skin (15 before the girth
 #: fit: a stuck point then inflated a whole limb)
 SPREAD_RINGS = 5
@@ -164,13 +173,15 @@ def _normals(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
 class Reach:
     """Which skin vertices an inner point may ask: ``home [P]`` each point's skin joint
     (the bone axis nearest to it, :func:`home_joints`), ``ok [J, V]`` the vertices joint
-    j's points may ask (:func:`reach_mask`)."""
+    j's points may ask (:func:`reach_mask`), ``own [J, V]`` (optional) the vertices that
+    are mostly of j's part or its neighbours' (:func:`reach_mask` at weight 0.5)."""
 
     home: np.ndarray
     ok: np.ndarray
+    own: np.ndarray | None = None
 
     def subset(self, keep: np.ndarray) -> Reach:
-        return Reach(home=self.home[keep], ok=self.ok)
+        return Reach(home=self.home[keep], ok=self.ok, own=self.own)
 
 
 #: a point's home is one of the parts its this many nearest skin vertices belong to
@@ -398,16 +409,64 @@ def vertex_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return out
 
 
+#: in :func:`surface_depth` with ``fine``, faces with an edge longer than this many times
+#: the median edge are sampled on a grid this fine (in median edges), so a point's nearest
+#: face is found among those round its nearest samples even where its vertices are far
+#: (CMU subject 07's overlapping toes stretched faces to 45 mm edges on a 6.6 mm mesh: the
+#: faces round the 16 nearest vertices lay 5-9 mm from three points that were 0.1-0.9 mm
+#: from such a face, and the exact passes never saw them)
+FINE_FACE_EDGES = 4.0
+EXACT_FINE = False
+
+
+def face_samples(v: np.ndarray, faces: np.ndarray, spacing: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``[S, 3]`` on each face whose longest edge exceeds ``spacing`` (metres),
+    on a barycentric grid with that spacing or finer (its corners, the vertices, left
+    out), and the face ``[S]`` of each."""
+    f = np.asarray(faces, dtype=np.int64)
+    tri = v[f]
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    n_sub = np.ceil(longest / spacing).astype(np.int64)
+    pts, owner = [np.zeros((0, 3))], [np.zeros(0, dtype=np.int64)]
+    for n in np.unique(n_sub[n_sub > 1]):                 # a few grid sizes, not faces
+        ids = np.flatnonzero(n_sub == n)
+        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        keep = (i + j <= n) & ~(((i == 0) | (i == n)) & ((j == 0) | (j == n))) \
+            & ~((i == 0) & (j == 0))
+        keep &= ~((i + j == n) & ((i == 0) | (j == 0)))
+        b = np.stack([i[keep], j[keep]], axis=1) / n                   # [G, 2]
+        t = tri[ids]
+        grid = t[:, None, 0] + b[None, :, :1] * (t[:, None, 1] - t[:, None, 0]) \
+            + b[None, :, 1:] * (t[:, None, 2] - t[:, None, 0])
+        pts.append(grid.reshape(-1, 3))
+        owner.append(np.repeat(ids, len(b)))
+    return np.concatenate(pts), np.concatenate(owner)
+
+
 def surface_depth(points: np.ndarray, v: np.ndarray, faces: np.ndarray,
-                  vf: np.ndarray, k: int = 6, closest: bool = False
+                  vf: np.ndarray, k: int = 6, closest: bool = False, fine: bool = False
                   ) -> tuple[np.ndarray, ...]:
     """Signed depth ``[P]`` of each point below the skin surface (positive inside) and the
     face ``[P]`` nearest to it, searched among the faces round its ``k`` nearest
     vertices; the sign is the side of that face's plane, seen from the nearest point.
-    With ``closest``, also that nearest point ``[P, 3]``."""
+    With ``fine``, long faces are sampled too (:data:`FINE_FACE_EDGES`,
+    :func:`face_samples`) and the ``k`` nearest of vertices and samples give the faces
+    searched.  With ``closest``, also that nearest point ``[P, 3]``."""
     from scipy.spatial import cKDTree
-    _, near = cKDTree(v).query(points, k=k)
-    cand = vf[near].reshape(len(points), -1)                             # [P, k * K]
+    table = vf
+    sites = v
+    if fine:
+        f64 = np.asarray(faces, dtype=np.int64)
+        edge = np.linalg.norm(v[f64] - v[np.roll(f64, 1, axis=1)], axis=2)
+        extra, owner = face_samples(v, faces, FINE_FACE_EDGES * float(np.median(edge)))
+        if len(extra):
+            pad = np.full((len(extra), vf.shape[1]), -1, dtype=np.int64)
+            pad[:, 0] = owner
+            table = np.concatenate([vf, pad])
+            sites = np.concatenate([v, extra])
+    _, near = cKDTree(sites).query(points, k=k)
+    cand = table[near].reshape(len(points), -1)                          # [P, k * K]
     valid = cand >= 0
     cf = np.asarray(faces, dtype=np.int64)[np.maximum(cand, 0)]          # [P, C, 3]
     a, b, c = v[cf[..., 0]], v[cf[..., 1]], v[cf[..., 2]]
@@ -439,11 +498,70 @@ OUTER_SIDE_M = 0.03
 #: sample), not another limb's skin pushed into an arm
 FOLD_EXIT_M = 0.03
 FOLD_STEP_M = 0.002
+#: with ``room`` (:func:`clearance_asks`), the places along a folded sheet's normal are
+#: tried this far apart
+ROOM_STEP_M = 0.001
+
+
+def ray_exit(points: np.ndarray, dirs: np.ndarray, length: float, v: np.ndarray,
+             faces: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """``[P]`` metres along each unit ray ``points + t dirs`` (``t`` in ``(0, length]``)
+    where the skin's winding number first falls below 1/2 (inf where it does not),
+    counted by the ray's crossings of the outward-wound skin ``v``, ``faces``
+    (Moller-Trumbore): each exit takes one off, each entry adds one, and the winding
+    number at the point is what the whole ray's crossings take off before it leaves the
+    skin (2 inside two overlapping toes).  Only faces whose centroid lies within the
+    largest face's reach of the ray's line are tried, so this costs far less than a
+    winding number per probe point."""
+    out = np.full(len(points), np.inf)
+    if not len(points):
+        return out
+    f = np.asarray(faces, dtype=np.int64)
+    tri = v[f]
+    cen = tri.mean(axis=1)
+    rad = float(np.linalg.norm(tri - cen[:, None], axis=2).max())
+    pis, fis = [], []
+    for s in range(0, len(points), chunk):               # chunks of points, not points
+        rel = cen[None] - points[s:s + chunk, None]                      # [C, T, 3]
+        along = np.einsum("ctk,ck->ct", rel, dirs[s:s + chunk])
+        off2 = np.einsum("ctk,ctk->ct", rel, rel) - along * along
+        pi, fi = np.nonzero((along > -rad) & (off2 <= rad * rad))
+        pis.append(pi + s)
+        fis.append(fi)
+    pi, fi = np.concatenate(pis), np.concatenate(fis)
+    a, b, c = tri[fi, 0], tri[fi, 1], tri[fi, 2]
+    d, o = dirs[pi], points[pi]
+    e1, e2 = b - a, c - a
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    ok = np.abs(det) > 1e-14
+    inv = 1.0 / np.where(ok, det, 1.0)
+    sv = o - a
+    uu = np.einsum("ij,ij->i", sv, h) * inv
+    qv = np.cross(sv, e1)
+    vv = np.einsum("ij,ij->i", d, qv) * inv
+    t = np.einsum("ij,ij->i", e2, qv) * inv
+    hit = ok & (uu >= 0) & (vv >= 0) & (uu + vv <= 1) & (t > 0)
+    pi, t, det = pi[hit], t[hit], det[hit]
+    sign = np.where(det < 0, -1.0, 1.0)            # det < 0: the face looks along the ray
+    start = -np.bincount(pi, weights=sign, minlength=len(points))    # 0 far out
+    order = np.lexsort((t, pi))
+    pi, t, sign = pi[order], t[order], sign[order]
+    cum = np.cumsum(sign)
+    first = np.searchsorted(pi, pi)                # each ray's first crossing
+    before = np.concatenate([[0.0], cum])[first]
+    w = start[pi] + (cum - before)                 # the winding number past each crossing
+    below = np.flatnonzero((w < 0.5) & (t <= length))
+    if len(below):
+        rows, at = np.unique(pi[below], return_index=True)
+        out[rows] = t[below[at]]
+    return out
 
 
 def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.ndarray,
                    clearance_m: float, inside: np.ndarray | None = None,
-                   depths: bool = False) -> tuple[np.ndarray, ...]:
+                   depths: bool = False, room: Any = None, reach: Reach | None = None
+                   ) -> tuple[np.ndarray, ...]:
     """``[V, 3]`` metres: how each skin vertex must move so that each of ``points``
     keeps ``clearance_m`` from its nearest face (:func:`surface_depth`); each of the
     three vertices of that face takes the largest ask on it.  Also returns ``inside``
@@ -461,8 +579,14 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     surface by the clearance: the template's toes are separate and the toe bones one
     block, so the toes, pushed out over it, overlap one another, and the wall of one toe
     inside its neighbour passed within 0.12 mm of the toe bases and metatarsal heads.
-    Farther from the surface (the trunk's side pushed into the A-pose arm at the armpit)
-    the point asks nothing of the sheet.  (Pushed out past the point only, the sheets of
+    Farther from the surface (a sheet buried in the body) the point asks nothing of the
+    sheet, unless ``room`` (a ``cKDTree`` of every inner point) and ``reach`` (with
+    ``own``: the points' parts) say the sheet is another part's skin (the A-pose arm's
+    inner skin in the trunk at the armpit, within 0.07 mm of the serratus anterior and
+    latissimus dorsi of CMU subject 05) and the place the clearance asks for behind it,
+    away from the point, is the clearance (less the 0.5 mm asked beyond it) from every
+    inner point: then the sheet is pulled back by what is missing, a way that opens the
+    gap without closing the one behind.  (Pushed out past the point only, the sheets of
     the point's own part went deeper into the trunk and the toes' walls into the next
     toe: 146 points under 2 mm on the sample against 10; pulled in, away from the point,
     such a sheet met the points on its other side: 161 against 134 in an earlier bind.)
@@ -474,7 +598,8 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     inside = np.full(len(points), np.nan) if inside is None else inside.copy()
     if not len(points):
         return (out, inside, np.zeros(0)) if depths else (out, inside)
-    depth, face, near = surface_depth(points, v, faces, vf, k=16, closest=True)
+    depth, face, near = surface_depth(points, v, faces, vf, k=16, closest=True,
+                                      fine=EXACT_FINE)
     dist = np.abs(depth)
     f64 = np.asarray(faces, dtype=np.int64)
     tri = v[f64[face]]
@@ -490,17 +615,33 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     amt = np.where(depth >= 0, clearance_m - dist, 0.0)
     amt = np.where(outer & (inside == 0), clearance_m + dist, amt)
     fold = np.flatnonzero(outer & (inside == 1) & (dist < clearance_m))
+    back = np.zeros(len(points), dtype=bool)
     if len(fold):
-        mesh = Mesh(vertices=v, faces=f64, normals=np.zeros_like(v))
-        steps = np.arange(1, int(round(FOLD_EXIT_M / FOLD_STEP_M)) + 1) * FOLD_STEP_M
-        probe = points[fold, None, :] + steps[None, :, None] * fn[fold, None, :]
-        w = winding_numbers(probe.reshape(-1, 3), mesh, chunk=1024).reshape(len(fold), -1)
-        out_at = w < 0.5
-        found = out_at.any(axis=1)
-        exit_m = steps[np.argmax(out_at, axis=1)]
+        # the first probe every FOLD_STEP_M past the place where the winding number,
+        # 1 at the point, falls below 1/2 along the ray (by its crossings of the skin)
+        t_exit = ray_exit(points[fold], fn[fold], FOLD_EXIT_M, v, f64)
+        found = np.isfinite(t_exit)
+        exit_m = np.where(found, np.ceil(np.where(found, t_exit, 0.0) / FOLD_STEP_M - 1e-9)
+                          * FOLD_STEP_M, 0.0)
+        found &= exit_m <= FOLD_EXIT_M + 1e-9
         amt[fold[found]] = dist[fold[found]] + exit_m[found] + clearance_m
+        # no surface near beyond it (a sheet buried in the body, e.g. the A-pose arm's
+        # inner skin inside the trunk at the armpit): the sheet moves back, away from
+        # the point, by what is missing
+        if room is not None:
+            lost = fold[~found]
+            gap = clearance_m - dist[lost]
+            target = near[lost] - gap[:, None] * fn[lost]
+            free = room.query(target)[0] >= clearance_m - 0.0005
+            if reach is not None and reach.own is not None:
+                # only another part's skin moves back (the arm's at the armpit), not the
+                # point's own (a toe's wall among the toe bones, which then closed on the
+                # bones behind it: 32 points under 2 mm on CMU subject 07 against 2)
+                free &= ~reach.own[reach.home[lost][:, None], f64[face[lost]]].all(axis=1)
+            amt[lost[free]] = gap[free]
+            back[lost[free]] = True
 
-    direction = np.where((depth >= 0)[:, None], away, fn)
+    direction = np.where((depth >= 0)[:, None], away, np.where(back[:, None], -fn, fn))
 
     hit = np.flatnonzero(amt > 0)
     order = hit[np.argsort(amt[hit])]                  # the largest ask written last
@@ -542,6 +683,7 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     iters = 0
     push = np.zeros(len(v))
     pts, pts_joint = inner.points, inner.joint
+    reach_all = reach
     askable = None
     if cavity is not None:                  # a cavity and two rings round its rim
         near_cavity = np.asarray(cavity, dtype=float)
@@ -590,6 +732,12 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     # here: the clearance is measured there
     vf = vertex_faces(faces, len(v))
     exact_pts = (exact if exact is not None else inner).points
+    room = cKDTree(exact_pts)
+    # the exact points come first in ``inner`` (:func:`merged`): their parts
+    exact_reach = (Reach(home=reach_all.home[:len(exact_pts)], ok=reach_all.ok,
+                         own=reach_all.own)
+                   if reach_all is not None and len(reach_all.home) >= len(exact_pts)
+                   else None)
     known = np.full(len(exact_pts), np.nan)
     # how far each point is known to lie beyond the depth it asks for (the surface moves
     # by at most the largest vertex move of a pass, so a point this far in asks nothing
@@ -606,12 +754,14 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
         sel = (np.abs(vdepth) < 0.02) & (slack <= 0)
         # a point's side (winding number) is reckoned once: the skin moves little here
         ask, known[sel], sdepth = clearance_asks(exact_pts[sel], v, faces, vf, want,
-                                                 inside=known[sel], depths=True)
+                                                 inside=known[sel], depths=True, room=room,
+                                                 reach=exact_reach.subset(sel)
+                                                 if exact_reach is not None else None)
         slack[sel] = np.where(sdepth >= 0, sdepth - want, -np.inf)
-        asked = np.linalg.norm(ask, axis=1) > 0
+        asked = np.linalg.norm(ask, axis=1) > EXACT_TOL_M
         if not asked.any():
             break
-        d = ask
+        d = np.where(asked[:, None], ask, 0.0)
         for _ in range(3):
             d = np.where(asked[:, None], ask, avg @ d)
         size = np.linalg.norm(d, axis=1)
