@@ -531,9 +531,11 @@ def test_enclosure_on_shared_takes(asfamc_dir):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05 min 0.07 mm, 10 of 67024 points < 2 mm (8 in the armpits, 2 at the "
-    "toes; 18 before the fold passes); 07 min 0.08 mm, 6 < 2 mm (16 before); 135 min "
-    "1.72 mm, 1 < 2 mm in an armpit (8 before); target >= 2 mm"))
+    "measured: 05 min 0.46 mm, 7 of 67024 points < 2 mm (5 latissimus dorsi in the "
+    "armpits, under the A-pose arm's inner skin buried in the trunk, 2 with the point "
+    "homed to the arm, whose own skin is never pulled back; 2 at the toes; 10 before the "
+    "ray-crossing fold exits and the pull-back, min 0.07 mm); 07 min 2.49 mm, none (6 "
+    "before); 135 min 2.49 mm, none (1 before); target >= 2 mm"))
 def test_clearance_at_bind_on_shared_subjects(asfamc_dir):
     """Measure 3 on the CMU subjects of :data:`SHARED_TAKES` (their bindings are the
     enclosure test's, cached)."""
