@@ -501,9 +501,9 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 96.57% inside / 36.9 mm out, 07_05 99.11% / 18.1 mm, 135_06 "
-    "97.62% / 34.1 mm (93.50 / 99.15 / 95.94% before fast's volume step); target "
-    ">= 99.9%, <= 2 mm"))
+    "measured: 05_02 96.52% inside / 36.9 mm out, 07_05 99.11% / 18.1 mm, 135_06 "
+    "97.60% / 34.0 mm (96.57 / 99.11 / 97.62% on the skin bind before CACHE_VERSION 14; "
+    "93.50 / 99.15 / 95.94% before fast's volume step); target >= 99.9%, <= 2 mm"))
 def test_enclosure_on_shared_takes(asfamc_dir):
     pairs = _shared_takes(asfamc_dir, limit=3)
     if not pairs:
