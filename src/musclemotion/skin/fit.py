@@ -416,6 +416,9 @@ def vertex_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 #: faces round the 16 nearest vertices lay 5-9 mm from three points that were 0.1-0.9 mm
 #: from such a face, and the exact passes never saw them)
 FINE_FACE_EDGES = 4.0
+#: whether the exact passes search the nearest face finely: off, as measured (on, CMU 05
+#: kept 6 points under 2 mm, min 0.09 mm, and 135 one at 1.91 mm; off, 7 at min 0.46 mm
+#: and none; 07 and the sample alike)
 EXACT_FINE = False
 
 
