@@ -535,11 +535,12 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 96.57% inside / 36.9 mm out (its worst frame: the right radius and "
+    "measured: 05_02 96.52% inside / 36.9 mm out (its worst frame: the right radius and "
     "all eight right deltoid segments out under clavicle, humerus and forearm skin), "
-    "07_05 99.11% / 18.1 mm (clavicle, deltoids, trapezius), 135_06 97.62% / 34.1 mm "
-    "(tensor fasciae latae, deltoids, clavicle) (93.50 / 99.15 / 95.94% before fast's "
-    "volume step); target >= 99.9%, <= 2 mm"))
+    "07_05 99.11% / 18.1 mm (clavicle, deltoids, trapezius), 135_06 97.60% / 34.0 mm "
+    "(tensor fasciae latae, deltoids, clavicle) (96.57 / 99.11 / 97.62% on the skin "
+    "bind before CACHE_VERSION 14; 93.50 / 99.15 / 95.94% before fast's volume step); "
+    "target >= 99.9%, <= 2 mm"))
 def test_enclosure_on_shared_takes(asfamc_dir):
     pairs = _shared_takes(asfamc_dir, limit=3)
     if not pairs:
@@ -571,9 +572,11 @@ def test_enclosure_on_shared_takes(asfamc_dir):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05 min 0.07 mm, 10 of 67024 points < 2 mm (8 in the armpits, 2 at the "
-    "toes; 18 before the fold passes); 07 min 0.08 mm, 6 < 2 mm (16 before); 135 min "
-    "1.72 mm, 1 < 2 mm in an armpit (8 before); target >= 2 mm"))
+    "measured: 05 min 0.46 mm, 7 of 67024 points < 2 mm (5 latissimus dorsi in the "
+    "armpits, under the A-pose arm's inner skin buried in the trunk, 2 with the point "
+    "homed to the arm, whose own skin is never pulled back; 2 at the toes; 10 before the "
+    "ray-crossing fold exits and the pull-back, min 0.07 mm); 07 min 2.49 mm, none (6 "
+    "before); 135 min 2.49 mm, none (1 before); target >= 2 mm"))
 def test_clearance_at_bind_on_shared_subjects(asfamc_dir):
     """Measure 3 on the CMU subjects of :data:`SHARED_TAKES` (their bindings are the
     enclosure test's, cached)."""
