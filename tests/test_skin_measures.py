@@ -94,8 +94,10 @@ def take(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: worst frame 98.969% inside, 14.60 mm outside (every 8th frame of the "
-    "sample; frame 601, arms raised 120 deg: deltoid segments, scapulae, trapezius out "
+    "measured: worst frame 99.066% inside, 14.53 mm outside (every 8th frame of the "
+    "sample; frame 75: deltoid segments out under the clavicle and humerus skin, with "
+    "the humeral-head sphere wrap eased; before it 98.969% / 14.60 mm at frame 601, arms "
+    "raised 120 deg: deltoid segments, scapulae, trapezius out "
     "under the humerus and clavicle skin, 34 of the 729 points out under an inverted face: "
     "the LBS shoulder sinks, it does not fold; 99.92% / 7.3 mm already at frame 1, the ASF "
     "T-pose; 96.151% / 27.81 mm before fast's volume step; 99.40% / 12.8 mm with the "
@@ -103,8 +105,8 @@ def take(sample, binding):
     "15 mm; tried and left out: dual quaternions 99.06% / 27.8 mm, blended vertices kept "
     "at their rest distance from the parent-child pivot 98.68% / 16.8 mm, deltoid and "
     "gluteal segments anchored like fusiform bellies 99.27% / 13.5 mm but 4.26x LBS's "
-    "popping; the right posterior deltoid's centre jumps 36 mm at frame 579, 5x any "
-    "joint, as its humeral-head sphere wrap flips side: test_belly_continuity's xfail); "
+    "popping; the right posterior deltoid's centre jumped 36 mm at frame 579, 5x any "
+    "joint, as its humeral-head sphere wrap flipped side, now eased: 3.5 mm); "
     "target >= 99.9%, <= 2 mm"))
 def test_enclosure_per_frame_on_the_sample(binding, take):
     scene, out = take
@@ -535,12 +537,12 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 96.52% inside / 36.9 mm out (its worst frame: the right radius and "
+    "measured: 05_02 96.58% inside / 36.3 mm out (its worst frame: the right radius and "
     "all eight right deltoid segments out under clavicle, humerus and forearm skin), "
-    "07_05 99.11% / 18.1 mm (clavicle, deltoids, trapezius), 135_06 97.60% / 34.0 mm "
-    "(tensor fasciae latae, deltoids, clavicle) (96.57 / 99.11 / 97.62% on the skin "
-    "bind before CACHE_VERSION 14; 93.50 / 99.15 / 95.94% before fast's volume step); "
-    "target >= 99.9%, <= 2 mm"))
+    "07_05 99.11% / 18.1 mm (clavicle, deltoids, trapezius), 135_06 97.69% / 34.0 mm "
+    "(tensor fasciae latae, deltoids, clavicle) (96.52 / 99.11 / 97.60% before the sphere "
+    "wrap's ease; 96.57 / 99.11 / 97.62% on the skin bind before CACHE_VERSION 14; 93.50 "
+    "/ 99.15 / 95.94% before fast's volume step); target >= 99.9%, <= 2 mm"))
 def test_enclosure_on_shared_takes(asfamc_dir):
     pairs = _shared_takes(asfamc_dir, limit=3)
     if not pairs:
@@ -572,11 +574,12 @@ def test_enclosure_on_shared_takes(asfamc_dir):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05 min 0.46 mm, 7 of 67024 points < 2 mm (5 latissimus dorsi in the "
-    "armpits, under the A-pose arm's inner skin buried in the trunk, 2 with the point "
-    "homed to the arm, whose own skin is never pulled back; 2 at the toes; 10 before the "
-    "ray-crossing fold exits and the pull-back, min 0.07 mm); 07 min 2.49 mm, none (6 "
-    "before); 135 min 2.49 mm, none (1 before); target >= 2 mm"))
+    "measured: 05 min 0.69 mm, 6 of 67024 points < 2 mm (0.46 mm, 7, before the sphere "
+    "wrap's ease: 5 latissimus dorsi in the armpits, under the A-pose arm's inner skin "
+    "buried in the trunk, 2 with the point homed to the arm, whose own skin is never "
+    "pulled back; 2 at the toes; 10 before the ray-crossing fold exits and the pull-back, "
+    "min 0.07 mm); 07 min 2.49 mm, none (6 before); 135 min 2.49 mm, none (1 before); "
+    "target >= 2 mm"))
 def test_clearance_at_bind_on_shared_subjects(asfamc_dir):
     """Measure 3 on the CMU subjects of :data:`SHARED_TAKES` (their bindings are the
     enclosure test's, cached)."""
