@@ -302,8 +302,18 @@ def covered_tiles(rects: np.ndarray, nx: int, ny: int, tile: int) -> np.ndarray:
     return grid[:, :ny, :nx] > 0.5                   # whole counts, summed exactly
 
 
-#: rings and segments of the coarser unit sphere drawn at ``detail="low"``
-LOW_SPHERE = (10, 16)
+#: rings and segments of the coarser unit sphere drawn at ``detail="low"``.  The poles
+#: are on a belly's long axis, so the segments go round its short cross-section (a few
+#: pixels in a whole-body view: 12 segments leave a chord error of 0.034 of that radius,
+#: 0.3 px for a 10 px radius) and the rings along its length, where the tips need them
+LOW_SPHERE = (10, 12)
+#: segments of the tendon (and stick) tube drawn at ``detail="low"`` (a tendon is 7 mm
+#: across, 2-3 px in a whole-body view at 720 rows: 8 segments are exact to 0.1 px)
+LOW_TUBE = 8
+#: segments and rings of the pectoral cone drawn at ``detail="low"``: its side is straight
+#: along a generator and its normals do not change along one, so one ring of triangles
+#: draws the same surface as four (only the normal interpolation near the apex differs)
+LOW_CONE = (24, 1)
 
 
 #: meshes with more triangles than this are simplified at ``detail="low"``
@@ -314,11 +324,16 @@ LOW_CELL_M = 0.006
 
 def _coarser(mesh: Mesh) -> Mesh:
     """The mesh to draw for ``mesh`` at low detail: a coarser tessellation of the shared
-    unit sphere (same surface, smooth normals); a big fixed-size mesh (bone meshes, in
+    unit sphere, tube and cone (same surfaces, smooth normals; triangles are what a CPU
+    rasteriser pays for, about 0.15-0.2 us each); a big fixed-size mesh (bone meshes, in
     metres) simplified by :func:`cluster_vertices`; any other mesh unchanged."""
-    from ..geometry.primitives import unit_sphere
+    from ..geometry.primitives import unit_cone, unit_cylinder, unit_sphere
     if mesh is unit_sphere():
         return unit_sphere(*LOW_SPHERE)
+    if mesh is unit_cylinder():
+        return unit_cylinder(LOW_TUBE)
+    if mesh is unit_cone():
+        return unit_cone(*LOW_CONE)
     if mesh.faces.shape[0] > LOW_MAX_TRIANGLES:
         small = cluster_vertices(mesh, LOW_CELL_M)
         if small.faces.shape[0] >= 0.2 * mesh.faces.shape[0]:   # keep it recognisable
