@@ -442,6 +442,44 @@ def test_cluster_vertices_keeps_the_surface():
     assert small.faces.max() < small.vertices.shape[0]
 
 
+def test_low_detail_primitives_keep_their_surfaces(scene):
+    """At low detail the shared unit sphere, tube and cone are drawn with fewer
+    triangles: every vertex on the closed-form surface with its analytic normal, the
+    sphere's triangles within the chord error 1 - cos(pi / segments) of it, and a still
+    of the synthetic scene (bellies, tendons, cylinder bones) drawn at low detail stays
+    close to the full-detail one (a flipped winding or a wrong normal would not)."""
+    from musclemotion.geometry.primitives import unit_cone, unit_cylinder, unit_sphere
+    from musclemotion.render.video import LOW_CONE, LOW_SPHERE, LOW_TUBE, _coarser
+    sphere, tube, cone = (_coarser(m) for m in (unit_sphere(), unit_cylinder(), unit_cone()))
+    assert sphere.faces.shape[0] < unit_sphere().faces.shape[0]
+    assert tube.faces.shape[0] == 2 * LOW_TUBE < unit_cylinder().faces.shape[0]
+    assert cone.faces.shape[0] == 2 * LOW_CONE[0] < unit_cone().faces.shape[0]
+    assert np.allclose(np.linalg.norm(sphere.vertices, axis=1), 1.0, atol=1e-6)
+    assert np.allclose(sphere.normals, sphere.vertices, atol=1e-6)
+    corners = sphere.vertices[sphere.faces]                          # [T, 3, 3]
+    mid = np.linalg.norm(corners.mean(axis=1), axis=1)               # the centroids
+    chord = 1.0 - np.cos(np.pi / min(LOW_SPHERE[0], LOW_SPHERE[1] / 2))
+    assert mid.min() > 1.0 - chord
+    rt = np.hypot(tube.vertices[:, 0], tube.vertices[:, 1])
+    assert np.allclose(rt, 1.0, atol=1e-6) and set(np.round(tube.vertices[:, 2], 6)) == {0, 1}
+    side = cone.normals[:, 2] > 0                                    # not the base disc
+    rc = np.hypot(cone.vertices[side, 0], cone.vertices[side, 1])
+    assert np.allclose(rc, 1.0 - cone.vertices[side, 2], atol=1e-6)  # radius 1 - z
+    for m in (sphere, tube, cone):                                   # outward winding
+        tri = m.vertices[m.faces]
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        assert np.all(np.sum(n * m.normals[m.faces].mean(axis=1), axis=1) > 0)
+    opts = RenderOptions(width=W, height=H, overlay=False)
+    full = render_image(scene, 20, RenderOptions(width=W, height=H, overlay=False,
+                                                 detail="full")).astype(float)
+    low = render_image(scene, 20, RenderOptions(width=W, height=H, overlay=False,
+                                                detail="low")).astype(float)
+    assert opts.detail == "auto"
+    psnr = 10 * np.log10(255.0 ** 2 / np.mean((low - full) ** 2))
+    assert psnr > 35.0, psnr
+    assert np.mean(np.abs(low - full).max(axis=-1) > 16) < 0.01     # a few edge pixels
+
+
 def test_covered_tiles_matches_a_per_tile_check():
     """covered_tiles (bisection + a difference grid) against each tile tested against
     each rectangle directly, on random rectangles, some on tile edges exactly, some
