@@ -26,7 +26,16 @@ into line with the neighbouring origins (path smooth, the offset belly moves).
 Branch wrapflip eases the sphere wrap (``wrapping.SPHERE_EASE``): a leg passing within half
 the radius of the centre wraps a sphere shrunk in proportion to its distance, so the path
 passes through the head instead of flipping round it; the sample's deltoid 7 went from
-34.6 mm to below the sample's other muscles (worst now 3.5 mm, left deltoid 2).
+34.6 mm to below the sample's other muscles (worst then 3.5 mm, left deltoid 2).
+
+Branch seedflip carries the multi-belly segments' frames from the rest pose on the inner
+bone (:func:`musclemotion.muscles.multi_belly.segment_frames`) instead of taking the seed's
+neighbour cross product in every frame (which passes through zero and changes sign where
+an insertion comes into line with the neighbouring origins): the sample's worst went to
+1.1 mm (left deltoid 6) and five takes came under the bound.  The frames themselves are
+measured below (:func:`frame_figures`): per frame, how much faster a segment's frame turns
+than the fastest bone of its path, and how much further its mesh vertices move than the
+path's bone-fixed points.
 """
 
 from __future__ import annotations
@@ -52,23 +61,17 @@ BOUND_MM = 6.0
 MOCAP_JUMP_DEG = 10.0
 
 #: takes whose largest excess is measured above the bound (mm, segment, cause; branch
-#: bellypop, re-measured on branch wrapflip; mocap jump frames left out), see the module
-#: docstring for the causes.  The sphere ease (branch wrapflip) brought 05_02 (13.6 mm,
-#: left deltoid 6) to 3.1 mm and 11_01 (8.8 mm, left deltoid 6) to 2.7 mm
+#: bellypop, re-measured on branches wrapflip and seedflip; mocap jump frames left out),
+#: see the module docstring for the causes.  The sphere ease (branch wrapflip) brought
+#: 05_02 (13.6 mm, left deltoid 6) to 3.1 mm and 11_01 (8.8 mm, left deltoid 6) to 2.7 mm;
+#: the carried segment frames (branch seedflip) brought 05_10 (82.1 mm, left deltoid 4) to
+#: 3.1, 17_10 (20.6, right deltoid 4) to 2.9, 61_09 (96.0, right deltoid 4) to 3.0, 135_06
+#: (17.8, right deltoid 4) to 4.5 and HDM bd rotateArmsBothBackward (30.0, right deltoid 7)
+#: to 4.2 mm; 05_02 went from 3.1 to 5.8 mm (right deltoid 7), 11_01 to 2.2
 XFAIL = {
-    "05_10.amc": "82.1 mm left deltoid 4 (seed: 144 deg in a frame; right deltoid 7 22.8, "
-                 "seed too: its path's midpoint 2.0 mm, the belly frame turns 70 deg)",
-    "17_10.amc": "20.6 mm right deltoid 4 (seed: 43 deg in a frame)",
     "60_08.amc": "71.0 mm left gluteus_maximus 1 (segment 0's quadrant-constrained pelvic "
                  "cylinder, 85.3 mm before it was eased, no longer the worst; the hip is "
                  "flexed beyond anatomy there; cause of segment 1 not analysed)",
-    "61_09.amc": "96.0 mm right deltoid 4 (seed: 175 deg in a frame; right deltoid 6: 39.3 "
-                 "sphere, 18.3 with the ease, now seed: path midpoint 0.5 mm, 59 deg)",
-    "135_06-martialArts.amc": "17.8 mm right deltoid 4 (seed: path midpoint 1.5 mm, the "
-                              "belly frame turns 18 deg; 82.8 mm left deltoid 7, sphere, "
-                              "before the sphere ease)",
-    "HDM_bd_rotateArmsBothBackward1Reps_001_120.amc": "30.0 mm right deltoid 7 (seed: 83 deg "
-                                                      "in a frame)",
 }
 
 
@@ -123,8 +126,9 @@ def excess_mm(asf, amc, allow_nan: bool = False, *, ends_only: bool = False
 
 
 def test_sample_bellies_do_not_pop():
-    """Measured 3.5 mm (left deltoid 2) with the sphere wrap eased near its centre (34.6 mm
-    before, the deltoid 7 flip: see :data:`~musclemotion.muscles.wrapping.SPHERE_EASE`)."""
+    """Measured 1.1 mm (left deltoid 6) with the carried segment frames (3.5 mm, left
+    deltoid 2, with the seed's; 34.6 mm before the sphere wrap was eased near its centre,
+    the deltoid 7 flip: see :data:`~musclemotion.muscles.wrapping.SPHERE_EASE`)."""
     ex, key = excess_mm(*sample_paths())
     assert ex <= BOUND_MM, (ex, key)
 
@@ -166,3 +170,137 @@ def test_path_ends_alone_take_kinematics_for_pops():
     assert key[1] == "gluteus_maximus" and ends > BOUND_MM, (ends, key)
     every, _ = excess_mm(pair.asf, pair.amc)
     assert every <= BOUND_MM, every
+
+
+# ------------------------------------------------------------ segment frames (branch seedflip)
+#: deg per frame at 120 fps: how much faster a multi-belly segment's frame may turn than the
+#: fastest bone of its path in that frame
+TURN_BOUND_DEG = 6.0
+#: mm per frame at 120 fps: how much further a segment's mesh vertex may move than the
+#: fastest bone-fixed point of its path in that frame
+JUMP_BOUND_MM = 15.0
+
+#: takes whose frame figures exceed the bounds with the carried frames (branch seedflip)
+FRAME_XFAIL = {
+    "60_08.amc": "24.6 deg and 76.0 mm (left gluteus_medius 0 frame 2938, the hip flexed "
+                 "beyond anatomy: the path 5.0 cm against 12.6 at rest, the chord 158 deg "
+                 "from its rest direction in the femur's frame, where the carried frame is "
+                 "singular; the 76 mm is the right gluteus_maximus 2 path itself, see XFAIL)",
+}
+
+
+def _angles_deg(r: np.ndarray) -> np.ndarray:
+    """``[F - 1]`` angles (deg) of the rotations between consecutive frames ``r`` [F, 3, 3]
+    (from the trace, independently of the code under test)."""
+    tr = np.einsum("fij,fij->f", r[1:], r[:-1])
+    return np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def frame_figures(asf, amc, allow_nan: bool = False) -> tuple[float, tuple, float, tuple]:
+    """The largest per-frame turn of a multi-belly segment's frame beyond the fastest bone
+    of its path (deg, scaled to 120 fps), and the largest per-frame move of a vertex of its
+    mesh (the unit sphere scaled by (b, a, c) in its frame, as the renderer draws it) beyond
+    that of the fastest bone-fixed point of its path (mm, 120 fps), over a take's calm
+    frames (no bone turning more than :data:`MOCAP_JUMP_DEG`), with their segments."""
+    from musclemotion.geometry.primitives import unit_sphere
+
+    sk = read_asf(asf)
+    mo = read_amc(amc, sk, allow_nan=allow_nan)
+    poses = forward_kinematics(sk, mo, units="m")
+    anat = pose_anatomy(sk, poses)
+    st = layered_muscle_states(sk, poses, poses.times_s, anatomy=anat)
+    table = load_muscle_table()
+    steps = {k: _angles_deg(r) for k, r in anat.rotations.items()}
+    calm = np.all(np.stack(list(steps.values())) <= MOCAP_JUMP_DEG, axis=0)
+    s120 = 120.0 / mo.fps
+    unit = unit_sphere().vertices
+    turn, jump = (-np.inf, None), (-np.inf, None)
+    for k, key in enumerate(st.keys):
+        if st.kinds[k] != "multi_belly":
+            continue
+        side, name, i = key
+        bones = table.path_bones(name)
+        bone = np.max(np.stack([v for (s, b), v in steps.items()
+                                if b in bones and s in (side, "")]), axis=0)
+        r = st.rotation[:, k]
+        ex = (_angles_deg(r) - bone) * s120
+        semi = np.stack([st.radius_b_m[:, k], st.radius_a_m[:, k], st.half_length_m[:, k]], -1)
+        v = st.centre[:, k, None] + np.einsum("fij,fvj->fvi", r, unit[None] * semi[:, None])
+        move = np.max(np.linalg.norm(np.diff(v, axis=0), axis=-1), axis=1)
+        ref = None
+        for pt in table.muscle(name).segments[i].points:
+            p = np.asarray(pt.at, dtype=float)
+            if pt.bone in MIDLINE_BONES:
+                x = anat.to_world("", pt.bone, p @ MIRROR if side == "left" else p)
+            else:
+                x = anat.to_world(side, pt.bone, p)
+            d = np.linalg.norm(np.diff(x, axis=0), axis=-1)
+            ref = d if ref is None else np.maximum(ref, d)
+        exj = (move - ref) * 1000.0 * s120
+        ex[~calm], exj[~calm] = -np.inf, -np.inf
+        if np.nanmax(ex) > turn[0]:
+            turn = (float(np.nanmax(ex)), (key, int(np.nanargmax(ex))))
+        if np.nanmax(exj) > jump[0]:
+            jump = (float(np.nanmax(exj)), (key, int(np.nanargmax(exj))))
+    return turn[0], turn[1], jump[0], jump[1]
+
+
+def _seed_frames(monkeypatch) -> None:
+    """The frames before branch seedflip: the seed's y in every frame."""
+    from musclemotion.muscles import multi_belly
+
+    def seed(first, second, rest_first, rest_second, sign, carrier, carrier_rest, *,
+             out=None):
+        return multi_belly.seed_segment_frames(first, second, sign, out=out)
+
+    monkeypatch.setattr(multi_belly, "segment_frames", seed)
+
+
+def test_sample_segment_frames_do_not_flip():
+    """Measured 0.2 deg and 0.5 mm on the sample (the seed's frames: 19.1 deg, right
+    deltoid 2 turning 20.3 deg while its bones turn 1.2, and 18.9 mm)."""
+    turn, at, jump, at_j = frame_figures(*sample_paths()[:2])
+    assert turn <= TURN_BOUND_DEG, (turn, at)
+    assert jump <= JUMP_BOUND_MM, (jump, at_j)
+
+
+def test_seed_frames_flip_on_the_sample(monkeypatch):
+    """The bounds are not blind: the seed's y in every frame fails both on the sample
+    (19.1 deg and 18.9 mm, deltoid 2)."""
+    _seed_frames(monkeypatch)
+    turn, at, jump, at_j = frame_figures(*sample_paths()[:2])
+    assert turn > 3 * TURN_BOUND_DEG and at[0][1:] == ("deltoid", 2), (turn, at)
+    assert jump > JUMP_BOUND_MM, (jump, at_j)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("pair", [pytest.param(p, marks=pytest.mark.xfail(
+    reason=f"measured {FRAME_XFAIL[p.id]}; targets {TURN_BOUND_DEG} deg, {JUMP_BOUND_MM} mm",
+    strict=True)) if p.id in FRAME_XFAIL else p for p in PAIRS], ids=[p.id for p in PAIRS])
+def test_shared_segment_frames_do_not_flip(pair):
+    try:
+        turn, at, jump, at_j = frame_figures(pair.asf, pair.amc, pair.has_nan)
+    except MusclemotionError as e:            # skeletons without the bones muscles need
+        pytest.skip(f"no muscles: {e}")
+    assert turn <= TURN_BOUND_DEG, (turn, at)
+    assert jump <= JUMP_BOUND_MM, (jump, at_j)
+
+
+#: the seed's frames on the takes the flips were reported on (deg, mm; branch seedflip)
+SEED_FLIPS = {"05_10.amc": (142.5, 160.3), "61_09.amc": (172.8, 181.8),
+              "135_06-martialArts.amc": (17.5, 20.7)}
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("name", sorted(SEED_FLIPS))
+def test_seed_frames_flip_on_the_reported_takes(name, monkeypatch):
+    """The old frames fail the bounds on 05_10, 61_09 and 135_06 (the new pass them, see
+    :func:`test_shared_segment_frames_do_not_flip`)."""
+    pair = next((p for p in PAIRS if p.id == name), None)
+    if pair is None:
+        pytest.skip(f"{name} not in shared/")
+    _seed_frames(monkeypatch)
+    turn, at, jump, at_j = frame_figures(pair.asf, pair.amc, pair.has_nan)
+    want_turn, want_jump = SEED_FLIPS[name]
+    assert turn == pytest.approx(want_turn, abs=0.5) and turn > TURN_BOUND_DEG, (turn, at)
+    assert jump == pytest.approx(want_jump, abs=0.5) and jump > JUMP_BOUND_MM, (jump, at_j)

@@ -417,8 +417,13 @@ def _side_geometry(comp: _Compiled, anatomy: Any, side: str, wrap_samples: int =
                         "first": path[0].reshape(s_n, f, 3).transpose(1, 0, 2),
                         "second": path[-1].reshape(s_n, f, 3).transpose(1, 0, 2)})
     outward = {name: get(b) - get(a) for name, (a, b) in comp.outward.items()}
+    # per multi-belly muscle, its inner bone's unit vectors' images [3, F, 3] (the linear
+    # rows of the bone's map), which carry its segments' height axes
+    carrier = {name: world.per_bone[i[0]][1].reshape(4, f, 3)[:3]
+               for name, i in comp.inner.items()}
     return {"muscles": muscles, "gh": None if comp.gh is None else get(comp.gh),
             "ac": None if comp.ac is None else get(comp.ac), "outward": outward,
+            "carrier": carrier,
             "inner": {name: get(i) for name, i in comp.inner.items()}}
 
 
@@ -700,7 +705,9 @@ def _muscle(g: dict, r: dict, geo: dict, rest: dict, cols: slice, length: np.nda
                                 (tp_rest + 0.5 * belly_rest[cols])[None, :])[0]     # [S, 3]
         sign = multi_belly.outward_signs(r["first"], r["second"], rest_mid[None],
                                          rest["inner"][m.name])
-        multi_belly.segment_frames(g["first"], g["second"], sign, out=rotation[:, cols])
+        multi_belly.segment_frames(g["first"], g["second"], r["first"][0], r["second"][0],
+                                   sign, geo["carrier"][m.name],
+                                   rest["carrier"][m.name][:, 0], out=rotation[:, cols])
     else:
         z_dir = (e1 - e0).reshape(s_n, f, 3).transpose(1, 0, 2)
         outward = np.broadcast_to(geo["outward"][m.name][:, None, :], (f, s_n, 3))

@@ -1,15 +1,28 @@
-"""Multi-belly muscles (the deltoid): fusiform segments side by side, oriented as in the seed
-(Scheepers et al. 1997).
+"""Multi-belly muscles (the deltoid, the gluteals, the adductor magnus): fusiform segments
+side by side, oriented as in the seed (Scheepers et al. 1997) at rest and carried on a bone
+from there.
 
-For segment i with first attachment point ``P1_i`` (origin) and second ``P2_i`` (insertion):
-z runs from ``P1_i`` to ``P2_i``; y is the cross product of the vectors from the first points of
-the neighbouring segments to the second point of this segment,
-``(P2_i - P1_{i-1}) x (P2_i - P1_{i+1})``, where at either end of the row the missing
-neighbour's vector is this segment's own ``P2_i - P1_i``; x is perpendicular to z and y.
-We keep y perpendicular to z (its component along z removed) and take x = y x z so the frame
-is a rotation (the seed's x = z x y up to sign; the belly is symmetric about it).  The sign
-of y is fixed once, in the rest pose, so that y points away from the humeral head; it is
-then kept for every frame.
+The seed's frame of segment i with first attachment point ``P1_i`` (origin) and second
+``P2_i`` (insertion): z runs from ``P1_i`` to ``P2_i``; y is the cross product of the
+vectors from the first points of the neighbouring segments to the second point of this
+segment, ``(P2_i - P1_{i-1}) x (P2_i - P1_{i+1})``, where at either end of the row the
+missing neighbour's vector is this segment's own ``P2_i - P1_i``; x is perpendicular to z
+and y.  We keep y perpendicular to z (its component along z removed) and take x = y x z so
+the frame is a rotation (the seed's x = z x y up to sign; the belly is symmetric about it).
+The sign of y is fixed in the rest pose so that y points away from the muscle's inner point
+(the humeral head for the deltoid).
+
+The seed's y is used in the rest pose only.  Posed, it degenerates wherever a segment's
+insertion comes into line with its neighbours' origins (the cross product of two nearly
+parallel vectors passes through zero and changes sign): on real takes the deltoid's frames
+turned by 18-176 deg between two frames while its bones turned by 0.4-8 deg
+(:func:`seed_segment_frames`, kept for comparison).  Instead, :func:`segment_frames` carries
+the rest y on the muscle's inner bone (the humerus for the deltoid, the femur for the hip
+muscles: the bone the segments lie on) and turns it by the smallest rotation taking the
+segment's carried rest axis onto its current axis (:func:`carried_height_vectors`).  That is
+continuous in the pose, equal to the seed's y at rest, and singular only where a segment's
+axis points opposite to its rest direction in the inner bone's frame (the deltoid's chord
+stays within about 90 deg of it; a hip flexed far beyond anatomy comes near it).
 """
 
 from __future__ import annotations
@@ -22,22 +35,69 @@ from .wrapping import cross, orthonormal_frame
 def seed_height_vectors(first: np.ndarray, second: np.ndarray,
                         own: np.ndarray | None = None) -> np.ndarray:
     """Unnormalised seed y vectors ``[F, S, 3]`` of S segments from their first and second
-    attachment points ``[F, S, 3]`` (segments ordered side by side); ``own``: ``second -
-    first`` when the caller has it already."""
+    attachment points ``[F, S, 3]`` (metres; segments ordered side by side); ``own``:
+    ``second - first`` when the caller has it already."""
     own = second - first if own is None else own
     prev = np.concatenate([own[:, :1], second[:, 1:] - first[:, :-1]], axis=1)
     nxt = np.concatenate([second[:, :-1] - first[:, 1:], own[:, -1:]], axis=1)
     return cross(prev, nxt)
 
 
-def segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray, *,
-                   out: np.ndarray | None = None) -> np.ndarray:
-    """``[F, S, 3, 3]`` rotations (columns x, y, z) of S segments; ``sign`` [S] (+1/-1)
-    orients each seed y vector (chosen in the rest pose, see :func:`outward_signs`).
+def seed_segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray, *,
+                        out: np.ndarray | None = None) -> np.ndarray:
+    """``[F, S, 3, 3]`` rotations (columns x, y, z) of S segments with the seed's y in every
+    frame (the frames before branch seedflip, which flip where the seed degenerates);
+    ``sign`` [S] (+1/-1) orients each seed y vector (see :func:`outward_signs`).
     ``out``: an array to write the frames into (e.g. a view of a larger one)."""
     own = second - first
     y = seed_height_vectors(first, second, own)
     y *= np.asarray(sign, dtype=float)[None, :, None]
+    return orthonormal_frame(own, y, out)
+
+
+def carried_height_vectors(z: np.ndarray, z_rest: np.ndarray, y_rest: np.ndarray,
+                           carrier: np.ndarray, carrier_rest: np.ndarray) -> np.ndarray:
+    """``[F, S, 3]`` height (y) vectors perpendicular to the segments' axes ``z`` [F, S, 3],
+    carried from the rest pose on one bone.
+
+    ``z_rest`` and ``y_rest`` [S, 3]: each segment's axis and height vector at rest
+    (``y_rest`` perpendicular to ``z_rest``); ``carrier`` [3, F, 3]: the images in world of
+    the bone's three unit vectors per frame (the linear part of its map to world, a scaled
+    rotation, mirrored on the left side); ``carrier_rest`` [3, 3]: the same at rest.  The
+    rest vectors ride on the bone, then the carried y is turned by the smallest rotation
+    taking the carried rest axis ``zr`` onto the current axis ``zu`` (both unit):
+    ``y = yr - (yr . zu) / (1 + zr . zu) (zr + zu)``, exactly perpendicular to ``zu``.
+    Continuous in the pose except at ``zr . zu = -1``; equal to ``y_rest`` (up to length)
+    at rest.  Lengths in any unit (directions only)."""
+    # the rest vectors in the bone's coordinates: M_rest x = v, columns of M_rest = images
+    # of the unit vectors
+    local = np.linalg.solve(carrier_rest.T, np.stack([z_rest, y_rest], axis=0).reshape(-1, 3).T)
+    zl, yl = local.T.reshape(2, -1, 3)                           # [S, 3] each
+    zr = np.einsum("sj,jfi->fsi", zl, carrier)                   # [F, S, 3]
+    yr = np.einsum("sj,jfi->fsi", yl, carrier)
+    zr /= np.maximum(np.linalg.norm(zr, axis=-1, keepdims=True), 1e-12)
+    zu = z / np.maximum(np.linalg.norm(z, axis=-1, keepdims=True), 1e-12)
+    c = np.sum(zr * zu, axis=-1, keepdims=True)
+    k = np.sum(yr * zu, axis=-1, keepdims=True) / np.maximum(1.0 + c, 1e-9)
+    zr += zu
+    zr *= k
+    yr -= zr
+    return yr
+
+
+def segment_frames(first: np.ndarray, second: np.ndarray, rest_first: np.ndarray,
+                   rest_second: np.ndarray, sign: np.ndarray, carrier: np.ndarray,
+                   carrier_rest: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
+    """``[F, S, 3, 3]`` rotations (columns x, y, z) of S segments with first and second
+    attachment points ``first``, ``second`` [F, S, 3] (metres): z along ``second - first``,
+    y the seed's y of the rest points ``rest_first``, ``rest_second`` [S, 3] oriented by
+    ``sign`` [S] (:func:`outward_signs`) and carried on the inner bone (``carrier``
+    [3, F, 3], ``carrier_rest`` [3, 3]: see :func:`carried_height_vectors`).
+    ``out``: an array to write the frames into (e.g. a view of a larger one)."""
+    own = second - first
+    y_rest = seed_height_vectors(rest_first[None], rest_second[None])[0]
+    y_rest *= np.asarray(sign, dtype=float)[:, None]
+    y = carried_height_vectors(own, rest_second - rest_first, y_rest, carrier, carrier_rest)
     return orthonormal_frame(own, y, out)
 
 
