@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import cross, orthonormal_frame
+from .wrapping import coords, cross, cross_coords, frame_columns, orthonormal_frame, unit_coords
 
 
 def seed_height_vectors(first: np.ndarray, second: np.ndarray,
@@ -55,6 +55,32 @@ def seed_segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray,
     return orthonormal_frame(own, y, out)
 
 
+def _carried(local: np.ndarray, carrier: np.ndarray) -> list[np.ndarray]:
+    """The three world coordinates ``[F, S]`` of vectors ``local`` [S, 3] given in a bone's
+    coordinates, whose unit vectors' images are ``carrier`` [3, F, 3]."""
+    return [carrier[0, :, i, None] * local[:, 0] + carrier[1, :, i, None] * local[:, 1]
+            + carrier[2, :, i, None] * local[:, 2] for i in range(3)]
+
+
+def _carried_y(zu: list[np.ndarray], z_rest: np.ndarray, y_rest: np.ndarray,
+               carrier: np.ndarray, carrier_rest: np.ndarray) -> list[np.ndarray]:
+    """:func:`carried_height_vectors` on coordinate arrays: ``zu`` the unit axes (three
+    ``[F, S]`` arrays); returns the y vectors' three coordinates (not normalised)."""
+    # the rest vectors in the bone's coordinates: M_rest x = v, the columns of M_rest the
+    # images of the unit vectors
+    local = np.linalg.solve(np.asarray(carrier_rest, dtype=float).T,
+                            np.concatenate([z_rest, y_rest], axis=0).T).T      # [2S, 3]
+    s_n = len(z_rest)
+    zr = unit_coords(_carried(local[:s_n], carrier))
+    yr = _carried(local[s_n:], carrier)
+    c = zr[0] * zu[0] + zr[1] * zu[1] + zr[2] * zu[2]
+    c += 1.0
+    np.maximum(c, 1e-9, out=c)
+    k = yr[0] * zu[0] + yr[1] * zu[1] + yr[2] * zu[2]
+    k /= c
+    return [yr[i] - k * (zr[i] + zu[i]) for i in range(3)]
+
+
 def carried_height_vectors(z: np.ndarray, z_rest: np.ndarray, y_rest: np.ndarray,
                            carrier: np.ndarray, carrier_rest: np.ndarray) -> np.ndarray:
     """``[F, S, 3]`` height (y) vectors perpendicular to the segments' axes ``z`` [F, S, 3],
@@ -69,20 +95,8 @@ def carried_height_vectors(z: np.ndarray, z_rest: np.ndarray, y_rest: np.ndarray
     ``y = yr - (yr . zu) / (1 + zr . zu) (zr + zu)``, exactly perpendicular to ``zu``.
     Continuous in the pose except at ``zr . zu = -1``; equal to ``y_rest`` (up to length)
     at rest.  Lengths in any unit (directions only)."""
-    # the rest vectors in the bone's coordinates: M_rest x = v, columns of M_rest = images
-    # of the unit vectors
-    local = np.linalg.solve(carrier_rest.T, np.stack([z_rest, y_rest], axis=0).reshape(-1, 3).T)
-    zl, yl = local.T.reshape(2, -1, 3)                           # [S, 3] each
-    zr = np.einsum("sj,jfi->fsi", zl, carrier)                   # [F, S, 3]
-    yr = np.einsum("sj,jfi->fsi", yl, carrier)
-    zr /= np.maximum(np.linalg.norm(zr, axis=-1, keepdims=True), 1e-12)
-    zu = z / np.maximum(np.linalg.norm(z, axis=-1, keepdims=True), 1e-12)
-    c = np.sum(zr * zu, axis=-1, keepdims=True)
-    k = np.sum(yr * zu, axis=-1, keepdims=True) / np.maximum(1.0 + c, 1e-9)
-    zr += zu
-    zr *= k
-    yr -= zr
-    return yr
+    zu = unit_coords(coords(z))
+    return np.stack(_carried_y(zu, z_rest, y_rest, carrier, carrier_rest), axis=-1)
 
 
 def segment_frames(first: np.ndarray, second: np.ndarray, rest_first: np.ndarray,
@@ -92,13 +106,14 @@ def segment_frames(first: np.ndarray, second: np.ndarray, rest_first: np.ndarray
     attachment points ``first``, ``second`` [F, S, 3] (metres): z along ``second - first``,
     y the seed's y of the rest points ``rest_first``, ``rest_second`` [S, 3] oriented by
     ``sign`` [S] (:func:`outward_signs`) and carried on the inner bone (``carrier``
-    [3, F, 3], ``carrier_rest`` [3, 3]: see :func:`carried_height_vectors`).
-    ``out``: an array to write the frames into (e.g. a view of a larger one)."""
-    own = second - first
+    [3, F, 3], ``carrier_rest`` [3, 3]: see :func:`carried_height_vectors`); x = y x z.
+    ``out``: an array to write the frames into (e.g. a view of a larger one).  Computed
+    per coordinate on ``[F, S]`` arrays."""
     y_rest = seed_height_vectors(rest_first[None], rest_second[None])[0]
     y_rest *= np.asarray(sign, dtype=float)[:, None]
-    y = carried_height_vectors(own, rest_second - rest_first, y_rest, carrier, carrier_rest)
-    return orthonormal_frame(own, y, out)
+    zu = unit_coords([second[..., i] - first[..., i] for i in range(3)])
+    y = unit_coords(_carried_y(zu, rest_second - rest_first, y_rest, carrier, carrier_rest))
+    return frame_columns(cross_coords(y, zu), y, zu, out)
 
 
 def outward_signs(first: np.ndarray, second: np.ndarray, centres: np.ndarray,
