@@ -340,8 +340,11 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
 #: the girth fit leaves this much more than the clearance (the push-out evens it out)
 GIRTH_MARGIN_M = 0.004
 
-#: bump when the binding's computation changes (invalidates the disk cache)
-CACHE_VERSION = "14"
+#: bump when the binding's computation changes (invalidates the disk cache); 15: the
+#: multi-belly segments' frames at bind are carried from the rest pose (branch seedflip),
+#: which moves the deltoid, gluteal and adductor magnus bellies the skin encloses by up to
+#: 19 mm at bind
+CACHE_VERSION = "15"
 
 
 def cache_dir() -> Path | None:
