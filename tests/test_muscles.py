@@ -303,16 +303,17 @@ def test_height_axis_outward_and_never_flips():
             y = st.rotation[:, st.row(side, muscle), :, 1]
             assert np.all(sign * np.sum(y * ant, -1) > 0.5), (side, muscle)
             assert np.all(np.sum(y[1:] * y[:-1], -1) > 0.95)
-        # deltoid: the seed's y never flips (it turns smoothly with the arm)
+        # deltoid: the carried y never flips (it turns smoothly with the arm)
         for s in range(8):
             y = st.rotation[:, st.row(side, "deltoid", s), :, 1]
             assert np.all(np.sum(y[1:] * y[:-1], -1) > 0.9)
 
 
 def test_deltoid_height_axis_outward_at_rest():
-    """The seed's y (sign fixed at rest) points away from the humeral head at rest.  (In
-    elevation it turns with the fan of segments and may point inwards: the seed formula
-    does not keep it outward, and an ellipsoid is the same for y and -y.)"""
+    """The seed's y (sign fixed at rest) points away from the humeral head at rest.  (Posed,
+    it is carried on the humerus, which does not keep it outward either: on CMU 05_10
+    4% of the deltoid's segment frames point it inwards, 5.5% with the seed's y in every
+    frame; an ellipsoid is the same for y and -y.)"""
     st = states_of(REST)
     for side in ("right", "left"):
         gh = REST.joint_centre(side, "gh")
