@@ -358,6 +358,46 @@ def test_a_buried_sheet_with_no_surface_near_beyond_is_pulled_back_where_there_i
     np.testing.assert_allclose(size, c - 0.0005, atol=0.0003)        # 2.5 - 0.5 mm
 
 
+@pytest.mark.parametrize("overlap, loose, sockets, pulled", [
+    (False, False, False, False), (True, False, False, False),
+    (False, True, False, True), (False, False, True, True)])
+def test_a_buried_sheet_of_the_points_own_part_is_pulled_back_only_when_allowed(
+        overlap, loose, sockets, pulled):
+    """The pull-back of a buried sheet of the point's own part (``reach.own`` all true):
+    sphere A's wall buried in sphere B, a bone point 0.5 mm outside A's wall asks
+    nothing, also inside two overlapping pieces of skin (a third sphere C round it:
+    winding number 2, a toe's wall inside the next toe; pulled back there, CMU 07's
+    toes kept 12 points under 2 mm against none), unless the point is a muscle's
+    (``reach.loose``) or the wall is a socket's (the mouth's, ``sockets``): then the
+    wall is asked back, away from the point (-x)."""
+    from scipy.spatial import cKDTree
+
+    from musclemotion.geometry.primitives import unit_sphere
+    from musclemotion.skin.fit import Reach, clearance_asks, vertex_faces
+    verts, faces = _two_spheres(0.010, 0.055, 0.050)
+    n_a = len(verts) // 2
+    if overlap:                                  # C: radius 49 mm about (56, 0, 0) mm
+        s = unit_sphere(32, 48)
+        faces = np.concatenate([faces, np.asarray(s.faces, dtype=np.int64) + len(verts)])
+        verts = np.concatenate([verts, np.asarray(s.vertices, dtype=float) * 0.049
+                                + [0.056, 0.0, 0.0]])
+    p = np.array([[0.0105, 0.0, 0.0]])
+    reach = Reach(home=np.array([0]), ok=np.ones((1, len(verts)), dtype=bool),
+                  own=np.ones((1, len(verts)), dtype=bool), loose=np.array([loose]))
+    sock = np.full(len(verts), sockets)
+    ask, inside = clearance_asks(p, verts, faces, vertex_faces(faces, len(verts)), 0.0025,
+                                 room=cKDTree(p), reach=reach, sockets=sock)
+    assert inside[0] == 1.0
+    moved = np.flatnonzero(np.linalg.norm(ask, axis=1) > 0)
+    if not pulled:
+        assert len(moved) == 0
+        return
+    assert len(moved) == 3 and np.all(moved < n_a)                     # A's nearest face
+    size = np.linalg.norm(ask[moved], axis=1)
+    np.testing.assert_allclose(ask[moved] / size[:, None], [[-1.0, 0.0, 0.0]] * 3, atol=0.1)
+    np.testing.assert_allclose(size, 0.002, atol=0.0003)             # 2.5 - 0.5 mm
+
+
 def test_ray_exit_matches_winding_numbers_along_the_ray():
     """:func:`ray_exit` (crossings of the skin) against winding numbers probed along each
     ray (:func:`winding_numbers`, solid angles): two overlapping spheres, rays from

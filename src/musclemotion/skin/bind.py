@@ -341,7 +341,7 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
 GIRTH_MARGIN_M = 0.004
 
 #: bump when the binding's computation changes (invalidates the disk cache)
-CACHE_VERSION = "14"
+CACHE_VERSION = "15"
 
 
 def cache_dir() -> Path | None:

@@ -31,11 +31,15 @@ beside a sheet folded into the body (inside by its winding number, less than the
 clearance from the sheet) moves the sheet out past the body's surface beyond itself
 when that lies within :data:`FOLD_EXIT_M` (found by the ray's crossings of the skin,
 :func:`ray_exit`), else, when the sheet is another part's skin (the A-pose arm's inner
-skin buried in the trunk at the armpit) and the place the clearance asks for behind it
-keeps the clearance from every inner point, pulls the sheet back from itself, else
-asks nothing.  The nearest face is searched among those round the point's nearest
-vertices and samples of the long faces (:func:`surface_depth` with ``fine``).  The
-passes stop when no vertex is asked to move more than :data:`EXACT_TOL_M`.  A vertex
+skin buried in the trunk at the armpit; or the point's own part's where the point is a
+muscle's, or the sheet is the mouth's or an eye's socket) and a place the clearance
+asks for behind it (less at most 0.4 mm) keeps the clearance from every inner point,
+pulls the sheet back from itself, else asks nothing.  The cap on the push
+(``max_push_m``, on all a vertex travels) stops a vertex going out, not back, so a
+sheet pushed to the cap and buried can still be pulled back.  The nearest face is
+searched among those round the point's nearest vertices and samples of the long faces
+(:func:`surface_depth` with ``fine``).  The passes stop when no vertex is asked to move
+more than :data:`EXACT_TOL_M`.  A vertex
 moved by a rigid bone part blends its weights towards that bone's joint (fully at 5 mm),
 so skin a bone pushed rides on it.
 
@@ -179,9 +183,11 @@ class Reach:
     home: np.ndarray
     ok: np.ndarray
     own: np.ndarray | None = None
+    loose: np.ndarray | None = None
 
     def subset(self, keep: np.ndarray) -> Reach:
-        return Reach(home=self.home[keep], ok=self.ok, own=self.own)
+        return Reach(home=self.home[keep], ok=self.ok, own=self.own,
+                     loose=self.loose[keep] if self.loose is not None else None)
 
 
 #: a point's home is one of the parts its this many nearest skin vertices belong to
@@ -504,6 +510,9 @@ FOLD_STEP_M = 0.002
 #: with ``room`` (:func:`clearance_asks`), the places along a folded sheet's normal are
 #: tried this far apart
 ROOM_STEP_M = 0.001
+#: a buried sheet is pulled back from a point by the clearance asked less one of these
+#: (the largest pull whose place keeps the clearance from every inner point is taken)
+ROOM_LESS_M = (0.0, 0.0002, 0.0004)
 
 
 def ray_exit(points: np.ndarray, dirs: np.ndarray, length: float, v: np.ndarray,
@@ -563,8 +572,8 @@ def ray_exit(points: np.ndarray, dirs: np.ndarray, length: float, v: np.ndarray,
 
 def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.ndarray,
                    clearance_m: float, inside: np.ndarray | None = None,
-                   depths: bool = False, room: Any = None, reach: Reach | None = None
-                   ) -> tuple[np.ndarray, ...]:
+                   depths: bool = False, room: Any = None, reach: Reach | None = None,
+                   sockets: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """``[V, 3]`` metres: how each skin vertex must move so that each of ``points``
     keeps ``clearance_m`` from its nearest face (:func:`surface_depth`); each of the
     three vertices of that face takes the largest ask on it.  Also returns ``inside``
@@ -633,14 +642,27 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
         # the point, by what is missing
         if room is not None:
             lost = fold[~found]
-            gap = clearance_m - dist[lost]
-            target = near[lost] - gap[:, None] * fn[lost]
-            free = room.query(target)[0] >= clearance_m - 0.0005
+            # the largest of a few pulls whose place keeps the clearance (less the
+            # 0.5 mm asked beyond it) from every inner point: the full one met another
+            # point of the same muscle at 1.95 mm on CMU subject 05
+            gap = np.zeros(len(lost))
+            for less in ROOM_LESS_M:
+                g = clearance_m - less - dist[lost]
+                target = near[lost] - g[:, None] * fn[lost]
+                ok = (g > 0) & (gap == 0) & (room.query(target)[0] >= clearance_m - 0.0005)
+                gap[ok] = g[ok]
+            free = gap > 0
             if reach is not None and reach.own is not None:
                 # only another part's skin moves back (the arm's at the armpit), not the
                 # point's own (a toe's wall among the toe bones, which then closed on the
-                # bones behind it: 32 points under 2 mm on CMU subject 07 against 2)
-                free &= ~reach.own[reach.home[lost][:, None], f64[face[lost]]].all(axis=1)
+                # bones behind it: 32 points under 2 mm on CMU subject 07 against 2),
+                # unless the point is a muscle's (a latissimus dorsi homed to the arm)
+                other = ~reach.own[reach.home[lost][:, None], f64[face[lost]]].all(axis=1)
+                if reach.loose is not None:
+                    other |= reach.loose[lost]
+                if sockets is not None:
+                    other |= sockets[f64[face[lost]]].all(axis=1)
+                free &= other
             amt[lost[free]] = gap[free]
             back[lost[free]] = True
 
@@ -735,13 +757,17 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
     # here: the clearance is measured there
     vf = vertex_faces(faces, len(v))
     exact_pts = (exact if exact is not None else inner).points
+    exact_jt = (exact if exact is not None else inner).joint
     room = cKDTree(exact_pts)
     # the exact points come first in ``inner`` (:func:`merged`): their parts
     exact_reach = (Reach(home=reach_all.home[:len(exact_pts)], ok=reach_all.ok,
-                         own=reach_all.own)
+                         own=reach_all.own, loose=exact_jt < 0)
                    if reach_all is not None and len(reach_all.home) >= len(exact_pts)
                    else None)
     known = np.full(len(exact_pts), np.nan)
+    # the mouth's and eyes' sockets: a sheet of theirs buried in the head may be pulled
+    # back from a point of the point's own part (the skull, 0.39 mm from one on CMU 18)
+    sockets = np.asarray(cavity) > 0 if cavity is not None else None
     # how far each point is known to lie beyond the depth it asks for (the surface moves
     # by at most the largest vertex move of a pass, so a point this far in asks nothing
     # until the moves add up to it: it is not measured again till then)
@@ -756,10 +782,10 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
         _, _, vdepth = push_asks(v, n, exact_pts, c, depths=True, side_m=None)
         sel = (np.abs(vdepth) < 0.02) & (slack <= 0)
         # a point's side (winding number) is reckoned once: the skin moves little here
-        ask, known[sel], sdepth = clearance_asks(exact_pts[sel], v, faces, vf, want,
-                                                 inside=known[sel], depths=True, room=room,
-                                                 reach=exact_reach.subset(sel)
-                                                 if exact_reach is not None else None)
+        ask, known[sel], sdepth = clearance_asks(
+            exact_pts[sel], v, faces, vf, want, inside=known[sel], depths=True, room=room,
+            reach=exact_reach.subset(sel) if exact_reach is not None else None,
+            sockets=sockets)
         slack[sel] = np.where(sdepth >= 0, sdepth - want, -np.inf)
         asked = np.linalg.norm(ask, axis=1) > EXACT_TOL_M
         if not asked.any():
@@ -768,7 +794,15 @@ def push_out_skin(verts: np.ndarray, faces: np.ndarray, joints: np.ndarray,
         for _ in range(3):
             d = np.where(asked[:, None], ask, avg @ d)
         size = np.linalg.norm(d, axis=1)
-        cap = np.minimum(0.5 * step_m, np.maximum(max_push_m - total, 0.0))
+        # the cap on the push bounds how far a vertex goes out, not back: a sheet pushed
+        # to the cap and buried in the body (the A-pose arm's inner skin in the trunk at
+        # the armpit, 100 mm on CMU subjects 05, 18 and 02) may still be pulled back, but
+        # what it travels counts against the cap (counted net, sheets went to and fro:
+        # CMU 11's neck 126 mm, a point left 1.66 mm from it)
+        outward = np.einsum("vi,vi->v", d, n) > 0
+        cap = np.where(outward, np.minimum(0.5 * step_m,
+                                           np.maximum(max_push_m - total, 0.0)),
+                       0.5 * step_m)
         d *= (np.minimum(size, cap) / np.maximum(size, 1e-12))[:, None]
         v += d
         step = np.linalg.norm(d, axis=1)
