@@ -574,12 +574,12 @@ def test_enclosure_on_shared_takes(asfamc_dir):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05 min 0.69 mm, 6 of 67024 points < 2 mm (0.46 mm, 7, before the sphere "
-    "wrap's ease: 5 latissimus dorsi in the armpits, under the A-pose arm's inner skin "
-    "buried in the trunk, 2 with the point homed to the arm, whose own skin is never "
-    "pulled back; 2 at the toes; 10 before the ray-crossing fold exits and the pull-back, "
-    "min 0.07 mm); 07 min 2.49 mm, none (6 before); 135 min 2.49 mm, none (1 before); "
-    "target >= 2 mm"))
+    "measured (CACHE_VERSION 15 bind): 05 min 1.38 mm, 2 of 67024 points < 2 mm, both "
+    "at the toes, inside overlapping toes by a toe's own wall (0.69 mm, 6, on the "
+    "CACHE_VERSION 14 bind: 4 latissimus dorsi in the armpits under the A-pose arm's "
+    "inner skin, pushed to the 100 mm cap or the point homed to the arm, now pulled "
+    "back; 10 before the ray-crossing fold exits, min 0.07 mm); 07 min 2.49 mm, none; "
+    "135 min 2.49 mm, none; target >= 2 mm"))
 def test_clearance_at_bind_on_shared_subjects(asfamc_dir):
     """Measure 3 on the CMU subjects of :data:`SHARED_TAKES` (their bindings are the
     enclosure test's, cached)."""
