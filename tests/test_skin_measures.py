@@ -537,7 +537,8 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 96.58% inside / 36.3 mm out (its worst frame: the right radius and "
+    "measured: 05_02 96.61% inside / 36.5 mm out on the CACHE_VERSION 15 bind (96.58% / "
+    "36.3 mm on 14; its worst frame: the right radius and "
     "all eight right deltoid segments out under clavicle, humerus and forearm skin), "
     "07_05 99.11% / 18.1 mm (clavicle, deltoids, trapezius), 135_06 97.69% / 34.0 mm "
     "(tensor fasciae latae, deltoids, clavicle) (96.52 / 99.11 / 97.60% before the sphere "
