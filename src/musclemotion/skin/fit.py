@@ -178,7 +178,8 @@ class Reach:
     """Which skin vertices an inner point may ask: ``home [P]`` each point's skin joint
     (the bone axis nearest to it, :func:`home_joints`), ``ok [J, V]`` the vertices joint
     j's points may ask (:func:`reach_mask`), ``own [J, V]`` (optional) the vertices that
-    are mostly of j's part or its neighbours' (:func:`reach_mask` at weight 0.5)."""
+    are mostly of j's part or its neighbours' (:func:`reach_mask` at weight 0.5), ``loose
+    [P]`` (optional) the points riding on no one bone (muscles')."""
 
     home: np.ndarray
     ok: np.ndarray
@@ -603,7 +604,9 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     toe: 146 points under 2 mm on the sample against 10; pulled in, away from the point,
     such a sheet met the points on its other side: 161 against 134 in an earlier bind.)
     With ``depths``, also returns each point's signed depth ``[P]`` (metres, positive
-    inside its nearest face)."""
+    inside its nearest face).  ``sockets`` ``[V]`` (bool, optional): skin vertices (the
+    mouth's and eyes' sockets) whose buried sheet is pulled back from a point of its own
+    part too, as is any such sheet from a point ``reach.loose`` marks (a muscle's)."""
     from ..geometry.bones import winding_numbers
     from ..geometry.scene import Mesh
     out = np.zeros_like(v)
