@@ -545,12 +545,11 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 98.05% inside / 44.6 mm out (its worst frame: the right radius and "
-    "right deltoid segments 0-2 out under clavicle, radius and humerus skin), "
-    "07_05 99.17% / 19.4 mm (clavicle, tensor fasciae latae, deltoid 0, trapezius), "
-    "135_06 97.98% / 34.1 mm (tensor fasciae latae, deltoids, clavicle), with the carried "
-    "segment frames and the CACHE_VERSION 15 bind (96.58% / 36.3 mm, 99.11% / 18.1 mm, "
-    "97.69% / 34.0 mm with the seed's frames; 96.52 / 99.11 / 97.60% before the sphere "
+    "measured: 05_02 96.61% inside / 36.5 mm out on the CACHE_VERSION 15 bind (96.58% / "
+    "36.3 mm on 14; its worst frame: the right radius and "
+    "all eight right deltoid segments out under clavicle, humerus and forearm skin), "
+    "07_05 99.11% / 18.1 mm (clavicle, deltoids, trapezius), 135_06 97.69% / 34.0 mm "
+    "(tensor fasciae latae, deltoids, clavicle) (96.52 / 99.11 / 97.60% before the sphere "
     "wrap's ease; 96.57 / 99.11 / 97.62% on the skin bind before CACHE_VERSION 14; 93.50 "
     "/ 99.15 / 95.94% before fast's volume step); target >= 99.9%, <= 2 mm"))
 def test_enclosure_on_shared_takes(asfamc_dir):
@@ -584,14 +583,12 @@ def test_enclosure_on_shared_takes(asfamc_dir):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05 min 0.30 mm, 7 of 67024 points < 2 mm, 07 min 2.49 mm, none, 135 min "
-    "2.37 mm, none, on the CACHE_VERSION 15 bind (carried segment frames); on v14: "
-    "05 min 0.69 mm, 6 of 67024 points < 2 mm (0.46 mm, 7, before the sphere "
-    "wrap's ease: 5 latissimus dorsi in the armpits, under the A-pose arm's inner skin "
-    "buried in the trunk, 2 with the point homed to the arm, whose own skin is never "
-    "pulled back; 2 at the toes; 10 before the ray-crossing fold exits and the pull-back, "
-    "min 0.07 mm); 07 min 2.49 mm, none (6 before); 135 min 2.49 mm, none (1 before); "
-    "target >= 2 mm"))
+    "measured (CACHE_VERSION 15 bind): 05 min 1.38 mm, 2 of 67024 points < 2 mm, both "
+    "at the toes, inside overlapping toes by a toe's own wall (0.69 mm, 6, on the "
+    "CACHE_VERSION 14 bind: 4 latissimus dorsi in the armpits under the A-pose arm's "
+    "inner skin, pushed to the 100 mm cap or the point homed to the arm, now pulled "
+    "back; 10 before the ray-crossing fold exits, min 0.07 mm); 07 min 2.49 mm, none; "
+    "135 min 2.49 mm, none; target >= 2 mm"))
 def test_clearance_at_bind_on_shared_subjects(asfamc_dir):
     """Measure 3 on the CMU subjects of :data:`SHARED_TAKES` (their bindings are the
     enclosure test's, cached)."""
