@@ -100,9 +100,11 @@ def take(sample, binding):
     "raised 120 deg: deltoid segments, scapulae, trapezius out "
     "under the humerus and clavicle skin, 34 of the 729 points out under an inverted face: "
     "the LBS shoulder sinks, it does not fold; 99.92% / 7.3 mm already at frame 1, the ASF "
-    "T-pose; 96.151% / 27.81 mm before fast's volume step; 99.40% / 12.8 mm with the "
-    "opt-in enclose=True, which costs ~15 ms a frame and glTF's morph targets missed by "
-    "15 mm; tried and left out: dual quaternions 99.06% / 27.8 mm, blended vertices kept "
+    "T-pose; 96.151% / 27.81 mm before fast's volume step; 99.670% / 10.7 mm with the "
+    "opt-in enclose=True (frame 305: anterior deltoids under the clavicle skin, radius "
+    "and ulna at the wrists; 99.508% / 12.8 mm before it pushed faces and reached the "
+    "skin riding the clavicle), which costs about 20 ms of CPU a frame and glTF plays "
+    "without it; tried and left out: dual quaternions 99.06% / 27.8 mm, blended vertices kept "
     "at their rest distance from the parent-child pivot 98.68% / 16.8 mm, deltoid and "
     "gluteal segments anchored like fusiform bellies 99.27% / 13.5 mm but 4.26x LBS's "
     "popping; the right posterior deltoid's centre jumped 36 mm at frame 579, 5x any "
@@ -175,11 +177,12 @@ def enclosed_take(sample, binding, take):
 
 def test_enclosure_push_lets_fewer_parts_out(take, enclosed_take):
     """``enclose=True`` (fast): the worst frame of the sample has more of its bone and
-    muscle vertices inside than without it, and none as far out (measured 98.97% ->
-    99.40%, 14.6 -> 12.8 mm; before fast had its volume step, which restores the
-    shoulder region and so lets fewer parts out on its own, 96.15% -> 98.00%, 27.8 ->
-    20.7 mm; the rest lie in the LBS shoulder's folds, where the skin is inside out and
-    pushing its vertices out of the deltoids does not unfold it)."""
+    muscle vertices inside than without it, and none as far out (measured 99.066% ->
+    99.670%, 14.5 -> 10.7 mm; 99.508%, 12.8 mm while it pushed vertices alone and only
+    those riding the muscle's own part; 98.97% -> 99.40%, 14.6 -> 12.8 mm before the
+    sphere wrap's ease; before fast had its volume step, 96.15% -> 98.00%, 27.8 ->
+    20.7 mm; the rest lie where the LBS shoulder sinks by more than a push may move
+    without popping, KAPPA times the skin's depth in the proxy, saturating at 25 mm)."""
     scene, plain = take
     before = worst_enclosure(scene, plain)
     after = worst_enclosure(scene, enclosed_take)
@@ -188,6 +191,28 @@ def test_enclosure_push_lets_fewer_parts_out(take, enclosed_take):
           f"{before[1]:.2f} mm)")
     assert after[0] >= before[0] + 0.003
     assert after[1] < before[1] - 1.0
+
+
+def test_enclosure_face_prefilter_drops_no_face(binding, sample):
+    """The face pushes' prefilter (corners within the longest edge over the smallest
+    semi-axis of the unit sphere) drops no face that meets its proxy: the same pushes
+    as testing every face, over 24 frames of the sample with the arms raised."""
+    from musclemotion.anatomy import pose_anatomy
+    from musclemotion.skin.deform import vertex_normals
+    from musclemotion.skin.enclose import enclosure_proxies, face_pushes
+    sk, motion = sample
+    poses = forward_kinematics(sk, motion, units="m").select(slice(580, 628, 2))
+    states = layered_muscle_states(sk, poses, poses.times_s)
+    anat = pose_anatomy(sk, poses, binding.calibration)
+    x = deform_skin(binding, poses, states=states).vertices_m
+    n = vertex_normals(binding, x, only=enclosure_proxies(binding).vertices)
+    got = face_pushes(binding, poses, states, anat, x, n)
+    every = face_pushes(binding, poses, states, anat, x, n, prefilter=False)
+    assert len(every[0]) > 100                       # faces do meet their proxies here
+    key = lambda r: np.lexsort((r[1], r[0]))         # noqa: E731
+    a, b = key(got), key(every)
+    assert np.array_equal(got[0][a], every[0][b]) and np.array_equal(got[1][a], every[1][b])
+    assert np.array_equal(got[2][a], every[2][b])
 
 
 def test_enclosure_push_moves_nothing_at_bind(binding):

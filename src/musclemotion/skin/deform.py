@@ -225,11 +225,11 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     rides on it and bulges with it: :func:`musclemotion.skin.fit.muscle_correction`; needs
     ``states``, the :class:`~musclemotion.muscles.MuscleStates` of these poses, computed
     here from ``anatomy``/``poses`` when not given; skipped when the binding has no
-    anchors) -> with ``enclose`` (off by default: about 15 ms of CPU a frame, and glTF's
-    morph targets, 32 of them then, missed it by up to 15 mm; only bindings pushed out
-    over their bones and muscles, those with anchors), the skin pushed out along its
-    normals wherever a bone
-    or muscle proxy got out of it (:mod:`musclemotion.skin.enclose`) -> each limb joint
+    anchors) -> with ``enclose`` (off by default: about 20 ms of CPU a frame, beyond
+    fast's budget, and glTF plays without it; only bindings pushed out over their bones
+    and muscles, those with anchors), the skin's faces and vertices pushed out along its
+    normals wherever a bone or muscle proxy got out of it
+    (:mod:`musclemotion.skin.enclose`) -> each limb joint
     region's and then the body's volume restored towards bind: quality ``"fast"`` (with
     ``volume``, the default) by three closed-form region steps and one body step
     (:func:`musclemotion.skin.implicit.fast_volume_correction`), after an optional
