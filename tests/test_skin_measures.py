@@ -100,7 +100,7 @@ def take(sample, binding):
     "raised 120 deg: deltoid segments, scapulae, trapezius out "
     "under the humerus and clavicle skin, 34 of the 729 points out under an inverted face: "
     "the LBS shoulder sinks, it does not fold; 99.92% / 7.3 mm already at frame 1, the ASF "
-    "T-pose; 96.151% / 27.81 mm before fast's volume step; 99.670% / 10.7 mm with the "
+    "T-pose; 96.151% / 27.81 mm before fast's volume step; 99.670% / 10.0 mm with the "
     "opt-in enclose=True (frame 305: anterior deltoids under the clavicle skin, radius "
     "and ulna at the wrists; 99.508% / 12.8 mm before it pushed faces and reached the "
     "skin riding the clavicle), which costs about 20 ms of CPU a frame and glTF plays "
@@ -178,7 +178,7 @@ def enclosed_take(sample, binding, take):
 def test_enclosure_push_lets_fewer_parts_out(take, enclosed_take):
     """``enclose=True`` (fast): the worst frame of the sample has more of its bone and
     muscle vertices inside than without it, and none as far out (measured 99.066% ->
-    99.670%, 14.5 -> 10.7 mm; 99.508%, 12.8 mm while it pushed vertices alone and only
+    99.670%, 14.5 -> 10.0 mm; 99.508%, 12.8 mm while it pushed vertices alone and only
     those riding the muscle's own part; 98.97% -> 99.40%, 14.6 -> 12.8 mm before the
     sphere wrap's ease; before fast had its volume step, 96.15% -> 98.00%, 27.8 ->
     20.7 mm; the rest lie where the LBS shoulder sinks by more than a push may move
