@@ -4,8 +4,9 @@ shipped sample (960 frames, 13,380 vertices), CPU time best of N in this process
 Rows: plain LBS (the baseline, what glTF plays); LBS + normals; ``deform_skin`` fast
 (LBS + muscle correction + volume step + normals, the muscle states given, as the
 renderer has them) and the same without its volume step (``volume=False``);
-the same with the muscle states computed inside; quality "high"; a cold and a cached
-bind.  Targets: fast <= 8 ms a frame, high <= 40 ms a frame on 2 cores."""
+the same with the muscle states computed inside; with the opt-in enclosure push
+(``enclose=True``); quality "high"; a cold and a cached bind.  Targets: fast <= 8 ms
+a frame, high <= 40 ms a frame on 2 cores."""
 
 from __future__ import annotations
 
@@ -48,6 +49,8 @@ def main() -> int:
     rows.append(("fast without the volume step", t))
     t, _ = best_time(lambda: deform_skin(binding, poses), 1)
     rows.append(("fast, muscle states computed inside", t))
+    t, _ = best_time(lambda: deform_skin(binding, poses, states=states, enclose=True), 1)
+    rows.append(("fast with the enclosure push (opt-in)", t))
     sub = poses.select(slice(0, 120))
     t, _ = best_time(lambda: deform_skin(binding, sub, states=states.select(slice(0, 120)),
                                          quality="high"), 1)
