@@ -482,7 +482,7 @@ def _local(pr: EnclosureProxies, proxy: np.ndarray, x: np.ndarray, cen: np.ndarr
     ``proxy [P]`` (a sphere's frame: the world's axes about its centre).  Muscle proxies
     are taken one at a time (a hundred or so; one batched product over the frames each),
     which is several times cheaper than gathering a rotation per pair."""
-    y = np.asarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(x, dtype=np.float64)
     bone = proxy >= pr.n_muscle
     if bone.any():
         y[:, bone] -= cen[:, proxy[bone]]
@@ -500,6 +500,12 @@ def _local(pr: EnclosureProxies, proxy: np.ndarray, x: np.ndarray, cen: np.ndarr
         d = y[:, sl] - cen[:, p, None, :]
         y[:, sl] = d @ rot[:, p] if rot is not None and live[idx[0]] else d
     return y
+
+
+def _take(a: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """``a[i, j]`` for ``a [F, N, 3]`` and broadcasting index arrays ``i``, ``j``, as one
+    flat ``np.take`` (``[..., 3]``)."""
+    return np.take(a.reshape(-1, a.shape[-1]), i * a.shape[1] + j, axis=0)
 
 
 def _saturated(out: np.ndarray) -> np.ndarray:
@@ -601,8 +607,9 @@ def face_pushes(binding: Any, poses: Poses, states: Any, anatomy: Any, x: np.nda
     else:
         cone_out = empty
     prox = pr.face_proxy[qi]
-    s = semi[fi, prox] + pr.face_room[qi, None]                              # [A, 3]
-    corners = yc[fi[:, None], fc[qi]] / s[:, None, :]                        # [A, 3, 3]
+    # flat takes: several times faster than fancy indexing with two index arrays
+    s = _take(semi, fi, prox) + pr.face_room[qi, None]                       # [A, 3]
+    corners = _take(yc, fi[:, None], fc[qi]) / s[:, None, :]                 # [A, 3, 3]
     cp, bary = closest_to_origin(corners[:, 0], corners[:, 1], corners[:, 2])
     r2 = np.einsum("ai,ai->a", cp, cp)
     inside = r2 < 1.0
@@ -634,8 +641,8 @@ def _cone_face_pushes(pr: EnclosureProxies, fi: np.ndarray, qi: np.ndarray, yc: 
     prox = pr.face_proxy[qi]
     room = pr.face_room[qi]
     n_s = len(FACE_SAMPLES)
-    pts = np.einsum("sk,aki->asi", FACE_SAMPLES, yc[fi[:, None], pr.face_corner[qi]])
-    sa = np.repeat(semi[fi, prox], n_s, axis=0)
+    pts = np.einsum("sk,aki->asi", FACE_SAMPLES, _take(yc, fi[:, None], pr.face_corner[qi]))
+    sa = np.repeat(_take(semi, fi, prox), n_s, axis=0)
     ra = np.repeat(room, n_s)
     pts = pts.reshape(-1, 3)
     ones = np.ones(len(pts), dtype=bool)
