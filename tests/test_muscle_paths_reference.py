@@ -239,6 +239,9 @@ def _check(anat, rest, frames: int) -> None:
                     x = _unit(np.cross(z, ref))
                     np.testing.assert_allclose(rot, np.stack([x, np.cross(z, x), z], -1),
                                                rtol=0, atol=1e-9)
+                    # the drawn cone's tip is the insertion, however the path bends
+                    tip = st.centre[:, k] + 2.0 * st.half_length_m[:, k, None] * rot[:, :, 2]
+                    np.testing.assert_allclose(tip, path[:, -1], rtol=0, atol=1e-9)
                     checked += 1
                     continue
                 prox = m.proximal_tendon_share * st.tendon_length_m[:, k]

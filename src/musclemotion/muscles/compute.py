@@ -588,12 +588,14 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
     f = per_side[sides[0]][0]["muscles"][0]["length"].shape[0]
     k_all = len(keys)
     length = np.empty((f, k_all))
+    chord = np.empty((f, k_all))       # origin to insertion, straight (metres)
     rest_len = np.empty(k_all)
     for si, side in enumerate(sides):
         geo, rest = per_side[side]
         for g, r in zip(geo["muscles"], rest["muscles"], strict=True):
             cols = [si * n_rows + i for i in g["rows"]]
             length[:, cols] = g["length"]
+            chord[:, cols] = np.linalg.norm(g["second"] - g["first"], axis=-1)
             rest_len[cols] = r["length"][0]
     strain = length / rest_len[None, :] - 1.0
     if times_s is None:
@@ -605,7 +607,7 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
                           tuple(keys), activation)
 
     out, tendon, belly_rest = _shapes(table, comp, sides, length, rest_len, act,
-                                      np.tile(model_rest, len(sides)))
+                                      np.tile(model_rest, len(sides)), chord)
     centre = np.empty((f, k_all, 3))
     rotation = np.empty((f, k_all, 3, 3))
     tendons: dict[Key, Any] = {}
@@ -630,15 +632,17 @@ def compute_muscle_states(anatomy: Any, rest_anatomy: Any, table: MuscleTable | 
 
 
 def _shapes(table: MuscleTable, comp: _Compiled, sides: tuple[str, ...], length: np.ndarray,
-            rest_len: np.ndarray, act: np.ndarray, model_rest: np.ndarray
-            ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+            rest_len: np.ndarray, act: np.ndarray, model_rest: np.ndarray,
+            chord: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """The ``[F, K]`` size columns of every row at once (each a few whole-array operations,
     not one per muscle): ``belly_length_m``, ``tendon_length_m``, ``radius_a_m``,
     ``radius_b_m``, ``half_length_m``, ``volume_m3`` (metres, cubic metres); plus each
     row's rest tendon length and rest belly length ``[K]`` (metres).
 
     ``model_rest`` [K]: each row's path length on the model at rest; the row's size
-    factor is ``rest_len / model_rest`` (see the module docstring)."""
+    factor is ``rest_len / model_rest`` (see the module docstring).  ``chord`` [F, K]:
+    each row's straight distance from its origin to its insertion (metres), a cone's
+    drawn length."""
     rows = [(m, sg) for _ in sides for m, sg, _ in comp.rows]
     cone = np.flatnonzero([m.kind == "multi_attachment" for m, _ in rows])
     scale = rest_len / model_rest                                             # [K]
@@ -655,14 +659,19 @@ def _shapes(table: MuscleTable, comp: _Compiled, sides: tuple[str, ...], length:
     a, b, c = fusiform.semi_axes(vol[None, :], ratio, belly)
     volume = 4.0 / 3.0 * np.pi * a * b * c
     if len(cone):
+        # a cone is drawn straight from its origin to its insertion, so its length is the
+        # chord, not the path round the chest (drawn with the path's length, the serratus
+        # anterior's tips overshot their insertions by 53-71 mm, behind the back on CMU
+        # 61); its radius keeps the volume
         ell = length[:, cone]
-        rad = multi_attachment.cone_radius(vol[None, cone], ell)
+        chord = np.maximum(chord[:, cone], 1e-6)
+        rad = multi_attachment.cone_radius(vol[None, cone], chord)
         belly[:, cone] = ell
         t_len[:, cone] = 0.0
         a[:, cone] = rad
         b[:, cone] = rad
-        c[:, cone] = 0.5 * ell
-        volume[:, cone] = np.pi * rad ** 2 * ell / 3.0
+        c[:, cone] = 0.5 * chord
+        volume[:, cone] = np.pi * rad ** 2 * chord / 3.0
     out = {"belly_length_m": belly, "tendon_length_m": t_len, "radius_a_m": a,
            "radius_b_m": b, "half_length_m": c, "volume_m3": volume}
     return out, tendon, belly_rest

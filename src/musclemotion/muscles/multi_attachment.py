@@ -1,9 +1,12 @@
 """Multi-attachment muscles (the pectoralis major): cones from a broad origin that narrow
 towards one insertion, with control points between (Scheepers et al. 1997).
 
-Each segment is a cone of volume v and length ``l`` = the sum of distances between its
-consecutive attachment and control points, so its base radius is ``r = sqrt(3 v / (l pi))``
-(``v = pi r^2 l / 3`` exactly).  Orientation: z from the origin to the insertion;
+Each segment's length ``l`` (its strain, its belly length in the tables) is the sum of
+distances between its consecutive attachment and control points.  It is drawn as a
+straight cone of volume v from the origin to the insertion, of length ``d``, the chord
+between them, so its base radius is ``r = sqrt(3 v / (d pi))`` (``v = pi r^2 d / 3``
+exactly; drawn ``l`` long, a cone whose path bends round the chest overshot its
+insertion by ``l - d``, 53-71 mm for the serratus anterior's middle slip).  Orientation: z from the origin to the insertion;
 x = z x (vector from the joint the muscle crosses, the GH centre, to that joint's parent,
 the AC joint); y = z x x.  Lengths in metres.
 """
