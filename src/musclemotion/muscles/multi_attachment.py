@@ -6,9 +6,10 @@ distances between its consecutive attachment and control points.  It is drawn as
 straight cone of volume v from the origin to the insertion, of length ``d``, the chord
 between them, so its base radius is ``r = sqrt(3 v / (d pi))`` (``v = pi r^2 d / 3``
 exactly; drawn ``l`` long, a cone whose path bends round the chest overshot its
-insertion by ``l - d``, 53-71 mm for the serratus anterior's middle slip).  Orientation: z from the origin to the insertion;
-x = z x (vector from the joint the muscle crosses, the GH centre, to that joint's parent,
-the AC joint); y = z x x.  Lengths in metres.
+insertion by ``l - d``, 53-71 mm for the serratus anterior's middle slip).
+Orientation: z from the origin to the insertion; x = z x (vector from the joint the
+muscle crosses, the GH centre, to that joint's parent, the AC joint); y = z x x.
+Lengths in metres.
 """
 
 from __future__ import annotations
