@@ -441,3 +441,17 @@ def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
     print(f"CMU 05_02 skin played back: {extras}; RMS {rms:.3f} mm, max {worst:.3f} mm")
     assert extras["reweighted_vertices"] > 0 and extras["morph_clamped_vertices"] == 0
     assert rms <= 0.5 and worst <= 2.0
+
+
+def test_cmu_skin_thousand_frames_under_10_mb_and_valid(cmu_skin):
+    """Measure 12's size on a real take with skeleton, muscles and the fast skin: CMU
+    05_02's correction is far less low-rank than the sample's (127 targets); each vertex
+    keeps only the targets it needs (12.67 MB when every target was kept wherever it
+    moved a vertex by 0.1 mm)."""
+    _, out = cmu_skin
+    size = out.stat().st_size
+    report = _validate(out)
+    print(f"CMU 05_02 with the skin, 1000 frames: {size / 1e6:.2f} MB; "
+          f"{_report_summary(report)}")
+    assert size <= 10e6
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]

@@ -88,14 +88,18 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   where that matrix is ill-conditioned, the heaviest joint's rotation is used instead;
   never more than :data:`MAX_REST_CORRECTION_M`), then truncated by SVD to the smallest
   number of targets (at most ``skin_morphs``) whose largest rest-space error is within
-  :data:`MORPH_BUDGET_M`.  Targets are normalized int8 / int16 (``KHR_mesh_quantization``;
-  each scaled to a largest component of 1, its weights carrying the scale), sparse over
-  the vertices they move by more than a threshold (:func:`encode_skin_targets`: the
-  stored targets and the thinned weights track change the played rest-space skin by at
-  most :data:`SKIN_ENCODE_BUDGET_M`, measured).  Morph targets come before skinning in a
+  :data:`MORPH_BUDGET_M`; each vertex then keeps only the targets it needs to stay within
+  :data:`SKIN_VERTEX_BUDGET_M` (or what all of them leave there; :func:`_sparse_supports`,
+  over orthonormal weights).  Targets are normalized int8 / int16
+  (``KHR_mesh_quantization``; each scaled to a largest component of 1, its weights
+  carrying the scale), sparse over the vertices that keep them and where they move by
+  more than a threshold (:func:`encode_skin_targets`: the stored targets, the weights'
+  16-bit rounding and the thinned weights track change the played rest-space skin by at
+  most :data:`SKIN_ENCODE_BUDGET_M`, measured); the weights track is normalized uint16
+  (core glTF) when that fits.  Morph targets come before skinning in a
   client (as the spec orders), so it plays ``LBS(x_bind + sum_k w_k(t) T_k)``; the node's
-  ``extras`` hold the count, the measured rest-space error of the truncation and of the
-  storing, and the clamped vertices.
+  ``extras`` hold the count, the measured rest-space error (largest and RMS) of the
+  truncation and of the storing, and the clamped vertices.
 * **Materials** -- one PBR metallic-roughness material per tissue (bone ivory, muscle
   red, tendon white, stick grey, skin).
 * Normals are normalized int8 (``KHR_mesh_quantization``, declared required; 4 bytes a
@@ -175,12 +179,24 @@ EXPORT_MAX_CONDITION = 5.0
 MAX_REST_CORRECTION_M = 0.25
 #: a vertex whose correction never exceeds this (metres) is left out of the targets
 MORPH_ACTIVE_M = 1e-5
+#: each skin vertex keeps only the morph targets it needs (:func:`_sparse_supports`): its
+#: rest-space error may reach this (metres, in every frame), or what all the targets leave
+#: there when that is more (CMU 05_02, 1000 frames, fast: 3.64 MB of targets at every
+#: vertex they move by 0.1 mm or more, 0.55 MB so; high 5.73 -> 2.01 MB; the played-back
+#: RMS rises from 0.02 to about 0.2 mm, the largest error stays the truncation's)
+SKIN_VERTEX_BUDGET_M = 1.0e-3
+#: ... and the root mean square of those errors over the moving vertices and frames may
+#: reach this (metres): else the vertex budget is cut until it does
+SKIN_RMS_BUDGET_M = 0.3e-3
 #: the most (metres, rest space, any vertex in any frame) that storing the skin's targets
 #: as normalized int8 / int16 over the vertices where they matter
-#: (:func:`encode_skin_targets`) and thinning their weights track may move a played vertex
-#: on top of the SVD's truncation (:data:`MORPH_BUDGET_M`); three quarters of it go to
-#: the targets, what they leave to the weights' keys
-SKIN_ENCODE_BUDGET_M = 1.0e-4
+#: (:func:`encode_skin_targets`), rounding their weights to 16 bits and thinning their
+#: weights track may move a played vertex on top of the truncation (:data:`MORPH_BUDGET_M`,
+#: :func:`_sparse_supports`); up to three quarters of it go to the targets, what they
+#: leave to the weights (CMU 05_02, 1000 frames, fast: 0.061 mm to the targets, 0.099 mm
+#: to the 16-bit rounding, measured over every frame and vertex: 1e-4 m left the weights
+#: float32, 0.26 MB more)
+SKIN_ENCODE_BUDGET_M = 2.0e-4
 
 _FLOAT, _BYTE, _UBYTE, _SHORT, _USHORT, _UINT = 5126, 5120, 5121, 5122, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -1012,6 +1028,7 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
             extras.update(morph_targets=0, morph_max_error_mm=None)
         if enc is not None:
             extras.update(morph_targets=len(enc.targets),
+                          morph_rms_error_mm=round(1000.0 * morphs.rms_error_m, 4),
                           morph_encoding_error_mm=round(1000.0 * enc.error_m, 4))
             for target in enc.targets:
                 targets.append(g.Attributes(POSITION=_stored_target(gltf, buf, target,
@@ -1025,7 +1042,7 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
         weights=None if weights is None else [float(x) for x in weights[0]]))
     node = len(gltf.nodes) - 1
     if weights is not None:
-        add_track(node, "weights", weights,
+        add_track(node, "weights", _uint16_weights(weights) if enc.uint16 else weights,
                   None if weight_keys is None or len(weight_keys) == len(weights)
                   else weight_keys)
     return node
@@ -1094,6 +1111,7 @@ class SkinMorphs:
     weights: np.ndarray
     max_error_m: float
     clamped: int
+    rms_error_m: float = 0.0
 
     @property
     def n_targets(self) -> int:
@@ -1256,14 +1274,16 @@ def _inverse3(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_SKIN_MORPHS,
                 budget_m: float = MORPH_BUDGET_M, weights: np.ndarray | None = None,
-                starts: np.ndarray | None = None) -> SkinMorphs:
+                starts: np.ndarray | None = None, sparse: bool = True) -> SkinMorphs:
     """The skin's correction as at most ``max_morphs`` morph targets: the rest-space
     corrections (:func:`rest_corrections`) of the vertices that ever move more than
     :data:`MORPH_ACTIVE_M`, truncated by SVD to the smallest K whose largest error (over
     vertices and frames, metres) is within ``budget_m`` (or K = ``max_morphs``), found by
     bisection on K (about log2 ``max_morphs`` error evaluations).  ``weights`` /
     ``starts``: the weights the file skins with and the joints' positions
-    (:func:`rest_corrections`).  (Per
+    (:func:`rest_corrections`).  ``sparse``: each vertex then keeps only the targets it
+    needs (:func:`_sparse_supports`; the weights become orthonormal), and ``max_error_m``
+    / ``rms_error_m`` are what that leaves.  (Per
     region SVDs, targets given to the worst region first, did worse on the real skin:
     13 mm against 4.4 mm with 32 targets; its correction is correlated across the
     body.)"""
@@ -1307,7 +1327,88 @@ def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_S
     if err > budget_m and k == k_max:
         targets, weights, err = _reweighted_truncation(m, k, budget_m, targets, weights,
                                                        err)
-    return SkinMorphs(targets.reshape(k, len(active), 3), active, weights, err, clamped)
+    if sparse:
+        targets, weights, err, rms = _sparse_supports(m, weights, targets)
+    else:
+        rms = float(np.sqrt(np.mean(_residual_norms(m, weights, targets) ** 2)))
+    return SkinMorphs(targets.reshape(k, len(active), 3), active, weights, err, clamped,
+                      rms)
+
+
+def _vertex_errors(m: np.ndarray, weights: np.ndarray, coef: np.ndarray,
+                   chunk: int = 128) -> tuple[np.ndarray, np.ndarray]:
+    """``([A] largest over frames, [A] sum of squares over frames)`` of the per-vertex
+    lengths (metres) of ``m - weights @ coef`` (``m`` ``[F, 3A]``, ``weights`` ``[F, K]``,
+    ``coef`` ``[K, 3A]``), in chunks of ``chunk`` frames."""
+    n_a = m.shape[1] // 3
+    worst, squares = np.zeros(n_a), np.zeros(n_a)
+    for f0 in range(0, m.shape[0], chunk):
+        r = (m[f0:f0 + chunk] - weights[f0:f0 + chunk] @ coef).reshape(-1, n_a, 3)
+        e = np.einsum("fvi,fvi->fv", r, r)
+        worst = np.maximum(worst, np.sqrt(e.max(axis=0)))
+        squares += e.sum(axis=0)
+    return worst, squares
+
+
+def _sparse_supports(m: np.ndarray, weights: np.ndarray, targets: np.ndarray, *,
+                     budget_m: float = SKIN_VERTEX_BUDGET_M,
+                     rms_m: float = SKIN_RMS_BUDGET_M
+                     ) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The truncation ``weights @ targets`` (``[F, K]``, ``[K, 3A]``, metres) of ``m``
+    ``[F, 3A]`` with each vertex's targets cut to the few it needs: a stored target costs
+    bytes at every vertex it keeps (sparse accessors), and most vertices need far fewer
+    than K.  The weights are made orthonormal (``weights = Q R``, QR); each vertex takes
+    whichever of its coefficients on ``Q`` has the smaller largest error over the frames,
+    the truncation's own (``R targets``) or its least squares (``Q^T m``: then dropping a
+    coefficient adds exactly its square to the vertex's sum of squares), and keeps its
+    largest coefficients (by length over the three axes), the fewest, found by bisection
+    for all vertices at once, whose largest error over the frames is within ``budget_m``
+    or within what all K leave there (plus 10 um); none when its correction stays within
+    that.  Should the root mean square error over vertices and frames exceed ``rms_m``,
+    the budget is cut (by 0.7 at a time, at most six times).  Returns ``(targets with
+    zeros where dropped [K, 3A], Q [F, K], largest error, RMS error)`` (metres)."""
+    n_f, n = m.shape
+    n_a, k = n // 3, weights.shape[1]
+    q, r = np.linalg.qr(weights)
+    c_fit, c_ls = r @ targets, q.T @ m
+    e_fit, _ = _vertex_errors(m, q, c_fit)
+    e_ls, _ = _vertex_errors(m, q, c_ls)
+    use_ls = e_ls <= e_fit
+    coef = np.where(np.repeat(use_ls, 3)[None], c_ls, c_fit)                  # [K, 3A]
+    full = np.minimum(e_fit, e_ls) + 1e-5
+    energy = np.einsum("kvi,kvi->kv", coef.reshape(k, n_a, 3), coef.reshape(k, n_a, 3))
+    rank = np.empty((k, n_a), np.int64)       # each coefficient's place, largest first
+    np.put_along_axis(rank, np.argsort(-energy, axis=0),
+                      np.broadcast_to(np.arange(k)[:, None], (k, n_a)), axis=0)
+    own = np.zeros(n_a)
+    for f0 in range(0, n_f, 128):
+        own = np.maximum(own, np.linalg.norm(m[f0:f0 + 128].reshape(-1, n_a, 3),
+                                             axis=2).max(axis=0))
+
+    def kept(cols: np.ndarray, n_keep: np.ndarray) -> np.ndarray:
+        mask = np.repeat(rank[:, cols] < n_keep[None], 3, axis=1)            # [K, 3c]
+        c3 = (3 * cols[:, None] + np.arange(3)).reshape(-1)
+        return np.where(mask, coef[:, c3], 0.0), c3
+
+    for _ in range(7):
+        limit = np.maximum(budget_m, full)
+        lo, hi = np.full(n_a, -1), np.full(n_a, k)        # error(hi) within the limit
+        hi[own <= limit] = 0
+        while True:
+            todo = np.flatnonzero(hi - lo > 1)
+            if not len(todo):
+                break
+            mid = (lo[todo] + hi[todo]) // 2
+            c, c3 = kept(todo, mid)
+            ok = _vertex_errors(m[:, c3], q, c)[0] <= limit[todo]
+            hi[todo[ok]], lo[todo[~ok]] = mid[ok], mid[~ok]
+        out, _ = kept(np.arange(n_a), hi)
+        worst, squares = _vertex_errors(m, q, out)
+        rms = float(np.sqrt(squares.sum() / (n_f * n_a)))
+        if rms <= rms_m:
+            break
+        budget_m *= 0.7
+    return out, q, float(worst.max()), rms
 
 
 #: rounds of :func:`_reweighted_truncation` (each a Gram eigendecomposition; on CMU
@@ -1429,12 +1530,14 @@ class EncodedSkinMorphs:
     ``keys`` the frames the weights track keeps (LINEAR in between), and the most the
     storing moved a played vertex in rest space, ``error_m`` (metres; the targets'
     rounding and dropped vertices, measured over every frame and vertex, plus a bound
-    on the thinned weights')."""
+    on the thinned weights'); ``uint16``: the weights are written as normalized uint16
+    (``weights`` are the values they decode to)."""
 
     targets: list[StoredTarget]
     weights: np.ndarray
     keys: np.ndarray
     error_m: float
+    uint16: bool = False
 
 
 def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray, *,
@@ -1458,8 +1561,11 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
     (stored the same way, int16) whose weight is its scale in every frame; a target whose
     shifted weights would exceed 1 is written as several copies sharing them.
 
-    The weights track then keeps only the frames LINEAR playback needs to stay within the
-    rest of the budget (bounded per frame by ``sum_k |dw_k| max_v |stored_kv|``).
+    The weights are then stored as normalized uint16 (``uint16``; ``weights`` holds the
+    values they decode to) when that rounding, measured over every frame and vertex, fits
+    in what the targets leave of ``budget_m``, else float32; the weights track keeps only
+    the frames LINEAR playback needs to stay within the rest of the budget (bounded per
+    frame by ``sum_k |dw_k| max_v |stored_kv|``).
     ``times_s`` ``[F]``: the frames' times (seconds)."""
     t_all = np.asarray(morphs.targets, dtype=np.float64)                     # [K, A, 3]
     w_all = np.asarray(morphs.weights, dtype=np.float64)                     # [F, K]
@@ -1535,14 +1641,26 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
         rep = np.repeat(np.arange(len(stored)), copies)
         stored, dec, w = [stored[k] for k in rep], dec[rep], w[:, rep] / copies[rep]
     norms = np.linalg.norm(dec, axis=2).max(axis=1)                              # [K]
+    # normalized uint16 weights (2 bytes, not 4) when their rounding, measured over every
+    # frame and vertex, fits in what is left (the bound below would be far too loose)
+    w16 = _uint16_weights(w) / 65535.0
+    rounding = 0.0
+    if n_f:
+        flat = dec.reshape(len(dec), -1)
+        for f0 in range(0, n_f, 128):
+            e = ((w16[f0:f0 + 128] - w[f0:f0 + 128]) @ flat).reshape(-1, dec.shape[1], 3)
+            rounding = max(rounding, float(np.sqrt(np.einsum("fvi,fvi->fv", e, e).max())))
+    uint16 = change + rounding <= budget_m
+    if uint16:
+        w, change = w16, change + rounding
     w32 = w.astype(np.float32).astype(np.float64)
 
-    def thinning(keys: np.ndarray) -> np.ndarray:
+    def thinning(keys: np.ndarray) -> np.ndarray:  # against the stored values: w is them
         return np.abs(_lerp_keys(times_s, keys, w32) - w) @ norms
 
     keys, thin = _key_frames(n_f, thinning, max(budget_m - change, 0.0)) if n_f > 1 \
         else (np.arange(n_f), 0.0)
-    return EncodedSkinMorphs(stored, w, keys, change + thin)
+    return EncodedSkinMorphs(stored, w, keys, change + thin, uint16)
 
 
 def _area_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
