@@ -222,9 +222,11 @@ def real(sample, tmp_path_factory):
 
 
 def test_real_skin_thousand_frames_under_10_mb_and_valid(real):
-    """Measure 12's size: 7.35 MB measured (88 int8 / int16 targets: 87 and the weights'
-    offsets; 7.30 MB with 87 before the offsets; the fast skin's volume step moves 6,617
-    vertices: 11.88 MB with float32 targets, 6.70 MB before the step)."""
+    """Measure 12's size: 6.10 MB measured (88 int8 / int16 targets: 87 and the weights'
+    offsets, each vertex keeping only those it needs, 16-bit weights; 7.35 MB when every
+    target was kept wherever it moved a vertex by 0.1 mm, with float32 weights; the fast
+    skin's volume step moves 6,617 vertices: 11.88 MB with float32 targets, 6.70 MB
+    before the step)."""
     scene, out = real
     size = out.stat().st_size
     report = _validate(out)
@@ -252,13 +254,14 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
 
 
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
-    """Measured with fast's volume step (6,617 vertices move): 0.542 mm max played back
-    at these 40 frames (0.918 mm over all 1000, RMS 0.008 mm, played back independently of
-    this reader), 87 int8 / int16 targets and the offsets', rest-space truncation
-    0.99 mm, on 1000 frames of the sample's real skin, whose correction reaches
-    39.2 mm; 0.774 mm with 64 float32 targets; before the step, on the closer bind (909
-    vertices anchored), 0.400 mm (RMS 0.004 mm, 60 targets; 2.74 mm at the old cap of
-    32)."""
+    """Measured with fast's volume step (6,617 vertices move): 0.709 mm max played back
+    at these 40 frames (RMS 0.152 mm), 87 int8 / int16 targets and the offsets', each
+    vertex keeping those it needs to stay within 1 mm (rest space 1.00 mm, RMS 0.22 mm
+    over the moving vertices), on 1000 frames of the sample's real skin, whose correction
+    reaches 39.2 mm; 0.542 mm (RMS 0.008 mm) when every target was kept wherever it moved
+    a vertex by 0.1 mm; 0.774 mm with 64 float32 targets; before the step, on the closer
+    bind (909 vertices anchored), 0.400 mm (RMS 0.004 mm, 60 targets; 2.74 mm at the old
+    cap of 32)."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 
@@ -430,9 +433,11 @@ def cmu_skin(asfamc_dir, tmp_path_factory):
 
 def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
     """Every 5th frame and the frames where the armpits collapse (560-562) played back
-    within 0.5 mm RMS and 2 mm: measured RMS 0.018 mm, max 1.36 mm over all 1000 frames
-    (re-weighted export, 127 targets by reweighted truncation; 27.7 mm at the collapse
-    before the re-weighting, 3.3 mm with the plain SVD's 127 targets)."""
+    within 0.5 mm RMS and 2 mm: measured RMS 0.186 mm, max 1.31 mm at these frames, each
+    vertex keeping only the targets it needs (RMS 0.018 mm, max 1.36 mm over all 1000
+    frames when every target was kept wherever it moved a vertex by 0.1 mm; re-weighted
+    export, 127 targets by reweighted truncation; 27.7 mm at the collapse before the
+    re-weighting, 3.3 mm with the plain SVD's 127 targets)."""
     scene, out = cmu_skin
     frames = np.union1d(np.arange(0, scene.n_frames, 5), [560, 561, 562])
     played, _, f, node = play(out, replace(scene, times_s=scene.times_s[frames]))
@@ -446,8 +451,9 @@ def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
 def test_cmu_skin_thousand_frames_under_10_mb_and_valid(cmu_skin):
     """Measure 12's size on a real take with skeleton, muscles and the fast skin: CMU
     05_02's correction is far less low-rank than the sample's (127 targets); each vertex
-    keeps only the targets it needs (12.67 MB when every target was kept wherever it
-    moved a vertex by 0.1 mm)."""
+    keeps only the targets it needs: 9.32 MB measured, validator 0 errors (12.67 MB when
+    every target was kept wherever it moved a vertex by 0.1 mm, with float32 weights; the
+    muscles' animation, within 1e-5 m, is about 6.6 MB of it)."""
     _, out = cmu_skin
     size = out.stat().st_size
     report = _validate(out)
