@@ -461,3 +461,39 @@ def test_cmu_skin_thousand_frames_under_10_mb_and_valid(cmu_skin):
           f"{_report_summary(report)}")
     assert size <= 10e6
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
+
+
+@pytest.fixture(scope="module")
+def cmu_skin_high(asfamc_dir, tmp_path_factory):
+    """As :func:`cmu_skin` with ``--skin-quality high``: ``(scene, path)``."""
+    try:
+        import musclemotion.skin  # noqa: F401
+    except ImportError:
+        pytest.skip("the skin layer (musclemotion.skin) is not installed")
+    d = asfamc_dir / "cmu-via-cyrochak-CSCI-4611"
+    if not (d / "05_02.amc").is_file():
+        pytest.skip("CMU 05_02 is not in the shared data set")
+    sk = read_asf(d / "05.asf")
+    scene = build_scene(sk, read_amc(d / "05_02.amc", sk), frames=slice(0, 1000),
+                        layers=(*DEFAULT_LAYERS, "skin"), skin_quality="high")
+    out = tmp_path_factory.mktemp("cmu_skin_high") / "05_02_high.glb"
+    write_gltf(scene, out)
+    return scene, out
+
+
+@pytest.mark.xfail(strict=True, reason="measured 10.79 MB (targets 2.01 MB: 7,425 vertices "
+                   "move, most need 16-100 of the 127 targets for 1 mm; the muscles' "
+                   "animation within 1e-5 m is about 6.6 MB), played back RMS 0.178 mm, "
+                   "max 1.32 mm over every frame")
+def test_cmu_high_skin_thousand_frames_under_10_mb(cmu_skin_high):
+    """Measure 12 with ``--skin-quality high`` on CMU 05_02: played back (every 5th frame
+    and the armpits' collapse) within 0.5 mm RMS and 2 mm, and the file within 10 MB."""
+    scene, out = cmu_skin_high
+    frames = np.union1d(np.arange(0, scene.n_frames, 5), [560, 561, 562])
+    played, _, f, node = play(out, replace(scene, times_s=scene.times_s[frames]))
+    rms, worst = errors_mm(played, scene.skin.vertices_m[frames])
+    size = out.stat().st_size
+    print(f"CMU 05_02 high: {size / 1e6:.2f} MB, {f.doc.nodes[node].extras}; played back "
+          f"RMS {rms:.3f} mm, max {worst:.3f} mm")
+    assert rms <= 0.5 and worst <= 2.0
+    assert size <= 10e6
