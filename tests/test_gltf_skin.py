@@ -222,11 +222,11 @@ def real(sample, tmp_path_factory):
 
 
 def test_real_skin_thousand_frames_under_10_mb_and_valid(real):
-    """Measure 12's size: 6.10 MB measured (88 int8 / int16 targets: 87 and the weights'
-    offsets, each vertex keeping only those it needs, 16-bit weights; 7.35 MB when every
-    target was kept wherever it moved a vertex by 0.1 mm, with float32 weights; the fast
-    skin's volume step moves 6,617 vertices: 11.88 MB with float32 targets, 6.70 MB
-    before the step)."""
+    """Measure 12's size: 6.04 MB measured on the CACHE_VERSION 16 bind (81 int8 / int16
+    targets: 80 and the weights' offsets, each vertex keeping only those it needs, 16-bit
+    weights; 7.35 MB on the v14 bind when every target was kept wherever it moved a
+    vertex by 0.1 mm, with float32 weights; the fast skin's volume step moves 6,617
+    vertices: 11.88 MB with float32 targets, 6.70 MB before the step)."""
     scene, out = real
     size = out.stat().st_size
     report = _validate(out)
@@ -254,14 +254,14 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
 
 
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
-    """Measured with fast's volume step (6,617 vertices move): 0.709 mm max played back
-    at these 40 frames (RMS 0.152 mm), 87 int8 / int16 targets and the offsets', each
-    vertex keeping those it needs to stay within 1 mm (rest space 1.00 mm, RMS 0.22 mm
-    over the moving vertices), on 1000 frames of the sample's real skin, whose correction
-    reaches 39.2 mm; 0.542 mm (RMS 0.008 mm) when every target was kept wherever it moved
-    a vertex by 0.1 mm; 0.774 mm with 64 float32 targets; before the step, on the closer
-    bind (909 vertices anchored), 0.400 mm (RMS 0.004 mm, 60 targets; 2.74 mm at the old
-    cap of 32)."""
+    """Measured with fast's volume step (6,617 vertices move): 0.699 mm max played back
+    at these 40 frames (RMS 0.152 mm), 80 int8 / int16 targets and the offsets', each
+    vertex keeping those it needs to stay within 1 mm (rest space 1.01 mm, RMS 0.22 mm
+    over the moving vertices; CACHE_VERSION 16 bind), on 1000 frames of the sample's real
+    skin, whose correction reaches 39.2 mm; 0.542 mm (RMS 0.008 mm) when every target was
+    kept wherever it moved a vertex by 0.1 mm; 0.774 mm with 64 float32 targets; before
+    the step, on the closer bind (909 vertices anchored), 0.400 mm (RMS 0.004 mm, 60
+    targets; 2.74 mm at the old cap of 32)."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 
@@ -433,7 +433,7 @@ def cmu_skin(asfamc_dir, tmp_path_factory):
 
 def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
     """Every 5th frame and the frames where the armpits collapse (560-562) played back
-    within 0.5 mm RMS and 2 mm: measured RMS 0.186 mm, max 1.31 mm at these frames, each
+    within 0.5 mm RMS and 2 mm: measured RMS 0.188 mm, max 1.30 mm at these frames, each
     vertex keeping only the targets it needs (RMS 0.018 mm, max 1.36 mm over all 1000
     frames when every target was kept wherever it moved a vertex by 0.1 mm; re-weighted
     export, 127 targets by reweighted truncation; 27.7 mm at the collapse before the
@@ -451,7 +451,7 @@ def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
 def test_cmu_skin_thousand_frames_under_10_mb_and_valid(cmu_skin):
     """Measure 12's size on a real take with skeleton, muscles and the fast skin: CMU
     05_02's correction is far less low-rank than the sample's (127 targets); each vertex
-    keeps only the targets it needs: 9.32 MB measured, validator 0 errors (12.67 MB when
+    keeps only the targets it needs: 9.33 MB measured, validator 0 errors (12.67 MB when
     every target was kept wherever it moved a vertex by 0.1 mm, with float32 weights; the
     muscles' animation, within 1e-5 m, is about 6.6 MB of it)."""
     _, out = cmu_skin
@@ -483,8 +483,8 @@ def cmu_skin_high(asfamc_dir, tmp_path_factory):
 
 @pytest.mark.xfail(strict=True, reason="measured 10.79 MB (targets 2.01 MB: 7,425 vertices "
                    "move, most need 16-100 of the 127 targets for 1 mm; the muscles' "
-                   "animation within 1e-5 m is about 6.6 MB), played back RMS 0.178 mm, "
-                   "max 1.32 mm over every frame")
+                   "animation within 1e-5 m is about 6.6 MB), played back RMS 0.179 mm, "
+                   "max 1.36 mm at these frames")
 def test_cmu_high_skin_thousand_frames_under_10_mb(cmu_skin_high):
     """Measure 12 with ``--skin-quality high`` on CMU 05_02: played back (every 5th frame
     and the armpits' collapse) within 0.5 mm RMS and 2 mm, and the file within 10 MB."""
