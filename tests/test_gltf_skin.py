@@ -222,8 +222,10 @@ def real(sample, tmp_path_factory):
 
 
 def test_real_skin_thousand_frames_under_10_mb_and_valid(real):
-    """Measure 12's size: 7.35 MB measured (88 int8 / int16 targets: 87 and the weights'
-    offsets; 7.30 MB with 87 before the offsets; the fast skin's volume step moves 6,617
+    """Measure 12's size: 6.04 MB measured on the CACHE_VERSION 16 bind (81 int8 / int16
+    targets: 80 and the weights' offsets, each vertex keeping only those it needs, 16-bit
+    weights; 7.35 MB on the v14 bind when every target was kept wherever it moved a
+    vertex by 0.1 mm, with float32 weights; the fast skin's volume step moves 6,617
     vertices: 11.88 MB with float32 targets, 6.70 MB before the step)."""
     scene, out = real
     size = out.stat().st_size
@@ -252,13 +254,14 @@ def test_real_skin_plays_back_within_half_a_millimetre_rms(real):
 
 
 def test_real_skin_plays_back_within_2_mm_everywhere(real):
-    """Measured with fast's volume step (6,617 vertices move): 0.542 mm max played back
-    at these 40 frames (0.918 mm over all 1000, RMS 0.008 mm, played back independently of
-    this reader), 87 int8 / int16 targets and the offsets', rest-space truncation
-    0.99 mm, on 1000 frames of the sample's real skin, whose correction reaches
-    39.2 mm; 0.774 mm with 64 float32 targets; before the step, on the closer bind (909
-    vertices anchored), 0.400 mm (RMS 0.004 mm, 60 targets; 2.74 mm at the old cap of
-    32)."""
+    """Measured with fast's volume step (6,617 vertices move): 0.699 mm max played back
+    at these 40 frames (RMS 0.152 mm), 80 int8 / int16 targets and the offsets', each
+    vertex keeping those it needs to stay within 1 mm (rest space 1.01 mm, RMS 0.22 mm
+    over the moving vertices; CACHE_VERSION 16 bind), on 1000 frames of the sample's real
+    skin, whose correction reaches 39.2 mm; 0.542 mm (RMS 0.008 mm) when every target was
+    kept wherever it moved a vertex by 0.1 mm; 0.774 mm with 64 float32 targets; before
+    the step, on the closer bind (909 vertices anchored), 0.400 mm (RMS 0.004 mm, 60
+    targets; 2.74 mm at the old cap of 32)."""
     _, worst, _ = _real_played(real)
     assert worst <= 2.0
 
@@ -430,9 +433,11 @@ def cmu_skin(asfamc_dir, tmp_path_factory):
 
 def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
     """Every 5th frame and the frames where the armpits collapse (560-562) played back
-    within 0.5 mm RMS and 2 mm: measured RMS 0.018 mm, max 1.36 mm over all 1000 frames
-    (re-weighted export, 127 targets by reweighted truncation; 27.7 mm at the collapse
-    before the re-weighting, 3.3 mm with the plain SVD's 127 targets)."""
+    within 0.5 mm RMS and 2 mm: measured RMS 0.188 mm, max 1.30 mm at these frames, each
+    vertex keeping only the targets it needs (RMS 0.018 mm, max 1.36 mm over all 1000
+    frames when every target was kept wherever it moved a vertex by 0.1 mm; re-weighted
+    export, 127 targets by reweighted truncation; 27.7 mm at the collapse before the
+    re-weighting, 3.3 mm with the plain SVD's 127 targets)."""
     scene, out = cmu_skin
     frames = np.union1d(np.arange(0, scene.n_frames, 5), [560, 561, 562])
     played, _, f, node = play(out, replace(scene, times_s=scene.times_s[frames]))
@@ -441,3 +446,54 @@ def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
     print(f"CMU 05_02 skin played back: {extras}; RMS {rms:.3f} mm, max {worst:.3f} mm")
     assert extras["reweighted_vertices"] > 0 and extras["morph_clamped_vertices"] == 0
     assert rms <= 0.5 and worst <= 2.0
+
+
+def test_cmu_skin_thousand_frames_under_10_mb_and_valid(cmu_skin):
+    """Measure 12's size on a real take with skeleton, muscles and the fast skin: CMU
+    05_02's correction is far less low-rank than the sample's (127 targets); each vertex
+    keeps only the targets it needs: 9.33 MB measured, validator 0 errors (12.67 MB when
+    every target was kept wherever it moved a vertex by 0.1 mm, with float32 weights; the
+    muscles' animation, within 1e-5 m, is about 6.6 MB of it)."""
+    _, out = cmu_skin
+    size = out.stat().st_size
+    report = _validate(out)
+    print(f"CMU 05_02 with the skin, 1000 frames: {size / 1e6:.2f} MB; "
+          f"{_report_summary(report)}")
+    assert size <= 10e6
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
+
+
+@pytest.fixture(scope="module")
+def cmu_skin_high(asfamc_dir, tmp_path_factory):
+    """As :func:`cmu_skin` with ``--skin-quality high``: ``(scene, path)``."""
+    try:
+        import musclemotion.skin  # noqa: F401
+    except ImportError:
+        pytest.skip("the skin layer (musclemotion.skin) is not installed")
+    d = asfamc_dir / "cmu-via-cyrochak-CSCI-4611"
+    if not (d / "05_02.amc").is_file():
+        pytest.skip("CMU 05_02 is not in the shared data set")
+    sk = read_asf(d / "05.asf")
+    scene = build_scene(sk, read_amc(d / "05_02.amc", sk), frames=slice(0, 1000),
+                        layers=(*DEFAULT_LAYERS, "skin"), skin_quality="high")
+    out = tmp_path_factory.mktemp("cmu_skin_high") / "05_02_high.glb"
+    write_gltf(scene, out)
+    return scene, out
+
+
+@pytest.mark.xfail(strict=True, reason="measured 10.79 MB (targets 2.01 MB: 7,425 vertices "
+                   "move, most need 16-100 of the 127 targets for 1 mm; the muscles' "
+                   "animation within 1e-5 m is about 6.6 MB), played back RMS 0.179 mm, "
+                   "max 1.36 mm at these frames")
+def test_cmu_high_skin_thousand_frames_under_10_mb(cmu_skin_high):
+    """Measure 12 with ``--skin-quality high`` on CMU 05_02: played back (every 5th frame
+    and the armpits' collapse) within 0.5 mm RMS and 2 mm, and the file within 10 MB."""
+    scene, out = cmu_skin_high
+    frames = np.union1d(np.arange(0, scene.n_frames, 5), [560, 561, 562])
+    played, _, f, node = play(out, replace(scene, times_s=scene.times_s[frames]))
+    rms, worst = errors_mm(played, scene.skin.vertices_m[frames])
+    size = out.stat().st_size
+    print(f"CMU 05_02 high: {size / 1e6:.2f} MB, {f.doc.nodes[node].extras}; played back "
+          f"RMS {rms:.3f} mm, max {worst:.3f} mm")
+    assert rms <= 0.5 and worst <= 2.0
+    assert size <= 10e6
