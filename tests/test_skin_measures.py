@@ -75,8 +75,9 @@ def test_clearance_at_bind(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured 0.50 mm, 4 of 67024 points under 2 mm, all at the left calcaneus and toes "
-    "(CACHE_VERSION 15: the bind's deltoid, gluteal and adductor magnus bellies moved by "
+    "measured 0.50 mm, 4 of 67024 points under 2 mm, all at the left calcaneus and toes, "
+    "0.5-1.5 mm from a sheet of the sole folded in the push-out (CACHE_VERSION 15-17; 15: "
+    "the bind's deltoid, gluteal and adductor magnus bellies moved by "
     "up to 10 mm with the carried segment frames, and the push-out settled differently "
     "at the left heel, 47.6 mm pushed there against 87.0 mm on v14, which had 2.50 mm and "
     "none under 2 mm); target 2 mm"))
@@ -100,9 +101,11 @@ def take(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: worst frame 99.048% inside, 15.63 mm outside (every 8th frame of the "
-    "sample; frame 77: deltoid segments 7, 6 and 2 and trapezius 1 out under the humerus "
-    "and clavicle skin, with the carried segment frames and the CACHE_VERSION 15 bind; "
+    "measured: worst frame 99.065% inside, 16.02 mm outside (every 8th frame of the "
+    "sample; frame 76: deltoid segments 7 and 6 and trapezius 1 out under the humerus "
+    "and clavicle skin, with the carried segment frames and the CACHE_VERSION 17 bind; "
+    "99.048% / 15.63 mm on v15; deltoid and gluteal segments anchored like fusiform "
+    "bellies with the carried frames: 99.232% / 13.43 mm but 4.30x LBS's popping; "
     "99.066% / 14.53 mm at frame 75 with the seed's frames, with "
     "the humeral-head sphere wrap eased; before it 98.969% / 14.60 mm at frame 601, arms "
     "raised 120 deg: deltoid segments, scapulae, trapezius out "
@@ -570,7 +573,10 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: 05_02 96.61% inside / 36.5 mm out on the CACHE_VERSION 15 bind (96.58% / "
+    "measured on the CACHE_VERSION 17 bind with the carried segment frames: 05_02 98.09% "
+    "/ 43.9 mm (the right radius, deltoid segments 0-2, ulna under the clavicle, radius "
+    "and humerus skin), 07_05 99.19% / 19.0 mm, 135_06 98.11% / 34.1 mm; before them: "
+    "05_02 96.61% inside / 36.5 mm out on the CACHE_VERSION 15 bind (96.58% / "
     "36.3 mm on 14; its worst frame: the right radius and "
     "all eight right deltoid segments out under clavicle, humerus and forearm skin), "
     "07_05 99.11% / 18.1 mm (clavicle, deltoids, trapezius), 135_06 97.69% / 34.0 mm "
@@ -608,7 +614,10 @@ def test_enclosure_on_shared_takes(asfamc_dir):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (CACHE_VERSION 15 bind): 05 min 1.38 mm, 2 of 67024 points < 2 mm, both "
+    "measured (CACHE_VERSION 17 bind, the carried segment frames and the cones ending at "
+    "their insertions): 05 min 0.94 mm, 5 of 67024 points < 2 mm (latissimus dorsi and "
+    "triceps long in the armpits), 07 and 135 min 2.49 mm, none; on bindclear3's v15 bind "
+    "alone: 05 min 1.38 mm, 2 of 67024 points < 2 mm, both "
     "at the toes, inside overlapping toes by a toe's own wall (0.69 mm, 6, on the "
     "CACHE_VERSION 14 bind: 4 latissimus dorsi in the armpits under the A-pose arm's "
     "inner skin, pushed to the 100 mm cap or the point homed to the arm, now pulled "
