@@ -90,16 +90,21 @@ def _bone_points_d2(anat, side: str, points) -> np.ndarray:
     return best
 
 
+def _take_states(asf, amc, allow_nan: bool):
+    """A take's motion, anatomy poses and muscle states: ``(motion, anatomy, states)``."""
+    sk = read_asf(asf)
+    mo = read_amc(amc, sk, allow_nan=allow_nan)
+    poses = forward_kinematics(sk, mo, units="m")
+    anat = pose_anatomy(sk, poses)
+    return mo, anat, layered_muscle_states(sk, poses, poses.times_s, anatomy=anat)
+
+
 def excess_mm(asf, amc, allow_nan: bool = False, *, ends_only: bool = False
               ) -> tuple[float, tuple]:
     """The largest ``|d2 centre| - max |d2 p|`` over the path's bone-fixed points ``p``
     (``ends_only``: origin and insertion alone), mm scaled to 120 fps, over frames and
     segments of a take, and the segment's key."""
-    sk = read_asf(asf)
-    mo = read_amc(amc, sk, allow_nan=allow_nan)
-    poses = forward_kinematics(sk, mo, units="m")
-    anat = pose_anatomy(sk, poses)
-    st = layered_muscle_states(sk, poses, poses.times_s, anatomy=anat)
+    mo, anat, st = _take_states(asf, amc, allow_nan)
     table = load_muscle_table()
 
     def d2(x: np.ndarray) -> np.ndarray:
@@ -204,11 +209,7 @@ def frame_figures(asf, amc, allow_nan: bool = False) -> tuple[float, tuple, floa
     frames (no bone turning more than :data:`MOCAP_JUMP_DEG`), with their segments."""
     from musclemotion.geometry.primitives import unit_sphere
 
-    sk = read_asf(asf)
-    mo = read_amc(amc, sk, allow_nan=allow_nan)
-    poses = forward_kinematics(sk, mo, units="m")
-    anat = pose_anatomy(sk, poses)
-    st = layered_muscle_states(sk, poses, poses.times_s, anatomy=anat)
+    mo, anat, st = _take_states(asf, amc, allow_nan)
     table = load_muscle_table()
     steps = {k: _angles_deg(r) for k, r in anat.rotations.items()}
     calm = np.all(np.stack(list(steps.values())) <= MOCAP_JUMP_DEG, axis=0)

@@ -227,11 +227,14 @@ def test_real_skin_thousand_frames_under_10_mb_and_valid(real):
     weights; 7.35 MB on the v14 bind when every target was kept wherever it moved a
     vertex by 0.1 mm, with float32 weights; the fast skin's volume step moves 6,617
     vertices: 11.88 MB with float32 targets, 6.70 MB before the step)."""
-    scene, out = real
+    _assert_small_and_valid(real[1], "real skin, 1000 frames with skeleton and muscles")
+
+
+def _assert_small_and_valid(out, what: str) -> None:
+    """The glTF file ``out`` is at most 10 MB and the validator reports no error."""
     size = out.stat().st_size
     report = _validate(out)
-    print(f"real skin, 1000 frames with skeleton and muscles: {size / 1e6:.2f} MB; "
-          f"{_report_summary(report)}")
+    print(f"{what}: {size / 1e6:.2f} MB; {_report_summary(report)}")
     assert size <= 10e6
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
 
@@ -416,6 +419,12 @@ def cmu_skin(asfamc_dir, tmp_path_factory):
     """The first 1000 frames of CMU 05_02 (the dance: arms raised past the head, the
     humerus half a turn against the thorax, where plain LBS collapses the armpit) with
     skeleton, muscles and the real skin (fast), written to glTF: ``(scene, path)``."""
+    return _cmu_05_02_glb(asfamc_dir, tmp_path_factory, "fast")
+
+
+def _cmu_05_02_glb(asfamc_dir, tmp_path_factory, quality: str):
+    """CMU 05_02's first 1000 frames with skeleton, muscles and the skin of ``quality``,
+    written to glTF (skipped where the skin layer or the take is absent)."""
     try:
         import musclemotion.skin  # noqa: F401
     except ImportError:
@@ -425,8 +434,8 @@ def cmu_skin(asfamc_dir, tmp_path_factory):
         pytest.skip("CMU 05_02 is not in the shared data set")
     sk = read_asf(d / "05.asf")
     scene = build_scene(sk, read_amc(d / "05_02.amc", sk), frames=slice(0, 1000),
-                        layers=(*DEFAULT_LAYERS, "skin"))
-    out = tmp_path_factory.mktemp("cmu_skin") / "05_02.glb"
+                        layers=(*DEFAULT_LAYERS, "skin"), skin_quality=quality)
+    out = tmp_path_factory.mktemp(f"cmu_skin_{quality}") / f"05_02_{quality}.glb"
     write_gltf(scene, out)
     return scene, out
 
@@ -454,31 +463,13 @@ def test_cmu_skin_thousand_frames_under_10_mb_and_valid(cmu_skin):
     keeps only the targets it needs: 9.33 MB measured, validator 0 errors (12.67 MB when
     every target was kept wherever it moved a vertex by 0.1 mm, with float32 weights; the
     muscles' animation, within 1e-5 m, is about 6.6 MB of it)."""
-    _, out = cmu_skin
-    size = out.stat().st_size
-    report = _validate(out)
-    print(f"CMU 05_02 with the skin, 1000 frames: {size / 1e6:.2f} MB; "
-          f"{_report_summary(report)}")
-    assert size <= 10e6
-    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:10]
+    _assert_small_and_valid(cmu_skin[1], "CMU 05_02 with the skin, 1000 frames")
 
 
 @pytest.fixture(scope="module")
 def cmu_skin_high(asfamc_dir, tmp_path_factory):
     """As :func:`cmu_skin` with ``--skin-quality high``: ``(scene, path)``."""
-    try:
-        import musclemotion.skin  # noqa: F401
-    except ImportError:
-        pytest.skip("the skin layer (musclemotion.skin) is not installed")
-    d = asfamc_dir / "cmu-via-cyrochak-CSCI-4611"
-    if not (d / "05_02.amc").is_file():
-        pytest.skip("CMU 05_02 is not in the shared data set")
-    sk = read_asf(d / "05.asf")
-    scene = build_scene(sk, read_amc(d / "05_02.amc", sk), frames=slice(0, 1000),
-                        layers=(*DEFAULT_LAYERS, "skin"), skin_quality="high")
-    out = tmp_path_factory.mktemp("cmu_skin_high") / "05_02_high.glb"
-    write_gltf(scene, out)
-    return scene, out
+    return _cmu_05_02_glb(asfamc_dir, tmp_path_factory, "high")
 
 
 @pytest.mark.xfail(strict=True, reason="measured 10.79 MB (targets 2.01 MB: 7,425 vertices "
