@@ -10,13 +10,14 @@
 #
 # Stamp files in .venv/ remember what was installed, so a second `make test` does not
 # reinstall; editing pyproject.toml makes them stale.  PYTEST_ARGS passes extra options
-# to pytest (e.g. `make test PYTEST_ARGS="-x -k cli"`).
+# to pytest (e.g. `make test PYTEST_ARGS="-x -k cli"`; by default the 15 slowest tests are
+# listed, to keep the suite within CI's 30 minutes).
 
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= out
-PYTEST_ARGS ?=
+PYTEST_ARGS ?= --durations=15
 STAMP_ALL := $(VENV)/.stamp-all
 STAMP_DEV := $(VENV)/.stamp-dev
 # the folders ruff checks (benchmarks/ may not exist yet on a fresh clone)

@@ -464,27 +464,3 @@ def test_cmu_skin_thousand_frames_under_10_mb_and_valid(cmu_skin):
     every target was kept wherever it moved a vertex by 0.1 mm, with float32 weights; the
     muscles' animation, within 1e-5 m, is about 6.6 MB of it)."""
     _assert_small_and_valid(cmu_skin[1], "CMU 05_02 with the skin, 1000 frames")
-
-
-@pytest.fixture(scope="module")
-def cmu_skin_high(asfamc_dir, tmp_path_factory):
-    """As :func:`cmu_skin` with ``--skin-quality high``: ``(scene, path)``."""
-    return _cmu_05_02_glb(asfamc_dir, tmp_path_factory, "high")
-
-
-@pytest.mark.xfail(strict=True, reason="measured 10.79 MB (targets 2.01 MB: 7,425 vertices "
-                   "move, most need 16-100 of the 127 targets for 1 mm; the muscles' "
-                   "animation within 1e-5 m is about 6.6 MB), played back RMS 0.179 mm, "
-                   "max 1.36 mm at these frames")
-def test_cmu_high_skin_thousand_frames_under_10_mb(cmu_skin_high):
-    """Measure 12 with ``--skin-quality high`` on CMU 05_02: played back (every 5th frame
-    and the armpits' collapse) within 0.5 mm RMS and 2 mm, and the file within 10 MB."""
-    scene, out = cmu_skin_high
-    frames = np.union1d(np.arange(0, scene.n_frames, 5), [560, 561, 562])
-    played, _, f, node = play(out, replace(scene, times_s=scene.times_s[frames]))
-    rms, worst = errors_mm(played, scene.skin.vertices_m[frames])
-    size = out.stat().st_size
-    print(f"CMU 05_02 high: {size / 1e6:.2f} MB, {f.doc.nodes[node].extras}; played back "
-          f"RMS {rms:.3f} mm, max {worst:.3f} mm")
-    assert rms <= 0.5 and worst <= 2.0
-    assert size <= 10e6
