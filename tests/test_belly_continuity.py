@@ -247,7 +247,7 @@ def frame_figures(asf, amc, allow_nan: bool = False) -> tuple[float, tuple, floa
 
 
 def _seed_frames(monkeypatch) -> None:
-    """The frames before branch seedflip: the seed's y in every frame."""
+    """The frames before the carried ones: the seed's y in every frame."""
     from musclemotion.muscles import multi_belly
 
     def seed(first, second, rest_first, rest_second, sign, carrier, carrier_rest, *,

@@ -19,7 +19,7 @@ turned by 18-176 deg between two frames while its bones turned by 0.4-8 deg
 (:func:`seed_segment_frames`, kept for comparison).  Instead, :func:`segment_frames` carries
 the rest y on the muscle's inner bone (the humerus for the deltoid, the femur for the hip
 muscles: the bone the segments lie on) and turns it by the smallest rotation taking the
-segment's carried rest axis onto its current axis (:func:`carried_height_vectors`).  That is
+segment's carried rest axis onto its current axis (:func:`_carried_y`).  That is
 continuous in the pose, equal to the seed's y at rest, and singular only where a segment's
 axis points opposite to its rest direction in the inner bone's frame (the deltoid's chord
 stays within about 90 deg of it; a hip flexed far beyond anatomy comes near it).
@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wrapping import coords, cross, cross_coords, frame_columns, orthonormal_frame, unit_coords
+from .wrapping import cross, cross_coords, frame_columns, orthonormal_frame, unit_coords
 
 
 def seed_height_vectors(first: np.ndarray, second: np.ndarray,
@@ -46,7 +46,8 @@ def seed_height_vectors(first: np.ndarray, second: np.ndarray,
 def seed_segment_frames(first: np.ndarray, second: np.ndarray, sign: np.ndarray, *,
                         out: np.ndarray | None = None) -> np.ndarray:
     """``[F, S, 3, 3]`` rotations (columns x, y, z) of S segments with the seed's y in every
-    frame (the frames before branch seedflip, which flip where the seed degenerates);
+    frame (the frames used before the carried ones, which flip where the seed degenerates;
+    kept as the seed's reference);
     ``sign`` [S] (+1/-1) orients each seed y vector (see :func:`outward_signs`).
     ``out``: an array to write the frames into (e.g. a view of a larger one)."""
     own = second - first
@@ -64,8 +65,19 @@ def _carried(local: np.ndarray, carrier: np.ndarray) -> list[np.ndarray]:
 
 def _carried_y(zu: list[np.ndarray], z_rest: np.ndarray, y_rest: np.ndarray,
                carrier: np.ndarray, carrier_rest: np.ndarray) -> list[np.ndarray]:
-    """:func:`carried_height_vectors` on coordinate arrays: ``zu`` the unit axes (three
-    ``[F, S]`` arrays); returns the y vectors' three coordinates (not normalised)."""
+    """Height (y) vectors perpendicular to the segments' unit axes ``zu`` (three ``[F, S]``
+    coordinate arrays), carried from the rest pose on one bone; returns their three
+    coordinates (not normalised).
+
+    ``z_rest`` and ``y_rest`` [S, 3]: each segment's axis and height vector at rest
+    (``y_rest`` perpendicular to ``z_rest``); ``carrier`` [3, F, 3]: the images in world of
+    the bone's three unit vectors per frame (the linear part of its map to world, a scaled
+    rotation, mirrored on the left side); ``carrier_rest`` [3, 3]: the same at rest.  The
+    rest vectors ride on the bone, then the carried y is turned by the smallest rotation
+    taking the carried rest axis ``zr`` onto the current axis ``zu`` (both unit):
+    ``y = yr - (yr . zu) / (1 + zr . zu) (zr + zu)``, exactly perpendicular to ``zu``.
+    Continuous in the pose except at ``zr . zu = -1``; equal to ``y_rest`` (up to length)
+    at rest.  Directions only: lengths in any unit."""
     # the rest vectors in the bone's coordinates: M_rest x = v, the columns of M_rest the
     # images of the unit vectors
     local = np.linalg.solve(np.asarray(carrier_rest, dtype=float).T,
@@ -81,24 +93,6 @@ def _carried_y(zu: list[np.ndarray], z_rest: np.ndarray, y_rest: np.ndarray,
     return [yr[i] - k * (zr[i] + zu[i]) for i in range(3)]
 
 
-def carried_height_vectors(z: np.ndarray, z_rest: np.ndarray, y_rest: np.ndarray,
-                           carrier: np.ndarray, carrier_rest: np.ndarray) -> np.ndarray:
-    """``[F, S, 3]`` height (y) vectors perpendicular to the segments' axes ``z`` [F, S, 3],
-    carried from the rest pose on one bone.
-
-    ``z_rest`` and ``y_rest`` [S, 3]: each segment's axis and height vector at rest
-    (``y_rest`` perpendicular to ``z_rest``); ``carrier`` [3, F, 3]: the images in world of
-    the bone's three unit vectors per frame (the linear part of its map to world, a scaled
-    rotation, mirrored on the left side); ``carrier_rest`` [3, 3]: the same at rest.  The
-    rest vectors ride on the bone, then the carried y is turned by the smallest rotation
-    taking the carried rest axis ``zr`` onto the current axis ``zu`` (both unit):
-    ``y = yr - (yr . zu) / (1 + zr . zu) (zr + zu)``, exactly perpendicular to ``zu``.
-    Continuous in the pose except at ``zr . zu = -1``; equal to ``y_rest`` (up to length)
-    at rest.  Lengths in any unit (directions only)."""
-    zu = unit_coords(coords(z))
-    return np.stack(_carried_y(zu, z_rest, y_rest, carrier, carrier_rest), axis=-1)
-
-
 def segment_frames(first: np.ndarray, second: np.ndarray, rest_first: np.ndarray,
                    rest_second: np.ndarray, sign: np.ndarray, carrier: np.ndarray,
                    carrier_rest: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
@@ -106,7 +100,7 @@ def segment_frames(first: np.ndarray, second: np.ndarray, rest_first: np.ndarray
     attachment points ``first``, ``second`` [F, S, 3] (metres): z along ``second - first``,
     y the seed's y of the rest points ``rest_first``, ``rest_second`` [S, 3] oriented by
     ``sign`` [S] (:func:`outward_signs`) and carried on the inner bone (``carrier``
-    [3, F, 3], ``carrier_rest`` [3, 3]: see :func:`carried_height_vectors`); x = y x z.
+    [3, F, 3], ``carrier_rest`` [3, 3]: see :func:`_carried_y`); x = y x z.
     ``out``: an array to write the frames into (e.g. a view of a larger one).  Computed
     per coordinate on ``[F, S]`` arrays."""
     y_rest = seed_height_vectors(rest_first[None], rest_second[None])[0]

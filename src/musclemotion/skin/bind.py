@@ -341,10 +341,10 @@ def _transforms(rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
 GIRTH_MARGIN_M = 0.004
 
 #: bump when the binding's computation changes (invalidates the disk cache); 15: the
-#: multi-belly segments' frames at bind are carried from the rest pose (branch seedflip),
+#: multi-belly segments' frames at bind are carried from the rest pose,
 #: which moves the deltoid, gluteal and adductor magnus bellies the skin encloses by up to
 #: 19 mm at bind; 16: with it, buried sheets pulled back at the push cap, by a muscle's
-#: points of their own part and the mouth's and eyes' sockets (branch bindclear3); 17: the
+#: points of their own part and the mouth's and eyes' sockets; 17: the
 #: cones drawn from origin to insertion (their chord's length, not their path's)
 CACHE_VERSION = "17"
 
