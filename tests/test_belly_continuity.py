@@ -10,25 +10,26 @@ continuous.  The bound: per frame and segment, |d2 centre| - max over the path's
 points |d2 point| <= 6 mm at 120 fps (scaled by (120 / fps)^2); on the sample, every muscle
 stays below 3.5 mm (34.6 mm for deltoid 7 before the sphere ease, see below).
 
-Only the path's ends were the reference until branch bellypop: the gluteus maximus then
+Only the path's ends were the reference at first: the gluteus maximus then
 "popped" by 7.3-12.8 mm on 143_35, 55_27, 01_01 and 17_10 while it exceeded its own via
 points' second difference by at most 1.3 mm (the pelvic and femoral via points accelerate
 more than the origin and insertion in the take's fastest frames: no wrap there wraps),
 and the biceps (whose path runs over seven humeral via points) by 3.7-7.2 of its 11.6-14.6
 mm on 05_02 and 143_35.
 
-Measured on branch bellypop (mm, the largest excess and its segment); the causes:
-sphere = the humeral head wrap flips sides where the via-insertion leg passes its centre
-(belly on the path jumps, length continuous); seed = the segment frame's height axis (the
-seed's neighbour cross product) turns by 80-175 deg in a frame where the insertion comes
-into line with the neighbouring origins (path smooth, the offset belly moves).
+Measured when the bone-fixed points became the reference (mm, the largest excess and its
+segment); the causes: sphere = the humeral head wrap flips sides where the via-insertion
+leg passes its centre (belly on the path jumps, length continuous); seed = the segment
+frame's height axis (the seed's neighbour cross product) turns by 80-175 deg in a frame
+where the insertion comes into line with the neighbouring origins (path smooth, the offset
+belly moves).
 
-Branch wrapflip eases the sphere wrap (``wrapping.SPHERE_EASE``): a leg passing within half
+The sphere wrap is eased (``wrapping.SPHERE_EASE``): a leg passing within half
 the radius of the centre wraps a sphere shrunk in proportion to its distance, so the path
 passes through the head instead of flipping round it; the sample's deltoid 7 went from
 34.6 mm to below the sample's other muscles (worst then 3.5 mm, left deltoid 2).
 
-Branch seedflip carries the multi-belly segments' frames from the rest pose on the inner
+The multi-belly segments' frames are carried from the rest pose on the inner
 bone (:func:`musclemotion.muscles.multi_belly.segment_frames`) instead of taking the seed's
 neighbour cross product in every frame (which passes through zero and changes sign where
 an insertion comes into line with the neighbouring origins): the sample's worst went to
@@ -60,11 +61,12 @@ BOUND_MM = 6.0
 #: deg a bone frame may turn between two frames before the mocap counts as jumping there
 MOCAP_JUMP_DEG = 10.0
 
-#: takes whose largest excess is measured above the bound (mm, segment, cause; branch
-#: bellypop, re-measured on branches wrapflip and seedflip; mocap jump frames left out),
-#: see the module docstring for the causes.  The sphere ease (branch wrapflip) brought
+#: takes whose largest excess is measured above the bound (mm, segment, cause; measured
+#: with the path's bone-fixed points as the reference, re-measured after the sphere ease and
+#: the carried frames; mocap jump frames left out), see the module docstring for the
+#: causes.  The sphere ease brought
 #: 05_02 (13.6 mm, left deltoid 6) to 3.1 mm and 11_01 (8.8 mm, left deltoid 6) to 2.7 mm;
-#: the carried segment frames (branch seedflip) brought 05_10 (82.1 mm, left deltoid 4) to
+#: the carried segment frames brought 05_10 (82.1 mm, left deltoid 4) to
 #: 3.1, 17_10 (20.6, right deltoid 4) to 2.9, 61_09 (96.0, right deltoid 4) to 3.0, 135_06
 #: (17.8, right deltoid 4) to 4.5 and HDM bd rotateArmsBothBackward (30.0, right deltoid 7)
 #: to 4.2 mm; 05_02 went from 3.1 to 5.8 mm (right deltoid 7), 11_01 to 2.2
@@ -177,7 +179,7 @@ def test_path_ends_alone_take_kinematics_for_pops():
     assert every <= BOUND_MM, every
 
 
-# ------------------------------------------------------------ segment frames (branch seedflip)
+# ------------------------------------------------------------ segment frames (carried)
 #: deg per frame at 120 fps: how much faster a multi-belly segment's frame may turn than the
 #: fastest bone of its path in that frame
 TURN_BOUND_DEG = 6.0
@@ -185,7 +187,7 @@ TURN_BOUND_DEG = 6.0
 #: fastest bone-fixed point of its path in that frame
 JUMP_BOUND_MM = 15.0
 
-#: takes whose frame figures exceed the bounds with the carried frames (branch seedflip)
+#: takes whose frame figures exceed the bounds with the carried frames
 FRAME_XFAIL = {
     "60_08.amc": "24.6 deg and 76.0 mm (left gluteus_medius 0 frame 2938, the hip flexed "
                  "beyond anatomy: the path 5.0 cm against 12.6 at rest, the chord 158 deg "
@@ -287,7 +289,8 @@ def test_shared_segment_frames_do_not_flip(pair):
     assert jump <= JUMP_BOUND_MM, (jump, at_j)
 
 
-#: the seed's frames on the takes the flips were reported on (deg, mm; branch seedflip)
+#: the seed's frames on the takes the flips were reported on (deg, mm; measured before
+#: the frames were carried)
 SEED_FLIPS = {"05_10.amc": (142.5, 160.3), "61_09.amc": (172.8, 181.8),
               "135_06-martialArts.amc": (17.5, 20.7)}
 

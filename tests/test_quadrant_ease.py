@@ -56,10 +56,10 @@ def _sweeps(seed: int, n_sweeps: int = 60, steps: int = 4000):
     return p, q, dq, same
 
 
-#: measured largest eased length step / end step per quadrant in these sweeps (branch
-#: wrapjump): blends near a flip where the far way round is much longer than the shortest
-#: but its samples lie far from the shortest path's (the blend's length moves with the
-#: samples' distance, not with the excess length the weight is scaled by)
+#: measured largest eased length step / end step per quadrant in these sweeps (when the
+#: quadrant ease was introduced): blends near a flip where the far way round is much longer
+#: than the shortest but its samples lie far from the shortest path's (the blend's length
+#: moves with the samples' distance, not with the excess length the weight is scaled by)
 STEEP = {(0, 1): 22.3, (0, -1): 202.4, (1, 1): 804.8, (1, -1): 37.7}
 
 
