@@ -65,3 +65,33 @@ def test_grid_lines_and_fog(frames):
     near = np.median(empty[int(H * 0.9), :, :].sum(-1))
     far = np.median(empty[int(H * 0.5) + 3, :, :].sum(-1))
     assert abs(far - bg) < abs(near - bg)
+
+
+def test_shadow_texels_equal_the_blobs_summed_texel_by_texel():
+    """The separable product equals each caster's Gaussian evaluated at every texel centre
+    over its square of reach and summed (an independent, direct [T, T, K] sum)."""
+    from musclemotion.render.gl import SHADOW_MIN, shadow_reach, shadow_texels
+    rng = np.random.default_rng(3)
+    k = 31
+    c = np.column_stack([rng.uniform(-0.8, 0.8, k), rng.uniform(0.0, 1.7, k),
+                         rng.uniform(-0.5, 0.5, k), np.full(k, 0.07)]).astype(np.float32)
+    c[0, 1] = 40.0                                 # too high to cast a visible shadow
+    floor_y, t = 0.02, 64
+    rect = (-1.2, -0.9, 1 / 2.4, 1 / 1.8)
+    got = shadow_texels(c, floor_y, rect, texels=t)
+    centre = (np.arange(t) + 0.5) / t
+    x = rect[0] + centre / rect[2]
+    z = rect[1] + centre / rect[3]
+    X, Z = np.meshgrid(x, z)                       # [z, x], as the texture's rows
+    h = np.maximum(c[:, 1].astype(float) - floor_y, 0.0)
+    r = c[:, 3] + 0.25 * h
+    strength = 0.3 * np.exp(-1.8 * h)
+    reach = shadow_reach(c, floor_y)
+    dx = X[..., None] - c[:, 0]
+    dz = Z[..., None] - c[:, 2]
+    inside = (np.abs(dx) < reach) & (np.abs(dz) < reach)
+    want = (strength * np.exp(-(dx ** 2 + dz ** 2) / r ** 2) * inside).sum(-1)
+    assert got.shape == (t, t) and got.dtype == np.float32
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
+    assert want.max() > 0.2                        # the casters near the floor do show
+    assert reach[0] == 0 and strength[0] < SHADOW_MIN

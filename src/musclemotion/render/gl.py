@@ -378,39 +378,6 @@ void main() {
 }
 """
 
-#: splats one soft blob per shadow caster into the shadow texture (additive)
-_SHADOW_VS = """
-#version 330
-uniform vec4 u_shadow_rect;
-uniform float u_floor_y;
-uniform float u_min;    // SHADOW_MIN
-in vec2 in_xz;          // corner of the unit quad, -1..1
-in vec4 i_caster;       // x, y, z, radius
-out vec2 v_d;           // offset from the blob centre in units of its radius
-out float v_k;          // strength
-void main() {
-    // keep in step with shadow_reach()
-    float h = max(i_caster.y - u_floor_y, 0.0);
-    float r = i_caster.w + 0.25 * h;
-    v_k = 0.3 * exp(-1.8 * h);
-    float d = sqrt(max(log(v_k / u_min), 0.0));   // where k exp(-d^2) = SHADOW_MIN
-    vec2 p = i_caster.xz + d * r * in_xz;
-    v_d = d * in_xz;
-    vec2 st = (p - u_shadow_rect.xy) * u_shadow_rect.zw;
-    gl_Position = vec4(st * 2.0 - 1.0, 0.0, 1.0);
-}
-"""
-
-_SHADOW_FS = """
-#version 330
-in vec2 v_d;
-in float v_k;
-out vec4 f_col;
-void main() {
-    f_col = vec4(v_k * exp(-dot(v_d, v_d)), 0.0, 0.0, 1.0);
-}
-"""
-
 #: one quad per instance over a pixel rectangle (FXAA's tiles), a 4-vertex strip
 _POST_VS = """
 #version 330
@@ -528,16 +495,10 @@ class GLRenderer:
                                               fragment_shader=_FLOOR_SHADOW_FS)
         self._floor_shadow_vao = ctx.vertex_array(self._floor_shadow_prog,
                                                   [(self._floor_vbo, "2f", "in_xz")])
-        self._shadow_prog = ctx.program(vertex_shader=_SHADOW_VS, fragment_shader=_SHADOW_FS)
-        self._shadow_prog["u_min"].value = SHADOW_MIN
+        #: the contact-shadow texture, filled on the CPU each frame (:func:`shadow_texels`)
         self._shadow_tex = ctx.texture((SHADOW_TEXELS, SHADOW_TEXELS), 1, dtype="f2")
         self._shadow_tex.filter = (_linear(), _linear())
         self._shadow_tex.repeat_x = self._shadow_tex.repeat_y = False
-        self._shadow_fbo = ctx.framebuffer(color_attachments=[self._shadow_tex])
-        self._caster_buf = ctx.buffer(reserve=MAX_CASTERS * 16, dynamic=True)
-        self._shadow_vao = ctx.vertex_array(
-            self._shadow_prog, [(self._floor_vbo, "2f", "in_xz"),
-                                (self._caster_buf, "4f/i", "i_caster")])
         self._floor_shadow_prog["u_shadow"].value = 1
         for prog in (self._floor_prog, self._grid_prog):
             prog["u_floor_col"].value = tuple(FLOOR)
@@ -759,16 +720,13 @@ class GLRenderer:
         return np.ascontiguousarray(t[(t[:, 2] > t[:, 0]) & (t[:, 3] > t[:, 1])])
 
     def _draw_shadows(self, frame: FrameInput) -> tuple[float, float, float, float]:
-        """Splat the casters' blobs into the shadow texture; returns the rectangle it
-        covers on the floor as (x0, z0, 1/width, 1/depth), metres."""
-        import moderngl
-        ctx = self.ctx
+        """Fill the shadow texture with the casters' blobs (:func:`shadow_texels`); returns
+        the rectangle it covers on the floor as (x0, z0, 1/width, 1/depth), metres."""
         c = np.asarray(frame.casters, dtype=np.float32).reshape(-1, 4)
         reach = shadow_reach(c, float(frame.floor_y))
         seen = reach > 0
         c, reach = c[seen][:MAX_CASTERS], reach[seen][:MAX_CASTERS]
-        k = len(c)
-        if k:
+        if len(c):
             lo = (c[:, [0, 2]] - reach[:, None]).min(axis=0)
             hi = (c[:, [0, 2]] + reach[:, None]).max(axis=0)
         else:
@@ -777,19 +735,8 @@ class GLRenderer:
         mid = 0.5 * (lo + hi)
         x0, z0 = float(mid[0] - size[0] / 2), float(mid[1] - size[1] / 2)
         rect = (x0, z0, 1.0 / float(size[0]), 1.0 / float(size[1]))
-        self._shadow_fbo.use()
-        ctx.viewport = (0, 0, SHADOW_TEXELS, SHADOW_TEXELS)
-        self._shadow_fbo.clear(0.0, 0.0, 0.0, 1.0)
-        if k:
-            self._caster_buf.write(np.ascontiguousarray(c).tobytes())
-            sp = self._shadow_prog
-            sp["u_shadow_rect"].value = rect
-            sp["u_floor_y"].value = float(frame.floor_y)
-            ctx.disable(moderngl.DEPTH_TEST)
-            ctx.enable(moderngl.BLEND)
-            ctx.blend_func = moderngl.ONE, moderngl.ONE
-            self._shadow_vao.render(moderngl.TRIANGLE_STRIP, instances=k)
-            ctx.disable(moderngl.BLEND)
+        texels = shadow_texels(c, float(frame.floor_y), rect)
+        self._shadow_tex.write(texels.astype(np.float16).tobytes())   # the texture's half floats
         return rect
 
     def _release_meshes(self) -> None:
@@ -819,13 +766,42 @@ def shadow_reach(casters: np.ndarray, floor_y: float) -> np.ndarray:
 
     A caster at height ``h`` above the floor casts ``k exp(-|d|^2)``, ``d`` the distance
     in units of ``r = radius + h / 4`` and ``k = 0.3 exp(-1.8 h)``; it is cut where that
-    falls to :data:`SHADOW_MIN`.  (The splatting vertex shader computes the same.)"""
+    falls to :data:`SHADOW_MIN`.  (:func:`shadow_texels` computes the same.)"""
     c = np.asarray(casters, dtype=np.float64).reshape(-1, 4)
     h = np.maximum(c[:, 1] - floor_y, 0.0)
     r = c[:, 3] + 0.25 * h
     k = 0.3 * np.exp(-1.8 * h)
     d = np.sqrt(np.maximum(np.log(np.maximum(k, 1e-30) / SHADOW_MIN), 0.0))
     return np.where(r > 0, d * r, 0.0)
+
+
+def shadow_texels(casters: np.ndarray, floor_y: float,
+                  rect: tuple[float, float, float, float],
+                  texels: int = SHADOW_TEXELS) -> np.ndarray:
+    """The contact-shadow texture: ``[texels, texels]`` float32 shadow strength, rows
+    along z (row 0 at ``z0``), columns along x, sampled at the texel centres of
+    ``rect`` = (x0, z0, 1/width, 1/depth) metres on the floor.
+
+    Each caster ``[K, 4]`` (x, y, z, blob radius, metres) adds ``k exp(-|d|^2)`` as in
+    :func:`shadow_reach`, over the square of half-side ``reach`` around it (where its blob
+    has fallen to :data:`SHADOW_MIN` along the axes).  A Gaussian over a square is
+    separable, so the sum over casters is one ``[texels, K] @ [K, texels]`` product
+    (about 0.1 ms a frame; splatting the blobs as quads into a half-float texture cost
+    llvmpipe 1.1-1.3 ms a frame of CPU, and rounded the sum to half floats blob by blob)."""
+    c = np.asarray(casters, dtype=np.float32).reshape(-1, 4)
+    x0, z0, inv_w, inv_d = (float(v) for v in rect)
+    h = np.maximum(c[:, 1] - np.float32(floor_y), np.float32(0.0))
+    r = c[:, 3] + np.float32(0.25) * h
+    k = np.float32(0.3) * np.exp(np.float32(-1.8) * h)
+    d = np.sqrt(np.maximum(np.log(np.maximum(k, np.float32(1e-30)) / np.float32(SHADOW_MIN)),
+                           np.float32(0.0)))[:, None]
+    r = np.maximum(r, np.float32(1e-9))[:, None]
+    t = (np.arange(texels, dtype=np.float32) + np.float32(0.5)) / np.float32(texels)
+    ux = (np.float32(x0) + t / np.float32(inv_w) - c[:, 0:1]) / r        # [K, texels]
+    uz = (np.float32(z0) + t / np.float32(inv_d) - c[:, 2:3]) / r
+    gx = np.where(np.abs(ux) < d, np.exp(-ux * ux), np.float32(0.0))
+    gz = np.where(np.abs(uz) < d, np.exp(-uz * uz), np.float32(0.0))
+    return np.ascontiguousarray((gz.T * k) @ gx, dtype=np.float32)       # [z, x]
 
 
 def _floor_geometry() -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -167,8 +167,9 @@ class SceneFrames:
         """Per frame, ``[K, 4]`` float32 pixel rectangles (x0, y0, x1, y1; rows from the
         top) where FXAA runs: runs along a row of the :data:`AA_TILE_PX` square tiles that
         any part's box (the 8 corners of its local mesh box, moved and scaled per frame)
-        or joint touches once projected, grown by ``margin_m`` metres and 2 pixels.
-        Vectorised over frames (in chunks of ``chunk`` frames to bound memory)."""
+        or joint touches once projected, grown by ``margin_m`` metres and 2 pixels, or
+        that the drawn skin covers (:meth:`_skin_rects`).  Vectorised over frames (in
+        chunks of ``chunk`` frames to bound memory)."""
         s, o = self.scene, self.options
         n, tile = s.n_frames, AA_TILE_PX
         focal = 0.5 * o.height / np.tan(np.radians(o.fov_y_deg) / 2)
@@ -179,7 +180,7 @@ class SceneFrames:
                 v = np.asarray(p.mesh.vertices, dtype=float)
                 boxes[id(p.mesh)] = np.where(bits, v.max(axis=0), v.min(axis=0))
         corners = np.stack([boxes[id(p.mesh)] for p in self.parts]) if self.parts else None
-        skin_corners, skin_joints = self._skin_boxes(bits)
+        skin_groups = self._skin_groups()
         nx, ny = -(-o.width // tile), -(-o.height // tile)
         found = []                                      # (frame, row, first, end) of runs
         for f0 in range(0, n, chunk):
@@ -192,21 +193,16 @@ class SceneFrames:
                 t = np.stack([p.translation[sl] for p in self.parts], axis=1)
                 w = (sc[:, :, None] * corners) @ np.swapaxes(rot, -1, -2)   # R (s * c)
                 pts.append(w + t[:, :, None])                                # [f, P, 8, 3]
-            if skin_corners is not None:                       # each joint's skin box
-                rot = s.joint_rotations[sl][:, skin_joints]                  # [f, K, 3, 3]
-                w = skin_corners @ np.swapaxes(rot, -1, -2)
-                pts.append(w + s.joint_starts[sl][:, skin_joints, None])
             v = self.views[sl]
             rects = []
             for q in pts:
-                flat = q.reshape(q.shape[0], -1, 3) @ np.swapaxes(v[:, :3, :3], -1, -2)
-                cam = flat.reshape(q.shape) + v[:, None, None, :3, 3]        # one matmul
-                depth = np.maximum(-cam[..., 2], self.camera.near)
-                x = 0.5 * o.width + focal * cam[..., 0] / depth
-                y = 0.5 * o.height - focal * cam[..., 1] / depth
+                x, y, depth = self._project(q.reshape(q.shape[0], -1, 3), v, focal)
+                x, y, depth = (a.reshape(q.shape[:-1]) for a in (x, y, depth))
                 grow = (focal * margin_m / depth + 2.0).max(axis=-1)
                 rects.append(np.stack([x.min(-1) - grow, y.min(-1) - grow,
                                        x.max(-1) + grow, y.max(-1) + grow], axis=-1))
+            if skin_groups is not None:
+                rects.append(self._skin_rects(sl, skin_groups, focal))
             r = np.concatenate(rects, axis=1)                                # [f, Q, 4]
             hit = covered_tiles(r, nx, ny, tile)                             # [f, ny, nx]
             pad = np.zeros((*hit.shape[:2], 1), bool)
@@ -219,36 +215,63 @@ class SceneFrames:
         out = np.minimum(out, [o.width, o.height, o.width, o.height]).astype(np.float32)
         return np.split(out, np.cumsum(np.bincount(ff, minlength=n))[:-1])
 
-    def _skin_boxes(self, bits: np.ndarray, chunk: int = 32
-                    ) -> tuple[np.ndarray | None, np.ndarray]:
-        """The skin's vertices grouped by their heaviest joint, each group's box in that
-        joint's frame over all frames (``[K, 8, 3]`` corners, metres) and the joints'
-        indices in the scene (``[K]``), so FXAA's tiles follow the skin per joint, not
-        one box around the body.  ``(None, [])`` without a drawn skin.  In chunks of
-        ``chunk`` frames, each gathered once with its vertices sorted by joint (the same
-        products as per joint over every frame, a fraction of the memory traffic)."""
-        s, skin, b = self.scene, self.skin, self.scene.skin_binding
+    def _project(self, points: np.ndarray, views: np.ndarray, focal: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixel x, y (rows from the top) and depth (metres, at least the near plane) of
+        ``points`` ``[f, N, 3]`` (world, metres) seen through ``views`` ``[f, 4, 4]``."""
+        o = self.options
+        p = np.asarray(points, dtype=float)
+        v = np.asarray(views, dtype=float)[:, None]                         # [f, 1, 4, 4]
+        cam = [p[..., 0] * v[..., k, 0] + p[..., 1] * v[..., k, 1] + p[..., 2] * v[..., k, 2]
+               + v[..., k, 3] for k in range(3)]      # per component: no batched 3x3 matmul
+        depth = np.maximum(-cam[2], self.camera.near)
+        return (0.5 * o.width + focal * cam[0] / depth,
+                0.5 * o.height - focal * cam[1] / depth, depth)
+
+    def _skin_groups(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The drawn skin's vertices (its lighter level of detail where there is one) in
+        groups, one per joint: a vertex goes to its heaviest joint's group (for a cluster,
+        its first member's), and each group also takes every vertex of each triangle with
+        a vertex in it, so that every triangle lies inside the screen box of some group's
+        vertices.  Returns (vertex indices ``[M]`` sorted by group, each group's first
+        position in them ``[G]``), or ``None`` without a drawn skin."""
+        skin, b = self.skin, self.scene.skin_binding
         if skin is None or b is None:
-            return None, np.zeros(0, int)
-        x = skin.vertices_m
-        heavy = np.asarray(b.joints)[np.arange(x.shape[1]), np.argmax(b.weights, axis=1)]
-        joint_of = np.asarray(b.joint_index)[heavy.astype(int)]        # scene joint [V]
-        used, count = np.unique(joint_of, return_counts=True)
-        order = np.argsort(joint_of, kind="stable")      # the vertices grouped by joint
-        ends = np.cumsum(count)
-        starts = ends - count
-        lo = np.full((len(used), 3), np.inf)
-        hi = np.full((len(used), 3), -np.inf)
-        for f0 in range(0, x.shape[0], chunk):   # a chunk of frames gathered once, in cache
-            sl = slice(f0, f0 + chunk)
-            xc = np.ascontiguousarray(x[sl].transpose(0, 2, 1))[:, :, order]   # [f, 3, V]
-            rot_t = np.swapaxes(s.joint_rotations[sl], -1, -2)               # [f, J, 3, 3]
-            for g, j in enumerate(used):
-                part = xc[:, :, starts[g]:ends[g]]
-                local = rot_t[:, j] @ (part - s.joint_starts[sl, j, :, None])  # R^T (x - o)
-                lo[g] = np.minimum(lo[g], local.min(axis=(0, 2)))
-                hi[g] = np.maximum(hi[g], local.max(axis=(0, 2)))
-        return np.where(bits, hi[:, None], lo[:, None]), used.astype(int)
+            return None
+        v = skin.vertices_m.shape[1]
+        heavy = np.asarray(b.joints)[np.arange(v), np.argmax(b.weights, axis=1)]
+        group = np.asarray(b.joint_index)[heavy.astype(int)]              # scene joint [V]
+        faces = np.asarray(skin.faces)
+        if self.skin_lod is not None:
+            m = self.skin_lod.mean.tocsr()
+            group = group[m.indices[m.indptr[:-1]]]        # a cluster's first member's
+            faces = self.skin_lod.faces
+        faces = np.asarray(faces, dtype=np.int64)
+        n = int(faces.max()) + 1 if faces.size else 1
+        key = np.unique(np.tile(group[faces], (1, 3)).ravel() * n      # (group, vertex)
+                        + np.repeat(faces, 3, axis=1).ravel())
+        grp = key // n
+        return key % n, np.concatenate([[0], np.nonzero(np.diff(grp))[0] + 1])
+
+    def _skin_rects(self, sl: slice, groups: tuple[np.ndarray, np.ndarray],
+                    focal: float, grow_px: float = 3.0) -> np.ndarray:
+        """``[f, G, 4]`` pixel rectangles: per frame of ``sl``, each skin group's screen
+        box (its drawn vertices projected, see :meth:`_skin_groups`), grown by ``grow_px``
+        pixels (FXAA reads one pixel around the pixel it writes).  The triangles drawn lie
+        inside their vertices' box, so these hold every skin pixel; per frame, so they
+        follow the pose (boxes over the whole take were a quarter larger on CMU 55_27)."""
+        order, starts = groups
+        x = np.asarray(self.skin.vertices_m[sl])                              # [f, V, 3]
+        if self.skin_lod is not None:                  # the clusters, every frame at once
+            f, v = x.shape[:2]
+            flat = x.transpose(1, 0, 2).reshape(v, 3 * f)
+            x = (self.skin_lod.mean @ flat).reshape(-1, f, 3).transpose(1, 0, 2)
+        px, py, _ = self._project(x, self.views[sl], focal)    # each vertex once, then
+        px, py = px[:, order], py[:, order]                    # gathered by group
+        return np.stack([np.minimum.reduceat(px, starts, axis=1) - grow_px,
+                         np.minimum.reduceat(py, starts, axis=1) - grow_px,
+                         np.maximum.reduceat(px, starts, axis=1) + grow_px,
+                         np.maximum.reduceat(py, starts, axis=1) + grow_px], axis=-1)
 
     def frame(self, i: int) -> FrameInput:
         """The renderer input for frame index ``i``."""
