@@ -11,7 +11,10 @@ states, parts and, with the skin, its deformation), ``SceneFrames`` (instance da
 FXAA tiles), the render loop alone (no encoding) and end to end (``render_video`` after
 ``build_scene``, encoded).  Then the skin's deformation alone beside plain LBS, and a new
 ``musclemotion render`` process each way (start-up, imports, reading and the cached skin
-binding included; the first run fills the disk cache).
+binding included; the first run fills the disk cache).  After each of the last two, the
+goal line: the wall-clock fps, and the whole CPU a frame (this process's threads and
+ffmpeg's) as the fps two otherwise idle cores could reach at best, the figure that does
+not depend on how loaded the host is.
 
 ``--stages`` prints instead where the render loop's CPU goes with the skin: the loop drawn
 as it is and with one thing left out (the skin, the floor with its grid and shadow, FXAA,
@@ -45,6 +48,17 @@ def line(label: str, wall: float, n: int, cpu_ms: float, kids_ms: float = 0.0,
     ratio = f"   {wall / base:5.2f}x the time without the skin" if base else ""
     print(f"  {label:<34} {wall:7.2f} s {n / wall:6.1f} fps {cpu_ms:6.1f} ms CPU/frame"
           f"{extra}{ratio}", flush=True)
+
+
+def goal(what: str, wall: float, n: int, cpu_ms: float) -> None:
+    """The goal line: wall-clock fps, and the CPU a frame (this process's threads and
+    ffmpeg's) turned into the fps two otherwise idle cores could reach at best (the
+    work spread perfectly over both): on a loaded host the first says little, the
+    second does not depend on the load (only on how the CPU time is spent)."""
+    fps = n / wall
+    print(f"    {what}: {fps:.1f} fps wall clock (goal 30 fps {'met' if fps >= 30 else 'not met'}"
+          f" at load {os.getloadavg()[0]:.1f}); {cpu_ms:.1f} ms CPU a frame in all, at best "
+          f"{2000.0 / cpu_ms:.1f} fps on 2 idle cores", flush=True)
 
 
 def main() -> int:
@@ -102,7 +116,7 @@ def main() -> int:
         return min(runs)
 
     base = RenderOptions(width=1280, height=720, skin_opacity=0.35)
-    scenes, walls = {}, {}
+    scenes, walls, cpus = {}, {}, {}
     print("pre-build (build_scene):")
     for name, layers in (("without the skin", PLAIN), ("with the skin", SKIN)):
         wall, cpu, _ = best(lambda layers=layers: build_scene(
@@ -141,10 +155,10 @@ def main() -> int:
                 render_video(sc, os.path.join(tmp, "e2e.mp4"), 30.0, opts, quiet=True)
             wall, cpu, kids = best(e2e)
             walls["e2e", name] = wall
+            cpus["e2e", name] = cpu + kids
             line(name, wall, n, cpu, kids, base=walls.get(("e2e", "without the skin")))
-        fps = n / walls["e2e", "with the skin"]
-        print(f"    with the skin: goal 30 fps {'met' if fps >= 30 else 'not met'} "
-              f"({fps:.1f} fps)")
+        goal("with the skin, end to end in one process", walls["e2e", "with the skin"], n,
+             cpus["e2e", "with the skin"])
 
         poses = resample(forward_kinematics(skeleton, motion, units="m"), times)
         binding = bind_skin(skeleton)
@@ -171,11 +185,11 @@ def main() -> int:
                 wall, cpu, kids = best(lambda cmd=cmd: subprocess.run(
                     cmd, check=True, stdout=subprocess.DEVNULL))
                 walls["cli", name] = wall
+                cpus["cli", name] = kids
                 line(name, wall, n, 0.0, kids, base=walls.get(("cli", "without the skin")),
                      kids_name="process")
-            fps = n / walls["cli", "with the skin"]
-            print(f"    with the skin: goal 30 fps {'met' if fps >= 30 else 'not met'} "
-                  f"({fps:.1f} fps)")
+            goal("with the skin, a new musclemotion render process", walls["cli", "with the skin"],
+                 n, cpus["cli", "with the skin"])
     return 0
 
 

@@ -12,8 +12,9 @@ turns a :class:`~musclemotion.geometry.scene.Scene` into :class:`FrameInput` obj
   sky/ground ambient term (shading in linear light, gamma 2 encoding: cheap on a CPU),
   a floor with an anti-aliased grid (one-pixel lines drawn as two-pixel quads whose
   coverage falls off across them) and soft contact shadows: Gaussian blobs under
-  points such as the joints, fainter and wider with height, splatted additively into a
-  small texture each frame and multiplied onto the floor.
+  points such as the joints, fainter and wider with height, summed into a small texture
+  each frame (on the CPU: a separable product, see :func:`shadow_texels`) and multiplied
+  onto the floor.
 * Anti-aliasing: ``"fxaa"`` (a post pass, cheap, run only over the tiles that hold the
   body's edges: texture fetches are what costs on a CPU), ``"msaa"`` (4 samples), ``"none"``.
   The scene is drawn upside down (projection y negated, front faces clockwise) so that
