@@ -116,7 +116,12 @@ def test_colour_by_skin_correction_and_its_legend(scene):
     assert np.abs(with_legend[corner] - plain[corner]).max() > 60
 
 
-def test_fxaa_tiles_hold_every_skin_pixel(scene):
+@pytest.mark.parametrize("binding", [True, False], ids=["bound", "no-binding"])
+def test_fxaa_tiles_hold_every_skin_pixel(scene, binding):
+    """FXAA's tiles cover the skin, from its drawn vertices per frame (grouped by joint,
+    or as one group when the scene has no binding to group them by)."""
+    if not binding:
+        scene = replace(scene, skin_binding=None)
     for camera in ("follow", "left-arm"):
         for k in (0, 20):
             opts = dict(camera=camera, aa="none")

@@ -234,13 +234,16 @@ class SceneFrames:
         its first member's), and each group also takes every vertex of each triangle with
         a vertex in it, so that every triangle lies inside the screen box of some group's
         vertices.  Returns (vertex indices ``[M]`` sorted by group, each group's first
-        position in them ``[G]``), or ``None`` without a drawn skin."""
+        position in them ``[G]``), or ``None`` without a drawn skin.  Without its binding
+        (no weights) the skin is one group."""
         skin, b = self.skin, self.scene.skin_binding
-        if skin is None or b is None:
+        if skin is None:
             return None
         v = skin.vertices_m.shape[1]
-        heavy = np.asarray(b.joints)[np.arange(v), np.argmax(b.weights, axis=1)]
-        group = np.asarray(b.joint_index)[heavy.astype(int)]              # scene joint [V]
+        group = np.zeros(v, dtype=np.int64)
+        if b is not None:
+            heavy = np.asarray(b.joints)[np.arange(v), np.argmax(b.weights, axis=1)]
+            group = np.asarray(b.joint_index)[heavy.astype(int)]          # scene joint [V]
         faces = np.asarray(skin.faces)
         if self.skin_lod is not None:
             m = self.skin_lod.mean.tocsr()
