@@ -188,14 +188,15 @@ def vertex_normals(binding: SkinBinding, vertices: np.ndarray,
 
 
 def _enclosed(binding: SkinBinding, poses: Poses, states: Any, anatomy: Any,
-              x: np.ndarray, copy: bool) -> np.ndarray:
-    """``x [F, V, 3]`` with its vertices pushed out of the bone and muscle proxies
-    (:mod:`musclemotion.skin.enclose`) along its normals, per chunk of frames; ``copy``:
-    ``x`` is shared and may not be changed in place."""
+              x: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, normals)``: the skin ``x [F, V, 3]`` (changed in place) with its vertices
+    pushed out of the bone and muscle proxies (:mod:`musclemotion.skin.enclose`) along
+    its unit vertex normals ``normals [F, V, 3]``, per chunk of frames, and the normals
+    recomputed (in place) round the vertices that moved."""
     from .enclose import enclosure_proxies, enclosure_push, spread_push
     pr = enclosure_proxies(binding)
     if pr is None or not len(pr.vertices):
-        return x
+        return x, normals
     if states is None:
         from ..geometry.build import layered_muscle_states
         states = layered_muscle_states(binding.skeleton, poses, poses.times_s,
@@ -203,16 +204,23 @@ def _enclosed(binding: SkinBinding, poses: Poses, states: Any, anatomy: Any,
     if anatomy is None:
         from ..anatomy import pose_anatomy
         anatomy = pose_anatomy(binding.skeleton, poses, binding.calibration)
-    out = x.copy() if copy else x
+    ring = binding.info.get("_enclosure_ring")
+    if ring is None:        # the vertices whose normals a push of the proxies' may change
+        inc = _incidence(binding)
+        ring = np.unique(binding.faces[np.unique(inc[pr.vertices].indices)])
+        binding.info["_enclosure_ring"] = ring
     for a in range(0, poses.n_frames, _CHUNK):
         sl = slice(a, a + _CHUNK)
-        n_at = vertex_normals(binding, out[sl], only=pr.vertices)            # [f, U, 3]
+        n_at = np.asarray(normals[sl, pr.vertices])                         # [f, U, 3]
         anat = SimpleNamespace(origins={k: v[sl] for k, v in anatomy.origins.items()},
                                rotations={k: v[sl] for k, v in anatomy.rotations.items()})
         push = spread_push(binding, enclosure_push(binding, poses.select(sl),
-                                                   states.select(sl), anat, out[sl], n_at))
-        out[sl, pr.vertices] += (push[..., None] * n_at).astype(out.dtype)
-    return out
+                                                   states.select(sl), anat, x[sl], n_at))
+        if not push.any():
+            continue
+        x[sl, pr.vertices] += (push[..., None] * n_at).astype(x.dtype)
+        normals[sl, ring] = vertex_normals(binding, x[sl], only=ring)
+    return x, normals
 
 
 def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
@@ -264,8 +272,6 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
             base = x_lbs[:, vert] if high else lbs(binding, poses, vertices=vert)
             x = x_lbs.copy()
             x[:, vert] = base + muscle_offsets(binding, poses, states, n_at)[..., None] * n_at
-    if enclose and binding.anchors is not None:
-        x = _enclosed(binding, poses, states, anatomy, x, x is x_lbs)
     if high:
         from .implicit import joint_correction
         x = np.concatenate([joint_correction(binding, poses.select(slice(a, a + _CHUNK)),
@@ -282,6 +288,10 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
                                             out=None if x is x_lbs else x)
     else:
         normals = vertex_normals(binding, x)
+    if enclose and binding.anchors is not None:
+        if x is x_lbs:
+            x = x_lbs.copy()
+        x, normals = _enclosed(binding, poses, states, anatomy, x, normals)
     return SkinFrames(vertices_m=x.astype(np.float32, copy=False),
                       lbs_vertices_m=x_lbs.astype(np.float32, copy=False),
                       normals=normals, faces=binding.faces)
