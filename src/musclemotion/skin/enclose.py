@@ -58,7 +58,10 @@ SPHERE_RANK = 4
 #: bone meshes are covered by one sphere per cube of this side of their vertices
 BONE_VOXEL_M = 0.02
 #: a pair pushes at most this many times the vertex's depth in its proxy
-KAPPA = 2.0
+KAPPA = 6.0
+#: :data:`KAPPA` of the bone spheres
+KAPPA_BONE = 3.0
+FACE_BONES = True
 #: pushes saturate smoothly at this length, ``L tanh(s / L)``
 PUSH_SATURATION_M = 0.025
 #: max-then-mean passes that spread a frame's pushes over the skin
@@ -388,7 +391,8 @@ def _build(binding: Any) -> EnclosureProxies | None:
     # skin's edges are up to 75 mm long, the deltoid's segments a few cm across), so it
     # pushes the faces round its vertices, those whose three corners it may move
     ell = ~is_cone[p_idx] & (p_idx < n_m)
-    fp, fq = _face_pairs(binding.faces, n_v, p_idx[p_idx < n_m], v_idx[p_idx < n_m], allowed)
+    fmask = (p_idx < n_m) | FACE_BONES
+    fp, fq = _face_pairs(binding.faces, n_v, p_idx[fmask], v_idx[fmask], allowed)
     corners = binding.faces[fq].astype(np.int64)                       # [Q, 3]
     ckey, cinv = np.unique(fp[:, None] * n_v + corners, return_inverse=True)
     c_prox, c_vert = ckey // n_v, ckey % n_v
@@ -554,7 +558,7 @@ def pair_pushes(binding: Any, poses: Poses, states: Any, anatomy: Any, x: np.nda
     # never more than KAPPA times how deep the vertex is in the proxy (a ray grazing a
     # long proxy exits far away: the skin there slid along it, not into it)
     depth = ra - _inflation(ya, sa, ca, float(ra.max()) + 1e-3, DEPTH_STEPS)
-    out = np.minimum(out, KAPPA * np.maximum(depth, 0.0))
+    out = np.minimum(out, np.where(prox < n_m, KAPPA, KAPPA_BONE) * np.maximum(depth, 0.0))
     return fi, pi, _saturated(out)
 
 
@@ -623,9 +627,18 @@ def face_pushes(binding: Any, poses: Poses, states: Any, anatomy: Any, x: np.nda
     mus = prox < n_m
     if rot is not None and mus.any():
         nv[mus] = np.einsum("aji,aj->ai", rot[fi[mus], prox[mus]], nv[mus])
-    out = _exit(cp, nv / s)
+    d = nv / s
+    out = _exit(cp, d)
+    # where the nearest point is inside the face, the face's plane (at ``|cp|`` from the
+    # centre in unit-sphere space, its normal ``cp / |cp|``) must leave the sphere: moved
+    # by ``t d`` it lies at ``|cp| + t d.cp / |cp|``; the ray's exit from ``cp`` alone
+    # leaves a face tilted to ``d`` cutting the sphere
+    h = np.sqrt(r2)
+    dm = np.einsum("ai,ai->a", d, cp) / np.maximum(h, 1e-12)
+    interior = (bary > 1e-6).all(axis=1) & (dm > 1e-9)
+    out = np.where(interior, np.maximum(out, (1.0 - h) / np.where(interior, dm, 1.0)), out)
     depth = (1.0 - np.sqrt(r2)) * s.min(axis=1)
-    out = np.minimum(out, KAPPA * depth)
+    out = np.minimum(out, np.where(prox < n_m, KAPPA, KAPPA_BONE) * depth)
     return (np.concatenate([fi, cone_out[0]]), np.concatenate([qi, cone_out[1]]),
             np.concatenate([_saturated(out), cone_out[2]]))
 
