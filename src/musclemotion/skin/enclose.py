@@ -49,7 +49,7 @@ CLEARANCE_M = 0.002
 #: a proxy pushes the skin vertices of its part within this distance of it at bind
 NEAR_M = 0.14
 #: bone spheres push only the skin vertices this near them at bind
-NEAR_BONE_M = 0.03
+NEAR_BONE_M = 0.05
 #: a proxy pushes skin with at least this weight on its own part (its home joint's group)
 #: and the part that hangs it
 OWN_WEIGHT = 0.05
@@ -61,6 +61,7 @@ BONE_VOXEL_M = 0.02
 KAPPA = 6.0
 #: :data:`KAPPA` of the bone spheres
 KAPPA_BONE = 3.0
+BONE_CHILDREN = True
 FACE_BONES = True
 #: pushes saturate smoothly at this length, ``L tanh(s / L)``
 PUSH_SATURATION_M = 0.025
@@ -367,6 +368,13 @@ def _build(binding: Any) -> EnclosureProxies | None:
     par = parents[hp]
     own = gw[v_idx, group[hp]]
     own = own + np.where(par >= 0, gw[v_idx, group[np.maximum(par, 0)]], 0.0)
+    if BONE_CHILDREN:      # a bone's spheres also push the skin of the parts it hangs
+        ch = np.zeros((len(parents), len(parents)))
+        for j, pj in enumerate(parents):
+            if pj >= 0 and group[j] != group[pj]:
+                ch[group[pj], group[j]] = 1.0
+        own = own + np.where(p_idx >= n_m, np.einsum("pj,pj->p", gw[v_idx], ch[group[hp]]),
+                             0.0)
     keep &= own >= OWN_WEIGHT
     p_idx, v_idx = p_idx[keep], v_idx[keep]
     n_v = len(verts)
