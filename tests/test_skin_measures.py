@@ -111,12 +111,15 @@ def take(sample, binding):
     "raised 120 deg: deltoid segments, scapulae, trapezius out "
     "under the humerus and clavicle skin, 34 of the 729 points out under an inverted face: "
     "the LBS shoulder sinks, it does not fold; 99.92% / 7.3 mm already at frame 1, the ASF "
-    "T-pose; 96.151% / 27.81 mm before fast's volume step; 99.670% / 10.0 mm with the "
-    "opt-in enclose=True (frame 305: anterior deltoids under the clavicle skin, radius "
-    "and ulna at the wrists; 99.508% / 12.8 mm before it pushed faces and reached the "
-    "skin riding the clavicle), which costs about 20 ms of CPU a frame and glTF plays "
-    "without it; tried and left out: dual quaternions 99.06% / 27.8 mm, blended vertices kept "
-    "at their rest distance from the parent-child pivot 98.68% / 16.8 mm, deltoid and "
+    "T-pose; 96.151% / 27.81 mm before fast's volume step; 99.909% / 3.9 mm with the "
+    "opt-in enclose=True (frame 76: trapezius 1 cones, 24 points each side, under "
+    "clavicle skin their cones may not push, scapulae; it pushes last, after the volume "
+    "step, bone spheres push faces and the skin of their children, a face's plane is "
+    "pushed clear, KAPPA 6; 99.670% / 10.0 mm before, 99.508% / 12.8 mm before it "
+    "pushed faces), which costs about 11x fast's CPU a frame (53 against 4.9 ms at load "
+    "14) and glTF plays without it; tried and left out: dual quaternions 99.06% / "
+    "27.8 mm, blended vertices kept at their rest distance from the parent-child "
+    "pivot 98.68% / 16.8 mm, deltoid and "
     "gluteal segments anchored like fusiform bellies 99.27% / 13.5 mm but 4.26x LBS's "
     "popping; the right posterior deltoid's centre jumped 36 mm at frame 579, 5x any "
     "joint, as its humeral-head sphere wrap flipped side, now eased: 3.5 mm); "
@@ -188,20 +191,23 @@ def enclosed_take(sample, binding, take):
 
 def test_enclosure_push_lets_fewer_parts_out(take, enclosed_take):
     """``enclose=True`` (fast): the worst frame of the sample has more of its bone and
-    muscle vertices inside than without it, and none as far out (measured 99.066% ->
-    99.670%, 14.5 -> 10.0 mm; 99.508%, 12.8 mm while it pushed vertices alone and only
-    those riding the muscle's own part; 98.97% -> 99.40%, 14.6 -> 12.8 mm before the
-    sphere wrap's ease; before fast had its volume step, 96.15% -> 98.00%, 27.8 ->
-    20.7 mm; the rest lie where the LBS shoulder sinks by more than a push may move
-    without popping, KAPPA times the skin's depth in the proxy, saturating at 25 mm)."""
+    muscle vertices inside than without it, and none as far out (measured 99.065% ->
+    99.909%, 16.0 -> 3.9 mm with the push after the volume step, bone faces and planes
+    pushed clear; 99.066% -> 99.670%, 14.5 -> 10.0 mm before them; 99.508%, 12.8 mm
+    while it pushed vertices alone and only those riding the muscle's own part; 98.97%
+    -> 99.40%, 14.6 -> 12.8 mm before the sphere wrap's ease; before fast had its volume
+    step, 96.15% -> 98.00%, 27.8 -> 20.7 mm; the rest: the trapezius cones under
+    clavicle skin they may not push, and where the LBS shoulder sinks by more than a push
+    may move without popping, KAPPA times the skin's depth in the proxy, saturating at
+    25 mm)."""
     scene, plain = take
     before = worst_enclosure(scene, plain)
     after = worst_enclosure(scene, enclosed_take)
     print(f"\nmeasure 2 per frame, enclose=True: worst frame {100 * after[0]:.3f}% inside, "
           f"farthest outside {after[1]:.2f} mm (without: {100 * before[0]:.3f}%, "
           f"{before[1]:.2f} mm)")
-    assert after[0] >= before[0] + 0.003
-    assert after[1] < before[1] - 1.0
+    assert after[0] >= before[0] + 0.003 and after[0] >= 0.9985
+    assert after[1] < before[1] - 1.0 and after[1] <= 6.0
 
 
 def test_enclosure_face_prefilter_drops_no_face(binding, sample):

@@ -233,18 +233,20 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     rides on it and bulges with it: :func:`musclemotion.skin.fit.muscle_correction`; needs
     ``states``, the :class:`~musclemotion.muscles.MuscleStates` of these poses, computed
     here from ``anatomy``/``poses`` when not given; skipped when the binding has no
-    anchors) -> with ``enclose`` (off by default: about 20 ms of CPU a frame, beyond
-    fast's budget, and glTF plays without it; only bindings pushed out over their bones
-    and muscles, those with anchors), the skin's faces and vertices pushed out along its
-    normals wherever a bone or muscle proxy got out of it
-    (:mod:`musclemotion.skin.enclose`) -> each limb joint
+    anchors) -> each limb joint
     region's and then the body's volume restored towards bind: quality ``"fast"`` (with
     ``volume``, the default) by three closed-form region steps and one body step
     (:func:`musclemotion.skin.implicit.fast_volume_correction`), after an optional
     relaxation of the blended skin (:func:`musclemotion.skin.crease.fast_relaxation`,
     off by default: :data:`musclemotion.skin.crease.FAST_RELAX_ITERS`),
     ``"high"`` with relaxations and smoothed directions
-    (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.  ``volume=False``
+    (:func:`musclemotion.skin.implicit.joint_correction`) -> normals -> with ``enclose``
+    (off by default: several times fast's CPU a frame, beyond its budget, and glTF plays
+    without it; only bindings pushed out over their bones and muscles, those with
+    anchors), last, the skin's faces and vertices pushed out along its normals wherever
+    a bone or muscle proxy got out of it (:mod:`musclemotion.skin.enclose`; after the
+    volume step, which would pull them back in), and the normals recomputed round the
+    proxies' vertices.  ``volume=False``
     skips fast's relaxation and volume step (plain LBS plus the muscle correction).
     """
     if quality not in QUALITIES:

@@ -15,24 +15,30 @@ pushed out of simple proxies riding the parts:
 
 At bind (built once per binding and kept on it, :func:`enclosure_proxies`) each proxy
 takes the skin vertices of its own part of the body and of the part that part hangs
-from (:func:`~musclemotion.skin.fit.reach_mask`, :data:`OWN_WEIGHT`) within
-:data:`NEAR_M` of it: the skin that sinks onto a deltoid segment as the arm rises lay up
-to 12 cm from it at bind and rides the clavicle.  Each pair gets its room: the
+from (:func:`~musclemotion.skin.fit.reach_mask`, :data:`OWN_WEIGHT`; a bone's spheres
+also those of the parts its bone hangs, :data:`BONE_CHILDREN`: the wrist's faces,
+stretched from 25 to 120 mm between forearm and hand corners, cross the radius and
+ulna) within :data:`NEAR_M` (bones :data:`NEAR_BONE_M`) of it: the skin that sinks onto
+a deltoid segment as the arm rises lay up to 12 cm from it at bind and rides the
+clavicle.  Each pair gets its room: the
 inflation ``delta`` of the proxy's semi-axes that puts the bind skin on its surface,
 capped at :data:`CLEARANCE_M` (so the bind skin is never moved).  Per frame skin inside
 its proxy inflated by its room moves out along its normal to the inflated surface
 (closed form: the ray's exit from an ellipsoid), the largest push of its proxies; the
-push is continuous in the pose (zero on the surface) and at most :data:`KAPPA` times
-how deep the skin is, so nothing pops.
+push is continuous in the pose (zero on the surface) and at most :data:`KAPPA` (bones
+:data:`KAPPA_BONE`) times how deep the skin is, so nothing pops.
 
-Muscles push faces, not vertices (:func:`face_pushes`): the skin's edges are up to
-75 mm long, a deltoid segment a few cm across, so a belly pokes through a face whose
-corners all lie outside it.  An ellipsoid tests the face's point nearest its centre in
-its unit-sphere space (exact: an affine map keeps a triangle a triangle), a cone the
-face's centroid and edge midpoints; the face's three corners take the push.  Bone
-spheres push their vertices (:func:`pair_pushes`; their faces were 250k pairs and
-30 times the cost).  Vectorised over pairs and frames (muscle proxies are transformed
-one at a time, a hundred or so batched products).
+Faces are pushed, not only vertices (:func:`face_pushes`): the skin's edges are up to
+75 mm long (120 mm at a bent wrist), a deltoid segment a few cm across, so a belly or a
+bone pokes through a face whose corners all lie outside it.  An ellipsoid or a sphere
+tests the face's point nearest its centre in its unit-sphere space (exact: an affine
+map keeps a triangle a triangle) and, where that point is inside the face, pushes the
+face's plane clear of it; a cone tests the face's centroid and edge midpoints; the
+face's three corners take the push.  Bone spheres push their vertices too
+(:func:`pair_pushes`).  Vectorised over pairs and frames (muscle proxies are
+transformed one at a time, a hundred or so batched products).  :func:`deform_skin
+<musclemotion.skin.deform.deform_skin>` pushes last, after the volume step, so that
+step does not pull the pushed skin back in.
 """
 
 from __future__ import annotations
@@ -48,7 +54,7 @@ from ..kinematics.poses import Poses
 CLEARANCE_M = 0.002
 #: a proxy pushes the skin vertices of its part within this distance of it at bind
 NEAR_M = 0.14
-#: bone spheres push only the skin vertices this near them at bind
+#: bone spheres push only the skin vertices and faces this near them at bind
 NEAR_BONE_M = 0.05
 #: a proxy pushes skin with at least this weight on its own part (its home joint's group)
 #: and the part that hangs it
@@ -57,12 +63,14 @@ OWN_WEIGHT = 0.05
 SPHERE_RANK = 4
 #: bone meshes are covered by one sphere per cube of this side of their vertices
 BONE_VOXEL_M = 0.02
-#: a pair pushes at most this many times the vertex's depth in its proxy
+#: a pair pushes at most this many times the vertex's depth in its proxy (2 left the
+#: anterior deltoids out under the clavicle skin)
 KAPPA = 6.0
 #: :data:`KAPPA` of the bone spheres
+#: :data:`KAPPA` of the bone spheres (6 let the stretched wrist faces pop, 3.7x LBS)
 KAPPA_BONE = 3.0
+#: a bone's spheres push the skin of the parts its bone hangs too (its children)
 BONE_CHILDREN = True
-FACE_BONES = True
 #: pushes saturate smoothly at this length, ``L tanh(s / L)``
 PUSH_SATURATION_M = 0.025
 #: max-then-mean passes that spread a frame's pushes over the skin
@@ -397,10 +405,10 @@ def _build(binding: Any) -> EnclosureProxies | None:
     p_idx, v_idx, delta = p_idx[keep], v_idx[keep], delta[keep]
     # ---- faces: an ellipsoid or a sphere meets the skin between its vertices too (the
     # skin's edges are up to 75 mm long, the deltoid's segments a few cm across), so it
-    # pushes the faces round its vertices, those whose three corners it may move
+    # pushes the faces round its vertices, those whose three corners it may move (bone
+    # spheres too: the wrist's faces stretch to 120 mm across the radius and ulna)
     ell = ~is_cone[p_idx] & (p_idx < n_m)
-    fmask = (p_idx < n_m) | FACE_BONES
-    fp, fq = _face_pairs(binding.faces, n_v, p_idx[fmask], v_idx[fmask], allowed)
+    fp, fq = _face_pairs(binding.faces, n_v, p_idx, v_idx, allowed)
     corners = binding.faces[fq].astype(np.int64)                       # [Q, 3]
     ckey, cinv = np.unique(fp[:, None] * n_v + corners, return_inverse=True)
     c_prox, c_vert = ckey // n_v, ckey % n_v
