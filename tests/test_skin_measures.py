@@ -588,7 +588,9 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
     "07_05 99.11% / 18.1 mm (clavicle, deltoids, trapezius), 135_06 97.69% / 34.0 mm "
     "(tensor fasciae latae, deltoids, clavicle) (96.52 / 99.11 / 97.60% before the sphere "
     "wrap's ease; 96.57 / 99.11 / 97.62% on the skin bind before CACHE_VERSION 14; 93.50 "
-    "/ 99.15 / 95.94% before fast's volume step); target >= 99.9%, <= 2 mm"))
+    "/ 99.15 / 95.94% before fast's volume step); with the opt-in enclose=True (every "
+    "n//40-th frame, benchmarks/measure_enclosure.py): 05_02 99.73% / 19.7 mm, 07_05 "
+    "99.84% / 13.5 mm, 135_06 99.74% / 20.8 mm; target >= 99.9%, <= 2 mm"))
 def test_enclosure_on_shared_takes(asfamc_dir):
     pairs = _shared_takes(asfamc_dir, limit=3)
     if not pairs:
