@@ -301,3 +301,45 @@ def test_side_push_goes_round_one_side():
     assert deepest(side) > 0.095                 # the polyline stays within 5 mm of outside
     radial = control_points(o, q, 9, centre, axes, radii, "radial")[0]
     assert deepest(radial) < 0.05                # radial pushing cuts through the middle
+
+
+def _states_at(sk, poses):
+    from musclemotion.anatomy import anatomical_rest_pose, calibrate, pose_anatomy
+    cal = calibrate(sk)
+    return compute_muscle_states(pose_anatomy(sk, poses, cal), anatomical_rest_pose(sk, cal),
+                                 None, fps=poses.fps, times_s=poses.times_s,
+                                 frame_numbers=poses.frame_numbers)
+
+
+def test_cones_no_wider_than_long_and_only_the_shortened_bounded():
+    """A cone's base radius is at most half its length
+    (:data:`~musclemotion.muscles.multi_attachment.MAX_RADIUS_PER_LENGTH`).  At the ASF
+    rest pose no cone is at that bound (its volume is the one it keeps in every pose); at
+    the skin's A-pose bind, whose clavicles turn the scapulae down, the serratus
+    anterior's superior slip is shortened and drawn at the bound, with that smaller
+    cone's volume; the other cones keep theirs."""
+    from musclemotion.kinematics import rest_pose
+    from musclemotion.skin.bind import bind_pose
+
+    sk = read_asf(sample_paths()[0])
+    rest = _states_at(sk, rest_pose(sk, units="m"))
+    bind = _states_at(sk, bind_pose(sk)[0])
+    cone = np.flatnonzero([k == "multi_attachment" for k in rest.kinds])
+    for st in (rest, bind):
+        r, ell = st.radius_a_m[0, cone], 2.0 * st.half_length_m[0, cone]
+        assert np.all(r <= 0.5 * ell * (1 + 1e-12))
+        np.testing.assert_allclose(st.volume_m3[0, cone], np.pi * r ** 2 * ell / 3, rtol=1e-12)
+    # at rest: the uncapped cone of its volume (v = pi r^2 l / 3 with r < l / 2)
+    assert np.all(rest.radius_a_m[0, cone] < 0.5 * 2.0 * rest.half_length_m[0, cone])
+    capped = []
+    for side in ("right", "left"):
+        k = rest.row(side, "serratus_anterior", 0)
+        assert bind.half_length_m[0, k] < 0.8 * rest.half_length_m[0, k]
+        assert bind.radius_a_m[0, k] == pytest.approx(bind.half_length_m[0, k], rel=1e-12)
+        assert bind.volume_m3[0, k] < 0.5 * rest.volume_m3[0, k]
+        capped.append(k)
+    # (the sample: 61 % of its rest chord, 23 % of its volume); every other cone keeps its
+    # volume and stays narrower (r / l at most 0.27)
+    others = np.setdiff1d(cone, capped)
+    assert np.all(bind.radius_a_m[0, others] < 0.3 * 2.0 * bind.half_length_m[0, others])
+    np.testing.assert_allclose(bind.volume_m3[0, others], rest.volume_m3[0, others], rtol=1e-9)

@@ -662,7 +662,8 @@ def _shapes(table: MuscleTable, comp: _Compiled, sides: tuple[str, ...], length:
         # a cone is drawn straight from its origin to its insertion, so its length is the
         # chord, not the path round the chest (drawn with the path's length, the serratus
         # anterior's tips overshot their insertions by 53-71 mm, behind the back on CMU
-        # 61); its radius keeps the volume
+        # 61); its radius keeps the volume, up to half its length
+        # (:data:`~.multi_attachment.MAX_RADIUS_PER_LENGTH`)
         ell = length[:, cone]
         chord = np.maximum(chord[:, cone], 1e-6)
         rad = multi_attachment.cone_radius(vol[None, cone], chord)

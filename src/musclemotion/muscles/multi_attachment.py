@@ -6,7 +6,8 @@ distances between its consecutive attachment and control points.  It is drawn as
 straight cone of volume v from the origin to the insertion, of length ``d``, the chord
 between them, so its base radius is ``r = sqrt(3 v / (d pi))`` (``v = pi r^2 d / 3``
 exactly; drawn ``l`` long, a cone whose path bends round the chest overshot its
-insertion by ``l - d``, 53-71 mm for the serratus anterior's middle slip).
+insertion by ``l - d``, 53-71 mm for the serratus anterior's middle slip), but never
+more than ``d / 2`` (:data:`MAX_RADIUS_PER_LENGTH`; then ``v`` is that smaller cone's).
 Orientation: z from the origin to the insertion; x = z x (vector from the joint the
 muscle crosses, the GH centre, to that joint's parent, the AC joint); y = z x x.
 Lengths in metres.
@@ -18,10 +19,22 @@ import numpy as np
 
 from .wrapping import coords, cross_coords, frame_columns, push_out_of_ellipsoid, unit_coords
 
+#: a cone's base radius is at most this times its length (its base no wider than it is
+#: long), its volume then less than its own.  Every cone is within it at rest (the
+#: serratus anterior's superior slip, the stubbiest, at 0.49), but the A-pose bind turns
+#: the clavicle, and the scapula riding on it, 34-47 deg down from the CMU rest pose and
+#: shortens that slip to 36-72 % of its rest chord: keeping its volume it widened to a
+#: disc 84-130 mm across (r = 0.8-2.3 chords), out through the skin of the neck and the
+#: shoulder on CMU subjects 02 and 60 (6.9 mm) and within 0.2-1.0 mm of it on 61 and 90
+MAX_RADIUS_PER_LENGTH = 0.5
+
 
 def cone_radius(volume_m3: np.ndarray, length_m: np.ndarray) -> np.ndarray:
-    """Base radius (m) of a cone of volume ``volume_m3`` and length ``length_m``."""
-    return np.sqrt(3.0 * np.asarray(volume_m3) / (np.asarray(length_m) * np.pi))
+    """Base radius (m) of a cone of volume ``volume_m3`` and length ``length_m``, at most
+    :data:`MAX_RADIUS_PER_LENGTH` times the length."""
+    length = np.asarray(length_m)
+    return np.minimum(np.sqrt(3.0 * np.asarray(volume_m3) / (length * np.pi)),
+                      MAX_RADIUS_PER_LENGTH * length)
 
 
 def cone_frames(origin: np.ndarray, insertion: np.ndarray, joint: np.ndarray,

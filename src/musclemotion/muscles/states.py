@@ -16,7 +16,8 @@ Shapes per ``kinds[k]``:
 * ``"multi_attachment"`` (pectoralis major segments): a cone whose base (radius
   ``radius_a_m == radius_b_m``) is centred at ``centre[:, k]`` (the origin on the thorax) and
   which narrows along z towards the humerus; its length is ``l = 2 * half_length_m`` (the
-  polyline length through the control points), ``volume_m3 = pi r^2 l / 3`` exactly.
+  chord from its origin to its insertion), ``volume_m3 = pi r^2 l / 3`` exactly (r at most
+  l / 2: :data:`~.multi_attachment.MAX_RADIUS_PER_LENGTH`).
 """
 
 from __future__ import annotations
@@ -100,7 +101,8 @@ class MuscleStates:
         radius_a_m: ``[F, K]`` height semi-axis a (cones: base radius).
         radius_b_m: ``[F, K]`` width semi-axis b (cones: base radius).
         half_length_m: ``[F, K]`` c = belly length / 2 (cones: l / 2).
-        volume_m3: ``[F, K]`` volume (constant over frames by construction).
+        volume_m3: ``[F, K]`` volume (constant over frames by construction, but while a
+            cone is at its width bound, :data:`~.multi_attachment.MAX_RADIUS_PER_LENGTH`).
         activation: ``[F, K]`` in [0, 1].
         centre: ``[F, K, 3]`` world metres: belly centre (cones: base centre).
         rotation: ``[F, K, 3, 3]`` columns x (width), y (height, outward), z (along the
