@@ -451,3 +451,50 @@ def test_surface_depth_fine_finds_a_long_face_far_from_its_vertices():
     assert np.all(np.abs(coarse) > brute + 0.003)            # the vertices' faces miss it
     np.testing.assert_allclose(np.abs(fine), brute, atol=1e-9)
     assert np.all(face == len(f) - 1)
+
+
+def _thin_prism(half_angle_deg: float = 10.0, height: float = 0.05, n_z: int = 6):
+    """A closed, outward-wound prism along z whose cross-section is an isosceles triangle
+    with a sharp apex (edge along z at x = 0, y = ``height``), its sides split along z."""
+    h = height * np.tan(np.radians(half_angle_deg))
+    sec = np.array([[-h, 0.0], [h, 0.0], [0.0, height]])
+    zs = np.linspace(-0.05, 0.05, n_z + 1)
+    v = np.array([[x, y, z] for z in zs for x, y in sec])
+    f = []
+    for i in range(n_z):
+        for a in range(3):
+            b = (a + 1) % 3
+            p0, p1, q0, q1 = 3 * i + a, 3 * i + b, 3 * (i + 1) + a, 3 * (i + 1) + b
+            f += [[p0, q0, p1], [p1, q0, q1]]
+    f += [[0, 2, 1], [3 * n_z, 3 * n_z + 1, 3 * n_z + 2]]
+    f = np.array(f, dtype=np.int64)
+    from musclemotion.geometry.bones import winding_numbers
+    from musclemotion.geometry.scene import Mesh
+    if winding_numbers(np.array([[0.0, 0.01, 0.0]]), Mesh(vertices=v, faces=f,
+                                                          normals=np.zeros_like(v)))[0] < 0:
+        f = f[:, ::-1].copy()
+    return v, f
+
+
+def test_surface_depth_pseudo_normal_gives_the_side_at_a_sharp_edge():
+    """Beyond a thin wedge's sharp edge the nearest point is on the edge, shared by its
+    two faces, and a point there may lie behind the plane of the one taken as nearest:
+    ``pseudo`` flags exactly the points whose side by the pseudo-normal differs, so the
+    sign flipped there matches the winding number (computed independently) everywhere,
+    where the face's plane alone is wrong for some."""
+    from musclemotion.geometry.bones import winding_numbers
+    from musclemotion.geometry.scene import Mesh
+    from musclemotion.skin.fit import surface_depth, vertex_faces
+    v, f = _thin_prism()
+    rng = np.random.default_rng(3)
+    # round the apex edge (x = 0, y = 0.05), 0.5-4 mm from it, at every angle
+    th = rng.uniform(0.0, 2 * np.pi, 400)
+    r = rng.uniform(0.0005, 0.004, 400)
+    p = np.stack([r * np.cos(th), 0.05 + r * np.sin(th), rng.uniform(-0.04, 0.04, 400)], 1)
+    depth, _, flip = surface_depth(p, v, f, vertex_faces(f, len(v)), k=16, pseudo=True)
+    w = winding_numbers(p, Mesh(vertices=v, faces=f, normals=np.zeros_like(v)))
+    inside = w > 0.5
+    assert 10 < inside.sum() < 100                         # the wedge is 20 deg wide
+    plane = depth >= 0
+    assert np.count_nonzero(plane != inside) > 0             # the plane alone: wrong here
+    np.testing.assert_array_equal(plane != flip, inside)

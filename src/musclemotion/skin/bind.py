@@ -345,8 +345,10 @@ GIRTH_MARGIN_M = 0.004
 #: which moves the deltoid, gluteal and adductor magnus bellies the skin encloses by up to
 #: 19 mm at bind; 16: with it, buried sheets pulled back at the push cap, by a muscle's
 #: points of their own part and the mouth's and eyes' sockets; 17: the
-#: cones drawn from origin to insertion (their chord's length, not their path's)
-CACHE_VERSION = "17"
+#: cones drawn from origin to insertion (their chord's length, not their path's); 18: a
+#: cone's radius at most half its length, and the exact passes ask a point outside the
+#: skin by its winding number where its nearest face's plane alone says inside
+CACHE_VERSION = "18"
 
 
 def cache_dir() -> Path | None:

@@ -416,6 +416,50 @@ def vertex_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return out
 
 
+#: two candidate faces' nearest points this close (metres) are one point: an edge or a
+#: corner the faces share (:func:`_pseudo_normal`)
+SAME_POINT_M = 1e-8
+
+
+def _pseudo_normal(q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray,
+                   cand: np.ndarray, valid: np.ndarray, best: np.ndarray) -> np.ndarray:
+    """``[P, 3]`` the (unnormalised) pseudo-normal of the skin at each point's nearest
+    surface point (Baerentzen & Aanaes 2005), from its candidate faces ``cand [P, C]``
+    (``valid``; corners ``a, b, c`` and nearest points ``q`` ``[P, C, 3]``) and the
+    nearest one ``best [P]``: the sum of the unit normals of the distinct faces sharing
+    that point, each weighted by its angle there when the point is a corner.  On a face's
+    inside it is the face normal; on an edge or a corner the side of the nearest face's
+    plane alone may be the wrong side of the skin (CMU subject 09's skull, 3-10 mm out
+    in the mouth's socket, was taken as that far inside, next to the fold of the socket
+    at the midline, and asked nothing)."""
+    rows = np.arange(len(q))
+    qb = q[rows, best]                                                     # [P, 3]
+    same = valid & (np.einsum("pci,pci->pc", q - qb[:, None], q - qb[:, None])
+                    <= SAME_POINT_M ** 2)
+    # each face once (a face is listed round each of its vertices)
+    order = np.argsort(cand, axis=1)
+    sc = np.take_along_axis(cand, order, axis=1)
+    first = np.ones_like(sc, dtype=bool)
+    first[:, 1:] = sc[:, 1:] != sc[:, :-1]
+    once = np.zeros_like(first)
+    np.put_along_axis(once, order, first, axis=1)
+    same &= once
+    fn = np.cross(b - a, c - a)
+    fn /= np.maximum(np.linalg.norm(fn, axis=-1, keepdims=True), 1e-30)
+    # the angle at the corner the point is at (1 where it is on an edge or inside)
+    weight = np.ones(same.shape)
+    for x, y, z in ((a, b, c), (b, c, a), (c, a, b)):
+        at = np.einsum("pci,pci->pc", q - x, q - x) <= SAME_POINT_M ** 2
+        e1, e2 = y - x, z - x
+        cos = np.einsum("pci,pci->pc", e1, e2) / np.maximum(
+            np.linalg.norm(e1, axis=-1) * np.linalg.norm(e2, axis=-1), 1e-30)
+        weight = np.where(at, np.arccos(np.clip(cos, -1.0, 1.0)), weight)
+    pn = np.einsum("pc,pci->pi", np.where(same, weight, 0.0), fn)
+    own = fn[rows, best]
+    flat = np.einsum("pi,pi->p", pn, pn) < 1e-12
+    return np.where(flat[:, None], own, pn)
+
+
 #: in :func:`surface_depth` with ``fine``, faces with an edge longer than this many times
 #: the median edge are sampled on a grid this fine (in median edges), so a point's nearest
 #: face is found among those round its nearest samples even where its vertices are far
@@ -455,14 +499,17 @@ def face_samples(v: np.ndarray, faces: np.ndarray, spacing: float
 
 
 def surface_depth(points: np.ndarray, v: np.ndarray, faces: np.ndarray,
-                  vf: np.ndarray, k: int = 6, closest: bool = False, fine: bool = False
-                  ) -> tuple[np.ndarray, ...]:
+                  vf: np.ndarray, k: int = 6, closest: bool = False, fine: bool = False,
+                  pseudo: bool = False) -> tuple[np.ndarray, ...]:
     """Signed depth ``[P]`` of each point below the skin surface (positive inside) and the
     face ``[P]`` nearest to it, searched among the faces round its ``k`` nearest
     vertices; the sign is the side of that face's plane, seen from the nearest point.
     With ``fine``, long faces are sampled too (:data:`FINE_FACE_EDGES`,
     :func:`face_samples`) and the ``k`` nearest of vertices and samples give the faces
-    searched.  With ``closest``, also that nearest point ``[P, 3]``."""
+    searched.  With ``closest``, also that nearest point ``[P, 3]``; with ``pseudo``, also
+    ``[P]`` (bool) where the skin's pseudo-normal there (:func:`_pseudo_normal`) puts the
+    point on the other side than the face's plane does (the nearest point on an edge or
+    a corner)."""
     from scipy.spatial import cKDTree
     table = vf
     sites = v
@@ -490,9 +537,13 @@ def surface_depth(points: np.ndarray, v: np.ndarray, faces: np.ndarray,
     rel = q[rows, best] - points
     dist = np.sqrt(d2[rows, best])
     sign = np.where(np.einsum("pi,pi->p", rel, fn) >= 0, 1.0, -1.0)
+    out = (sign * dist, cand[rows, best])
     if closest:
-        return sign * dist, cand[rows, best], q[rows, best]
-    return sign * dist, cand[rows, best]
+        out += (q[rows, best],)
+    if pseudo:
+        pn = _pseudo_normal(q, a, b, c, cand, valid, best)
+        out += ((np.einsum("pi,pi->p", rel, pn) >= 0) != (sign > 0),)
+    return out
 
 
 #: in the exact passes, a point up to this far outside its nearest face's plane asks it
@@ -613,10 +664,19 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     inside = np.full(len(points), np.nan) if inside is None else inside.copy()
     if not len(points):
         return (out, inside, np.zeros(0)) if depths else (out, inside)
-    depth, face, near = surface_depth(points, v, faces, vf, k=16, closest=True,
-                                      fine=EXACT_FINE)
+    depth, face, near, flip = surface_depth(points, v, faces, vf, k=16, closest=True,
+                                            fine=EXACT_FINE, pseudo=True)
     dist = np.abs(depth)
     f64 = np.asarray(faces, dtype=np.int64)
+    mesh = Mesh(vertices=v, faces=f64, normals=np.zeros_like(v))
+    # inside by its nearest face's plane, outside by the skin's pseudo-normal there (the
+    # nearest point on an edge or a corner): the winding number says which (reckoned
+    # afresh each pass); one outside is asked as any point outside is, out past itself
+    amb = np.flatnonzero(flip & (depth >= 0) & (dist < OUTER_SIDE_M))
+    if len(amb):
+        inside[amb] = winding_numbers(points[amb], mesh, chunk=1024) > 0.5
+    amb = amb[inside[amb] == 0]
+    depth[amb] = -dist[amb]
     tri = v[f64[face]]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-12)
@@ -625,7 +685,6 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     outer = (depth < 0) & (dist < OUTER_SIDE_M)
     unknown = np.flatnonzero(outer & np.isnan(inside))
     if len(unknown):
-        mesh = Mesh(vertices=v, faces=f64, normals=np.zeros_like(v))
         inside[unknown] = winding_numbers(points[unknown], mesh, chunk=1024) > 0.5
     amt = np.where(depth >= 0, clearance_m - dist, 0.0)
     amt = np.where(outer & (inside == 0), clearance_m + dist, amt)
@@ -670,6 +729,7 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
             back[lost[free]] = True
 
     direction = np.where((depth >= 0)[:, None], away, np.where(back[:, None], -fn, fn))
+    direction[amb] = -away[amb]           # its face's normal looks away from it: past it
 
     hit = np.flatnonzero(amt > 0)
     order = hit[np.argsort(amt[hit])]                  # the largest ask written last
