@@ -76,7 +76,7 @@ def test_clearance_at_bind(sample, binding):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured 0.50 mm, 4 of 67024 points under 2 mm, all at the left calcaneus and toes, "
-    "0.5-1.5 mm from a sheet of the sole folded in the push-out (CACHE_VERSION 15-17; 15: "
+    "0.5-1.5 mm from a sheet of the sole folded in the push-out (CACHE_VERSION 15-18; 15: "
     "the bind's deltoid, gluteal and adductor magnus bellies moved by "
     "up to 10 mm with the carried segment frames, and the push-out settled differently "
     "at the left heel, 47.6 mm pushed there against 87.0 mm on v14, which had 2.50 mm and "
@@ -614,9 +614,12 @@ def test_enclosure_on_shared_takes(asfamc_dir):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (CACHE_VERSION 17 bind, the carried segment frames and the cones ending at "
-    "their insertions): 05 min 0.94 mm, 5 of 67024 points < 2 mm (latissimus dorsi and "
-    "triceps long in the armpits), 07 and 135 min 2.49 mm, none; on bindclear3's v15 bind "
+    "measured (CACHE_VERSION 18 bind, cones at most half as wide as long): 05 min 0.94 mm, "
+    "4 of 67024 points < 2 mm (latissimus dorsi and triceps long in the armpits, where the "
+    "A-pose arm's inner skin buried in the trunk passes through the latissimus's humeral "
+    "end, its points 0.3-1.9 mm on one side and 2.1 mm on the other, and the trunk's side "
+    "skin through the triceps long's origin: no 2 mm gap on either side to push or pull "
+    "the sheet to), 07 and 135 min 2.49 mm, none; v17: 05 0.94 mm, 5; on bindclear3's v15 bind "
     "alone: 05 min 1.38 mm, 2 of 67024 points < 2 mm, both "
     "at the toes, inside overlapping toes by a toe's own wall (0.69 mm, 6, on the "
     "CACHE_VERSION 14 bind: 4 latissimus dorsi in the armpits under the A-pose arm's "

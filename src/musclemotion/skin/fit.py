@@ -26,7 +26,8 @@ stops shrinking is stuck and asks no more).  Then up to :data:`EXACT_PASSES` exa
 passes (:func:`clearance_asks`): each point's distance to the surface itself (its nearest
 face, :func:`surface_depth`); a point on the face's inner side less than the clearance
 (+ 0.5 mm) from it moves the face's vertices away from itself by what is missing, one on
-its outer side and outside the skin (winding number) moves them out past itself, and one
+its outer side, or by the skin's pseudo-normal where its nearest point is on an edge or a
+corner, and outside the skin (winding number) moves them out past itself, and one
 beside a sheet folded into the body (inside by its winding number, less than the
 clearance from the sheet) moves the sheet out past the body's surface beyond itself
 when that lies within :data:`FOLD_EXIT_M` (found by the ray's crossings of the skin,
@@ -633,7 +634,10 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
 
     A point on the inner side of its nearest face asks it away from itself (along the
     line from the point to the face's nearest point, which at a toe tip or a heel is not
-    the smoothed normal) by what is missing.  One on its outer side within
+    the smoothed normal) by what is missing, unless the skin's pseudo-normal there (that
+    nearest point on an edge or a corner) says the other side and its winding number
+    says outside: then it asks the face out past itself, along that line reversed (CMU
+    subject 09's skull in the mouth's socket).  One on its outer side within
     :data:`OUTER_SIDE_M` is either outside the skin (its winding number below 1/2:
     :func:`~musclemotion.geometry.bones.winding_numbers`), and asks the face out along its
     normal past it, or inside all the same: the face is a sheet of skin folded into the
