@@ -101,9 +101,11 @@ def take(sample, binding):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: worst frame 99.065% inside, 16.02 mm outside (every 8th frame of the "
-    "sample; frame 76: deltoid segments 7 and 6 and trapezius 1 out under the humerus "
-    "and clavicle skin, with the carried segment frames and the CACHE_VERSION 17 bind; "
+    "measured: worst frame 98.818% inside, 16.2 mm outside (every 8th frame of the "
+    "sample; frame 78: deltoid segments 7, 6, 2, 0 and 1 out under the humerus and "
+    "clavicle skin, on the CACHE_VERSION 18 bind, whose neck and shoulder skin lies closer "
+    "over the serratus anterior's first slip, now no wider than long; 99.065% / 16.02 mm "
+    "at frame 76 on v17; "
     "99.048% / 15.63 mm on v15; deltoid and gluteal segments anchored like fusiform "
     "bellies with the carried frames: 99.232% / 13.43 mm but 4.30x LBS's popping; "
     "99.066% / 14.53 mm at frame 75 with the seed's frames, with "
