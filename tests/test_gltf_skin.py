@@ -16,10 +16,14 @@ import pytest
 
 import skin_standin
 from musclemotion.acclaim import read_amc, read_asf
+from musclemotion.export import gltf as gltf_module
 from musclemotion.export.gltf import (
     MAX_SKIN_MORPHS,
     MORPH_BUDGET_M,
     SKIN_ENCODE_BUDGET_M,
+    SKIN_RMS_BUDGET_M,
+    SKIN_VERTEX_BUDGET_M,
+    SKIN_VERTEX_CAP_M,
     SkinMorphs,
     encode_skin_targets,
     export_skin_weights,
@@ -321,6 +325,95 @@ def test_small_targets_are_int8_and_still_vertices_left_out():
     assert local.indices is not None and len(local.indices) == 10
     assert np.all(local.indices == np.arange(0, 20, 2))
     assert enc.error_m <= SKIN_ENCODE_BUDGET_M
+
+
+def _made_up_correction(seed: int = 5, n_f: int = 200, n_a: int = 600, rank: int = 40):
+    """``(m [F, 3A], weights [F, K], targets [K, 3A])``: a made-up rest-space correction
+    (metres) of ``rank`` smooth components, each on its own random share of the
+    vertices and falling off by 0.83 a component, plus 0.1 mm of noise, truncated by SVD
+    to K = rank // 2 (so the truncation leaves more than :data:`SKIN_VERTEX_BUDGET_M` at
+    some vertices: 1.44 mm)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 1.0, n_f)
+    basis = np.stack([np.sin((k + 1) * np.pi * t + rng.uniform(0, 6)) for k in range(rank)],
+                     axis=1)                                                   # [F, r]
+    coef = rng.normal(size=(rank, 3 * n_a)) * 0.01 * 0.83 ** np.arange(rank)[:, None]
+    coef *= rng.random((rank, n_a)).repeat(3, axis=1) < 0.4
+    m = basis @ coef + rng.normal(scale=0.1e-3 / np.sqrt(3), size=(n_f, 3 * n_a))
+    u, s, vt = np.linalg.svd(m, full_matrices=False)
+    k = rank // 2
+    return m, u[:, :k] * s[:k], vt[:k]
+
+
+def test_sparse_supports_go_up_to_the_worst_vertex_not_beyond():
+    """Each vertex keeps only the coefficients it needs: with the budget raised to what
+    the truncation leaves at its worst vertex (at most SKIN_VERTEX_CAP_M), the largest
+    error is the same as with the fixed budget (the worst vertex sets it either way,
+    measured independently) and fewer coefficients are kept (the RMS budget, checked
+    below, left out of it)."""
+    m, weights, targets = _made_up_correction()
+    n_f, n_a = m.shape[0], m.shape[1] // 3
+    fixed = gltf_module._sparse_supports(m, weights, targets, cap_m=0.0, rms_m=1.0,
+                                         n_vertices=2 * n_a)
+    raised = gltf_module._sparse_supports(m, weights, targets, rms_m=1.0,
+                                          n_vertices=2 * n_a)
+    floor = float(np.linalg.norm((m - weights @ targets).reshape(n_f, n_a, 3),
+                                 axis=2).max())
+    assert SKIN_VERTEX_BUDGET_M < floor < SKIN_VERTEX_CAP_M       # the case in question
+    for out, q, worst, rms in (fixed, raised):
+        r = np.linalg.norm((m - q @ out).reshape(n_f, n_a, 3), axis=2)
+        assert worst == pytest.approx(float(r.max()), rel=1e-9)
+        assert rms == pytest.approx(float(np.sqrt(np.sum(r ** 2) / (n_f * 2 * n_a))),
+                                    rel=1e-9)
+        assert worst <= floor + 1.1e-5
+    kept_fixed = np.count_nonzero(fixed[0])
+    kept_raised = np.count_nonzero(raised[0])
+    print(f"made up: truncation leaves {1000 * floor:.3f} mm; coefficients kept "
+          f"{kept_fixed // 3} at 1 mm, {kept_raised // 3} raised; RMS "
+          f"{1000 * fixed[3]:.3f} -> {1000 * raised[3]:.3f} mm")
+    assert kept_raised < 0.9 * kept_fixed
+    assert raised[2] == pytest.approx(fixed[2], abs=1.1e-5)
+
+
+def test_sparse_supports_rms_is_over_every_skin_vertex():
+    """The RMS budget is measure 12's: over every vertex of the skin and frame, the
+    vertices without a correction counting as exact."""
+    m, weights, targets = _made_up_correction(seed=6)
+    n_a = m.shape[1] // 3
+    _, _, _, rms_a = gltf_module._sparse_supports(m, weights, targets, rms_m=1.0)
+    _, _, _, rms_all = gltf_module._sparse_supports(m, weights, targets, rms_m=1.0,
+                                                    n_vertices=4 * n_a)
+    assert rms_all == pytest.approx(rms_a / 2.0, rel=1e-9)
+    # within the budget: cut (and so more coefficients kept) when over it
+    out, q, _, rms = gltf_module._sparse_supports(m, weights, targets)
+    out_free, _, _, rms_free = gltf_module._sparse_supports(m, weights, targets, rms_m=1.0)
+    print(f"made up: RMS {1000 * rms_free:.3f} mm free, {1000 * rms:.3f} mm within "
+          f"{1000 * SKIN_RMS_BUDGET_M:.1f}")
+    assert rms_free > SKIN_RMS_BUDGET_M >= rms
+    assert np.count_nonzero(out) > np.count_nonzero(out_free)
+
+
+def test_refined_tau_stores_fewer_bytes_within_the_same_budget(scene, monkeypatch):
+    """Refining the storing threshold between the halving's last two values
+    (TAU_REFINE_STEPS) keeps the played change within the budget (measured by decoding
+    what is stored) and stores no more bytes than the halving alone."""
+    b, sk = scene.skin_binding, scene.skin
+    morphs = skin_morphs(b, sk, scene.joint_rotations)
+    n_v = len(b.bind_vertices_m)
+    exact = np.zeros((scene.n_frames, n_v, 3))
+    exact[:, morphs.active] = np.einsum("fk,kav->fav", morphs.weights, morphs.targets)
+    sizes = []
+    for steps in (0, gltf_module.TAU_REFINE_STEPS):
+        monkeypatch.setattr(gltf_module, "TAU_REFINE_STEPS", steps)
+        enc = encode_skin_targets(morphs, n_v, scene.times_s)
+        dec = np.stack([t.decoded(n_v) for t in enc.targets])
+        played = np.einsum("fk,kvi->fvi", enc.weights, dec)          # at the keys' frames
+        worst = float(np.linalg.norm(played - exact, axis=-1)[enc.keys].max())
+        assert worst <= enc.error_m + 1e-7 and enc.error_m <= SKIN_ENCODE_BUDGET_M
+        sizes.append(sum(t.n_bytes for t in enc.targets) + enc.weights.shape[1]
+                     * len(enc.keys) * (2 if enc.uint16 else 4))
+    print(f"stand-in: {sizes[0]} bytes at the halving's tau, {sizes[1]} refined")
+    assert sizes[1] <= sizes[0]
 
 
 def test_weights_crossing_zero_or_past_one_play_within_zero_and_one():

@@ -80,7 +80,8 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   joint nodes with its own glTF ``skin`` (the binding's joints in its order, its inverse
   bind matrices; the joint node's world matrix is the contract's ``G_j = [R_j | start_j]``,
   so a client's skinning is exactly our LBS): POSITION = the bind vertices, NORMAL (bind
-  normals), TEXCOORD_0 (the template's UVs, v flipped to glTF's top-left origin),
+  normals), TEXCOORD_0 (the template's UVs, v flipped to glTF's top-left origin; normalized
+  uint16 when within [0, 1], ``KHR_mesh_quantization``),
   JOINTS_0 (unsigned byte, or short past 255 joints), WEIGHTS_0 (normalized unsigned
   short, each row summing to exactly 65535).  The muscle- and joint-driven correction
   (final minus LBS) is carried by a few morph targets and a LINEAR ``weights`` track:
@@ -185,8 +186,16 @@ MORPH_ACTIVE_M = 1e-5
 #: vertex they move by 0.1 mm or more, 0.55 MB so; high 5.73 -> 2.01 MB; the played-back
 #: RMS rises from 0.02 to about 0.2 mm, the largest error stays the truncation's)
 SKIN_VERTEX_BUDGET_M = 1.0e-3
-#: ... and the root mean square of those errors over the moving vertices and frames may
-#: reach this (metres): else the vertex budget is cut until it does
+#: ... raised to what all the targets leave at the worst vertex (the file's largest error
+#: is that anyway), up to this (metres: 2 mm, measure 12's largest error, less
+#: :data:`SKIN_ENCODE_BUDGET_M` and 0.2 mm for a client's float32 and our own storing
+#: rounding).  CMU 05_02, 1000 frames, high (127 targets leave 1.54 mm at the worst
+#: vertex): 2.01 MB of targets at 1 mm, 1.50 MB so (tau not refined); fast (1.32 mm)
+#: FASTFIG
+SKIN_VERTEX_CAP_M = 1.6e-3
+#: ... and the root mean square of those errors over every skin vertex and frame (as
+#: measure 12 takes it) may reach this (metres): else the vertex budget is cut until it
+#: does
 SKIN_RMS_BUDGET_M = 0.3e-3
 #: the most (metres, rest space, any vertex in any frame) that storing the skin's targets
 #: as normalized int8 / int16 over the vertices where they matter
@@ -197,6 +206,10 @@ SKIN_RMS_BUDGET_M = 0.3e-3
 #: to the 16-bit rounding, measured over every frame and vertex: 1e-4 m left the weights
 #: float32, 0.26 MB more)
 SKIN_ENCODE_BUDGET_M = 2.0e-4
+
+#: bisection steps (in log space) refining the storing threshold ``tau`` of
+#: :func:`encode_skin_targets` between the halving's last two values
+TAU_REFINE_STEPS = 3
 
 _FLOAT, _BYTE, _UBYTE, _SHORT, _USHORT, _UINT = 5126, 5120, 5121, 5122, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -1001,8 +1014,13 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
                                normalized=True))
     if b.uvs is not None:
         uv = np.asarray(b.uvs, dtype=np.float64)
-        attrs.TEXCOORD_0 = buf.accessor(np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]), "VEC2",
-                                        target=_ARRAY_BUFFER)
+        st = np.column_stack([uv[:, 0], 1.0 - uv[:, 1]])
+        if np.all((st >= 0.0) & (st <= 1.0)):    # normalized uint16 (KHR_mesh_quantization:
+            attrs.TEXCOORD_0 = buf.accessor(        # 4 bytes a vertex, not 8; 7.6e-6 off)
+                np.round(st * 65535.0), "VEC2", target=_ARRAY_BUFFER, component=_USHORT,
+                normalized=True)
+        else:
+            attrs.TEXCOORD_0 = buf.accessor(st, "VEC2", target=_ARRAY_BUFFER)
     extras = {"layer": "skin", "tissue": "skin", "morph_targets": 0}
     targets, weights, weight_keys = [], None, None
     if max_morphs > 0 and scene.n_frames > 1:
@@ -1111,7 +1129,7 @@ class SkinMorphs:
     weights: np.ndarray
     max_error_m: float
     clamped: int
-    rms_error_m: float = 0.0
+    rms_error_m: float = 0.0      # root mean square over every skin vertex and frame
 
     @property
     def n_targets(self) -> int:
@@ -1283,7 +1301,8 @@ def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_S
     ``starts``: the weights the file skins with and the joints' positions
     (:func:`rest_corrections`).  ``sparse``: each vertex then keeps only the targets it
     needs (:func:`_sparse_supports`; the weights become orthonormal), and ``max_error_m``
-    / ``rms_error_m`` are what that leaves.  (Per
+    / ``rms_error_m`` are what that leaves (the RMS over every skin vertex and
+    frame).  (Per
     region SVDs, targets given to the worst region first, did worse on the real skin:
     13 mm against 4.4 mm with 32 targets; its correction is correlated across the
     body.)"""
@@ -1328,9 +1347,11 @@ def skin_morphs(binding, skin, rotations: np.ndarray, *, max_morphs: int = MAX_S
         targets, weights, err = _reweighted_truncation(m, k, budget_m, targets, weights,
                                                        err)
     if sparse:
-        targets, weights, err, rms = _sparse_supports(m, weights, targets)
+        targets, weights, err, rms = _sparse_supports(
+            m, weights, targets, n_vertices=len(binding.bind_vertices_m))
     else:
-        rms = float(np.sqrt(np.mean(_residual_norms(m, weights, targets) ** 2)))
+        rms = float(np.sqrt(np.sum(_residual_norms(m, weights, targets) ** 2)
+                            / (n_f * max(len(binding.bind_vertices_m), len(active)))))
     return SkinMorphs(targets.reshape(k, len(active), 3), active, weights, err, clamped,
                       rms)
 
@@ -1352,7 +1373,8 @@ def _vertex_errors(m: np.ndarray, weights: np.ndarray, coef: np.ndarray,
 
 def _sparse_supports(m: np.ndarray, weights: np.ndarray, targets: np.ndarray, *,
                      budget_m: float = SKIN_VERTEX_BUDGET_M,
-                     rms_m: float = SKIN_RMS_BUDGET_M
+                     rms_m: float = SKIN_RMS_BUDGET_M,
+                     cap_m: float = SKIN_VERTEX_CAP_M, n_vertices: int | None = None
                      ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The truncation ``weights @ targets`` (``[F, K]``, ``[K, 3A]``, metres) of ``m``
     ``[F, 3A]`` with each vertex's targets cut to the few it needs: a stored target costs
@@ -1363,10 +1385,13 @@ def _sparse_supports(m: np.ndarray, weights: np.ndarray, targets: np.ndarray, *,
     coefficient adds exactly its square to the vertex's sum of squares), and keeps its
     largest coefficients (by length over the three axes), the fewest, found by bisection
     for all vertices at once, whose largest error over the frames is within ``budget_m``
-    or within what all K leave there (plus 10 um); none when its correction stays within
-    that.  Should the root mean square error over vertices and frames exceed ``rms_m``,
-    the budget is cut (by 0.7 at a time, at most six times).  Returns ``(targets with
-    zeros where dropped [K, 3A], Q [F, K], largest error, RMS error)`` (metres)."""
+    -- raised to what all K leave at the worst vertex, at most ``cap_m``: the file's
+    largest error is that anyway -- or within what all K leave there (plus 10 um); none
+    when its correction stays within that.  Should the root mean square error over the
+    ``n_vertices`` vertices of the skin (default: the A columns of ``m``; the others have
+    none) and frames exceed ``rms_m``, the budget is cut (by 0.7 at a time, at most six
+    times).  Returns ``(targets with zeros where dropped [K, 3A], Q [F, K], largest
+    error, RMS error over the n_vertices)`` (metres)."""
     n_f, n = m.shape
     n_a, k = n // 3, weights.shape[1]
     q, r = np.linalg.qr(weights)
@@ -1390,6 +1415,8 @@ def _sparse_supports(m: np.ndarray, weights: np.ndarray, targets: np.ndarray, *,
         c3 = (3 * cols[:, None] + np.arange(3)).reshape(-1)
         return np.where(mask, coef[:, c3], 0.0), c3
 
+    n_all = n_a if n_vertices is None else max(int(n_vertices), n_a)
+    budget_m = max(budget_m, min(float(full.max()) - 1e-5, cap_m))
     for _ in range(7):
         limit = np.maximum(budget_m, full)
         lo, hi = np.full(n_a, -1), np.full(n_a, k)        # error(hi) within the limit
@@ -1404,7 +1431,7 @@ def _sparse_supports(m: np.ndarray, weights: np.ndarray, targets: np.ndarray, *,
             hi[todo[ok]], lo[todo[~ok]] = mid[ok], mid[~ok]
         out, _ = kept(np.arange(n_a), hi)
         worst, squares = _vertex_errors(m, q, out)
-        rms = float(np.sqrt(squares.sum() / (n_f * n_a)))
+        rms = float(np.sqrt(squares.sum() / (n_f * n_all)))
         if rms <= rms_m:
             break
         budget_m *= 0.7
@@ -1550,7 +1577,11 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
     moves it by more than ``tau``, or its value rounds to zero; dense when that takes
     fewer bytes.  ``tau`` is the largest of a halving sequence from ``budget_m`` for
     which the measured change of the played rest-space skin (``sum_k w_k(t) (stored_k -
-    exact_k)`` over every frame and vertex) stays within three quarters of ``budget_m``.
+    exact_k)`` over every frame and vertex) stays within three quarters of ``budget_m``
+    and the weights can be uint16 (below; the first within that share when no tau of
+    eight halvings allows them), then refined by bisection between it and the tau
+    before (:data:`TAU_REFINE_STEPS`; CMU 05_02 high, 1000 frames: 1.50 MB of targets
+    at the halving's tau, 1.44 MB so).
 
     Every weight written is in ``[0, 1]``: Blender's importer (4.5) keeps a shape key's
     value within ``[slider_min, slider_max]``, ``[0, 1]`` unless the node's default
@@ -1612,47 +1643,85 @@ def encode_skin_targets(morphs: SkinMorphs, n_vertices: int, times_s: np.ndarray
             worst = max(worst, float(np.sqrt(np.max(np.sum(e * e, axis=2)))))
         return worst
 
+    w_all_k = w
+
+    def finish(stored: list[StoredTarget], dec: np.ndarray, change: float) -> tuple:
+        """The weights' offsets target, copies and 16-bit rounding for ``stored``:
+        ``(stored, dec, w, change, uint16)``."""
+        kept = [k for k, t in enumerate(stored) if len(t.values)]  # (a sparse accessor
+        stored, dec, w = [stored[k] for k in kept], dec[kept], w_all_k[:, kept]  # needs
+        # non-negative weights in [0, 1]: shift each up by its offset below zero; the
+        # shifts played in every frame become one more target          (a vertex)
+        offset = np.minimum(w.min(axis=0), 0.0) if n_f else np.zeros(w.shape[1])
+        w = w - offset
+        base = np.einsum("k,kai->ai", offset, dec)
+        if np.any(base != 0):
+            b_scale = float(np.abs(base).max())
+            q = np.clip(np.round(base / b_scale * 32767), -32767, 32767)
+            keep = np.any(q != 0, axis=1)
+            b_dec = np.where(keep[:, None], q / 32767, 0.0)
+            change += float(np.linalg.norm(b_dec * b_scale - base, axis=1).max())
+            stored.append(stored_target(q, keep, False))
+            dec = np.concatenate([dec, b_dec[None]])
+            w = np.column_stack([w, np.full(n_f, b_scale)])
+        copies = np.maximum(np.ceil(w.max(axis=0, initial=0.0) - 1e-12), 1).astype(int)
+        if np.any(copies > 1):                  # a weight above 1: copies that share it
+            rep = np.repeat(np.arange(len(stored)), copies)
+            stored, dec, w = [stored[k] for k in rep], dec[rep], w[:, rep] / copies[rep]
+        # normalized uint16 weights (2 bytes, not 4) when their rounding, measured over
+        # every frame and vertex, fits in what is left (the bound below would be far too
+        # loose)
+        w16 = _uint16_weights(w) / 65535.0
+        rounding = 0.0
+        if n_f:
+            flat = dec.reshape(len(dec), -1)
+            for f0 in range(0, n_f, 128):
+                e = ((w16[f0:f0 + 128] - w[f0:f0 + 128]) @ flat).reshape(-1, dec.shape[1],
+                                                                        3)
+                rounding = max(rounding,
+                               float(np.sqrt(np.einsum("fvi,fvi->fv", e, e).max())))
+        uint16 = change + rounding <= budget_m
+        if uint16:
+            w, change = w16, change + rounding
+        return stored, dec, w, change, uint16
+
     share = 0.75 * budget_m
-    tau = budget_m
-    for _ in range(24):
+
+    def attempt(tau: float) -> tuple | None:
+        """What storing at ``tau`` gives (:func:`finish`), or None over the share."""
         stored, dec = store(tau)
         change = played_change(dec)
-        if change <= share:
+        return finish(stored, dec, change) if change <= share else None
+
+    # the largest tau (halving from budget_m) within the share, with uint16 weights if
+    # some tau within eight halvings allows them, else the first within the share
+    tau, done, fallback = budget_m, None, None
+    for step in range(24):
+        cand = attempt(tau)
+        if cand is not None and fallback is None:
+            fallback = cand, tau
+        if cand is not None and cand[4]:
+            done = cand
+            break
+        if fallback is not None and step >= 8:
             break
         tau /= 2.0
-    kept = [k for k, t in enumerate(stored) if len(t.values)]    # (a sparse accessor
-    stored, dec, w = [stored[k] for k in kept], dec[kept], w[:, kept]  # needs a vertex)
-    # non-negative weights in [0, 1]: shift each up by its offset below zero; the shifts
-    # played in every frame become one more target
-    offset = np.minimum(w.min(axis=0), 0.0) if n_f else np.zeros(w.shape[1])
-    w = w - offset
-    base = np.einsum("k,kai->ai", offset, dec)
-    if np.any(base != 0):
-        b_scale = float(np.abs(base).max())
-        q = np.clip(np.round(base / b_scale * 32767), -32767, 32767)
-        keep = np.any(q != 0, axis=1)
-        b_dec = np.where(keep[:, None], q / 32767, 0.0)
-        change += float(np.linalg.norm(b_dec * b_scale - base, axis=1).max())
-        stored.append(stored_target(q, keep, False))
-        dec = np.concatenate([dec, b_dec[None]])
-        w = np.column_stack([w, np.full(n_f, b_scale)])
-    copies = np.maximum(np.ceil(w.max(axis=0, initial=0.0) - 1e-12), 1).astype(int)
-    if np.any(copies > 1):                  # a weight above 1: copies that share it
-        rep = np.repeat(np.arange(len(stored)), copies)
-        stored, dec, w = [stored[k] for k in rep], dec[rep], w[:, rep] / copies[rep]
+    if done is None:
+        if fallback is None:                  # (nothing within the share: the last tau)
+            stored, dec = store(tau)
+            fallback = finish(stored, dec, played_change(dec)), tau
+        done, tau = fallback
+    elif tau < budget_m:  # refined between it and the tau before, to 2^-TAU_REFINE_STEPS
+        lo, hi = tau, 2.0 * tau                                      # of an octave
+        for _ in range(TAU_REFINE_STEPS):
+            mid = float(np.sqrt(lo * hi))
+            cand = attempt(mid)
+            if cand is not None and cand[4]:
+                lo, done = mid, cand
+            else:
+                hi = mid
+    stored, dec, w, change, uint16 = done
     norms = np.linalg.norm(dec, axis=2).max(axis=1)                              # [K]
-    # normalized uint16 weights (2 bytes, not 4) when their rounding, measured over every
-    # frame and vertex, fits in what is left (the bound below would be far too loose)
-    w16 = _uint16_weights(w) / 65535.0
-    rounding = 0.0
-    if n_f:
-        flat = dec.reshape(len(dec), -1)
-        for f0 in range(0, n_f, 128):
-            e = ((w16[f0:f0 + 128] - w[f0:f0 + 128]) @ flat).reshape(-1, dec.shape[1], 3)
-            rounding = max(rounding, float(np.sqrt(np.einsum("fvi,fvi->fv", e, e).max())))
-    uint16 = change + rounding <= budget_m
-    if uint16:
-        w, change = w16, change + rounding
     w32 = w.astype(np.float32).astype(np.float64)
 
     def thinning(keys: np.ndarray) -> np.ndarray:  # against the stored values: w is them
