@@ -90,8 +90,10 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   never more than :data:`MAX_REST_CORRECTION_M`), then truncated by SVD to the smallest
   number of targets (at most ``skin_morphs``) whose largest rest-space error is within
   :data:`MORPH_BUDGET_M`; each vertex then keeps only the targets it needs to stay within
-  :data:`SKIN_VERTEX_BUDGET_M` (or what all of them leave there; :func:`_sparse_supports`,
-  over orthonormal weights).  Targets are normalized int8 / int16
+  :data:`SKIN_VERTEX_BUDGET_M`, raised to what all of them leave at the worst vertex (at
+  most :data:`SKIN_VERTEX_CAP_M`), or what all of them leave there, the RMS over every
+  skin vertex and frame within :data:`SKIN_RMS_BUDGET_M` (:func:`_sparse_supports`, over
+  orthonormal weights).  Targets are normalized int8 / int16
   (``KHR_mesh_quantization``; each scaled to a largest component of 1, its weights
   carrying the scale), sparse over the vertices that keep them and where they move by
   more than a threshold (:func:`encode_skin_targets`: the stored targets, the weights'
@@ -191,7 +193,7 @@ SKIN_VERTEX_BUDGET_M = 1.0e-3
 #: :data:`SKIN_ENCODE_BUDGET_M` and 0.2 mm for a client's float32 and our own storing
 #: rounding).  CMU 05_02, 1000 frames, high (127 targets leave 1.54 mm at the worst
 #: vertex): 2.01 MB of targets at 1 mm, 1.50 MB so (tau not refined); fast (1.32 mm)
-#: FASTFIG
+#: 0.54 -> 0.39 MB (tau refined, as is the 1.44 MB high reaches so)
 SKIN_VERTEX_CAP_M = 1.6e-3
 #: ... and the root mean square of those errors over every skin vertex and frame (as
 #: measure 12 takes it) may reach this (metres): else the vertex budget is cut until it
