@@ -226,8 +226,8 @@ def real(sample, tmp_path_factory):
 
 
 def test_real_skin_thousand_frames_under_10_mb_and_valid(real):
-    """Measure 12's size: 5.96 MB measured on the CACHE_VERSION 17 bind with 16-bit UVs
-    and the vertex budget up to the worst vertex's (6.02 before); 6.04 MB on the
+    """Measure 12's size: 5.96 MB measured on the CACHE_VERSION 17 bind with the vertex
+    budget up to the worst vertex's and the storing threshold refined (6.02 before); 6.04 MB on the
     CACHE_VERSION 16 bind (81 int8 / int16
     targets: 80 and the weights' offsets, each vertex keeping only those it needs, 16-bit
     weights; 7.35 MB on the v14 bind when every target was kept wherever it moved a
@@ -556,9 +556,9 @@ def test_cmu_skin_plays_back_within_2_mm_where_lbs_collapses(cmu_skin):
 def test_cmu_skin_thousand_frames_under_10_mb_and_valid(cmu_skin):
     """Measure 12's size on a real take with skeleton, muscles and the fast skin: CMU
     05_02's correction is far less low-rank than the sample's (127 targets); each vertex
-    keeps only the targets it needs: 9.13 MB measured (9.32 MB before the vertex budget
+    keeps only the targets it needs: 9.18 MB measured (9.32 MB before the vertex budget
     went up to the worst vertex's and the storing threshold was refined; the high skin
-    10.18 MB, a miss: benchmarks/bench_gltf_skin.py), validator 0 errors (12.67 MB when
+    10.23 MB, a miss: benchmarks/bench_gltf_skin.py), validator 0 errors (12.67 MB when
     every target was kept wherever it moved a vertex by 0.1 mm, with float32 weights; the
     muscles' animation, within 1e-5 m, is about 6.6 MB of it)."""
     _assert_small_and_valid(cmu_skin[1], "CMU 05_02 with the skin, 1000 frames")

@@ -80,8 +80,7 @@ What the file holds (metres, seconds, Y up, right-handed, as the scene):
   joint nodes with its own glTF ``skin`` (the binding's joints in its order, its inverse
   bind matrices; the joint node's world matrix is the contract's ``G_j = [R_j | start_j]``,
   so a client's skinning is exactly our LBS): POSITION = the bind vertices, NORMAL (bind
-  normals), TEXCOORD_0 (the template's UVs, v flipped to glTF's top-left origin; normalized
-  uint16 when within [0, 1], ``KHR_mesh_quantization``),
+  normals), TEXCOORD_0 (the template's UVs, v flipped to glTF's top-left origin),
   JOINTS_0 (unsigned byte, or short past 255 joints), WEIGHTS_0 (normalized unsigned
   short, each row summing to exactly 65535).  The muscle- and joint-driven correction
   (final minus LBS) is carried by a few morph targets and a LINEAR ``weights`` track:
@@ -1016,13 +1015,8 @@ def _skin_node(gltf, buf: _Buffer, scene: Scene, joint_nodes: list[int], root: i
                                normalized=True))
     if b.uvs is not None:
         uv = np.asarray(b.uvs, dtype=np.float64)
-        st = np.column_stack([uv[:, 0], 1.0 - uv[:, 1]])
-        if np.all((st >= 0.0) & (st <= 1.0)):    # normalized uint16 (KHR_mesh_quantization:
-            attrs.TEXCOORD_0 = buf.accessor(        # 4 bytes a vertex, not 8; 7.6e-6 off)
-                np.round(st * 65535.0), "VEC2", target=_ARRAY_BUFFER, component=_USHORT,
-                normalized=True)
-        else:
-            attrs.TEXCOORD_0 = buf.accessor(st, "VEC2", target=_ARRAY_BUFFER)
+        attrs.TEXCOORD_0 = buf.accessor(np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]), "VEC2",
+                                        target=_ARRAY_BUFFER)
     extras = {"layer": "skin", "tissue": "skin", "morph_targets": 0}
     targets, weights, weight_keys = [], None, None
     if max_morphs > 0 and scene.n_frames > 1:
