@@ -190,6 +190,68 @@ def _plain_fast_relax(b, poses, x: np.ndarray, x_lbs: np.ndarray, iters: int) ->
     return out
 
 
+def _plain_untangle(b, poses, x: np.ndarray) -> np.ndarray:
+    """The untangling of turned-over faces (skin.untangle) written out plainly in float64,
+    frame by frame over the whole mesh: a one-ring mean built from the edges, each face's
+    reference normal its bind normal turned by the sum of its corners' per-vertex blended
+    skinning matrices, face weights ``smoothstep((hi - cos) / (hi - lo))``, a vertex's
+    their sum (at most 1), UNTANGLE_RINGS times the larger of it and its one-ring mean,
+    zero outside the contact zones; UNTANGLE_ITERS Jacobi steps of ``mu w (A x - x)``."""
+    from scipy import sparse
+
+    from musclemotion.skin import untangle as U
+    from musclemotion.skin.contact import _setup as contact_setup
+    n_v = b.n_vertices
+    f = b.faces.astype(np.int64)
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
+                  axis=0)
+    adj = sparse.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]],
+                                                   np.r_[e[:, 1], e[:, 0]])),
+                            shape=(n_v, n_v)).tocsr()
+    a = sparse.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
+    zone = np.zeros(n_v)
+    zone[np.concatenate([c.verts for c in contact_setup(b)])] = 1.0
+    m = b.skinning_matrices(poses)[..., :3][:, b.joints.astype(np.int64)]   # [F, V, 4, 3, 3]
+    blend = np.einsum("vk,fvkij->fvij", b.weights.astype(float), m)
+    x0 = b.bind_vertices_m
+    n0 = np.cross(x0[f[:, 1]] - x0[f[:, 0]], x0[f[:, 2]] - x0[f[:, 0]])
+    n0 /= np.linalg.norm(n0, axis=1, keepdims=True)
+    lo, hi = U.UNTANGLE_COS
+    out = x.astype(float).copy()
+    for t in range(len(out)):
+        ref = np.einsum("tij,tj->ti", blend[t][f].sum(axis=1), n0)
+        ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+        y = out[t]
+        for _ in range(U.UNTANGLE_ITERS):
+            n = np.cross(y[f[:, 1]] - y[f[:, 0]], y[f[:, 2]] - y[f[:, 0]])
+            cos = np.einsum("ti,ti->t", n, ref) / np.linalg.norm(n, axis=1)
+            s = np.clip((hi - cos) / (hi - lo), 0.0, 1.0)
+            w = np.zeros(n_v)
+            for k in range(3):
+                np.add.at(w, f[:, k], s * s * (3.0 - 2.0 * s))
+            w = np.minimum(w, 1.0) * zone
+            for _ in range(U.UNTANGLE_RINGS):
+                w = np.maximum(w, a @ w) * zone
+            y = y + (U.UNTANGLE_MU * w)[:, None] * (a @ y - y)
+        out[t] = y
+    return out
+
+
+def test_untangle_equals_a_plain_float64_computation(sample, binding):
+    """skin.untangle at the test poses (elbow 130, knee 120 fold faces over) on the skin
+    before fast's volume step, in float32, against :func:`_plain_untangle`: within 10
+    micrometres, and it moves the skin by millimetres."""
+    from musclemotion.skin.untangle import untangle_folds
+    from skin_poses import joint_poses
+    poses = joint_poses(sample[0])
+    x = deform_skin(binding, poses, volume=False).vertices_m
+    ours = untangle_folds(binding, poses, x.copy())
+    plain = _plain_untangle(binding, poses, x)
+    assert np.linalg.norm(plain - x, axis=-1).max() > 0.002
+    print(f"\nuntangle against plain float64: {1e6 * np.abs(ours - plain).max():.1f} um")
+    assert np.abs(ours - plain).max() < 1e-5
+
+
 def _plain_fast_volume(b, poses, x: np.ndarray) -> np.ndarray:
     """Quality "fast"'s volume step written out plainly in float64 (np.add.at normals,
     a loop over the regions): FAST_STEPS Jacobi rounds in which every joint region
@@ -240,7 +302,8 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     vertices alone, the muscle correction moving only them, the volume step on the
     concatenated regions in float32, float32 storage) against the plain way in float64:
     each vertex's four matrices blended, every vertex's LBS normal, the full [F, V, 3]
-    muscle correction, the volume step region by region (:func:`_plain_fast_volume`),
+    muscle correction, the untangling of turned-over faces (:func:`_plain_untangle`) and
+    the volume step region by region (:func:`_plain_fast_volume`),
     normals summed with np.add.at.  LBS within 1 micrometre, the skin within 10 before
     and after the volume step (its corrections run along float32 normals; measured 1.6
     after it), normals within 1e-3 (3e-3 at slivers): a 720p pixel on the body
@@ -264,7 +327,7 @@ def test_fast_skin_equals_a_plain_float64_computation_to_display_precision(sampl
     plain = deform_skin(binding, poses, states=states, volume=False)
     assert np.abs(plain.vertices_m - x).max() < 1e-5
     assert np.abs(plain.normals - _plain_normals(x, b.faces)).max() < 1e-3
-    x = _plain_fast_volume(b, poses, x)
+    x = _plain_fast_volume(b, poses, _plain_untangle(b, poses, x))
     assert np.linalg.norm(x - plain.vertices_m, axis=-1).max() > 0.005   # it moves the skin
     print(f"\nfast against plain float64: {1e6 * np.abs(out.vertices_m - x).max():.1f} um")
     assert np.abs(out.vertices_m - x).max() < 1e-5

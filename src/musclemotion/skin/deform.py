@@ -234,7 +234,8 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
     ``volume``, the default) by three closed-form region steps and one body step
     (:func:`musclemotion.skin.implicit.fast_volume_correction`), after an optional
     relaxation of the blended skin (:func:`musclemotion.skin.crease.fast_relaxation`,
-    off by default: :data:`musclemotion.skin.crease.FAST_RELAX_ITERS`),
+    off by default: :data:`musclemotion.skin.crease.FAST_RELAX_ITERS`) and the elbows' and
+    knees' turned-over faces smoothed out (:mod:`musclemotion.skin.untangle`),
     ``"high"`` with relaxations and smoothed directions
     (:func:`musclemotion.skin.implicit.joint_correction`) -> normals.  ``volume=False``
     skips fast's relaxation and volume step (plain LBS plus the muscle correction).
@@ -278,6 +279,9 @@ def deform_skin(binding: SkinBinding, poses: Poses, *, anatomy: Any = None,
         if FAST_RELAX_ITERS > 0:
             x = fast_relaxation(binding, poses, x.copy() if x is x_lbs else x, x_lbs=x_lbs,
                                 detail=vert if x is not x_lbs else None)
+        from .untangle import UNTANGLE_ITERS, untangle_folds
+        if UNTANGLE_ITERS > 0:
+            x = untangle_folds(binding, poses, x.copy() if x is x_lbs else x)
         x, normals = fast_volume_correction(binding, poses, x,
                                             out=None if x is x_lbs else x)
     else:

@@ -22,8 +22,9 @@ after an optional relaxation (:mod:`musclemotion.skin.crease`, off by default); 
 
 4. New creases (:func:`relax_new_creases`): the same relaxation again, weighted per
    frame by how far each edge's dihedral angle has grown over bind (the folds the
-   volume step leaves, the candy wrapper of a twisted wrist), then a few more volume
-   steps.
+   volume step leaves, the candy wrapper of a twisted wrist), the elbows' and knees'
+   turned-over faces smoothed out (:mod:`musclemotion.skin.untangle`), then a few more
+   volume steps.
 
 The contact does not remove the pocket where the crease's two sides pass through each
 other (vertices already inside their own side's field are held at that depth).
@@ -609,8 +610,10 @@ def joint_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
     then :func:`volume_correction` with :data:`VOLUME_STEPS` steps along normals
     smoothed by :data:`NORMAL_PASSES` one-ring means, the body step radial, then the
     contact at elbows and knees (:mod:`musclemotion.skin.contact`, with
-    :data:`CONTACT`), then :func:`relax_new_creases` and :data:`CREASE_VOLUME_STEPS`
-    more volume steps along the same directions (none when :data:`CREASE_ITERS` is 0)."""
+    :data:`CONTACT`), then :func:`relax_new_creases`, the elbows' and knees' turned-over
+    faces smoothed out (:func:`musclemotion.skin.untangle.untangle_folds`) and
+    :data:`CREASE_VOLUME_STEPS` more volume steps along the same directions (none of
+    these when :data:`CREASE_ITERS` is 0)."""
     poses = poses.in_metres()
     x = relax_to_rest_laplacians(binding, poses, np.asarray(x, dtype=float))
     directions: dict = {}
@@ -623,6 +626,8 @@ def joint_correction(binding, poses: Poses, x: np.ndarray) -> np.ndarray:
     if not CREASE_ITERS:
         return x
     x = relax_new_creases(binding, poses, x)
+    from .untangle import untangle_folds
+    x = untangle_folds(binding, poses, x)
     x = volume_correction(binding, poses, x, steps=CREASE_VOLUME_STEPS,
                           normal_passes=NORMAL_PASSES, radial_body=True,
                           directions=directions)
