@@ -411,10 +411,13 @@ def contact_figures(binding, poses, out) -> dict[str, tuple[int, int, int]]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 6 inverted outside contact, 47 inside, "
-    "-287 self-penetrating vertices over rest (LBS 9, 34, -319; 6, 53, -303 before fast's "
-    "volume step; 7, 28, -292 with the opt-in crease relaxation, skin.crease at 8 steps, "
-    "off by default as it loses the triceps' thinning); target 0, <= 10, <= 20"))
+    "measured (fast): 4 inverted outside contact, 26 inside, -283 self-penetrating "
+    "vertices over rest (LBS 9, 34, -324; 6, 45, -286 before skin.untangle smoothed the "
+    "elbow's turned-over faces out; 6, 53, -303 before fast's volume step; 7, 28, -292 "
+    "with the opt-in crease relaxation, skin.crease at 8 steps, off by default as it "
+    "loses the triceps' thinning): three of the outside ones radius faces 37-42 mm from "
+    "the elbow centre whose corners' weights jump from 0.6-0.8 humerus to 1.0 radius "
+    "across one edge, one at 52 mm; target 0, <= 10, <= 20"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
     s = contact_figures(binding, *posed)["skin"]
     assert s[0] == 0 and s[1] <= 10
@@ -423,10 +426,13 @@ def test_inverted_triangles_and_self_penetration_at_elbow_130(binding, posed):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (high, relaxation to the rest Laplacians' normal part, volume, contact, "
-    "new-crease relaxation, volume): 3 inverted outside contact, 16 inside, -295 "
-    "self-penetrating vertices over rest (LBS 9, 34, -319; 4, 26, -281 before the contact "
-    "step): the 3 are radius faces 27-35 mm from the elbow centre at the crease's apex, "
-    "the 16 forearm faces 50-65 mm from it folded under in the crease; target 0, <= 10, "
+    "new-crease relaxation, untangle, volume): 3 inverted outside contact, 9 inside, -301 "
+    "self-penetrating vertices over rest (LBS 9, 34, -324; 3, 16, -302 before skin.untangle; "
+    "4, 26, -281 before the contact step): the 3 are radius faces 26-34 mm from the elbow "
+    "centre at the crease's apex whose corners' weights jump from 0.6-0.8 humerus to 1.0 "
+    "radius across one edge, turned 43 deg already in the rest frame (arm straight, the "
+    "bind's elbow bent 47 deg) and 50 deg the other way at 130 (within 60 deg of where "
+    "their bones carry their bind normals, so the untangle leaves them); target 0, <= 10, "
     "<= 20 (measure 7 alone passes: the test below)"))
 def test_inverted_triangles_and_self_penetration_at_elbow_130_high_quality(binding, posed):
     s = contact_figures(binding, posed[0], deform_skin(binding, posed[0],
@@ -448,9 +454,10 @@ def sharp_counts(x: np.ndarray, faces: np.ndarray) -> dict[str, int]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (fast): 41-137 new sharp edges per pose (elbow 137, shoulder 41, knee 75, "
-    "twist 115; LBS 65/33/62/96; 37-120 before fast's volume step, which moves the crease "
-    "along its own raw normals; normals smoothed over 1-4 one-ring means left 99-132; "
+    "measured (fast): 45-113 new sharp edges per pose (elbow 80, shoulder 45, knee 55, "
+    "twist 113; LBS 65/38/62/96; 137/45/81/113 before skin.untangle smoothed the elbow's "
+    "and knee's turned-over faces out; 37-120 before fast's volume step, which moves the "
+    "crease along its own raw normals; normals smoothed over 1-4 one-ring means left 99-132; "
     "74/17/69/37 with the opt-in crease relaxation before it, skin.crease at 8 steps, off "
     "by default as it loses the triceps' thinning; 50/17/65/36 with the muscle correction "
     "relaxed too, which flattened the biceps bulge to 0.57); target <= 10"))
@@ -463,9 +470,13 @@ def test_few_new_sharp_edges(binding, posed):
 
 @pytest.mark.xfail(strict=True, reason=(
     "measured (high, relaxation to the rest Laplacians' normal part, volume, contact, "
-    "new-crease relaxation, volume): 11-38 new sharp edges per pose (elbow 30, shoulder 14, "
-    "knee 38, twist 11; LBS 65/33/62/96; 38/14/53/11 before the contact step): most at the "
-    "apex of the elbow's and the knee's crease, where the skin folds back on itself; "
+    "new-crease relaxation, untangle, volume): 11-40 new sharp edges per pose (elbow 31, "
+    "shoulder 17, knee 40, twist 11; LBS 65/38/62/96; 30/17/39/11 before skin.untangle; "
+    "38/14/53/11 before the contact step): most at the apex of the elbow's and the knee's "
+    "crease, where the skin folds back on itself into a slit narrower than its 12-22 mm "
+    "edges (a fold turning 130-180 deg needs a radius of about twice the edge to keep "
+    "each edge under 30 deg; Laplacian filling of the apex, outward only, made 46-58 at "
+    "the elbow), the shoulder's at slivers of the armpit (quality 0.01-0.5); "
     "target <= 10"))
 def test_few_new_sharp_edges_high_quality(binding, posed):
     out = deform_skin(binding, posed[0], quality="high")

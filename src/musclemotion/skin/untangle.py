@@ -20,8 +20,14 @@ nothing pops; where no face is turned, nothing moves.  It runs before the volume
 (fast) or before the last volume steps (high), which give back the volume it takes.
 
 Measured at the test poses (the sample, CACHE_VERSION 17 bind): fast, inverted at elbow
-130 6 / 45 -> 4 / 23 (outside / inside contact), new sharp edges elbow 137 -> 81, knee
-81 -> 54; high 3 / 16 -> 3 / 9.  Vectorised over the zone's vertices and frames (the
+130 6 / 45 -> 4 / 26 (outside / inside contact), new sharp edges elbow 137 -> 80, knee
+81 -> 55; high 3 / 16 -> 3 / 9, its sharp edges within one of before.  The steps are
+small and many: in the sample the straightened elbows' outer skin, folded by LBS (the
+bind's elbows are bent 47 deg), is smoothed by up to 19 mm, and 20 steps of 0.5 made
+fast's largest second difference 1.71x plain LBS's (1.00x without the step), 24 of 0.35
+1.19x, at about the same figures above; the weights held from the first step instead
+of taken afresh, 4.4x (the smoothing goes on where the faces have already come
+back).  Vectorised over the zone's vertices and frames (the
 loops run over chunks of frames, the steps and the spreading rings)."""
 
 from __future__ import annotations
@@ -32,8 +38,8 @@ from ..kinematics.poses import Poses
 
 #: damped Jacobi steps (0: off), their damping, the spreading rings of the weights and
 #: the cosine of a face's turn from its carried bind normal where its weight is 1 and 0
-UNTANGLE_ITERS = 20
-UNTANGLE_MU = 0.5
+UNTANGLE_ITERS = 24
+UNTANGLE_MU = 0.35
 UNTANGLE_RINGS = 3
 UNTANGLE_COS = (-0.2, 0.2)
 
