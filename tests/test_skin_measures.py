@@ -584,9 +584,11 @@ def test_triceps_skin_moves_in_by_half_its_thinning(sample, binding):
 
 # ---------------------------------------------------------------- 2: shared takes
 @pytest.mark.xfail(strict=True, reason=(
-    "measured on the CACHE_VERSION 17 bind with the carried segment frames: 05_02 98.09% "
+    "measured on the CACHE_VERSION 17 bind with the carried segment frames and "
+    "skin.untangle: 05_02 98.10% "
     "/ 43.9 mm (the right radius, deltoid segments 0-2, ulna under the clavicle, radius "
-    "and humerus skin), 07_05 99.19% / 19.0 mm, 135_06 98.11% / 34.1 mm; before them: "
+    "and humerus skin), 07_05 99.19% / 19.0 mm, 135_06 98.09% / 34.0 mm (98.09 / 99.19 / "
+    "98.11% before the untangle); before them: "
     "05_02 96.61% inside / 36.5 mm out on the CACHE_VERSION 15 bind (96.58% / "
     "36.3 mm on 14; its worst frame: the right radius and "
     "all eight right deltoid segments out under clavicle, humerus and forearm skin), "
