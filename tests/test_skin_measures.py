@@ -188,9 +188,10 @@ def enclosed_take(sample, binding, take):
 
 def test_enclosure_push_lets_fewer_parts_out(take, enclosed_take):
     """``enclose=True`` (fast): the worst frame of the sample has more of its bone and
-    muscle vertices inside than without it, and none as far out (measured 99.066% ->
-    99.670%, 14.5 -> 10.0 mm; 99.508%, 12.8 mm while it pushed vertices alone and only
-    those riding the muscle's own part; 98.97% -> 99.40%, 14.6 -> 12.8 mm before the
+    muscle vertices inside than without it, and none as far out (measured 99.065% ->
+    99.620%, 16.0 -> 9.2 mm with skin.untangle; 99.066% -> 99.670%, 14.5 -> 10.0 mm
+    before it; 99.508%, 12.8 mm while it pushed vertices alone and only those riding
+    the muscle's own part; 98.97% -> 99.40%, 14.6 -> 12.8 mm before the
     sphere wrap's ease; before fast had its volume step, 96.15% -> 98.00%, 27.8 ->
     20.7 mm; the rest lie where the LBS shoulder sinks by more than a push may move
     without popping, KAPPA times the skin's depth in the proxy, saturating at 25 mm)."""
