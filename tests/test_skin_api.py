@@ -333,6 +333,65 @@ def test_a_sheet_folded_into_the_body_is_pushed_out_past_its_far_surface(r_b, c_
     assert np.all(size >= want - 0.0005) and np.all(size <= want + FOLD_STEP_M + 0.0005)
 
 
+def _box(lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """An outward-wound triangulated box ``lo .. hi`` (metres): 8 vertices, 12 faces."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    bits = np.array([[(i >> k) & 1 for k in range(3)] for i in range(8)])
+    verts = lo + bits * (hi - lo)
+    faces = []
+    for a in range(3):
+        b, c = (a + 1) % 3, (a + 2) % 3
+        for side in (0, 1):
+            quad = [int(np.flatnonzero((bits[:, a] == side) & (bits[:, b] == i)
+                                       & (bits[:, c] == j))[0])
+                    for i, j in ((0, 0), (1, 0), (1, 1), (0, 1))]
+            for tri in ([quad[0], quad[1], quad[2]], [quad[0], quad[2], quad[3]]):
+                t = verts[tri]
+                out = np.cross(t[1] - t[0], t[2] - t[0]) @ (t.mean(axis=0) - verts.mean(axis=0))
+                faces.append(tri if out > 0 else tri[::-1])
+    return verts, np.array(faces, dtype=np.int64)
+
+
+@pytest.mark.parametrize("corners", [True, False])
+def test_a_folded_sheet_leaves_the_shortest_way_along_its_corners_normals(corners, monkeypatch):
+    """A cube A's +x wall folded into a slab B that runs on 90 mm along +x but ends 12-17
+    mm off across it (the sample's left forefoot: a toe's wall swept across the foot,
+    its face's normal leaving 39-41 mm away): a point 0.5 mm outside the wall, inside B,
+    asks the wall out along the normal of one of its corners within FOLD_MIN_COS of the
+    face's, by the way to the wall along it, on to B's surface (the exit along that
+    direction, analytically) and the clearance; with the face's normal only (no corner
+    within the cosine), nothing (the exit past FOLD_EXIT_M)."""
+    from musclemotion.skin import fit
+    from musclemotion.skin.fit import FOLD_STEP_M, clearance_asks, vertex_faces
+    if not corners:
+        monkeypatch.setattr(fit, "FOLD_MIN_COS", 1.01)
+    va, fa = _box([-0.01] * 3, [0.01] * 3)
+    lo_b, hi_b = np.array([0.005, -0.015, -0.015]), np.array([0.1, 0.015, 0.015])
+    vb, fb = _box(lo_b, hi_b)
+    verts, faces = np.concatenate([va, vb]), np.concatenate([fa, fb + len(va)])
+    p = np.array([[0.0105, 0.003, -0.002]])
+    c = 0.0025
+    ask, inside = clearance_asks(p, verts, faces, vertex_faces(faces, len(verts)), c)
+    assert inside[0] == 1.0                                   # inside B: a fold
+    moved = np.flatnonzero(np.linalg.norm(ask, axis=1) > 0)
+    if not corners:
+        assert len(moved) == 0
+        return
+    assert len(moved) == 3 and np.all(moved < len(va))          # A's +x wall
+    assert np.allclose(va[moved, 0], 0.01)
+    size = np.linalg.norm(ask[moved], axis=1)
+    d = ask[moved[0]] / size[0]
+    np.testing.assert_allclose(ask[moved] / size[:, None], [d] * 3, atol=1e-9)
+    cos = d[0]                                               # the wall's normal is +x
+    assert fit.FOLD_MIN_COS <= cos < 0.99                    # a corner's, not the face's
+    with np.errstate(divide="ignore"):
+        t = np.where(d > 0, (hi_b - p[0]) / d, np.where(d < 0, (lo_b - p[0]) / d, np.inf))
+    t_exit = float(t.min())                                  # B's surface along d
+    assert t_exit < fit.FOLD_EXIT_M < (hi_b[0] - p[0, 0])
+    want = 0.0005 / cos + np.ceil(t_exit / FOLD_STEP_M - 1e-9) * FOLD_STEP_M + c
+    np.testing.assert_allclose(size, want, atol=1e-6)
+
+
 @pytest.mark.parametrize("behind_m, pulled", [(None, True), (0.003, False)])
 def test_a_buried_sheet_with_no_surface_near_beyond_is_pulled_back_where_there_is_room(
         behind_m, pulled):

@@ -74,17 +74,13 @@ def test_clearance_at_bind(sample, binding):
     assert d.min() > 0.0                       # inside everywhere (measure 2, by distance)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured 0.50 mm, 4 of 67024 points under 2 mm, all at the left calcaneus and toes, "
-    "0.5-1.5 mm from a sheet of the sole folded in the push-out (CACHE_VERSION 15-17; 15: "
-    "the bind's deltoid, gluteal and adductor magnus bellies moved by "
-    "up to 10 mm with the carried segment frames, and the push-out settled differently "
-    "at the left heel, 47.6 mm pushed there against 87.0 mm on v14, which had 2.50 mm and "
-    "none under 2 mm); target 2 mm"))
 def test_clearance_at_bind_reaches_2_mm(sample, binding):
-    """Measure 3 (2.50 mm on the sample on CACHE_VERSION 14; 0.12 mm, 10 points under 2 mm
-    at the toe bases and metatarsal heads, while the exact passes left alone the walls of
-    toes that overlap one another round the toe bones)."""
+    """Measure 3 on the sample: 2.50 mm (CACHE_VERSION 18; 0.50 mm, 4 points under 2 mm on
+    15-17, at the left forefoot, where a toe's wall swept over the toe bones stopped
+    beside them, its exit 39-41 mm away along its face's normal, until its corners'
+    normals were tried too; 0.12 mm, 10 points under 2 mm before the fold exits, while
+    the exact passes left alone the walls of toes that overlap one another round the toe
+    bones)."""
     from musclemotion.skin.fit import inner_parts
     inner = inner_parts(sample[0], binding.bind_poses)
     assert depth_mm(binding.bind_vertices_m, binding.faces, inner.points).min() >= 2.0

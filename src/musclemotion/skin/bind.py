@@ -345,8 +345,10 @@ GIRTH_MARGIN_M = 0.004
 #: which moves the deltoid, gluteal and adductor magnus bellies the skin encloses by up to
 #: 19 mm at bind; 16: with it, buried sheets pulled back at the push cap, by a muscle's
 #: points of their own part and the mouth's and eyes' sockets; 17: the
-#: cones drawn from origin to insertion (their chord's length, not their path's)
-CACHE_VERSION = "17"
+#: cones drawn from origin to insertion (their chord's length, not their path's); 18: a
+#: folded sheet's exit also sought along its face's corners' normals (the sample's left
+#: forefoot, a toe's wall stopped 0.5 mm from the toe bones)
+CACHE_VERSION = "18"
 
 
 def cache_dir() -> Path | None:

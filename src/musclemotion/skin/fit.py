@@ -29,8 +29,9 @@ face, :func:`surface_depth`); a point on the face's inner side less than the cle
 its outer side and outside the skin (winding number) moves them out past itself, and one
 beside a sheet folded into the body (inside by its winding number, less than the
 clearance from the sheet) moves the sheet out past the body's surface beyond itself
-when that lies within :data:`FOLD_EXIT_M` (found by the ray's crossings of the skin,
-:func:`ray_exit`), else, when the sheet is another part's skin (the A-pose arm's inner
+when that lies within :data:`FOLD_EXIT_M` along the sheet's normal or one of its
+corners' (the shortest; found by the ray's crossings of the skin, :func:`ray_exit`),
+else, when the sheet is another part's skin (the A-pose arm's inner
 skin buried in the trunk at the armpit; or the point's own part's where the point is a
 muscle's, or the sheet is the mouth's or an eye's socket) and a place the clearance
 asks for behind it (less at most 0.4 mm) keeps the clearance from every inner point,
@@ -508,6 +509,9 @@ OUTER_SIDE_M = 0.03
 #: sample), not another limb's skin pushed into an arm
 FOLD_EXIT_M = 0.03
 FOLD_STEP_M = 0.002
+#: a folded sheet's exit is sought along its face's normal and along those of the face's
+#: corners (vertex normals) that make at least this cosine with it (60 degrees)
+FOLD_MIN_COS = 0.5
 #: with ``room`` (:func:`clearance_asks`), the places along a folded sheet's normal are
 #: tried this far apart
 ROOM_STEP_M = 0.001
@@ -587,11 +591,13 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     :func:`~musclemotion.geometry.bones.winding_numbers`), and asks the face out along its
     normal past it, or inside all the same: the face is a sheet of skin folded into the
     body.  Where the point is less than the clearance from such a sheet and the body's
-    surface beyond it, along the sheet's normal, lies within :data:`FOLD_EXIT_M` (its
-    winding number probed every :data:`FOLD_STEP_M`), the sheet is asked out past that
-    surface by the clearance: the template's toes are separate and the toe bones one
-    block, so the toes, pushed out over it, overlap one another, and the wall of one toe
-    inside its neighbour passed within 0.12 mm of the toe bases and metatarsal heads.
+    surface beyond it lies within :data:`FOLD_EXIT_M` along the sheet's normal, or along
+    the vertex normal of one of the face's corners within :data:`FOLD_MIN_COS` of it
+    (the shortest way out taken; its winding number probed every :data:`FOLD_STEP_M`),
+    the sheet is asked out that way past that surface by the clearance: the template's
+    toes are separate and the toe bones one block, so the toes, pushed out over it,
+    overlap one another, and the wall of one toe inside its neighbour passed within
+    0.12 mm of the toe bases and metatarsal heads.
     Farther from the surface (a sheet buried in the body) the point asks nothing of the
     sheet, unless ``room`` (a ``cKDTree`` of every inner point) and ``reach`` (with
     ``own``: the points' parts) say the sheet is another part's skin (the A-pose arm's
@@ -634,12 +640,30 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
     if len(fold):
         # the first probe every FOLD_STEP_M past the place where the winding number,
         # 1 at the point, falls below 1/2 along the ray (by its crossings of the skin)
-        t_exit = ray_exit(points[fold], fn[fold], FOLD_EXIT_M, v, f64)
-        found = np.isfinite(t_exit)
-        exit_m = np.where(found, np.ceil(np.where(found, t_exit, 0.0) / FOLD_STEP_M - 1e-9)
-                          * FOLD_STEP_M, 0.0)
-        found &= exit_m <= FOLD_EXIT_M + 1e-9
-        amt[fold[found]] = dist[fold[found]] + exit_m[found] + clearance_m
+        # along the sheet's face normal, and along the vertex normals of its three
+        # corners that lean from it by at most FOLD_MIN_COS: the shortest way out past
+        # the body's surface is taken (one face of a toe's wall looked straight across
+        # the sample's left forefoot, its exit 39-41 mm away, while its corners' normals
+        # left through the sole or the instep within 30 mm: the wall, swept medially
+        # over the toe bones, stopped 0.5 mm from them; the right foot's did not)
+        fn_f = fn[fold]
+        vn = _normals(v, f64)
+        best_amt = np.full(len(fold), np.inf)
+        fold_dir = fn.copy()
+        for dk in [fn_f] + [vn[f64[face[fold], k]] for k in range(3)]:
+            cos = np.einsum("pi,pi->p", dk, fn_f)
+            use = np.flatnonzero(cos >= FOLD_MIN_COS)
+            t_exit = np.full(len(fold), np.inf)
+            t_exit[use] = ray_exit(points[fold[use]], dk[use], FOLD_EXIT_M, v, f64)
+            exit_m = np.ceil(t_exit / FOLD_STEP_M - 1e-9) * FOLD_STEP_M     # inf: none
+            # the sheet moves along dk past the point (dist / cos along dk), then out
+            a_k = np.where(exit_m <= FOLD_EXIT_M + 1e-9,
+                           dist[fold] / np.maximum(cos, 1e-6) + exit_m + clearance_m, np.inf)
+            better = a_k < best_amt - 1e-9
+            best_amt[better] = a_k[better]
+            fold_dir[fold[better]] = dk[better]
+        found = np.isfinite(best_amt)
+        amt[fold[found]] = best_amt[found]
         # no surface near beyond it (a sheet buried in the body, e.g. the A-pose arm's
         # inner skin inside the trunk at the armpit): the sheet moves back, away from
         # the point, by what is missing
@@ -669,7 +693,9 @@ def clearance_asks(points: np.ndarray, v: np.ndarray, faces: np.ndarray, vf: np.
             amt[lost[free]] = gap[free]
             back[lost[free]] = True
 
-    direction = np.where((depth >= 0)[:, None], away, np.where(back[:, None], -fn, fn))
+    if not len(fold):
+        fold_dir = fn
+    direction = np.where((depth >= 0)[:, None], away, np.where(back[:, None], -fn, fold_dir))
 
     hit = np.flatnonzero(amt > 0)
     order = hit[np.argsort(amt[hit])]                  # the largest ask written last
