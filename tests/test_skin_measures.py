@@ -610,9 +610,12 @@ def test_enclosure_on_shared_takes(asfamc_dir):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (CACHE_VERSION 17 bind, the carried segment frames and the cones ending at "
-    "their insertions): 05 min 0.94 mm, 5 of 67024 points < 2 mm (latissimus dorsi and "
-    "triceps long in the armpits), 07 and 135 min 2.49 mm, none; on bindclear3's v15 bind "
+    "measured (CACHE_VERSION 18 bind, folds leaving along their corners' normals too): 05 "
+    "min 0.85 mm, 7 of 67024 points < 2 mm (2 at the right toes, inside three overlapping "
+    "toes, their faces at the 100 mm travel cap; 5 latissimus dorsi and triceps long in "
+    "the armpits), 07 min 2.49 mm, none, 135 min 2.50 mm, none; v17 (the carried segment "
+    "frames and the cones ending at their insertions): 05 min 0.94 mm, 5 < 2 mm (the "
+    "armpits), 07 and 135 min 2.49 mm, none; on bindclear3's v15 bind "
     "alone: 05 min 1.38 mm, 2 of 67024 points < 2 mm, both "
     "at the toes, inside overlapping toes by a toe's own wall (0.69 mm, 6, on the "
     "CACHE_VERSION 14 bind: 4 latissimus dorsi in the armpits under the A-pose arm's "
