@@ -347,8 +347,10 @@ GIRTH_MARGIN_M = 0.004
 #: points of their own part and the mouth's and eyes' sockets; 17: the
 #: cones drawn from origin to insertion (their chord's length, not their path's); 18: a
 #: cone's radius at most half its length, and the exact passes ask a point outside the
-#: skin by its winding number where its nearest face's plane alone says inside
-CACHE_VERSION = "18"
+#: skin by its winding number where its nearest face's plane alone says inside; 19: a
+#: folded sheet's exit also sought along its face's corners' normals (the sample's left
+#: forefoot, a toe's wall stopped 0.5 mm from the toe bones)
+CACHE_VERSION = "19"
 
 
 def cache_dir() -> Path | None:
