@@ -144,6 +144,19 @@ def _plain_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
+def _plain_one_ring_mean(faces: np.ndarray, n_v: int):
+    """The uniform one-ring mean ``[V, V]`` (sparse rows summing to 1), built from the mesh's
+    edges alone."""
+    from scipy import sparse
+    f = faces.astype(np.int64)
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
+                  axis=0)
+    adj = sparse.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]],
+                                                   np.r_[e[:, 1], e[:, 0]])),
+                            shape=(n_v, n_v)).tocsr()
+    return sparse.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
+
+
 def _plain_fast_relax(b, poses, x: np.ndarray, x_lbs: np.ndarray, iters: int) -> np.ndarray:
     """Quality "fast"'s relaxation (skin.crease) written out plainly in float64 with a
     one-ring mean built from the edges: the blend mask ``m`` (smoothstep of
@@ -152,18 +165,12 @@ def _plain_fast_relax(b, poses, x: np.ndarray, x_lbs: np.ndarray, iters: int) ->
     Laplacians' normal part ``d0``, turned by each vertex's linearly blended skinning
     rotation and scaled back to ``|d0|``, plus ``L(u - m (u - A^p u))`` of the
     correction ``u = x - x_lbs``; ``iters`` Jacobi steps with ``RELAX_MU m``."""
-    from scipy import sparse
 
     from musclemotion.skin import crease as K
     from musclemotion.skin import implicit as I
     n_v = b.n_vertices
     f = b.faces.astype(np.int64)
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
-                  axis=0)
-    adj = sparse.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]],
-                                                   np.r_[e[:, 1], e[:, 0]])),
-                            shape=(n_v, n_v)).tocsr()
-    a = sparse.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
+    a = _plain_one_ring_mean(f, n_v)
     t = np.clip((1.0 - b.weights.astype(float).max(axis=1)) / I.BLEND, 0.0, 1.0)
     m = t * t * (3.0 - 2.0 * t)
     for _ in range(I.MASK_PASSES):
@@ -197,18 +204,12 @@ def _plain_untangle(b, poses, x: np.ndarray) -> np.ndarray:
     skinning matrices, face weights ``smoothstep((hi - cos) / (hi - lo))``, a vertex's
     their sum (at most 1), UNTANGLE_RINGS times the larger of it and its one-ring mean,
     zero outside the contact zones; UNTANGLE_ITERS Jacobi steps of ``mu w (A x - x)``."""
-    from scipy import sparse
 
     from musclemotion.skin import untangle as U
     from musclemotion.skin.contact import _setup as contact_setup
     n_v = b.n_vertices
     f = b.faces.astype(np.int64)
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
-                  axis=0)
-    adj = sparse.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]],
-                                                   np.r_[e[:, 1], e[:, 0]])),
-                            shape=(n_v, n_v)).tocsr()
-    a = sparse.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
+    a = _plain_one_ring_mean(f, n_v)
     zone = np.zeros(n_v)
     zone[np.concatenate([c.verts for c in contact_setup(b)])] = 1.0
     m = b.skinning_matrices(poses)[..., :3][:, b.joints.astype(np.int64)]   # [F, V, 4, 3, 3]
